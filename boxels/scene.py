@@ -1,0 +1,427 @@
+"""Scene specification: workspace, cameras, objects and goal, with JSON I/O.
+
+The same format serves the ground-truth scene (from ``sim.scenes``) and the
+robot's detections (the partition's input): a detection list is a scene whose
+``objects`` holds only what some camera sees. Units are metres and radians in
+the world frame; the table top is the plane ``z = table_height``.
+
+Every loader validates what it reads and raises :class:`SceneError` naming the
+offending field (a dotted path such as ``objects[2].size``) and what is
+allowed, so a malformed file never half-loads.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "BoxelError",
+    "SceneError",
+    "Workspace",
+    "CameraSpec",
+    "ObjectSpec",
+    "SceneSpec",
+    "ROLES",
+    "GOAL_KINDS",
+    "load_scene",
+    "save_scene",
+]
+
+ROLES = ("occluder", "target", "hidden", "visible", "tray", "cube")
+GOAL_KINDS = ("holding", "stack", "find-and-tray-stack")
+
+
+class BoxelError(Exception):
+    """Root of every error raised by the ``boxels`` package."""
+
+
+class SceneError(BoxelError, ValueError):
+    """A scene specification is malformed.
+
+    Attributes:
+        field: dotted path of the offending field, e.g. ``objects[1].size``.
+        value: the offending value (as read).
+    """
+
+    def __init__(self, field: str, message: str, value: Any = None):
+        self.field = field
+        self.value = value
+        super().__init__(f"{field}: {message}")
+
+
+# --- validation helpers -------------------------------------------------------
+
+
+def _require(d: dict, key: str, where: str) -> Any:
+    if not isinstance(d, dict):
+        raise SceneError(where or "<root>", f"expected a JSON object, got {type(d).__name__}", d)
+    if key not in d:
+        path = f"{where}.{key}" if where else key
+        raise SceneError(path, f"missing required key (present keys: {sorted(d)})")
+    return d[key]
+
+
+def _vec(value: Any, where: str, n: int = 3) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) != n:
+        raise SceneError(where, f"expected a list of {n} numbers, got {value!r}", value)
+    out = []
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise SceneError(f"{where}[{i}]", f"expected a number, got {v!r}", v)
+        if not math.isfinite(v):
+            raise SceneError(f"{where}[{i}]", f"must be finite, got {v!r}", v)
+        out.append(float(v))
+    return tuple(out)
+
+
+def _num(value: Any, where: str, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SceneError(where, f"expected a number, got {value!r}", value)
+    if not math.isfinite(value):
+        raise SceneError(where, f"must be finite, got {value!r}", value)
+    if positive and value <= 0:
+        raise SceneError(where, f"must be > 0, got {value!r}", value)
+    return float(value)
+
+
+# --- dataclasses -------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Workspace:
+    """Axis-aligned workspace box [m]; every boxel lies inside it."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        lo = _vec(list(self.lo), "workspace.lo")
+        hi = _vec(list(self.hi), "workspace.hi")
+        for i, axis in enumerate("xyz"):
+            if hi[i] <= lo[i]:
+                raise SceneError(
+                    f"workspace.hi[{i}]",
+                    f"workspace is degenerate along {axis}: hi={hi[i]} must exceed lo={lo[i]}",
+                    hi[i],
+                )
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+
+    @property
+    def size(self) -> np.ndarray:
+        return np.subtract(self.hi, self.lo)
+
+    def to_dict(self) -> dict:
+        return {"lo": list(self.lo), "hi": list(self.hi)}
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "workspace") -> Workspace:
+        return cls(_vec(_require(d, "lo", where), f"{where}.lo"), _vec(_require(d, "hi", where), f"{where}.hi"))
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    """A fixed pinhole camera: position, look-at target, vertical FOV [deg], image size [px]."""
+
+    name: str
+    pos: tuple[float, float, float]
+    target: tuple[float, float, float]
+    fovy: float = 45.0
+    width: int = 320
+    height: int = 240
+
+    def __post_init__(self) -> None:
+        where = f"cameras[{self.name}]"
+        pos = _vec(list(self.pos), f"{where}.pos")
+        target = _vec(list(self.target), f"{where}.target")
+        if np.allclose(pos, target):
+            raise SceneError(f"{where}.target", "camera target must differ from its position", target)
+        fovy = _num(self.fovy, f"{where}.fovy", positive=True)
+        if fovy >= 180:
+            raise SceneError(f"{where}.fovy", f"must be in (0, 180) degrees, got {fovy}", fovy)
+        for key in ("width", "height"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+                raise SceneError(f"{where}.{key}", f"must be a positive integer, got {v!r}", v)
+        object.__setattr__(self, "pos", pos)
+        object.__setattr__(self, "target", target)
+        object.__setattr__(self, "fovy", fovy)
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "pos": list(self.pos),
+            "target": list(self.target),
+            "fovy": self.fovy,
+            "width": self.width,
+            "height": self.height,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> CameraSpec:
+        name = _require(d, "name", where)
+        if not isinstance(name, str) or not name:
+            raise SceneError(f"{where}.name", f"must be a non-empty string, got {name!r}", name)
+        return cls(
+            name=name,
+            pos=_vec(_require(d, "pos", where), f"{where}.pos"),
+            target=_vec(_require(d, "target", where), f"{where}.target"),
+            fovy=_num(d.get("fovy", 45.0), f"{where}.fovy", positive=True),
+            width=d.get("width", 320),
+            height=d.get("height", 240),
+        )
+
+
+@dataclass(frozen=True)
+class ObjectSpec:
+    """A box-shaped object: full extents ``size`` [m], centre ``pos`` [m], ``yaw`` [rad]."""
+
+    name: str
+    size: tuple[float, float, float]
+    pos: tuple[float, float, float]
+    yaw: float = 0.0
+    movable: bool = True
+    role: str = "cube"
+    hidden: bool = False
+
+    def __post_init__(self) -> None:
+        where = f"objects[{self.name}]"
+        if not isinstance(self.name, str) or not self.name:
+            raise SceneError(f"{where}.name", f"must be a non-empty string, got {self.name!r}")
+        size = _vec(list(self.size), f"{where}.size")
+        for i, s in enumerate(size):
+            if s <= 0:
+                raise SceneError(f"{where}.size[{i}]", f"sizes must be > 0 m, got {s}", s)
+        pos = _vec(list(self.pos), f"{where}.pos")
+        yaw = _num(self.yaw, f"{where}.yaw")
+        if self.role not in ROLES:
+            raise SceneError(f"{where}.role", f"unknown role {self.role!r}; allowed: {', '.join(ROLES)}", self.role)
+        object.__setattr__(self, "size", size)
+        object.__setattr__(self, "pos", pos)
+        object.__setattr__(self, "yaw", yaw)
+
+    @property
+    def half_extents(self) -> np.ndarray:
+        return np.asarray(self.size) / 2.0
+
+    def aabb(self) -> tuple[np.ndarray, np.ndarray]:
+        """Tight axis-aligned bounds of the yaw-rotated box: (lo, hi) [m]."""
+        c, s = abs(math.cos(self.yaw)), abs(math.sin(self.yaw))
+        hx, hy, hz = self.half_extents
+        ext = np.array([c * hx + s * hy, s * hx + c * hy, hz])
+        p = np.asarray(self.pos)
+        return p - ext, p + ext
+
+    def corners(self) -> np.ndarray:
+        """The 8 corners of the (rotated) box, shape (8, 3) [m]."""
+        hx, hy, hz = self.half_extents
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+        local = signs * np.array([hx, hy, hz])
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        return local @ rot.T + np.asarray(self.pos)
+
+    def moved(self, pos: tuple[float, float, float], yaw: float | None = None) -> ObjectSpec:
+        return replace(self, pos=tuple(float(v) for v in pos), yaw=self.yaw if yaw is None else float(yaw))
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "size": list(self.size),
+            "pos": list(self.pos),
+            "yaw": self.yaw,
+            "movable": self.movable,
+            "role": self.role,
+            "hidden": self.hidden,
+        }
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str) -> ObjectSpec:
+        name = _require(d, "name", where)
+        if not isinstance(name, str) or not name:
+            raise SceneError(f"{where}.name", f"must be a non-empty string, got {name!r}", name)
+        size = _vec(_require(d, "size", where), f"{where}.size")
+        for i, s in enumerate(size):
+            if s <= 0:
+                raise SceneError(f"{where}.size[{i}]", f"sizes must be > 0 m, got {s}", s)
+        movable = d.get("movable", True)
+        hidden = d.get("hidden", False)
+        for key, v in (("movable", movable), ("hidden", hidden)):
+            if not isinstance(v, bool):
+                raise SceneError(f"{where}.{key}", f"must be true or false, got {v!r}", v)
+        return cls(
+            name=name,
+            size=size,
+            pos=_vec(_require(d, "pos", where), f"{where}.pos"),
+            yaw=_num(d.get("yaw", 0.0), f"{where}.yaw"),
+            movable=movable,
+            role=d.get("role", "cube"),
+            hidden=hidden,
+        )
+
+
+def _validate_goal(goal: Any, names: set[str]) -> dict:
+    if goal is None:
+        return {}
+    if not isinstance(goal, dict):
+        raise SceneError("goal", f"expected a JSON object, got {goal!r}", goal)
+    if not goal:
+        return {}
+    kind = _require(goal, "kind", "goal")
+    if kind not in GOAL_KINDS:
+        raise SceneError("goal.kind", f"unknown goal {kind!r}; allowed: {', '.join(GOAL_KINDS)}", kind)
+    return dict(goal)
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A whole scene: the contract between generator, simulator and partition.
+
+    Goal specs (``goal``):
+        holding: ``{"kind": "holding", "target": name}``;
+        stack: ``{"kind": "stack", "on": [[top, support], ...]}``;
+        find-and-tray-stack: ``{"kind": "find-and-tray-stack", "tray": name,
+        "base": visible cube, "target": hidden cube, "on": [[base, tray], [target, base]]}``.
+    """
+
+    workspace: Workspace
+    table_height: float
+    cameras: tuple[CameraSpec, ...]
+    objects: tuple[ObjectSpec, ...] = ()
+    goal: dict = field(default_factory=dict)
+    seed: int | None = None
+    difficulty: int | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "cameras", tuple(self.cameras))
+        object.__setattr__(self, "objects", tuple(self.objects))
+        if not self.cameras:
+            raise SceneError("cameras", "at least one camera is required")
+        cam_names = [c.name for c in self.cameras]
+        if len(set(cam_names)) != len(cam_names):
+            raise SceneError("cameras", f"camera names must be unique, got {cam_names}")
+        names = [o.name for o in self.objects]
+        if len(set(names)) != len(names):
+            dup = sorted({n for n in names if names.count(n) > 1})
+            raise SceneError("objects", f"object names must be unique; duplicated: {dup}")
+        th = _num(self.table_height, "table_height")
+        lo, hi = np.asarray(self.workspace.lo), np.asarray(self.workspace.hi)
+        if not (lo[2] - 1e-9 <= th <= hi[2]):
+            raise SceneError(
+                "table_height", f"must lie within the workspace's z range [{lo[2]}, {hi[2]}], got {th}", th
+            )
+        tol = 1e-6
+        for i, o in enumerate(self.objects):
+            olo, ohi = o.aabb()
+            if np.any(olo < lo - tol) or np.any(ohi > hi + tol):
+                raise SceneError(
+                    f"objects[{i}].pos",
+                    f"object {o.name!r} (AABB {np.round(olo, 4).tolist()}..{np.round(ohi, 4).tolist()}) "
+                    f"lies outside the workspace {list(self.workspace.lo)}..{list(self.workspace.hi)}",
+                    list(o.pos),
+                )
+        for cam in self.cameras:
+            p = np.asarray(cam.pos)
+            for o in self.objects:
+                olo, ohi = o.aabb()
+                if np.all(p >= olo) and np.all(p <= ohi):
+                    raise SceneError(
+                        f"cameras[{cam.name}].pos",
+                        f"camera lies inside object {o.name!r}; cameras must be outside every object",
+                        list(cam.pos),
+                    )
+        object.__setattr__(self, "goal", _validate_goal(self.goal, set(names)))
+
+    # -- access ----------------------------------------------------------------
+    def object(self, name: str) -> ObjectSpec:
+        for o in self.objects:
+            if o.name == name:
+                return o
+        raise KeyError(f"no object named {name!r}; objects: {[o.name for o in self.objects]}")
+
+    @property
+    def object_names(self) -> list[str]:
+        return [o.name for o in self.objects]
+
+    def with_objects(self, objects: list[ObjectSpec] | tuple[ObjectSpec, ...]) -> SceneSpec:
+        """The same scene with another object list (e.g. only the detected objects)."""
+        return replace(self, objects=tuple(objects))
+
+    def visible_only(self) -> SceneSpec:
+        """Ground truth minus objects flagged ``hidden`` (a detection-like view)."""
+        return self.with_objects([o for o in self.objects if not o.hidden])
+
+    # -- JSON ------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {
+            "workspace": self.workspace.to_dict(),
+            "table_height": self.table_height,
+            "cameras": [c.to_dict() for c in self.cameras],
+            "objects": [o.to_dict() for o in self.objects],
+            "goal": dict(self.goal),
+            "seed": self.seed,
+            "difficulty": self.difficulty,
+        }
+
+    def to_json(self, indent: int | None = 2) -> str:
+        return json.dumps(self.to_dict(), indent=indent)
+
+    @classmethod
+    def from_dict(cls, d: Any) -> SceneSpec:
+        if not isinstance(d, dict):
+            raise SceneError("<root>", f"expected a JSON object, got {type(d).__name__}", d)
+        workspace = Workspace.from_dict(_require(d, "workspace", ""))
+        cams_raw = _require(d, "cameras", "")
+        if not isinstance(cams_raw, list):
+            raise SceneError("cameras", f"expected a list of cameras, got {cams_raw!r}", cams_raw)
+        cameras = tuple(CameraSpec.from_dict(c, f"cameras[{i}]") for i, c in enumerate(cams_raw))
+        objs_raw = d.get("objects", [])
+        if not isinstance(objs_raw, list):
+            raise SceneError("objects", f"expected a list of objects, got {objs_raw!r}", objs_raw)
+        objects = tuple(ObjectSpec.from_dict(o, f"objects[{i}]") for i, o in enumerate(objs_raw))
+        seed = d.get("seed")
+        difficulty = d.get("difficulty")
+        for key, v in (("seed", seed), ("difficulty", difficulty)):
+            if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
+                raise SceneError(key, f"must be an integer or null, got {v!r}", v)
+        return cls(
+            workspace=workspace,
+            table_height=_num(_require(d, "table_height", ""), "table_height"),
+            cameras=cameras,
+            objects=objects,
+            goal=d.get("goal") or {},
+            seed=seed,
+            difficulty=difficulty,
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> SceneSpec:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise SceneError("<root>", f"not valid JSON: {exc}") from exc
+        return cls.from_dict(data)
+
+
+def load_scene(path: str | Path) -> SceneSpec:
+    """Read and validate a scene JSON file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise SceneError("<file>", f"cannot read scene file {str(path)!r}: {exc.strerror}") from exc
+    return SceneSpec.from_json(text)
+
+
+def save_scene(scene: SceneSpec, path: str | Path) -> None:
+    """Write a scene as JSON (atomically: a temp file, then rename)."""
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(scene.to_json())
+    tmp.replace(path)

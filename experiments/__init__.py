@@ -1,0 +1,1 @@
+"""Command-line experiments: episodes, the headline protocol, sweeps, reports."""

@@ -1,0 +1,1 @@
+"""Task and motion planning over Boxels: belief, PDDL, streams, Fast Downward, agent."""

@@ -1,0 +1,1 @@
+"""Physics backends, scenes, perception and execution for the Panda world."""
