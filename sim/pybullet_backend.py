@@ -1,0 +1,640 @@
+"""PyBullet implementation of :class:`sim.backend.PhysicsBackend`.
+
+The same :class:`~boxels.scene.SceneSpec` that builds the MuJoCo world builds
+this one: a static table whose top is the plane ``z = table_height``, the
+Panda of pybullet_data's ``franka_panda/panda.urdf`` fixed at the origin, and
+one box body per scene object (named after it). Each instance owns its own
+DIRECT physics client, so several worlds can live in one process and none
+touches PyBullet's global default client.
+
+Conventions follow ``sim.backend``: metres, radians, seconds; quaternions
+(w, x, y, z) at the interface (PyBullet uses (x, y, z, w) inside); the
+gripper opening is the sum of the two finger joints (0 to 0.08 m); the grasp
+point ("gripper site") lies on the hand's z-axis midway between the
+fingertips. Link names are reported as in the project's MJCF: ``link0`` ..
+``link7``, ``hand``, ``left_finger``, ``right_finger``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet
+import pybullet_data
+from pybullet_utils.bullet_client import BulletClient
+
+from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
+from sim.backend import (
+    CameraImages,
+    PhysicsBackend,
+    RayHit,
+    SimError,
+    TrackingReport,
+)
+
+__all__ = [
+    "PyBulletBackend",
+    "PyBulletOptions",
+    "HOME_ARM_Q",
+    "GRIPPER_SITE_OFFSET",
+    "PANDA_URDF",
+]
+
+PANDA_URDF = "franka_panda/panda.urdf"
+HOME_ARM_Q = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+# Grasp point along the hand's z-axis [m]: Franka's published flange-to-TCP
+# distance, midway between the fingertip pads.
+GRIPPER_SITE_OFFSET = 0.1034
+FINGER_MAX = 0.04  # per finger [m]
+ARM_EFFORT = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])  # [N m], URDF limits
+_ROBOT_LINK_NAMES = {
+    "panda_link0": "link0",
+    "panda_link1": "link1",
+    "panda_link2": "link2",
+    "panda_link3": "link3",
+    "panda_link4": "link4",
+    "panda_link5": "link5",
+    "panda_link6": "link6",
+    "panda_link7": "link7",
+    "panda_link8": "link8",
+    "panda_hand": "hand",
+    "panda_leftfinger": "left_finger",
+    "panda_rightfinger": "right_finger",
+    "panda_grasptarget": "grasptarget",
+}
+# Collision groups: rays only see the scene group, the robot is invisible to them.
+_GROUP_SCENE = 1
+_GROUP_ROBOT = 2
+_MASK_ALL = 0xFFFF
+# rayTestBatch silently drops rays beyond MAX_RAY_INTERSECTION_BATCH_SIZE - 1
+_RAY_BATCH = 8192
+
+
+@dataclass(frozen=True)
+class PyBulletOptions:
+    """Physics settings of a :class:`PyBulletBackend`.
+
+    Attributes:
+        timestep: physics step [s].
+        solver_iterations: constraint solver iterations per step.
+        object_density: density of movable boxes [kg/m^3].
+        friction: lateral friction of objects and table [-].
+        table_half_extents: half sizes of the table box [m].
+        table_center_xy: table centre in x, y [m]; its top is at table_height.
+        arm_position_gain: PyBullet POSITION_CONTROL position gain [-].
+        arm_velocity_gain: PyBullet POSITION_CONTROL velocity gain [-].
+        finger_force: maximum force of each finger motor [N].
+        finger_speed: maximum finger speed [m/s].
+        hold_time: extra time at the last waypoint to let the arm converge [s].
+        converge_tol: joint error at which the final hold stops early [rad].
+        near, far: camera clipping planes [m].
+    """
+
+    timestep: float = 1.0 / 240.0
+    solver_iterations: int = 100
+    object_density: float = 1000.0
+    friction: float = 1.0
+    table_half_extents: tuple[float, float, float] = (0.7, 0.8, 0.025)
+    table_center_xy: tuple[float, float] = (0.45, 0.0)
+    arm_position_gain: float = 0.3
+    arm_velocity_gain: float = 1.0
+    finger_force: float = 40.0
+    finger_speed: float = 0.1
+    hold_time: float = 0.5
+    converge_tol: float = 2e-3
+    near: float = 0.01
+    far: float = 10.0
+
+
+# --- quaternion conventions ---------------------------------------------------
+
+
+def wxyz_to_xyzw(q) -> list[float]:
+    """Interface quaternion (w, x, y, z) to PyBullet's (x, y, z, w)."""
+    w, x, y, z = (float(v) for v in q)
+    return [x, y, z, w]
+
+
+def xyzw_to_wxyz(q) -> np.ndarray:
+    """PyBullet quaternion (x, y, z, w) to the interface's (w, x, y, z)."""
+    x, y, z, w = q
+    return np.array([w, x, y, z], float)
+
+
+def yaw_to_xyzw(yaw: float) -> list[float]:
+    """Rotation by ``yaw`` [rad] about world z, as PyBullet (x, y, z, w)."""
+    return [0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)]
+
+
+# --- the backend --------------------------------------------------------------
+
+
+class PyBulletBackend(PhysicsBackend):
+    """A PyBullet world built from a scene spec (DIRECT mode, one client per instance).
+
+    Args:
+        scene: the ground-truth scene.
+        options: physics settings; keyword overrides of :class:`PyBulletOptions`
+            fields are accepted too (``PyBulletBackend(scene, timestep=1/480)``).
+    """
+
+    name = "pybullet"
+
+    def __init__(
+        self, scene: SceneSpec, options: PyBulletOptions | None = None, **overrides
+    ) -> None:
+        base = options or PyBulletOptions()
+        if overrides:
+            allowed = sorted(PyBulletOptions.__dataclass_fields__)
+            unknown = sorted(set(overrides) - set(allowed))
+            if unknown:
+                raise ValueError(
+                    f"unknown PyBulletBackend options {unknown}; allowed: {', '.join(allowed)}"
+                )
+            base = PyBulletOptions(**{**base.__dict__, **overrides})
+        if base.timestep <= 0:
+            raise ValueError(f"timestep must be > 0 s, got {base.timestep}")
+        self.scene = scene
+        self.options = base
+        self._client = BulletClient(connection_mode=pybullet.DIRECT)
+        self._pb = self._client
+        self._pb.setAdditionalSearchPath(pybullet_data.getDataPath())
+        self._pb.setGravity(0.0, 0.0, -9.81)
+        self._pb.setPhysicsEngineParameter(
+            fixedTimeStep=base.timestep,
+            numSolverIterations=base.solver_iterations,
+            deterministicOverlappingPairs=1,
+        )
+        self._closed = False
+        self._table = self._build_table()
+        self._robot = self._load_robot()
+        self._objects: dict[str, int] = {}
+        for obj in scene.objects:
+            self._objects[obj.name] = self._build_object(obj)
+        self._body_names = {self._table: "table", **{b: n for n, b in self._objects.items()}}
+        self._held: str | None = None
+        self._weld: int | None = None
+        self._weld_rel: tuple[np.ndarray, np.ndarray] | None = None  # object in hand-COM frame
+        self._arm_target = HOME_ARM_Q.copy()
+        self._finger_target = FINGER_MAX
+        self.set_arm_q(HOME_ARM_Q)
+        self._set_fingers(2 * FINGER_MAX)
+        self._command()
+
+    # -- construction ----------------------------------------------------------
+    def _build_table(self) -> int:
+        o = self.options
+        half = list(o.table_half_extents)
+        shape = self._pb.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+        visual = self._pb.createVisualShape(
+            pybullet.GEOM_BOX, halfExtents=half, rgbaColor=[0.55, 0.45, 0.35, 1]
+        )
+        centre = [o.table_center_xy[0], o.table_center_xy[1], self.scene.table_height - half[2]]
+        body = self._pb.createMultiBody(0.0, shape, visual, centre)
+        self._pb.changeDynamics(body, -1, lateralFriction=o.friction)
+        self._pb.setCollisionFilterGroupMask(body, -1, _GROUP_SCENE, _MASK_ALL)
+        return body
+
+    def _load_robot(self) -> int:
+        flags = pybullet.URDF_ENABLE_CACHED_GRAPHICS_SHAPES
+        robot = self._pb.loadURDF(
+            PANDA_URDF, [0, 0, self.scene.table_height], useFixedBase=True, flags=flags
+        )
+        self._link_index: dict[str, int] = {"link0": -1}
+        arm, fingers = [], []
+        for j in range(self._pb.getNumJoints(robot)):
+            info = self._pb.getJointInfo(robot, j)
+            joint_name, link_name = info[1].decode(), info[12].decode()
+            self._link_index[_ROBOT_LINK_NAMES.get(link_name, link_name)] = j
+            if joint_name.startswith("panda_joint") and info[2] == pybullet.JOINT_REVOLUTE:
+                arm.append(j)
+            elif joint_name.startswith("panda_finger_joint"):
+                fingers.append(j)
+        if len(arm) != 7 or len(fingers) != 2:
+            raise SimError(
+                f"{PANDA_URDF} has {len(arm)} arm and {len(fingers)} finger joints; expected 7 and 2"
+            )
+        self._arm_joints, self._finger_joints = arm, fingers
+        self._hand_link = self._link_index["hand"]
+        self._link_names = {i: n for n, i in self._link_index.items()}
+        for link in [-1, *range(self._pb.getNumJoints(robot))]:
+            self._pb.setCollisionFilterGroupMask(robot, link, _GROUP_ROBOT, _MASK_ALL)
+            self._pb.changeDynamics(robot, link, linearDamping=0.0, angularDamping=0.0)
+        # the base sits on the table top: pairs that should never register
+        for link in (-1, 0):
+            self._pb.setCollisionFilterPair(robot, self._table, link, -1, 0)
+        for j in fingers:
+            self._pb.changeDynamics(robot, j, lateralFriction=self.options.friction)
+        return robot
+
+    def _build_object(self, obj: ObjectSpec) -> int:
+        half = list(obj.half_extents)
+        shape = self._pb.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
+        colour = {"tray": [0.6, 0.6, 0.6, 1], "occluder": [0.2, 0.4, 0.8, 1]}.get(
+            obj.role, [0.85, 0.2, 0.2, 1]
+        )
+        visual = self._pb.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=colour)
+        mass = self.options.object_density * float(np.prod(obj.size)) if obj.movable else 0.0
+        body = self._pb.createMultiBody(mass, shape, visual, list(obj.pos), yaw_to_xyzw(obj.yaw))
+        self._pb.changeDynamics(
+            body,
+            -1,
+            lateralFriction=self.options.friction,
+            restitution=0.0,
+            spinningFriction=1e-3,
+            rollingFriction=0.0,
+        )
+        self._pb.setCollisionFilterGroupMask(body, -1, _GROUP_SCENE, _MASK_ALL)
+        return body
+
+    # -- low-level state ---------------------------------------------------------
+    def _check_open(self) -> None:
+        if self._closed:
+            raise SimError("this PyBulletBackend was closed; build a new one")
+
+    def _joint_positions(self, joints: list[int]) -> np.ndarray:
+        return np.array([s[0] for s in self._pb.getJointStates(self._robot, joints)])
+
+    def _set_fingers(self, opening: float) -> None:
+        half = float(np.clip(opening / 2.0, 0.0, FINGER_MAX))
+        self._pb.resetJointStatesMultiDof(
+            self._robot, self._finger_joints, [[half], [half]], [[0.0], [0.0]]
+        )
+        self._finger_target = half
+
+    def _command(self) -> None:
+        """Send the current arm and finger targets to the POSITION_CONTROL motors."""
+        o = self.options
+        self._pb.setJointMotorControlArray(
+            self._robot,
+            self._arm_joints,
+            pybullet.POSITION_CONTROL,
+            targetPositions=list(self._arm_target),
+            targetVelocities=[0.0] * 7,
+            forces=list(ARM_EFFORT),
+            positionGains=[o.arm_position_gain] * 7,
+            velocityGains=[o.arm_velocity_gain] * 7,
+        )
+        for j in self._finger_joints:
+            self._pb.setJointMotorControl2(
+                self._robot,
+                j,
+                pybullet.POSITION_CONTROL,
+                targetPosition=self._finger_target,
+                force=o.finger_force,
+                maxVelocity=o.finger_speed,
+            )
+
+    def _link_frame(self, link: int) -> tuple[np.ndarray, np.ndarray]:
+        """URDF frame of a robot link: position (3,) and PyBullet quaternion xyzw."""
+        if link == -1:  # the base pose PyBullet reports is its inertial frame's
+            com_pos, com_quat = self._pb.getBasePositionAndOrientation(self._robot)
+            local_pos, local_quat = self._pb.getDynamicsInfo(self._robot, -1)[3:5]
+            inv_pos, inv_quat = self._pb.invertTransform(local_pos, local_quat)
+            pos, quat = self._pb.multiplyTransforms(com_pos, com_quat, inv_pos, inv_quat)
+            return np.array(pos), np.array(quat)
+        state = self._pb.getLinkState(self._robot, link, computeForwardKinematics=True)
+        return np.array(state[4]), np.array(state[5])
+
+    def _hand_com(self) -> tuple[list[float], list[float]]:
+        state = self._pb.getLinkState(self._robot, self._hand_link, computeForwardKinematics=True)
+        return list(state[0]), list(state[1])
+
+    def _body_label(self, body: int, link: int) -> str:
+        if body == self._robot:
+            return self._link_names.get(link, f"robot_link{link}")
+        return self._body_names.get(body, f"body{body}")
+
+    def _object_body(self, name: str) -> int:
+        if name not in self._objects:
+            raise KeyError(f"no object named {name!r}; objects: {list(self._objects)}")
+        return self._objects[name]
+
+    # -- robot state ---------------------------------------------------------------
+    def arm_q(self) -> np.ndarray:
+        self._check_open()
+        return self._joint_positions(self._arm_joints)
+
+    def set_arm_q(self, q: np.ndarray) -> None:
+        self._check_open()
+        q = np.asarray(q, float).reshape(-1)
+        if q.shape != (7,) or not np.all(np.isfinite(q)):
+            raise ValueError(
+                f"arm configuration must be 7 finite joint angles [rad], got {q.tolist()}"
+            )
+        self._pb.resetJointStatesMultiDof(
+            self._robot, self._arm_joints, [[float(v)] for v in q], [[0.0]] * len(self._arm_joints)
+        )
+        self._arm_target = q.copy()
+        if self._held is not None:
+            self._carry_held_object()
+        self._command()
+
+    def gripper_opening(self) -> float:
+        self._check_open()
+        return float(self._joint_positions(self._finger_joints).sum())
+
+    def set_gripper_opening(self, opening: float) -> None:
+        """Teleport the fingers to ``opening`` [m] (0 to 0.08) and hold them there."""
+        self._check_open()
+        if not 0.0 <= opening <= 2 * FINGER_MAX + 1e-9:
+            raise ValueError(f"gripper opening must be in [0, {2 * FINGER_MAX}] m, got {opening}")
+        self._set_fingers(opening)
+        self._command()
+
+    def gripper_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        self._check_open()
+        pos, quat = self._link_frame(self._hand_link)
+        rot = np.array(self._pb.getMatrixFromQuaternion(list(quat))).reshape(3, 3)
+        return pos + rot[:, 2] * GRIPPER_SITE_OFFSET, xyzw_to_wxyz(quat)
+
+    def link_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """World pose of a robot link frame (MJCF names: ``link0``..``link7``, ``hand``,
+        ``left_finger``, ``right_finger``): position (3,) [m], quaternion (4,) wxyz."""
+        self._check_open()
+        if name not in self._link_index:
+            raise KeyError(f"no robot link {name!r}; links: {sorted(self._link_index)}")
+        pos, quat = self._link_frame(self._link_index[name])
+        return pos, xyzw_to_wxyz(quat)
+
+    # -- motion ------------------------------------------------------------------
+    def _step(self, contacts: set[tuple[str, str]] | None = None) -> None:
+        self._pb.stepSimulation()
+        if contacts is not None:
+            self._collect_contacts(contacts)
+
+    def _collect_contacts(self, out: set[tuple[str, str]]) -> None:
+        """Contacts of the robot or the held object with anything else (not with each other)."""
+        held = self._objects.get(self._held) if self._held else None
+        for c in self._pb.getContactPoints(bodyA=self._robot):
+            other = c[2]
+            if other == self._robot or other == held:
+                continue
+            out.add(tuple(sorted((self._body_label(c[1], c[3]), self._body_label(other, c[4])))))
+        if held is not None:
+            for c in self._pb.getContactPoints(bodyA=held):
+                if c[2] == self._robot:
+                    continue
+                out.add(tuple(sorted((self._held, self._body_label(c[2], c[4])))))
+
+    def _touching(self, margin: float = 1e-3) -> set[tuple[str, str]]:
+        """Pairs (as :meth:`_collect_contacts` names them) closer than ``margin`` [m] now.
+
+        Computed from geometry (getClosestPoints), since PyBullet's contact cache
+        is stale right after a collision-filter change or a teleport.
+        """
+        held = self._objects.get(self._held) if self._held else None
+        others = [self._table, *(b for b in self._objects.values() if b != held)]
+        out: set[tuple[str, str]] = set()
+        for body in others:
+            for c in self._pb.getClosestPoints(self._robot, body, margin):
+                out.add(
+                    tuple(
+                        sorted((self._body_label(self._robot, c[3]), self._body_label(body, c[4])))
+                    )
+                )
+            if held is not None and self._pb.getClosestPoints(held, body, margin):
+                out.add(tuple(sorted((self._held, self._body_names[body]))))
+        return out
+
+    def follow_trajectory(
+        self, waypoints: np.ndarray, *, max_joint_speed: float = 1.0
+    ) -> TrackingReport:
+        """Drive the arm through ``waypoints`` (N, 7) [rad] with POSITION_CONTROL motors.
+
+        Between waypoints the target moves linearly in joint space so that no
+        joint exceeds ``max_joint_speed`` [rad/s]; after the last waypoint the
+        target holds until the error is below ``converge_tol`` or ``hold_time``
+        passes. Errors are the largest absolute joint error [rad]. Contacts are
+        those of the robot or the held object with anything else that were not
+        already touching when the motion began (resting contacts, e.g. a cube
+        being lifted off the table, are left out).
+        """
+        self._check_open()
+        wps = np.asarray(waypoints, float)
+        if wps.ndim != 2 or wps.shape[1] != 7 or len(wps) == 0 or not np.all(np.isfinite(wps)):
+            raise ValueError(
+                f"waypoints must be a finite (N, 7) array with N >= 1, got shape {wps.shape}"
+            )
+        if not max_joint_speed > 0:
+            raise ValueError(f"max_joint_speed must be > 0 rad/s, got {max_joint_speed}")
+        dt = self.options.timestep
+        resting = self._touching()
+        contacts: set[tuple[str, str]] = set()
+        max_err, steps = 0.0, 0
+        start = self._arm_target.copy()
+        for goal in wps:
+            n = max(1, math.ceil(np.max(np.abs(goal - start)) / max_joint_speed / dt))
+            for k in range(1, n + 1):
+                self._arm_target = start + (goal - start) * (k / n)
+                self._command()
+                self._step(contacts)
+                steps += 1
+                max_err = max(max_err, float(np.max(np.abs(self.arm_q() - self._arm_target))))
+            start = goal.copy()
+        err = float(np.max(np.abs(self.arm_q() - self._arm_target)))
+        for _ in range(math.ceil(self.options.hold_time / dt)):
+            if err < self.options.converge_tol:
+                break
+            self._step(contacts)
+            steps += 1
+            err = float(np.max(np.abs(self.arm_q() - self._arm_target)))
+        new = tuple(sorted(contacts - resting))
+        return TrackingReport(max_error=max_err, final_error=err, contacts=new, duration=steps * dt)
+
+    def _drive_fingers(self, target_half: float, max_time: float = 1.5) -> float:
+        self._finger_target = target_half
+        self._command()
+        dt = self.options.timestep
+        prev = self.gripper_opening()
+        still = 0
+        for _ in range(math.ceil(max_time / dt)):
+            self._step()
+            now = self.gripper_opening()
+            still = still + 1 if abs(now - prev) < 1e-5 else 0
+            prev = now
+            if still >= 10 or abs(now - 2 * target_half) < 1e-4:
+                break
+        return prev
+
+    def open_gripper(self) -> float:
+        self._check_open()
+        return self._drive_fingers(FINGER_MAX)
+
+    def close_gripper(self) -> float:
+        self._check_open()
+        return self._drive_fingers(0.0)
+
+    def attach(self, obj: str) -> None:
+        """Weld ``obj`` to the hand at its current relative pose (a JOINT_FIXED constraint).
+
+        The fingers then hold their current opening, and collisions between the
+        object and the robot are disabled while it is held, so the weld and the
+        finger contacts never fight.
+        """
+        self._check_open()
+        body = self._object_body(obj)
+        if self._held is not None:
+            raise SimError(f"already holding {self._held!r}; detach it before attaching {obj!r}")
+        if not self.scene.object(obj).movable:
+            raise SimError(f"object {obj!r} is fixed (movable=false) and cannot be attached")
+        hand_pos, hand_quat = self._hand_com()
+        obj_pos, obj_quat = self._pb.getBasePositionAndOrientation(body)
+        inv_pos, inv_quat = self._pb.invertTransform(hand_pos, hand_quat)
+        rel_pos, rel_quat = self._pb.multiplyTransforms(inv_pos, inv_quat, obj_pos, obj_quat)
+        self._weld = self._pb.createConstraint(
+            self._robot,
+            self._hand_link,
+            body,
+            -1,
+            pybullet.JOINT_FIXED,
+            [0, 0, 0],
+            rel_pos,
+            [0, 0, 0],
+            rel_quat,
+            [0, 0, 0, 1],
+        )
+        self._pb.changeConstraint(self._weld, maxForce=2000.0)
+        self._weld_rel = (np.array(rel_pos), np.array(rel_quat))
+        for link in [-1, *range(self._pb.getNumJoints(self._robot))]:
+            self._pb.setCollisionFilterPair(self._robot, body, link, -1, 0)
+        self._finger_target = float(self._joint_positions(self._finger_joints).mean())
+        self._held = obj
+        self._command()
+
+    def _carry_held_object(self) -> None:
+        """Teleport the held object with the hand (after a teleport of the arm)."""
+        hand_pos, hand_quat = self._hand_com()
+        pos, quat = self._pb.multiplyTransforms(hand_pos, hand_quat, *self._weld_rel)
+        self._pb.resetBasePositionAndOrientation(self._objects[self._held], pos, quat)
+        self._pb.resetBaseVelocity(self._objects[self._held], [0, 0, 0], [0, 0, 0])
+
+    def detach(self) -> str | None:
+        self._check_open()
+        if self._held is None:
+            return None
+        name, body = self._held, self._objects[self._held]
+        self._pb.removeConstraint(self._weld)
+        for link in [-1, *range(self._pb.getNumJoints(self._robot))]:
+            self._pb.setCollisionFilterPair(self._robot, body, link, -1, 1)
+        self._held, self._weld, self._weld_rel = None, None, None
+        return name
+
+    def held_object(self) -> str | None:
+        return self._held
+
+    def settle(self, seconds: float = 0.5) -> None:
+        self._check_open()
+        if seconds < 0:
+            raise ValueError(f"settle time must be >= 0 s, got {seconds}")
+        self._command()
+        for _ in range(math.ceil(seconds / self.options.timestep)):
+            self._step()
+
+    # -- world state ---------------------------------------------------------------
+    def object_names(self) -> list[str]:
+        return list(self._objects)
+
+    def object_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        self._check_open()
+        pos, quat = self._pb.getBasePositionAndOrientation(self._object_body(name))
+        return np.array(pos), xyzw_to_wxyz(quat)
+
+    def set_object_pose(self, name: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
+        """Teleport an object to ``pos`` (3,) [m] with quaternion ``quat`` (4,) wxyz, at rest."""
+        self._check_open()
+        body = self._object_body(name)
+        self._pb.resetBasePositionAndOrientation(body, [float(v) for v in pos], wxyz_to_xyzw(quat))
+        self._pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
+
+    def ray_cast(self, origins: np.ndarray, ends: np.ndarray) -> list[RayHit]:
+        """First object or table hit along each segment (rayTestBatch; the robot is ignored)."""
+        self._check_open()
+        o = np.asarray(origins, float).reshape(-1, 3)
+        e = np.asarray(ends, float).reshape(-1, 3)
+        if o.shape != e.shape:
+            raise ValueError(
+                f"origins and ends must have the same shape (N, 3); got {o.shape} and {e.shape}"
+            )
+        hits: list[RayHit] = []
+        batch = _RAY_BATCH
+        for i in range(0, len(o), batch):
+            results = self._pb.rayTestBatch(
+                o[i : i + batch].tolist(),
+                e[i : i + batch].tolist(),
+                collisionFilterMask=_GROUP_SCENE,
+            )
+            for body, _link, fraction, _pos, _normal in results:
+                if body < 0:
+                    hits.append(RayHit(None, 1.0))
+                else:
+                    hits.append(RayHit(self._body_names.get(body, f"body{body}"), float(fraction)))
+        return hits
+
+    def _camera(self, name: str) -> CameraSpec:
+        for cam in self.scene.cameras:
+            if cam.name == name:
+                return cam
+        raise KeyError(f"no camera named {name!r}; cameras: {[c.name for c in self.scene.cameras]}")
+
+    def camera_matrices(self, camera: str) -> tuple[list[float], list[float]]:
+        """PyBullet view and projection matrices (column-major, 16 floats each) of a camera."""
+        cam = self._camera(camera)
+        forward = np.subtract(cam.target, cam.pos)
+        up = [0.0, 0.0, 1.0]
+        if np.linalg.norm(np.cross(forward, up)) < 1e-9 * np.linalg.norm(forward):
+            up = [1.0, 0.0, 0.0]  # looking straight down or up: any horizontal up works
+        view = self._pb.computeViewMatrix(list(cam.pos), list(cam.target), up)
+        proj = self._pb.computeProjectionMatrixFOV(
+            cam.fovy, cam.width / cam.height, self.options.near, self.options.far
+        )
+        return view, proj
+
+    def render(self, camera: str, *, rgb: bool = True, segmentation: bool = True) -> CameraImages:
+        """TinyRenderer images: RGB (H, W, 3) uint8, depth along the optical axis (H, W) [m]
+        (``far`` where nothing is hit), segmentation of object indices in scene order
+        (-1 = table, robot or background)."""
+        self._check_open()
+        cam = self._camera(camera)
+        view, proj = self.camera_matrices(camera)
+        _, _, rgba, zbuf, seg = self._pb.getCameraImage(
+            cam.width, cam.height, view, proj, renderer=pybullet.ER_TINY_RENDERER
+        )
+        h, w = cam.height, cam.width
+        zbuf = np.asarray(zbuf, float).reshape(h, w)
+        near, far = self.options.near, self.options.far
+        depth = far * near / (far - (far - near) * zbuf)
+        image = np.asarray(rgba, np.uint8).reshape(h, w, 4)[:, :, :3].copy() if rgb else None
+        seg_out, labels = None, {}
+        if segmentation:
+            raw = np.asarray(seg, np.int64).reshape(h, w)
+            seg_out = np.full((h, w), -1, np.int32)
+            for index, (name, body) in enumerate(self._objects.items()):
+                seg_out[raw == body] = index
+                labels[index] = name
+        return CameraImages(rgb=image, depth=depth, segmentation=seg_out, labels=labels)
+
+    # -- lifetime ------------------------------------------------------------------
+    def step(self, n: int = 1) -> None:
+        """Advance physics ``n`` steps with the current motor targets."""
+        self._check_open()
+        for _ in range(int(n)):
+            self._step()
+
+    @property
+    def timestep(self) -> float:
+        """Physics step [s]."""
+        return self.options.timestep
+
+    def close(self) -> None:
+        if not self._closed:
+            self._client.disconnect()
+            self._closed = True
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass

@@ -1,0 +1,288 @@
+"""Tests of sim.pybullet_backend.PyBulletBackend against hand-computed expectations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pybullet
+import pytest
+
+from boxels.scene import CameraSpec, ObjectSpec, SceneSpec, Workspace
+from sim.backend import SimError, make_backend
+from sim.pybullet_backend import GRIPPER_SITE_OFFSET, HOME_ARM_Q, PyBulletBackend
+
+CAMERA = CameraSpec("front", (1.35, 0.0, 0.60), (0.50, 0.0, 0.0), 50.0, 160, 120)
+WORKSPACE = Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
+
+
+def make_scene(objects, table_height: float = 0.0) -> SceneSpec:
+    ws = Workspace((0.25, -0.35, table_height), (0.80, 0.35, table_height + 0.4))
+    return SceneSpec(ws, table_height, (CAMERA,), tuple(objects))
+
+
+def two_cubes() -> SceneSpec:
+    return make_scene(
+        [
+            ObjectSpec("occ0", (0.08, 0.08, 0.08), (0.55, 0.0, 0.04), yaw=0.3, role="occluder"),
+            ObjectSpec("t0", (0.05, 0.05, 0.05), (0.45, 0.15, 0.025), role="target"),
+        ]
+    )
+
+
+@pytest.fixture
+def world():
+    with PyBulletBackend(two_cubes()) as backend:
+        yield backend
+
+
+def top_down_q(backend: PyBulletBackend, pos, yaw: float = 0.0) -> np.ndarray:
+    """Arm configuration putting the gripper site at ``pos``, pointing down (PyBullet IK)."""
+    pb, robot, hand = backend._pb, backend._robot, backend._hand_link
+    quat = pb.getQuaternionFromEuler([math.pi, 0.0, yaw])  # hand y-axis = finger direction
+    target = np.asarray(pos, float) + np.array([0.0, 0.0, GRIPPER_SITE_OFFSET])
+    saved = backend.arm_q()
+    lower = [-2.9, -1.76, -2.9, -3.07, -2.9, -0.0175, -2.9]
+    upper = [2.9, 1.76, 2.9, -0.07, 2.9, 3.75, 2.9]
+    for _ in range(5):
+        sol = pb.calculateInverseKinematics(
+            robot,
+            hand,
+            target.tolist(),
+            quat,
+            lowerLimits=lower + [0, 0],
+            upperLimits=upper + [0.04, 0.04],
+            jointRanges=[u - lo for u, lo in zip(upper, lower, strict=True)] + [0.04, 0.04],
+            restPoses=HOME_ARM_Q.tolist() + [0.04, 0.04],
+            maxNumIterations=200,
+            residualThreshold=1e-6,
+        )
+        backend.set_arm_q(np.array(sol[:7]))
+    q = backend.arm_q()
+    backend.set_arm_q(saved)
+    return q
+
+
+def test_world_is_built_from_the_scene(world):
+    assert world.name == "pybullet"
+    assert world.object_names() == ["occ0", "t0"]
+    pos, quat = world.object_pose("occ0")
+    np.testing.assert_allclose(pos, [0.55, 0.0, 0.04], atol=1e-9)
+    np.testing.assert_allclose(quat, [math.cos(0.15), 0.0, 0.0, math.sin(0.15)], atol=1e-9)
+    np.testing.assert_allclose(world.arm_q(), HOME_ARM_Q, atol=1e-12)
+    assert world.gripper_opening() == pytest.approx(0.08)
+    assert world.held_object() is None
+
+
+def test_make_backend_builds_pybullet():
+    backend = make_backend("pybullet", two_cubes())
+    try:
+        assert isinstance(backend, PyBulletBackend)
+    finally:
+        backend.close()
+
+
+def test_each_instance_owns_its_client():
+    a, b = PyBulletBackend(two_cubes()), PyBulletBackend(two_cubes())
+    try:
+        assert a._client._client != b._client._client
+        a.set_object_pose("t0", [0.45, 0.15, 0.3])
+        a.settle(0.1)
+        assert a.object_pose("t0")[0][2] < 0.29  # falling in a
+        np.testing.assert_allclose(b.object_pose("t0")[0], [0.45, 0.15, 0.025], atol=1e-9)
+    finally:
+        a.close()
+        b.close()
+    assert not pybullet.isConnected(physicsClientId=a._client._client)
+
+
+def test_closed_backend_refuses_work(world):
+    world.close()
+    with pytest.raises(SimError, match="closed"):
+        world.arm_q()
+
+
+def test_unknown_options_and_names_are_explained(world):
+    with pytest.raises(ValueError, match="allowed: .*timestep"):
+        PyBulletBackend(two_cubes(), time_step=0.01)
+    with pytest.raises(KeyError, match=r"objects: \['occ0', 't0'\]"):
+        world.object_pose("nope")
+    with pytest.raises(KeyError, match=r"cameras: \['front'\]"):
+        world.render("side")
+    with pytest.raises(ValueError, match="7 finite joint angles"):
+        world.set_arm_q(np.zeros(6))
+    with pytest.raises(ValueError, match=r"\(N, 7\)"):
+        world.follow_trajectory(np.zeros((3, 6)))
+
+
+def test_set_arm_q_round_trip_and_gripper_site_on_hand_axis(world):
+    q = HOME_ARM_Q + np.array([0.3, 0.2, -0.1, 0.4, 0.2, -0.3, 0.5])
+    world.set_arm_q(q)
+    np.testing.assert_allclose(world.arm_q(), q, atol=1e-12)
+    site, site_quat = world.gripper_pose()
+    hand, hand_quat = world.link_pose("hand")
+    np.testing.assert_allclose(site_quat, hand_quat, atol=1e-12)
+    w, x, y, z = hand_quat
+    hand_z = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+    np.testing.assert_allclose(site - hand, GRIPPER_SITE_OFFSET * hand_z, atol=1e-6)
+
+
+def test_home_pose_points_the_gripper_down(world):
+    site, quat = world.gripper_pose()
+    w, x, y, z = quat
+    approach = np.array([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
+    np.testing.assert_allclose(approach, [0, 0, -1], atol=1e-3)
+    # Franka's home flange height: link0 0.333 + 0.316 - 0.107 ... the site sits ~0.49 m up
+    assert 0.45 < site[2] < 0.52 and 0.28 < site[0] < 0.33 and abs(site[1]) < 1e-6
+
+
+def test_follow_trajectory_tracks_and_reports(world):
+    goal = HOME_ARM_Q + np.array([0.4, 0.3, 0.0, 0.3, 0.0, -0.2, 0.0])
+    report = world.follow_trajectory(np.array([goal]), max_joint_speed=1.0)
+    assert report.final_error < 2e-3
+    assert report.max_error < 0.05
+    assert report.duration >= 0.4 - 1e-9  # 0.4 rad at 1 rad/s
+    assert report.contacts == ()
+    np.testing.assert_allclose(world.arm_q(), goal, atol=2e-3)
+
+
+def test_trajectory_into_a_cube_reports_the_contact(world):
+    above = top_down_q(world, [0.45, 0.15, 0.12])
+    into = top_down_q(world, [0.45, 0.15, 0.0])
+    world.follow_trajectory(np.array([above]))
+    report = world.follow_trajectory(np.array([into]), max_joint_speed=0.5)
+    touched = {name for pair in report.contacts for name in pair}
+    assert "t0" in touched
+
+
+def test_gripper_opens_closes_and_stops_on_a_cube(world):
+    assert world.close_gripper() == pytest.approx(0.0, abs=1e-3)
+    assert world.open_gripper() == pytest.approx(0.08, abs=1e-3)
+    world.set_arm_q(top_down_q(world, [0.45, 0.15, 0.025]))
+    width = world.close_gripper()
+    assert width == pytest.approx(0.05, abs=3e-3)
+
+
+def test_attach_carries_the_cube_and_detach_drops_it(world):
+    world.set_arm_q(top_down_q(world, [0.45, 0.15, 0.025]))
+    world.close_gripper()
+    world.attach("t0")
+    assert world.held_object() == "t0"
+    with pytest.raises(SimError, match="already holding 't0'"):
+        world.attach("occ0")
+    site0 = world.gripper_pose()[0]
+    obj0 = world.object_pose("t0")[0]
+    lifted = top_down_q(world, [0.45, 0.15, 0.2])
+    report = world.follow_trajectory(np.array([lifted]))
+    offset = world.object_pose("t0")[0] - world.gripper_pose()[0]
+    np.testing.assert_allclose(offset, obj0 - site0, atol=2e-3)
+    assert world.object_pose("t0")[0][2] > 0.15
+    assert ("t0", "table") not in report.contacts
+    assert world.detach() == "t0"
+    assert world.detach() is None
+    world.open_gripper()
+    world.settle(1.0)
+    pos, quat = world.object_pose("t0")
+    assert pos[2] == pytest.approx(0.025, abs=2e-3)
+
+
+def test_teleporting_the_arm_carries_the_held_object(world):
+    world.set_arm_q(top_down_q(world, [0.45, 0.15, 0.025]))
+    world.close_gripper()
+    world.attach("t0")
+    before = world.object_pose("t0")[0] - world.gripper_pose()[0]
+    world.set_arm_q(top_down_q(world, [0.5, -0.1, 0.2]))
+    after = world.object_pose("t0")[0] - world.gripper_pose()[0]
+    np.testing.assert_allclose(after, before, atol=1e-6)
+
+
+def test_settle_brings_a_dropped_cube_to_rest_on_the_table(world):
+    world.set_object_pose("t0", [0.45, 0.15, 0.08])
+    world.settle(1.0)
+    pos, quat = world.object_pose("t0")
+    assert pos[2] == pytest.approx(0.025, abs=1e-3)
+    np.testing.assert_allclose(pos[:2], [0.45, 0.15], atol=1e-3)
+
+
+def test_ray_cast_sees_objects_and_table_but_not_the_robot(world):
+    origins = np.array([[0.45, 0.15, 1.0], [0.9, 0.3, 1.0], [1.0, 0.0, 0.5], [0.307, 0.0, 1.0]])
+    ends = np.array([[0.45, 0.15, -0.5], [0.9, 0.3, -0.5], [1.0, 0.0, 0.9], [0.307, 0.0, -0.5]])
+    hits = world.ray_cast(origins, ends)
+    assert hits[0].body == "t0" and hits[0].fraction == pytest.approx((1.0 - 0.05) / 1.5, abs=1e-6)
+    assert hits[1].body == "table" and hits[1].fraction == pytest.approx(1.0 / 1.5, abs=1e-6)
+    assert hits[2].body is None and hits[2].fraction == 1.0
+    assert hits[3].body == "table"  # straight through the hand at home
+    with pytest.raises(ValueError, match="same shape"):
+        world.ray_cast(origins, ends[:2])
+
+
+def test_ray_cast_handles_more_rays_than_one_batch(world):
+    n = pybullet.MAX_RAY_INTERSECTION_BATCH_SIZE + 10
+    origins = np.tile([0.45, 0.15, 1.0], (n, 1))
+    ends = np.tile([0.45, 0.15, -0.5], (n, 1))
+    hits = world.ray_cast(origins, ends)
+    assert len(hits) == n and {h.body for h in hits} == {"t0"}
+
+
+def test_render_depth_matches_geometry_and_segmentation_names_objects(world):
+    images = world.render("front")
+    h, w = CAMERA.height, CAMERA.width
+    assert images.rgb.shape == (h, w, 3) and images.rgb.dtype == np.uint8
+    assert images.depth.shape == (h, w) and images.segmentation.shape == (h, w)
+    assert images.labels == {0: "occ0", 1: "t0"}
+    # the optical axis hits the table at the look-at target unless occ0 is in the way
+    axis = np.subtract(CAMERA.target, CAMERA.pos)
+    hit = world.ray_cast(np.array([CAMERA.pos]), np.array([CAMERA.target]))[0]
+    centre_depth = images.depth[h // 2, w // 2]
+    assert centre_depth == pytest.approx(hit.fraction * np.linalg.norm(axis), rel=0.02)
+    seen = {images.labels[i] for i in np.unique(images.segmentation) if i >= 0}
+    assert seen == {"occ0", "t0"}
+    depth_only = world.render("front", rgb=False, segmentation=False)
+    assert depth_only.rgb is None and depth_only.segmentation is None
+
+
+def test_hidden_cube_is_absent_from_segmentation():
+    scene = make_scene(
+        [
+            ObjectSpec("occ0", (0.09, 0.09, 0.09), (0.55, 0.0, 0.045), role="occluder"),
+            ObjectSpec("h0", (0.04, 0.04, 0.04), (0.50, 0.0, 0.02), role="hidden", hidden=True),
+        ]
+    )
+    with PyBulletBackend(scene) as backend:
+        images = backend.render("front", rgb=False)
+    seen = {images.labels[i] for i in np.unique(images.segmentation) if i >= 0}
+    assert seen == {"occ0"}
+
+
+def test_raised_table_moves_everything_up():
+    scene = make_scene([ObjectSpec("c", (0.05, 0.05, 0.05), (0.5, 0.0, 0.125))], table_height=0.1)
+    with PyBulletBackend(scene) as backend:
+        backend.settle(0.5)
+        assert backend.object_pose("c")[0][2] == pytest.approx(0.125, abs=1e-3)
+        assert backend.link_pose("link0")[0][2] == pytest.approx(0.1)
+
+
+def test_fixed_tray_does_not_move_and_cannot_be_attached():
+    scene = make_scene(
+        [ObjectSpec("tray", (0.2, 0.2, 0.02), (0.5, 0.0, 0.01), movable=False, role="tray")]
+    )
+    with PyBulletBackend(scene) as backend:
+        with pytest.raises(SimError, match="fixed"):
+            backend.attach("tray")
+        backend.settle(0.2)
+        np.testing.assert_allclose(backend.object_pose("tray")[0], [0.5, 0.0, 0.01], atol=1e-12)
+
+
+def test_same_actions_give_identical_worlds():
+    def run() -> np.ndarray:
+        with PyBulletBackend(two_cubes()) as backend:
+            backend.set_object_pose(
+                "t0", [0.45, 0.15, 0.1], [math.cos(0.2), 0.1, 0.0, math.sin(0.2)]
+            )
+            backend.follow_trajectory(np.array([HOME_ARM_Q + 0.2]))
+            backend.settle(0.5)
+            return np.concatenate(
+                [backend.object_pose("t0")[0], backend.object_pose("t0")[1], backend.arm_q()]
+            )
+
+    np.testing.assert_array_equal(run(), run())
