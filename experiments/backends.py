@@ -1,0 +1,528 @@
+"""Compare physics backends on the same seeds: ``python -m experiments.backends``.
+
+Every (goal, difficulty, seed) runs twice, once on MuJoCo and once on
+PyBullet, with the same planner and the same seeded scene: the planner's
+collision/IK model is its own MuJoCo model built from the belief, so only the
+physics that executes the plan (and perceives the scene) changes. Episodes go
+through :func:`experiments.runner.run_cells` (one child process each, hard
+kill past the budget, resume), their records to ``OUT/results.jsonl``.
+
+Then each seed's two records are paired and compared:
+
+- success and exit reason on each backend, and whether they agree;
+- planning time (inside planner calls) and wall time [s];
+- whether the executed plans are the same, and where they first differ;
+- divergence: for every object in both final states, the distance between
+  its final positions [m] and the angle between its final orientations [rad].
+
+Outputs: ``OUT/pairs.jsonl`` (one paired row per seed), ``OUT/backends.md``
+(summary table per goal plus every disagreement with both exit reasons and
+messages) and ``OUT/backends.png`` (success per goal and backend; divergence
+per goal). ``--report-only`` rebuilds them from an existing results file.
+
+Examples::
+
+    python -m experiments.backends --goals holding stack --seeds 3 --difficulties 2 --budget 60
+    python -m experiments.backends --out out/backends --report-only
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "BACKEND_PAIR",
+    "PairedEpisode",
+    "GoalSummary",
+    "object_poses",
+    "pose_divergence",
+    "first_plan_difference",
+    "pair_records",
+    "summarise",
+    "write_table",
+    "write_figure",
+    "comparison_cells",
+    "main",
+]
+
+BACKEND_PAIR = ("mujoco", "pybullet")
+GOALS = ("holding", "stack", "find-and-tray-stack")
+
+
+# --- pure comparison of records -------------------------------------------------
+
+
+def object_poses(final_state: Mapping[str, Any] | None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Object name -> (position (3,) [m], quaternion (4,) wxyz) from a ``final_state``.
+
+    Accepts ``objects`` as a list of ``{"name", "pos", "quat"}`` dicts or as a
+    mapping name -> ``{"pos", "quat"}``; entries without a position are skipped
+    and a missing quaternion counts as identity.
+    """
+    if not isinstance(final_state, Mapping):
+        return {}
+    objects = final_state.get("objects") or []
+    if isinstance(objects, Mapping):
+        objects = [{"name": k, **v} for k, v in objects.items() if isinstance(v, Mapping)]
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for obj in objects:
+        if not isinstance(obj, Mapping) or "name" not in obj or obj.get("pos") is None:
+            continue
+        quat = obj.get("quat") or (1.0, 0.0, 0.0, 0.0)
+        out[str(obj["name"])] = (np.asarray(obj["pos"], float), np.asarray(quat, float))
+    return out
+
+
+def quaternion_angle(qa: np.ndarray, qb: np.ndarray) -> float:
+    """Rotation angle between two unit quaternions (wxyz) [rad], sign-invariant."""
+    na, nb = np.linalg.norm(qa), np.linalg.norm(qb)
+    if na == 0 or nb == 0:
+        return float("nan")
+    dot = abs(float(np.dot(qa / na, qb / nb)))
+    return 2.0 * math.acos(min(1.0, dot))
+
+
+def pose_divergence(
+    state_a: Mapping[str, Any] | None, state_b: Mapping[str, Any] | None
+) -> dict[str, dict]:
+    """Per-object final pose difference between two final states.
+
+    Returns:
+        name -> ``{"pos_m": distance [m], "angle_rad": rotation angle [rad]}``
+        for every object present in both states (sorted by name).
+    """
+    a, b = object_poses(state_a), object_poses(state_b)
+    out = {}
+    for name in sorted(set(a) & set(b)):
+        (pa, qa), (pb, qb) = a[name], b[name]
+        out[name] = {"pos_m": float(np.linalg.norm(pa - pb)), "angle_rad": quaternion_angle(qa, qb)}
+    return out
+
+
+def first_plan_difference(plan_a: Sequence[str], plan_b: Sequence[str]) -> int | None:
+    """Index of the first executed action where two plans differ; None when identical."""
+    for i, (x, y) in enumerate(zip(plan_a, plan_b, strict=False)):
+        if x != y:
+            return i
+    return None if len(plan_a) == len(plan_b) else min(len(plan_a), len(plan_b))
+
+
+@dataclass
+class PairedEpisode:
+    """One seed run on both backends.
+
+    Attributes:
+        goal, difficulty, seed, variant: the cell.
+        success: backend -> success.
+        exit_reason: backend -> exit reason.
+        message: backend -> the episode's closing message.
+        planning_time_s, wall_time_s: backend -> seconds (None when unknown).
+        plan_length: backend -> executed actions.
+        same_plan: the executed plans are identical.
+        first_plan_difference: index of the first differing action (None = same).
+        divergence: object -> {"pos_m", "angle_rad"} between final states.
+        max_divergence_m: largest object position difference [m] (None = no objects).
+    """
+
+    goal: str
+    difficulty: int
+    seed: int
+    variant: str
+    success: dict[str, bool] = field(default_factory=dict)
+    exit_reason: dict[str, str] = field(default_factory=dict)
+    message: dict[str, str] = field(default_factory=dict)
+    planning_time_s: dict[str, float | None] = field(default_factory=dict)
+    wall_time_s: dict[str, float | None] = field(default_factory=dict)
+    plan_length: dict[str, int] = field(default_factory=dict)
+    same_plan: bool = False
+    first_plan_difference: int | None = None
+    divergence: dict[str, dict] = field(default_factory=dict)
+    max_divergence_m: float | None = None
+
+    @property
+    def agree(self) -> bool:
+        """Both backends reached the same success verdict."""
+        return len(set(self.success.values())) == 1
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        out["agree"] = self.agree
+        return out
+
+
+def pair_records(
+    records: Iterable[Mapping[str, Any]], backends: Sequence[str] = BACKEND_PAIR
+) -> list[PairedEpisode]:
+    """Pair records of the same (goal, variant, difficulty, seed) across backends.
+
+    The latest record of each (cell, backend) wins (resumed runs append).
+    Seeds missing a backend are left out. Sorted by goal, difficulty, seed.
+    """
+    latest: dict[tuple, Mapping[str, Any]] = {}
+    for r in records:
+        key = (
+            r["goal"],
+            r.get("variant", "semantic"),
+            int(r["difficulty"]),
+            int(r["seed"]),
+            r.get("backend", "mujoco"),
+        )
+        latest[key] = r
+    pairs = []
+    cells = sorted(
+        {k[:4] for k in latest}, key=lambda k: (GOALS.index(k[0]) if k[0] in GOALS else 99, *k[1:])
+    )
+    for goal, variant, difficulty, seed in cells:
+        recs = {b: latest.get((goal, variant, difficulty, seed, b)) for b in backends}
+        if any(r is None for r in recs.values()):
+            continue
+        p = PairedEpisode(goal=goal, difficulty=difficulty, seed=seed, variant=variant)
+        for b, r in recs.items():
+            p.success[b] = bool(r.get("success"))
+            p.exit_reason[b] = str(r.get("exit_reason"))
+            p.message[b] = str(r.get("message") or "")
+            p.planning_time_s[b] = r.get("planning_time_s")
+            p.wall_time_s[b] = r.get("wall_time_s")
+            p.plan_length[b] = len(r.get("plan") or [])
+        a, b = (recs[x] for x in backends[:2])
+        p.first_plan_difference = first_plan_difference(a.get("plan") or [], b.get("plan") or [])
+        p.same_plan = p.first_plan_difference is None
+        p.divergence = pose_divergence(a.get("final_state"), b.get("final_state"))
+        if p.divergence:
+            p.max_divergence_m = max(d["pos_m"] for d in p.divergence.values())
+        pairs.append(p)
+    return pairs
+
+
+def _mean(values: Iterable[float | None]) -> float | None:
+    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    return statistics.fmean(vals) if vals else None
+
+
+def _median(values: Iterable[float | None]) -> float | None:
+    vals = [float(v) for v in values if v is not None and math.isfinite(float(v))]
+    return statistics.median(vals) if vals else None
+
+
+@dataclass
+class GoalSummary:
+    """Aggregate of the paired episodes of one goal (or ``all``).
+
+    Attributes:
+        goal: goal name or ``all``.
+        episodes: paired seeds.
+        successes: backend -> successful episodes.
+        exit_reasons: backend -> {exit reason: count}.
+        mean_planning_s, mean_wall_s: backend -> mean seconds over all episodes.
+        agreements: seeds with the same success verdict on both backends.
+        same_plans: seeds whose executed plans are identical.
+        median_divergence_m: median over seeds of the largest object position
+            difference [m]; None without final states.
+        max_divergence_m: largest object position difference of any seed [m].
+    """
+
+    goal: str
+    episodes: int
+    successes: dict[str, int]
+    exit_reasons: dict[str, dict[str, int]]
+    mean_planning_s: dict[str, float | None]
+    mean_wall_s: dict[str, float | None]
+    agreements: int
+    same_plans: int
+    median_divergence_m: float | None
+    max_divergence_m: float | None
+
+    def rate(self, backend: str) -> float:
+        """Success rate of a backend [%]."""
+        return 100.0 * self.successes[backend] / self.episodes if self.episodes else float("nan")
+
+
+def summarise(
+    pairs: Sequence[PairedEpisode], backends: Sequence[str] = BACKEND_PAIR
+) -> list[GoalSummary]:
+    """One :class:`GoalSummary` per goal present, then ``all``."""
+    goals = [g for g in GOALS if any(p.goal == g for p in pairs)]
+    goals += sorted({p.goal for p in pairs} - set(goals))
+    out = []
+    for goal in [*goals, "all"] if pairs else []:
+        sel = [p for p in pairs if goal == "all" or p.goal == goal]
+        divs = [p.max_divergence_m for p in sel if p.max_divergence_m is not None]
+        out.append(
+            GoalSummary(
+                goal=goal,
+                episodes=len(sel),
+                successes={b: sum(p.success[b] for p in sel) for b in backends},
+                exit_reasons={b: dict(Counter(p.exit_reason[b] for p in sel)) for b in backends},
+                mean_planning_s={b: _mean(p.planning_time_s[b] for p in sel) for b in backends},
+                mean_wall_s={b: _mean(p.wall_time_s[b] for p in sel) for b in backends},
+                agreements=sum(p.agree for p in sel),
+                same_plans=sum(p.same_plan for p in sel),
+                median_divergence_m=_median(divs),
+                max_divergence_m=max(divs) if divs else None,
+            )
+        )
+    return out
+
+
+# --- outputs ----------------------------------------------------------------------
+
+
+def _fmt(v: float | None, digits: int = 2) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
+
+
+def _reasons(counts: Mapping[str, int]) -> str:
+    return ", ".join(f"{k} {n}" for k, n in sorted(counts.items(), key=lambda kv: -kv[1])) or "-"
+
+
+def write_table(
+    pairs: Sequence[PairedEpisode], path: Path, backends: Sequence[str] = BACKEND_PAIR
+) -> str:
+    """Write the markdown report (summary per goal, then every disagreement); returns its text."""
+    a, b = backends[:2]
+    lines = [
+        f"# Physics backends: {a} vs {b}",
+        "",
+        f"Same seeds, same planner; {len(pairs)} paired episode(s). Success in %, times are means "
+        "over all episodes [s], divergence is the largest final object position difference "
+        "per seed [mm] (median / max over seeds).",
+        "",
+        f"| goal | n | success {a} | success {b} | diff [pts] | agree | same plan | "
+        f"plan {a} [s] | plan {b} [s] | wall {a} [s] | wall {b} [s] | divergence [mm] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in summarise(pairs, backends):
+        med = None if s.median_divergence_m is None else 1000 * s.median_divergence_m
+        mx = None if s.max_divergence_m is None else 1000 * s.max_divergence_m
+        lines.append(
+            f"| {s.goal} | {s.episodes} | {_fmt(s.rate(a), 1)} ({s.successes[a]}) | "
+            f"{_fmt(s.rate(b), 1)} ({s.successes[b]}) | {_fmt(s.rate(b) - s.rate(a), 1)} | "
+            f"{s.agreements}/{s.episodes} | {s.same_plans}/{s.episodes} | "
+            f"{_fmt(s.mean_planning_s[a])} | {_fmt(s.mean_planning_s[b])} | "
+            f"{_fmt(s.mean_wall_s[a])} | {_fmt(s.mean_wall_s[b])} | {_fmt(med, 1)} / {_fmt(mx, 1)} |"
+        )
+    lines += ["", "## Exit reasons", "", f"| goal | {a} | {b} |", "|---|---|---|"]
+    for s in summarise(pairs, backends):
+        lines.append(
+            f"| {s.goal} | {_reasons(s.exit_reasons[a])} | {_reasons(s.exit_reasons[b])} |"
+        )
+    lines += ["", "## Disagreements (success differs)", ""]
+    disagreements = [p for p in pairs if not p.agree]
+    if not disagreements:
+        lines.append("None.")
+    for p in disagreements:
+        lines.append(
+            f"- {p.goal} d={p.difficulty} seed={p.seed}: {a} {p.exit_reason[a]} "
+            f"({p.message[a][:160] or '-'}); {b} {p.exit_reason[b]} ({p.message[b][:160] or '-'}); "
+            f"plans {'identical' if p.same_plan else f'differ from action {p.first_plan_difference}'}; "
+            f"max divergence {_fmt(None if p.max_divergence_m is None else 1000 * p.max_divergence_m, 1)} mm"
+        )
+    text = "\n".join(lines) + "\n"
+    path.write_text(text)
+    return text
+
+
+def write_figure(
+    pairs: Sequence[PairedEpisode], path: Path, backends: Sequence[str] = BACKEND_PAIR
+) -> None:
+    """Success per goal and backend (bars) and per-seed divergence per goal (points, log mm)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    summaries = [s for s in summarise(pairs, backends) if s.goal != "all"]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    x = np.arange(len(summaries))
+    width = 0.38
+    for i, backend in enumerate(backends[:2]):
+        rates = [s.rate(backend) for s in summaries]
+        bars = ax1.bar(x + (i - 0.5) * width, rates, width, label=backend)
+        for bar, s in zip(bars, summaries, strict=True):
+            ax1.annotate(
+                f"{s.successes[backend]}/{s.episodes}",
+                (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+                ha="center",
+                va="bottom",
+                fontsize=8,
+            )
+    ax1.set_xticks(x, [s.goal for s in summaries])
+    ax1.set_ylim(0, 110)
+    ax1.set_ylabel("success [%]")
+    ax1.set_title("success on the same seeds")
+    ax1.legend(loc="lower right")
+    for i, s in enumerate(summaries):
+        vals = [
+            1000 * p.max_divergence_m
+            for p in pairs
+            if p.goal == s.goal and p.max_divergence_m is not None
+        ]
+        colours = [
+            "tab:green" if p.agree else "tab:red"
+            for p in pairs
+            if p.goal == s.goal and p.max_divergence_m is not None
+        ]
+        jitter = np.linspace(-0.15, 0.15, len(vals)) if len(vals) > 1 else np.zeros(len(vals))
+        ax2.scatter(i + jitter, np.maximum(vals, 1e-3), c=colours, s=18)
+    ax2.set_yscale("log")
+    ax2.set_xticks(x, [s.goal for s in summaries])
+    ax2.set_xlim(-0.5, max(len(summaries) - 0.5, 0.5))
+    ax2.set_ylabel("max final object position difference [mm]")
+    ax2.set_title("per-seed divergence (red: verdicts differ)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# --- running ------------------------------------------------------------------------
+
+
+def comparison_cells(
+    goals: Sequence[str],
+    difficulties: Sequence[int],
+    seeds: Sequence[int],
+    budget: float,
+    variant: str = "semantic",
+) -> list:
+    """The runner cells: every (goal, difficulty, seed) on each backend, adjacent."""
+    from experiments.results import Cell
+
+    return [
+        Cell(goal=g, difficulty=d, seed=s, variant=variant, budget=budget, backend=b)
+        for g in goals
+        for d in difficulties
+        for s in seeds
+        for b in BACKEND_PAIR
+    ]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.backends",
+        description=(
+            "Run the same seeded episodes on MuJoCo and on PyBullet and compare them: success, "
+            "exit reasons, planning and wall time, and the final pose difference of every object. "
+            "Writes OUT/results.jsonl (episode records), OUT/pairs.jsonl (one row per seed), "
+            "OUT/backends.md (tables) and OUT/backends.png (figure)."
+        ),
+        epilog="Example: python -m experiments.backends --goals holding --seeds 3 --difficulties 2 --budget 60",
+    )
+    p.add_argument(
+        "--goals", nargs="+", choices=GOALS, default=list(GOALS), help="goals (default: all three)"
+    )
+    p.add_argument(
+        "--seeds", type=int, default=5, metavar="N", help="seeds 0..N-1 per cell (default 5)"
+    )
+    p.add_argument("--first-seed", type=int, default=0, metavar="S", help="first seed (default 0)")
+    p.add_argument(
+        "--difficulties",
+        nargs="+",
+        type=int,
+        default=[2],
+        metavar="D",
+        help="difficulties (default: 2)",
+    )
+    p.add_argument(
+        "--budget",
+        type=float,
+        default=120.0,
+        metavar="S",
+        help="wall budget per episode [s] (default 120)",
+    )
+    p.add_argument("--variant", default="semantic", help="partition variant (default semantic)")
+    p.add_argument(
+        "--out",
+        default="out/backends",
+        metavar="DIR",
+        help="output directory (default out/backends)",
+    )
+    p.add_argument(
+        "--workers", type=int, default=1, help="parallel episodes (default 1: timings comparable)"
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="skip episodes already in OUT/results.jsonl"
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="move an existing OUT/results.jsonl aside first"
+    )
+    p.add_argument(
+        "--report-only", action="store_true", help="only rebuild the outputs from OUT/results.jsonl"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def report(out: Path) -> list[PairedEpisode]:
+    """Pair the records of ``OUT/results.jsonl`` and write pairs.jsonl, backends.md, backends.png."""
+    from experiments.results import RESULTS_FILENAME, load_results
+
+    loaded = load_results(out / RESULTS_FILENAME)
+    for line in loaded.corrupt:
+        print(f"warning: {out / RESULTS_FILENAME}: {line}", file=sys.stderr)
+    pairs = pair_records(loaded.records)
+    with open(out / "pairs.jsonl", "w") as fh:
+        for p in pairs:
+            fh.write(json.dumps(p.to_dict()) + "\n")
+    text = write_table(pairs, out / "backends.md")
+    if pairs:
+        write_figure(pairs, out / "backends.png")
+    print(text)
+    print(
+        f"wrote {out / 'pairs.jsonl'}, {out / 'backends.md'}"
+        + (f", {out / 'backends.png'}" if pairs else "")
+    )
+    return pairs
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.seeds < 1:
+        print(f"error: --seeds must be >= 1, got {args.seeds}", file=sys.stderr)
+        return 2
+    if any(d < 1 for d in args.difficulties):
+        print(f"error: --difficulties must be >= 1, got {args.difficulties}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    if not args.report_only:
+        from experiments.results import ResultsError
+        from experiments.runner import run_cells
+
+        seeds = range(args.first_seed, args.first_seed + args.seeds)
+        cells = comparison_cells(args.goals, args.difficulties, seeds, args.budget, args.variant)
+        try:
+            summary = run_cells(
+                cells,
+                out,
+                workers=args.workers,
+                resume=args.resume,
+                overwrite=args.overwrite,
+                progress=not args.no_progress,
+                desc="backends",
+            )
+        except ResultsError as exc:
+            print(f"error: {exc} (use --resume or --overwrite)", file=sys.stderr)
+            return 2
+        print(
+            f"{summary.finished} episode(s) run, {summary.skipped} skipped, in {summary.wall_time_s:.1f} s",
+            file=sys.stderr,
+        )
+        if summary.interrupted:
+            return 130
+    report(out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
