@@ -1,0 +1,392 @@
+"""Know-If belief over Boxels: what the robot knows about where each object is.
+
+One Know-If value per (object, boxel) (thesis Section 4.2): KNOWN_AT, KNOWN_NOT_AT
+or UNKNOWN. Detected objects are known at their own OBJECT boxel and known not
+to be anywhere else. A hidden object (named by the goal, not yet seen) is
+UNKNOWN at every SHADOW boxel that has not been observed, and KNOWN_NOT_AT
+everywhere else (free space is visible, so known empty; an object boxel is
+taken by its object).
+
+Observed regions are remembered as boxes in the world frame, not as boxel ids,
+so they survive a re-partition: after :meth:`Belief.rebind` a new shadow is
+observed only if observed boxes cover it completely (never declared empty
+without being seen).
+
+The belief is plain data: :meth:`Belief.to_dict` / :meth:`Belief.from_dict`
+round-trip through JSON.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from planning.errors import PlanningError
+from planning.partition_view import BoxelRecord, PartitionView, view_partition
+
+__all__ = [
+    "BeliefError",
+    "KnowIf",
+    "ObjectBelief",
+    "Belief",
+    "box_covered",
+]
+
+_COVER_TOL = 1e-9  # [m^3] slack when comparing covered volume
+
+
+class BeliefError(PlanningError, ValueError):
+    """A belief query or update names something the belief does not hold.
+
+    Attributes:
+        value: the offending value.
+    """
+
+    def __init__(self, message: str, value: Any = None):
+        self.value = value
+        super().__init__(message)
+
+
+class KnowIf(enum.Enum):
+    """Know-If value of ``obj_at_boxel(o, b)``."""
+
+    KNOWN_AT = "known-at"
+    KNOWN_NOT_AT = "known-not-at"
+    UNKNOWN = "unknown"
+
+
+@dataclass(frozen=True)
+class ObjectBelief:
+    """What the robot believes about one object.
+
+    Attributes:
+        name: object name (also its geom name in the worlds).
+        size: full extents [m], (3,).
+        pos: box centre [m] in the world frame, or None while hidden.
+        yaw: rotation about z [rad].
+        movable: whether the robot may pick it.
+        is_tray: whether it is the tray (a support, never picked).
+        boxel: id of its OBJECT boxel in the current partition; None while
+            hidden, held, or stacked (a stacked object's boxel is itself).
+    """
+
+    name: str
+    size: tuple[float, float, float]
+    pos: tuple[float, float, float] | None = None
+    yaw: float = 0.0
+    movable: bool = True
+    is_tray: bool = False
+    boxel: str | None = None
+
+    @property
+    def pose_known(self) -> bool:
+        return self.pos is not None
+
+    def to_dict(self) -> dict:
+        return {
+            "name": self.name,
+            "size": list(self.size),
+            "pos": None if self.pos is None else list(self.pos),
+            "yaw": self.yaw,
+            "movable": self.movable,
+            "is_tray": self.is_tray,
+            "boxel": self.boxel,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ObjectBelief:
+        pos = d.get("pos")
+        return cls(
+            name=str(d["name"]),
+            size=tuple(float(v) for v in d["size"]),
+            pos=None if pos is None else tuple(float(v) for v in pos),
+            yaw=float(d.get("yaw", 0.0)),
+            movable=bool(d.get("movable", True)),
+            is_tray=bool(d.get("is_tray", False)),
+            boxel=d.get("boxel"),
+        )
+
+
+Box = tuple[tuple[float, float, float], tuple[float, float, float]]
+
+
+def _volume(lo, hi) -> float:
+    return math.prod(max(0.0, h - l) for l, h in zip(lo, hi, strict=True))
+
+
+def _subtract(box: Box, cut: Box) -> list[Box]:
+    """Disjoint pieces of ``box`` outside ``cut`` (at most 6 boxes)."""
+    lo, hi = list(box[0]), list(box[1])
+    clo, chi = cut
+    if any(chi[i] <= lo[i] or clo[i] >= hi[i] for i in range(3)):
+        return [box]
+    pieces: list[Box] = []
+    for axis in range(3):
+        if clo[axis] > lo[axis]:
+            p_hi = list(hi)
+            p_hi[axis] = clo[axis]
+            pieces.append((tuple(lo), tuple(p_hi)))
+            lo[axis] = clo[axis]
+        if chi[axis] < hi[axis]:
+            p_lo = list(lo)
+            p_lo[axis] = chi[axis]
+            pieces.append((tuple(p_lo), tuple(hi)))
+            hi[axis] = chi[axis]
+    return [p for p in pieces if _volume(*p) > 0.0]
+
+
+def box_covered(box: Box, covers: list[Box]) -> bool:
+    """Whether the union of ``covers`` contains ``box`` entirely (exact box arithmetic)."""
+    remaining = [box]
+    for cut in covers:
+        remaining = [piece for r in remaining for piece in _subtract(r, cut)]
+        if not remaining:
+            return True
+    return sum(_volume(*r) for r in remaining) <= _COVER_TOL
+
+
+@dataclass
+class Belief:
+    """Know-If belief over the boxels of one partition.
+
+    Attributes:
+        partition: the partition the boxel ids refer to.
+        objects: every object the robot knows of, detected or sought.
+        observed: ids of SHADOW boxels whose contents have been observed.
+        observed_boxes: world boxes [m] of every region ever observed.
+        held: name of the object in the gripper, or None.
+        on: stacking state, top object -> support object.
+    """
+
+    partition: PartitionView
+    objects: dict[str, ObjectBelief]
+    observed: set[str] = field(default_factory=set)
+    observed_boxes: list[Box] = field(default_factory=list)
+    held: str | None = None
+    on: dict[str, str] = field(default_factory=dict)
+
+    # --- construction ---------------------------------------------------------
+
+    @classmethod
+    def from_partition(
+        cls,
+        partition: Any,
+        detections: Any,
+        hidden: dict[str, tuple[float, float, float]] | None = None,
+        held: str | None = None,
+        on: dict[str, str] | None = None,
+    ) -> Belief:
+        """Belief right after detection: every shadow unknown for every hidden object.
+
+        Args:
+            partition: a ``boxels.partition.Partition`` or its JSON dict.
+            detections: detected objects: a ``SceneSpec`` (its ``objects``) or
+                an iterable of ``ObjectSpec``.
+            hidden: sought objects not yet seen, name -> full size [m].
+            held: object in the gripper, if any.
+            on: known stacking state, top -> support.
+
+        Raises:
+            BeliefError: a hidden name is also detected, or held/on name unknown objects.
+        """
+        view = view_partition(partition)
+        specs = list(getattr(detections, "objects", detections))
+        objects: dict[str, ObjectBelief] = {}
+        for spec in specs:
+            objects[spec.name] = ObjectBelief(
+                name=spec.name,
+                size=tuple(float(v) for v in spec.size),
+                pos=tuple(float(v) for v in spec.pos),
+                yaw=float(spec.yaw),
+                movable=bool(spec.movable) and spec.role != "tray",
+                is_tray=spec.role == "tray",
+            )
+        for name, size in (hidden or {}).items():
+            if name in objects:
+                raise BeliefError(f"hidden object {name!r} is also detected", name)
+            objects[name] = ObjectBelief(name=name, size=tuple(float(v) for v in size))
+        belief = cls(partition=view, objects=objects, held=held, on=dict(on or {}))
+        belief._check_names()
+        belief._assign_boxels()
+        return belief
+
+    def _check_names(self) -> None:
+        names = set(self.objects)
+        if self.held is not None and self.held not in names:
+            raise BeliefError(f"held object {self.held!r} unknown; known: {sorted(names)}", self.held)
+        for top, support in self.on.items():
+            for n in (top, support):
+                if n not in names:
+                    raise BeliefError(f"stacking names {n!r}; known: {sorted(names)}", n)
+
+    def _assign_boxels(self) -> None:
+        """Point each visible, free-standing object at its OBJECT boxel."""
+        by_object = {b.object: b.id for b in self.partition.boxels.values() if b.kind == "object"}
+        for name, ob in list(self.objects.items()):
+            boxel = None
+            if ob.pose_known and name != self.held and name not in self.on:
+                boxel = by_object.get(name)
+            self.objects[name] = replace(ob, boxel=boxel)
+
+    # --- queries -------------------------------------------------------------
+
+    def object(self, name: str) -> ObjectBelief:
+        """The belief about one object. Raises BeliefError naming the known objects."""
+        try:
+            return self.objects[name]
+        except KeyError:
+            raise BeliefError(f"unknown object {name!r}; known: {sorted(self.objects)}", name) from None
+
+    @property
+    def hidden(self) -> list[str]:
+        """Objects whose pose is still unknown (sorted)."""
+        return sorted(n for n, o in self.objects.items() if not o.pose_known)
+
+    @property
+    def shadows(self) -> list[str]:
+        return sorted(b.id for b in self.partition.boxels.values() if b.kind == "shadow")
+
+    @property
+    def unknown_shadows(self) -> list[str]:
+        """Shadows not yet observed while some object is still hidden (sorted)."""
+        if not self.hidden:
+            return []
+        return [s for s in self.shadows if s not in self.observed]
+
+    def kif(self, obj: str, boxel: str) -> KnowIf:
+        """Know-If value of ``obj_at_boxel(obj, boxel)``."""
+        ob = self.object(obj)
+        if boxel not in self.partition.boxels and boxel not in self.objects:
+            raise BeliefError(f"unknown boxel {boxel!r}", boxel)
+        if ob.pose_known:
+            return KnowIf.KNOWN_AT if self.location(obj) == boxel else KnowIf.KNOWN_NOT_AT
+        record = self.partition.boxels.get(boxel)
+        if record is not None and record.kind == "shadow" and boxel not in self.observed:
+            return KnowIf.UNKNOWN
+        return KnowIf.KNOWN_NOT_AT
+
+    def location(self, obj: str) -> str | None:
+        """The boxel ``obj_at_boxel`` holds for ``obj``: its OBJECT boxel, itself when
+        stacked, None when held or hidden."""
+        ob = self.object(obj)
+        if obj == self.held or not ob.pose_known:
+            return None
+        if obj in self.on:
+            return obj
+        return ob.boxel
+
+    def clear(self, obj: str) -> bool:
+        """Nothing is stacked on ``obj``."""
+        return obj not in self.on.values()
+
+    # --- updates after execution and observation --------------------------------
+
+    def observe_region(self, region: str, found: dict[str, tuple[tuple, float]] | None = None) -> None:
+        """Record that ``region``'s contents were observed.
+
+        Args:
+            region: SHADOW boxel id that was sensed.
+            found: objects seen there, name -> (pos [m] (3,), yaw [rad]); a
+                name not yet in the belief is added as a new object (give its
+                size with :meth:`add_object` first, or it is taken as a 5 cm cube).
+
+        Raises:
+            BeliefError: ``region`` is not a shadow of the partition.
+        """
+        record = self._shadow(region)
+        self.observed.add(region)
+        self.observed_boxes.append((record.lo, record.hi))
+        for name, (pos, yaw) in (found or {}).items():
+            self.object_found(name, pos, yaw)
+
+    def add_object(self, name: str, size, pos=None, yaw: float = 0.0, movable: bool = True) -> None:
+        """Add an object revealed by sensing (or sought); re-partition to give it a boxel."""
+        self.objects[name] = ObjectBelief(
+            name=name,
+            size=tuple(float(v) for v in size),
+            pos=None if pos is None else tuple(float(v) for v in pos),
+            yaw=float(yaw),
+            movable=movable,
+        )
+
+    def object_found(self, name: str, pos, yaw: float = 0.0) -> None:
+        """An observation located ``name`` at ``pos`` [m] with ``yaw`` [rad]."""
+        if name not in self.objects:
+            self.add_object(name, (0.05, 0.05, 0.05))
+        self.objects[name] = replace(
+            self.objects[name], pos=tuple(float(v) for v in pos), yaw=float(yaw), boxel=None
+        )
+
+    def picked(self, name: str) -> None:
+        """The gripper now holds ``name``; a support under it becomes clear."""
+        if self.held is not None:
+            raise BeliefError(f"cannot pick {name!r}: already holding {self.held!r}", name)
+        self.object(name)
+        self.held = name
+        self.on.pop(name, None)
+        self.objects[name] = replace(self.objects[name], boxel=None)
+
+    def placed(self, name: str, pos, yaw: float = 0.0, support: str | None = None) -> None:
+        """``name`` was released at ``pos`` [m]: on the table, or on ``support``."""
+        if self.held != name:
+            raise BeliefError(f"cannot place {name!r}: holding {self.held!r}", name)
+        if support is not None:
+            self.object(support)
+            self.on[name] = support
+        self.held = None
+        self.objects[name] = replace(
+            self.objects[name], pos=tuple(float(v) for v in pos), yaw=float(yaw), boxel=None
+        )
+
+    def rebind(self, partition: Any) -> None:
+        """Switch to a new partition (after re-partitioning), keeping what was observed.
+
+        A new shadow counts as observed only if the boxes observed so far cover
+        it entirely. Objects get their new OBJECT boxels.
+        """
+        self.partition = view_partition(partition)
+        self.observed = {
+            s for s in self.shadows if box_covered(self._box(s), self.observed_boxes)
+        }
+        self._assign_boxels()
+
+    def _shadow(self, region: str) -> BoxelRecord:
+        record = self.partition.boxels.get(region)
+        if record is None or record.kind != "shadow":
+            raise BeliefError(f"{region!r} is not a shadow boxel; shadows: {self.shadows}", region)
+        return record
+
+    def _box(self, boxel: str) -> Box:
+        r = self.partition.boxels[boxel]
+        return (r.lo, r.hi)
+
+    # --- JSON -------------------------------------------------------------------
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable form (includes the partition view)."""
+        return {
+            "partition": self.partition.to_dict(),
+            "objects": [o.to_dict() for o in self.objects.values()],
+            "observed": sorted(self.observed),
+            "observed_boxes": [[list(lo), list(hi)] for lo, hi in self.observed_boxes],
+            "held": self.held,
+            "on": dict(self.on),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Belief:
+        belief = cls(
+            partition=view_partition(d["partition"]),
+            objects={o["name"]: ObjectBelief.from_dict(o) for o in d["objects"]},
+            observed=set(d.get("observed", [])),
+            observed_boxes=[
+                (tuple(float(v) for v in lo), tuple(float(v) for v in hi))
+                for lo, hi in d.get("observed_boxes", [])
+            ],
+            held=d.get("held"),
+            on=dict(d.get("on", {})),
+        )
+        belief._check_names()
+        return belief

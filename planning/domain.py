@@ -1,0 +1,267 @@
+"""The Boxel TAMP domain (thesis Listing A.1) in unified-planning's Python API.
+
+Same predicate and action names and meaning as the thesis: ``sense``, ``move``,
+``pick``, ``place``, ``stack``; ``obj_at_boxel`` with its Know-If fluent
+``obj_at_boxel_KIF``; static ``blocks_view_at``; stacking ``on``, ``on_table``,
+``clear``, ``is_tray``; stack costs 2, every other action 1.
+
+Differences, each for a reason:
+
+* Typed: the thesis's category predicates ``Boxel``, ``Obj``, ``Config``,
+  ``Grasp``, ``Trajectory`` are user types (``Obj`` is a subtype of ``Boxel``
+  because a stacked object's boxel is the object itself). Typed parameters
+  keep Fast Downward's grounding small.
+* UP 1.3 cannot express ``:derived`` predicates, so ``blocks_view``,
+  ``view_blocked`` and ``view_clear`` are expanded where they are used:
+  ``view_clear(r)`` = ``is_shadow(r)`` and no object ``o`` is at a boxel ``b``
+  with ``blocks_view_at(o, b, r)``; FD compiles the quantifier into axioms.
+  :func:`derived_view_clear` evaluates the thesis's derived semantics in
+  Python; tests check both agree.
+* ``sense ?o ?r`` also needs ``not obj_pose_known(?o)``: without it the
+  optimistic effect would let the planner "find" a visible object in a shadow.
+* ``place`` refuses a boxel from which the held object would block the view of
+  a shadow some still-hidden object may occupy (``protect_unknown_views``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import unified_planning.model as upm
+from unified_planning.environment import Environment
+from unified_planning.model import InstantaneousAction, Variable
+
+__all__ = ["BoxelDomain", "ACTION_COSTS", "derived_blocks_view", "derived_view_clear"]
+
+ACTION_COSTS = {"sense": 1, "move": 1, "pick": 1, "place": 1, "stack": 2}
+
+# name -> parameter type names; the fluents of Listing A.1 (derived ones excluded)
+_FLUENTS: dict[str, tuple[str, ...]] = {
+    "is_shadow": ("Boxel",),
+    "is_object": ("Boxel",),
+    "is_free_space": ("Boxel",),
+    "blocks_view_at": ("Obj", "Boxel", "Boxel"),
+    "obj_at_boxel": ("Obj", "Boxel"),
+    "obj_at_boxel_KIF": ("Obj", "Boxel"),
+    "at_config": ("Config",),
+    "handempty": (),
+    "holding": ("Obj",),
+    "obj_pose_known": ("Obj",),
+    "valid_grasp": ("Obj", "Grasp"),
+    "motion": ("Config", "Config", "Trajectory"),
+    "kin_solution": ("Obj", "Boxel", "Grasp", "Config"),
+    "config_for_boxel": ("Config", "Boxel"),
+    "boxel_fits": ("Obj", "Boxel"),
+    "on_surface": ("Boxel",),
+    "on": ("Obj", "Obj"),
+    "on_table": ("Obj",),
+    "clear": ("Obj",),
+    "is_tray": ("Obj",),
+    "stack_kin": ("Obj", "Obj", "Grasp", "Config"),
+}
+
+
+@dataclass(frozen=True)
+class BoxelDomain:
+    """Types, fluents and actions of the domain, built in one UP environment.
+
+    Build with :meth:`build`; add to a problem with :meth:`install`.
+
+    Attributes:
+        env: the unified-planning environment every expression lives in.
+        types: type name -> UP type (``Boxel``, ``Obj``, ``Config``, ``Grasp``,
+            ``Trajectory``).
+        fluents: fluent name -> UP fluent.
+        actions: action name -> UP action.
+        protect_unknown_views: whether ``place`` refuses view-blocking cells.
+    """
+
+    env: Environment
+    types: dict
+    fluents: dict
+    actions: dict
+    protect_unknown_views: bool
+
+    @classmethod
+    def build(cls, env: Environment, protect_unknown_views: bool = True) -> BoxelDomain:
+        tm = env.type_manager
+        boxel = tm.UserType("Boxel")
+        types = {
+            "Boxel": boxel,
+            "Obj": tm.UserType("Obj", boxel),
+            "Config": tm.UserType("Config"),
+            "Grasp": tm.UserType("Grasp"),
+            "Trajectory": tm.UserType("Trajectory"),
+        }
+        fluents = {
+            name: upm.Fluent(
+                name,
+                tm.BoolType(),
+                [upm.Parameter(f"p{i}", types[t], env) for i, t in enumerate(sig)],
+                env,
+            )
+            for name, sig in _FLUENTS.items()
+        }
+        dom = cls(env, types, fluents, {}, protect_unknown_views)
+        for make in (dom._sense, dom._move, dom._pick, dom._place, dom._stack):
+            action = make()
+            dom.actions[action.name] = action
+        return dom
+
+    def install(self, problem: upm.Problem) -> None:
+        """Add the fluents (default False) and actions to ``problem``."""
+        false = self.env.expression_manager.FALSE()
+        for f in self.fluents.values():
+            problem.add_fluent(f, default_initial_value=false)
+        for a in self.actions.values():
+            problem.add_action(a)
+
+    # --- visibility (expanded derived predicates) ----------------------------------
+
+    def blocks_view(self, obj, region):
+        """``blocks_view(obj, region)``: obj is now at a boxel from which it blocks region."""
+        f, em = self.fluents, self.env.expression_manager
+        b = Variable("bv_b", self.types["Boxel"], self.env)
+        return em.Exists(em.And(f["obj_at_boxel"](obj, b), f["blocks_view_at"](obj, b, region)), b)
+
+    def view_clear(self, region):
+        """``view_clear(region)``: a shadow that no object currently blocks."""
+        em = self.env.expression_manager
+        o = Variable("vc_o", self.types["Obj"], self.env)
+        return em.And(
+            self.fluents["is_shadow"](region), em.Forall(em.Not(self.blocks_view(o, region)), o)
+        )
+
+    # --- actions ------------------------------------------------------------------
+
+    def _action(self, name: str, **params) -> InstantaneousAction:
+        types = {k: self.types[v] for k, v in params.items()}
+        return InstantaneousAction(name, _env=self.env, **types)
+
+    def _sense(self) -> InstantaneousAction:
+        f = self.fluents
+        a = self._action("sense", o="Obj", region="Boxel")
+        o, r = a.parameter("o"), a.parameter("region")
+        a.add_precondition(self.view_clear(r))
+        em = self.env.expression_manager
+        a.add_precondition(em.Not(f["obj_at_boxel_KIF"](o, r)))
+        a.add_precondition(em.Not(f["obj_pose_known"](o)))
+        a.add_effect(f["obj_at_boxel_KIF"](o, r), True)
+        a.add_effect(f["obj_at_boxel"](o, r), True)  # optimistic: assume found
+        a.add_effect(f["obj_pose_known"](o), True)
+        return a
+
+    def _move(self) -> InstantaneousAction:
+        f = self.fluents
+        a = self._action("move", q1="Config", q2="Config", b="Boxel", t="Trajectory")
+        q1, q2, b, t = (a.parameter(n) for n in ("q1", "q2", "b", "t"))
+        a.add_precondition(f["at_config"](q1))
+        a.add_precondition(f["config_for_boxel"](q2, b))
+        a.add_precondition(f["motion"](q1, q2, t))
+        a.add_effect(f["at_config"](q2), True)
+        a.add_effect(f["at_config"](q1), False)
+        return a
+
+    def _pick(self) -> InstantaneousAction:
+        f = self.fluents
+        a = self._action("pick", o="Obj", b="Boxel", g="Grasp", q="Config")
+        o, b, g, q = (a.parameter(n) for n in ("o", "b", "g", "q"))
+        for pre in (
+            f["handempty"](),
+            f["at_config"](q),
+            f["clear"](o),
+            f["obj_at_boxel_KIF"](o, b),
+            f["obj_at_boxel"](o, b),
+            f["kin_solution"](o, b, g, q),
+        ):
+            a.add_precondition(pre)
+        a.add_effect(f["holding"](o), True)
+        a.add_effect(f["handempty"](), False)
+        a.add_effect(f["obj_at_boxel"](o, b), False)
+        a.add_effect(f["on_table"](o), False)
+        x = Variable("x", self.types["Obj"], self.env)
+        # picking ?o off a support ?x makes ?x clear again
+        a.add_effect(f["on"](o, x), False, f["on"](o, x), forall=[x])
+        a.add_effect(f["clear"](x), True, f["on"](o, x), forall=[x])
+        return a
+
+    def _place(self) -> InstantaneousAction:
+        f = self.fluents
+        a = self._action("place", o="Obj", b="Boxel", g="Grasp", q="Config")
+        o, b, g, q = (a.parameter(n) for n in ("o", "b", "g", "q"))
+        for pre in (
+            f["holding"](o),
+            f["at_config"](q),
+            f["is_free_space"](b),
+            f["on_surface"](b),
+            f["boxel_fits"](o, b),
+            f["kin_solution"](o, b, g, q),
+        ):
+            a.add_precondition(pre)
+        if self.protect_unknown_views:
+            a.add_precondition(self._keeps_unknown_views(o, b))
+        a.add_effect(f["handempty"](), True)
+        a.add_effect(f["obj_at_boxel"](o, b), True)
+        a.add_effect(f["obj_at_boxel_KIF"](o, b), True)
+        a.add_effect(f["on_table"](o), True)
+        a.add_effect(f["holding"](o), False)
+        a.add_effect(f["is_free_space"](b), False)
+        return a
+
+    def _keeps_unknown_views(self, o, b):
+        """No shadow blocked from ``b`` may still hide an object whose pose is unknown."""
+        f, em = self.fluents, self.env.expression_manager
+        r = Variable("pv_r", self.types["Boxel"], self.env)
+        h = Variable("pv_h", self.types["Obj"], self.env)
+        unknown_for_h = em.And(em.Not(f["obj_pose_known"](h)), em.Not(f["obj_at_boxel_KIF"](h, r)))
+        return em.Forall(em.Implies(f["blocks_view_at"](o, b, r), em.Not(unknown_for_h)), r, h)
+
+    def _stack(self) -> InstantaneousAction:
+        f = self.fluents
+        a = self._action("stack", o="Obj", on_obj="Obj", g="Grasp", q="Config")
+        o, s, g, q = (a.parameter(n) for n in ("o", "on_obj", "g", "q"))
+        for pre in (
+            f["holding"](o),
+            f["at_config"](q),
+            f["clear"](s),
+            f["stack_kin"](o, s, g, q),
+        ):
+            a.add_precondition(pre)
+        a.add_effect(f["handempty"](), True)
+        a.add_effect(f["on"](o, s), True)
+        a.add_effect(f["clear"](o), True)
+        a.add_effect(f["obj_at_boxel"](o, o), True)  # a stacked object's boxel is itself
+        a.add_effect(f["obj_at_boxel_KIF"](o, o), True)
+        a.add_effect(f["holding"](o), False)
+        a.add_effect(f["clear"](s), False)
+        return a
+
+    def costs(self) -> dict:
+        """Action -> UP integer constant cost, for ``MinimizeActionCosts``."""
+        em = self.env.expression_manager
+        return {a: em.Int(ACTION_COSTS[name]) for name, a in self.actions.items()}
+
+
+# --- the thesis's derived semantics, evaluated directly ------------------------------
+
+
+def derived_blocks_view(
+    obj: str, region: str, at: Iterable[tuple[str, str]], blocks: set[tuple[str, str, str]]
+) -> bool:
+    """Derived ``blocks_view``: some ``obj_at_boxel(obj, b)`` with ``blocks_view_at(obj, b, region)``."""
+    return any(o == obj and (o, b, region) in blocks for o, b in at)
+
+
+def derived_view_clear(
+    region: str,
+    shadows: set[str],
+    objects: Iterable[str],
+    at: Iterable[tuple[str, str]],
+    blocks: set[tuple[str, str, str]],
+) -> bool:
+    """Derived ``view_clear`` (stratified negation): a shadow with no ``view_blocked``."""
+    at = list(at)
+    view_blocked = any(derived_blocks_view(o, region, at, blocks) for o in objects)
+    return region in shadows and not view_blocked
+
