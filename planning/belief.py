@@ -113,7 +113,7 @@ Box = tuple[tuple[float, float, float], tuple[float, float, float]]
 
 
 def _volume(lo, hi) -> float:
-    return math.prod(max(0.0, h - l) for l, h in zip(lo, hi, strict=True))
+    return math.prod(max(0.0, b - a) for a, b in zip(lo, hi, strict=True))
 
 
 def _subtract(box: Box, cut: Box) -> list[Box]:
@@ -215,7 +215,9 @@ class Belief:
     def _check_names(self) -> None:
         names = set(self.objects)
         if self.held is not None and self.held not in names:
-            raise BeliefError(f"held object {self.held!r} unknown; known: {sorted(names)}", self.held)
+            raise BeliefError(
+                f"held object {self.held!r} unknown; known: {sorted(names)}", self.held
+            )
         for top, support in self.on.items():
             for n in (top, support):
                 if n not in names:
@@ -237,7 +239,9 @@ class Belief:
         try:
             return self.objects[name]
         except KeyError:
-            raise BeliefError(f"unknown object {name!r}; known: {sorted(self.objects)}", name) from None
+            raise BeliefError(
+                f"unknown object {name!r}; known: {sorted(self.objects)}", name
+            ) from None
 
     @property
     def hidden(self) -> list[str]:
@@ -283,7 +287,9 @@ class Belief:
 
     # --- updates after execution and observation --------------------------------
 
-    def observe_region(self, region: str, found: dict[str, tuple[tuple, float]] | None = None) -> None:
+    def observe_region(
+        self, region: str, found: dict[str, tuple[tuple, float]] | None = None
+    ) -> None:
         """Record that ``region``'s contents were observed.
 
         Args:
@@ -347,9 +353,7 @@ class Belief:
         it entirely. Objects get their new OBJECT boxels.
         """
         self.partition = view_partition(partition)
-        self.observed = {
-            s for s in self.shadows if box_covered(self._box(s), self.observed_boxes)
-        }
+        self.observed = {s for s in self.shadows if box_covered(self._box(s), self.observed_boxes)}
         self._assign_boxels()
 
     def _shadow(self, region: str) -> BoxelRecord:

@@ -264,4 +264,3 @@ def derived_view_clear(
     at = list(at)
     view_blocked = any(derived_blocks_view(o, region, at, blocks) for o in objects)
     return region in shadows and not view_blocked
-

@@ -19,7 +19,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import unified_planning.engines as upe
 from unified_planning.engines import PlanGenerationResultStatus as UPStatus
 from unified_planning.io import PDDLWriter
 
@@ -100,7 +99,10 @@ class FDConfig:
 
     def __post_init__(self) -> None:
         if not self.search or not isinstance(self.search, str):
-            raise FDError(f"search must be a preset {sorted(SEARCH_PRESETS)} or an FD search string", self.search)
+            raise FDError(
+                f"search must be a preset {sorted(SEARCH_PRESETS)} or an FD search string",
+                self.search,
+            )
         if not self.timeout_s > 0:
             raise FDError(f"timeout_s must be > 0, got {self.timeout_s!r}", self.timeout_s)
 
@@ -194,7 +196,9 @@ class FastDownward:
         try:
             res = self._engine.solve(problem, timeout=timeout)
         except Exception as e:  # UP raises for unsupported kinds and writer errors
-            return FDResult(FDStatus.ERROR, (), None, time.perf_counter() - start, None, init_facts, repr(e))
+            return FDResult(
+                FDStatus.ERROR, (), None, time.perf_counter() - start, None, init_facts, repr(e)
+            )
         total = time.perf_counter() - start
         log = "\n".join(m.message for m in res.log_messages or ())
         match = _PLANNER_TIME.search(log)

@@ -45,11 +45,11 @@ class BoxelRecord:
 
     @property
     def size(self) -> tuple[float, float, float]:
-        return tuple(h - l for l, h in zip(self.lo, self.hi, strict=True))
+        return tuple(b - a for a, b in zip(self.lo, self.hi, strict=True))
 
     @property
     def centre(self) -> tuple[float, float, float]:
-        return tuple(0.5 * (l + h) for l, h in zip(self.lo, self.hi, strict=True))
+        return tuple(0.5 * (a + b) for a, b in zip(self.lo, self.hi, strict=True))
 
     def to_dict(self) -> dict:
         return {
@@ -169,7 +169,9 @@ def view_partition(partition: Any) -> PartitionView:
     triples = tuple(tuple(str(v) for v in t) for t in (_get(partition, "blocks_view_at") or ()))
     for o, b, s in triples:
         if b not in boxels or s not in boxels:
-            raise PartitionError(f"blocks_view_at ({o}, {b}, {s}) names an unknown boxel", (o, b, s))
+            raise PartitionError(
+                f"blocks_view_at ({o}, {b}, {s}) names an unknown boxel", (o, b, s)
+            )
     surface = _get(partition, "on_surface")
     table = _get(partition, "table_height", None)
     if table is None:

@@ -108,7 +108,9 @@ class TaskFacts:
     goal: list[Fact] = field(default_factory=list)
 
     def copy(self) -> TaskFacts:
-        return TaskFacts({t: list(v) for t, v in self.objects.items()}, set(self.init), list(self.goal))
+        return TaskFacts(
+            {t: list(v) for t, v in self.objects.items()}, set(self.init), list(self.goal)
+        )
 
     def add_object(self, type_name: str, name: str) -> None:
         self.objects[type_name].append(name)
@@ -136,7 +138,10 @@ def task_facts(
     """
     unknown = goal.names() - set(belief.objects)
     if unknown:
-        raise GoalError(f"goal names unknown objects {sorted(unknown)}; known: {sorted(belief.objects)}", unknown)
+        raise GoalError(
+            f"goal names unknown objects {sorted(unknown)}; known: {sorted(belief.objects)}",
+            unknown,
+        )
     view = belief.partition
     tf = TaskFacts()
     tf.objects["Boxel"] = list(view.boxels)
@@ -180,7 +185,11 @@ def task_facts(
                 if ("on_surface", b.id) in init and view.fits(name, ob.size, b.id):
                     init.add(("boxel_fits", name, b.id))
         live = set(belief.unknown_shadows)
-        init.update(("blocks_view_at", o, b, r) for o, b, r in view.blocks_view_at if r in live and o in belief.objects)
+        init.update(
+            ("blocks_view_at", o, b, r)
+            for o, b, r in view.blocks_view_at
+            if r in live and o in belief.objects
+        )
     if belief.held is None:
         init.add(("handempty",))
     else:
@@ -202,7 +211,9 @@ class ExplicitInitProblem(upm.Problem):
         return self.explicit_initial_values
 
 
-def to_up_problem(domain: BoxelDomain, tf: TaskFacts, name: str = "boxel_problem") -> ExplicitInitProblem:
+def to_up_problem(
+    domain: BoxelDomain, tf: TaskFacts, name: str = "boxel_problem"
+) -> ExplicitInitProblem:
     """Write ``tf`` into a unified-planning problem with only explicit facts.
 
     Raises:
@@ -225,7 +236,9 @@ def to_up_problem(domain: BoxelDomain, tf: TaskFacts, name: str = "boxel_problem
         problem.set_initial_value(_ground(fluents, objects, fact), true)
     for fact in tf.goal:
         problem.add_goal(_ground(fluents, objects, fact))
-    problem.add_quality_metric(upm.metrics.MinimizeActionCosts(domain.costs(), environment=domain.env))
+    problem.add_quality_metric(
+        upm.metrics.MinimizeActionCosts(domain.costs(), environment=domain.env)
+    )
     return problem
 
 
@@ -234,7 +247,9 @@ def _ground(fluents: dict, objects: dict, fact: Fact):
     try:
         f = fluents[pred]
     except KeyError:
-        raise PlanningError(f"unknown predicate {pred!r} in fact {fact}; known: {sorted(fluents)}") from None
+        raise PlanningError(
+            f"unknown predicate {pred!r} in fact {fact}; known: {sorted(fluents)}"
+        ) from None
     try:
         return f(*(objects[a] for a in args))
     except KeyError as e:
