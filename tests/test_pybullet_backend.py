@@ -286,3 +286,64 @@ def test_same_actions_give_identical_worlds():
             )
 
     np.testing.assert_array_equal(run(), run())
+
+
+# Franka's published kinematics (modified DH, Craig): (a, d, alpha) per joint [m, m, rad].
+FRANKA_DH = [
+    (0.0, 0.333, 0.0),
+    (0.0, 0.0, -math.pi / 2),
+    (0.0, 0.316, math.pi / 2),
+    (0.0825, 0.0, math.pi / 2),
+    (-0.0825, 0.384, -math.pi / 2),
+    (0.0, 0.0, math.pi / 2),
+    (0.088, 0.0, math.pi / 2),
+]
+FLANGE_D = 0.107
+
+
+def franka_dh_frames(q: np.ndarray) -> list[np.ndarray]:
+    """4x4 world frames of links 1..7 and the hand (flange turned -45 deg about z)."""
+
+    def modified_dh(a, d, alpha, theta):
+        ca, sa, ct, st = math.cos(alpha), math.sin(alpha), math.cos(theta), math.sin(theta)
+        return np.array(
+            [
+                [ct, -st, 0, a],
+                [st * ca, ct * ca, -sa, -d * sa],
+                [st * sa, ct * sa, ca, d * ca],
+                [0, 0, 0, 1],
+            ]
+        )
+
+    frames, t = [], np.eye(4)
+    for (a, d, alpha), theta in zip(FRANKA_DH, q, strict=True):
+        t = t @ modified_dh(a, d, alpha, theta)
+        frames.append(t)
+    hand = t @ modified_dh(0.0, FLANGE_D, 0.0, -math.pi / 4)
+    frames.append(hand)
+    return frames
+
+
+def test_forward_kinematics_matches_franka_dh(world):
+    rng = np.random.default_rng(0)
+    lower = np.array([-2.8, -1.7, -2.8, -3.0, -2.8, 0.0, -2.8])
+    upper = np.array([2.8, 1.7, 2.8, -0.1, 2.8, 3.7, 2.8])
+    for q in rng.uniform(lower, upper, size=(20, 7)):
+        world.set_arm_q(q)
+        frames = franka_dh_frames(q)
+        for i, name in enumerate([f"link{k}" for k in range(1, 8)] + ["hand"]):
+            pos, quat = world.link_pose(name)
+            np.testing.assert_allclose(pos, frames[i][:3, 3], atol=1e-6, err_msg=name)
+            w, x, y, z = quat
+            rot = np.array(
+                [
+                    [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                    [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                    [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+                ]
+            )
+            np.testing.assert_allclose(rot, frames[i][:3, :3], atol=1e-6, err_msg=name)
+        site = world.gripper_pose()[0]
+        np.testing.assert_allclose(
+            site, frames[-1][:3, 3] + GRIPPER_SITE_OFFSET * frames[-1][:3, 2], atol=1e-6
+        )
