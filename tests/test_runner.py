@@ -1,0 +1,223 @@
+"""Runner: real worker processes, hard kill, error records, resume, Ctrl-C, Ray."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from experiments.results import Cell, load_results
+from experiments.runner import (
+    CellFunctionError,
+    ResultsExistError,
+    RunnerError,
+    connect_ray,
+    resolve_cell_function,
+    run_cell_isolated,
+    run_cells,
+)
+
+TESTS_DIR = Path(__file__).resolve().parent
+ROOT = TESTS_DIR.parent
+
+
+def _cells(n: int, budget: float = 5.0, goal: str = "holding") -> list[Cell]:
+    return [Cell(goal, 2, seed, budget=budget) for seed in range(n)]
+
+
+def test_each_cell_runs_in_its_own_process_and_is_recorded(tmp_path):
+    summary = run_cells(
+        _cells(4) + _cells(2, goal="stack"),
+        tmp_path,
+        cell_fn="runner_cells:record_cell",
+        workers=2,
+        progress=False,
+    )
+    assert (summary.total, summary.finished, summary.skipped) == (6, 6, 0)
+    assert summary.exit_reasons == {"success": 3, "no_plan_found": 3}
+    loaded = load_results(tmp_path)
+    assert loaded.corrupt == []
+    assert len(loaded.records) == 6
+    pids = {r["pid"] for r in loaded.records}
+    assert os.getpid() not in pids and len(pids) == 6
+    record = next(r for r in loaded.records if r["goal"] == "stack" and r["seed"] == 1)
+    assert record["key"] == "stack|semantic|d2|s1|mujoco"
+    assert record["cell"]["budget"] == 5.0
+    assert record["exit_reason"] == "no_plan_found" and record["planning_time_s"] == 1.5
+
+
+def test_a_cell_past_budget_and_grace_is_killed_and_recorded_timed_out():
+    record = run_cell_isolated(
+        Cell("holding", 3, 1, budget=0.3).to_dict(), "runner_cells:sleepy_cell", grace_s=0.4
+    )
+    assert record["exit_reason"] == "timed_out"
+    assert record["success"] is False
+    assert "budget 0.3 s + grace 0.4 s" in record["message"]
+    # killed: the cell would have slept 3 s before returning a record
+    assert record["runner"]["worker_wall_time_s"] < 3.0
+    assert (record["goal"], record["difficulty"], record["seed"]) == ("holding", 3, 1)
+
+
+def test_the_hard_kill_reaches_processes_the_cell_started(tmp_path):
+    pid_file = tmp_path / "grandchild.pid"
+    cell = Cell("holding", 2, 0, budget=0.5, arm=str(pid_file))
+    record = run_cell_isolated(cell.to_dict(), "runner_cells:spawning_sleeper_cell", grace_s=1.0)
+    assert record["exit_reason"] == "timed_out"
+    grandchild = int(pid_file.read_text())
+    for _ in range(50):
+        try:
+            os.kill(grandchild, 0)
+        except ProcessLookupError:
+            break
+        # a killed but not yet reaped orphan shows as a zombie
+        status = Path(f"/proc/{grandchild}/status")
+        if status.exists() and "zombie" in status.read_text():
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(grandchild, signal.SIGKILL)
+        pytest.fail(f"grandchild {grandchild} survived the hard kill")
+
+
+def test_a_raising_cell_is_recorded_as_error_with_its_message():
+    record = run_cell_isolated(Cell("stack", 2, 3).to_dict(), "runner_cells:raising_cell")
+    assert record["exit_reason"] == "error"
+    assert record["error"] == "ValueError: planner exploded on seed 3"
+    assert "raising_cell" in record["traceback"]
+
+
+def test_a_worker_that_dies_without_a_record_is_an_error_with_its_exit_code():
+    record = run_cell_isolated(Cell("stack", 2, 0).to_dict(), "runner_cells:dying_cell")
+    assert record["exit_reason"] == "error"
+    assert record["message"] == "worker exited without a record (exit code 3)"
+
+
+def test_resume_skips_cells_already_done(tmp_path):
+    run_cells(_cells(3), tmp_path, cell_fn="runner_cells:record_cell", workers=2, progress=False)
+    first = {r["key"]: r["pid"] for r in load_results(tmp_path).records}
+    summary = run_cells(
+        _cells(5),
+        tmp_path,
+        cell_fn="runner_cells:record_cell",
+        workers=2,
+        resume=True,
+        progress=False,
+    )
+    assert (summary.skipped, summary.finished) == (3, 2)
+    records = load_results(tmp_path).records
+    assert len(records) == 5
+    assert {r["key"]: r["pid"] for r in records[:3]} == first
+
+
+def test_existing_results_need_resume_or_overwrite(tmp_path):
+    run_cells(_cells(1), tmp_path, cell_fn="runner_cells:record_cell", progress=False)
+    with pytest.raises(ResultsExistError, match="already holds 1 record"):
+        run_cells(_cells(1), tmp_path, cell_fn="runner_cells:record_cell", progress=False)
+    summary = run_cells(
+        _cells(2), tmp_path, cell_fn="runner_cells:record_cell", overwrite=True, progress=False
+    )
+    assert summary.finished == 2
+    backups = list(tmp_path.glob("results.jsonl.*.bak"))
+    assert len(backups) == 1 and len(load_results(backups[0]).records) == 1
+
+
+def test_bad_inputs_fail_before_any_cell_runs(tmp_path):
+    with pytest.raises(CellFunctionError, match="no callable 'nope'"):
+        run_cells(_cells(1), tmp_path, cell_fn="runner_cells:nope", progress=False)
+    with pytest.raises(CellFunctionError, match="not of the form module:function"):
+        resolve_cell_function("runner_cells.record_cell")
+    with pytest.raises(RunnerError, match="duplicate cells"):
+        run_cells(_cells(1) * 2, tmp_path, cell_fn="runner_cells:record_cell", progress=False)
+    with pytest.raises(RunnerError, match="workers=0 is not allowed"):
+        run_cells(
+            _cells(1), tmp_path, cell_fn="runner_cells:record_cell", workers=0, progress=False
+        )
+    assert not (tmp_path / "results.jsonl").exists()
+
+
+INTERRUPT_SCRIPT = """
+import sys
+sys.path[:0] = [{root!r}, {tests!r}]
+from experiments.results import Cell
+from experiments.runner import run_cells
+if __name__ == "__main__":
+    cells = [Cell("holding", 2, s, budget=30.0) for s in range(8)]
+    s = run_cells(cells, {out!r}, cell_fn="runner_cells:slow_seed_cell", workers=2,
+                  resume=True, progress=False)
+    print("interrupted" if s.interrupted else "complete", s.finished, flush=True)
+"""
+
+
+def test_ctrl_c_loses_nothing_finished_and_resume_completes(tmp_path):
+    script = tmp_path / "run.py"
+    script.write_text(
+        INTERRUPT_SCRIPT.format(root=str(ROOT), tests=str(TESTS_DIR), out=str(tmp_path))
+    )
+    proc = subprocess.Popen(
+        [sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    results = tmp_path / "results.jsonl"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (
+        results.exists() and results.read_text().count("\n") >= 2
+    ):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert out.split()[0] == "interrupted", err
+    finished = int(out.split()[1])
+    loaded = load_results(tmp_path)
+    assert loaded.corrupt == []
+    assert 2 <= len(loaded.records) == finished < 8
+    assert "rerun with --resume" in err
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120
+    )
+    assert done.stdout.split() == ["complete", str(8 - finished)], done.stderr
+    assert sorted(r["seed"] for r in load_results(tmp_path).records) == list(range(8))
+
+
+@pytest.mark.slow
+def test_ray_runs_the_same_cells_into_the_same_file_and_resumes(tmp_path):
+    ray = pytest.importorskip("ray", reason="ray is the optional 'cluster' extra")
+    run_cells(_cells(2), tmp_path, cell_fn="runner_cells:record_cell", progress=False)
+    assert connect_ray("local", workers=2)  # one local instance for both runs below
+    try:
+        _ray_runs(tmp_path)
+    finally:
+        ray.shutdown()
+
+
+def _ray_runs(tmp_path):
+    summary = run_cells(
+        _cells(3) + [Cell("stack", 2, 0, budget=0.3)],
+        tmp_path,
+        cell_fn="runner_cells:record_cell",
+        workers=2,
+        resume=True,
+        ray_address="local",
+        progress=False,
+    )
+    assert (summary.skipped, summary.finished) == (2, 2)
+    loaded = load_results(tmp_path)
+    assert loaded.corrupt == []
+    assert sorted(r["key"] for r in loaded.records) == sorted(
+        c.key() for c in _cells(3) + [Cell("stack", 2, 0)]
+    )
+    ray_records = loaded.records[2:]
+    assert all(r["pid"] != os.getpid() for r in ray_records)
+    killed = run_cells(
+        [Cell("holding", 4, 0, budget=0.3)],
+        tmp_path,
+        cell_fn="runner_cells:sleepy_cell",
+        grace_s=0.5,
+        resume=True,
+        ray_address="local",
+        progress=False,
+    )
+    assert killed.exit_reasons == {"timed_out": 1}
