@@ -1,0 +1,154 @@
+"""Report: numbers recomputed from hand-written records, figures written, corrupt lines listed."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from experiments.report import (
+    THESIS_TABLE_5_1,
+    ReportError,
+    build_report,
+    cumulative_solve_rate,
+    mean_counts,
+    success_by_difficulty,
+    table_5_1,
+)
+from experiments.results import load_results
+
+
+def _rec(
+    goal, variant, difficulty, seed, success, planning, wall, reason=None, counts=None, facts=None
+):
+    return {
+        "goal": goal,
+        "variant": variant,
+        "difficulty": difficulty,
+        "seed": seed,
+        "backend": "mujoco",
+        "success": success,
+        "exit_reason": reason or ("success" if success else "timed_out"),
+        "planning_time_s": planning,
+        "wall_time_s": wall,
+        "replans": 0,
+        "planner_calls": 1,
+        "counts": counts or {"object": 3, "shadow": 2, "free_space": 20},
+        "init_facts": facts if facts is not None else 300,
+        "plan": [],
+        "version": "hand",
+        "budget_s": 120.0,
+    }
+
+
+RECORDS = [
+    _rec("holding", "semantic", 2, 0, True, 2.0, 5.0),
+    _rec("holding", "semantic", 2, 1, True, 4.0, 9.0),
+    _rec("holding", "semantic", 3, 0, False, 50.0, 120.5),
+    _rec("holding", "semantic", 3, 1, True, 6.0, 12.0),
+    _rec(
+        "holding",
+        "uniform",
+        2,
+        0,
+        True,
+        30.0,
+        40.0,
+        counts={"object": 3, "shadow": 2, "free_space": 300},
+        facts=12000,
+    ),
+    _rec("holding", "uniform", 2, 1, False, None, 121.0, "error"),
+    _rec("stack", "semantic", 2, 0, False, 1.0, 3.0, "no_plan_found"),
+]
+
+
+def _write(path, records, extra_lines=()):
+    lines = [json.dumps(r) for r in records] + list(extra_lines)
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_table_5_1_numbers_are_exact():
+    rows = {(r.goal, r.variant): r for r in table_5_1(RECORDS)}
+    assert list(rows) == [("holding", "semantic"), ("holding", "uniform"), ("stack", "semantic")]
+    sem = rows[("holding", "semantic")]
+    assert (sem.n, sem.successes, sem.success_rate) == (4, 3, 0.75)
+    assert sem.mean_planning_time_s == pytest.approx(4.0)  # (2 + 4 + 6) / 3, failure excluded
+    assert sem.thesis_success_rate == 0.656 and sem.thesis_planning_time_s == 134.30
+    assert sem.success_ratio == pytest.approx(0.75 / 0.656)
+    assert sem.time_ratio == pytest.approx(4.0 / 134.30)
+    uni = rows[("holding", "uniform")]
+    assert (uni.n, uni.success_rate, uni.mean_planning_time_s) == (2, 0.5, 30.0)
+    stack = rows[("stack", "semantic")]
+    assert (
+        stack.success_rate == 0.0
+        and stack.mean_planning_time_s is None
+        and stack.time_ratio is None
+    )
+
+
+def test_per_difficulty_counts_and_solve_rate_and_compactness():
+    by_d = success_by_difficulty(RECORDS, "holding")
+    assert by_d["semantic"] == {2: (2, 2), 3: (1, 2)}
+    assert by_d["uniform"] == {2: (1, 2)}
+    semantic = [r for r in RECORDS if r["goal"] == "holding" and r["variant"] == "semantic"]
+    assert cumulative_solve_rate(semantic, [4.9, 5.0, 10.0, 200.0]) == [0.0, 0.25, 0.5, 0.75]
+    assert mean_counts([r for r in RECORDS if r["variant"] == "uniform"]) == {
+        "object": 3.0,
+        "shadow": 2.0,
+        "free_space": 160.0,  # (300 + 20) / 2
+    }
+
+
+def test_report_cli_rebuilds_markdown_and_figures_from_the_records(tmp_path):
+    # a re-run of one cell: the later record is the one reported
+    stale = _rec("stack", "semantic", 2, 0, True, 99.0, 99.0)
+    _write(tmp_path / "results.jsonl", [stale, *RECORDS], extra_lines=['{"goal": "holding", oops'])
+    done = subprocess.run(
+        [sys.executable, "-m", "experiments.report", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "line 9: invalid JSON" in done.stderr
+    text = (tmp_path / "report.md").read_text()
+    assert (
+        "| holding | semantic | 4 | 75.0 % (3/4) | 65.6 % | 1.14 | 4.00 | 134.30 | 0.030 |" in text
+    )
+    assert (
+        "| holding | uniform | 2 | 50.0 % (1/2) | 47.8 % | 1.05 | 30.00 | 438.53 | 0.068 |" in text
+    )
+    assert "| stack | semantic | 1 | 0.0 % (0/1) | 64.4 % | 0.00 | - | 17.16 | - |" in text
+    assert "1 corrupt line(s)" in text and "line 9: invalid JSON" in text
+    assert "| holding | semantic | 3 | 2 | 50.0 % | 6.00 | 66.25 |" in text
+    figures = sorted(p.name for p in (tmp_path / "figures").glob("*.png"))
+    assert len(figures) >= 5
+    assert "fig5_4_anytime_solve_rate.png" in figures
+    assert "fig5_12_exit_reasons.png" in figures
+    assert all((tmp_path / "figures" / f).stat().st_size > 5000 for f in figures)
+    for name in figures:
+        assert f"(figures/{name})" in text
+
+
+def test_report_of_an_empty_file_is_an_error_naming_it(tmp_path):
+    (tmp_path / "results.jsonl").write_text("garbage\n")
+    with pytest.raises(ReportError, match="no valid records to report; 1 corrupt line"):
+        build_report(tmp_path)
+
+
+def test_thesis_table_has_every_goal_and_variant():
+    goals = {g for g, _ in THESIS_TABLE_5_1}
+    variants = {v for _, v in THESIS_TABLE_5_1}
+    assert goals == {"holding", "stack", "find-and-tray-stack"}
+    assert variants == {"semantic", "semantic+mbs0.05", "uniform"}
+
+
+def test_figures_show_the_records(tmp_path):
+    _write(tmp_path / "results.jsonl", RECORDS)
+    report, figures = build_report(tmp_path)
+    assert report == tmp_path / "report.md"
+    assert len(load_results(tmp_path).records) == len(RECORDS)
+    assert {p.parent for p in figures} == {tmp_path / "figures"}
+    assert len(figures) == 7  # 5.4, 5.5, 5.6 (two goals present), 5.8, 5.9, 5.12, init facts
