@@ -44,9 +44,9 @@ __all__ = [
 
 PANDA_URDF = "franka_panda/panda.urdf"
 HOME_ARM_Q = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
-# Grasp point along the hand's z-axis [m]: Franka's published flange-to-TCP
-# distance, midway between the fingertip pads.
-GRIPPER_SITE_OFFSET = 0.1034
+# Grasp point along the hand's z-axis [m]: the URDF's panda_grasptarget, which
+# the MJCF's ``gripper`` site copies (midway between the fingertip pads).
+GRIPPER_SITE_OFFSET = 0.105
 FINGER_MAX = 0.04  # per finger [m]
 ARM_EFFORT = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])  # [N m], URDF limits
 _ROBOT_LINK_NAMES = {
@@ -218,6 +218,16 @@ class PyBulletBackend(PhysicsBackend):
             )
         self._arm_joints, self._finger_joints = arm, fingers
         self._hand_link = self._link_index["hand"]
+        self._grasp_link = self._link_index["grasptarget"]
+        # joint frames are given relative to the parent's inertial frame
+        offset = np.add(
+            self._pb.getJointInfo(robot, self._grasp_link)[14],
+            self._pb.getDynamicsInfo(robot, self._hand_link)[3],
+        )
+        if not np.allclose(offset, [0.0, 0.0, GRIPPER_SITE_OFFSET]):
+            raise SimError(
+                f"{PANDA_URDF}: grasp target at {offset.tolist()} in the hand frame, expected z = {GRIPPER_SITE_OFFSET}"
+            )
         self._link_names = {i: n for n, i in self._link_index.items()}
         for link in [-1, *range(self._pb.getNumJoints(robot))]:
             self._pb.setCollisionFilterGroupMask(robot, link, _GROUP_ROBOT, _MASK_ALL)
@@ -346,9 +356,8 @@ class PyBulletBackend(PhysicsBackend):
 
     def gripper_pose(self) -> tuple[np.ndarray, np.ndarray]:
         self._check_open()
-        pos, quat = self._link_frame(self._hand_link)
-        rot = np.array(self._pb.getMatrixFromQuaternion(list(quat))).reshape(3, 3)
-        return pos + rot[:, 2] * GRIPPER_SITE_OFFSET, xyzw_to_wxyz(quat)
+        pos, quat = self._link_frame(self._grasp_link)
+        return pos, xyzw_to_wxyz(quat)
 
     def link_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """World pose of a robot link frame (MJCF names: ``link0``..``link7``, ``hand``,
