@@ -89,8 +89,9 @@ def quaternion_angle(qa: np.ndarray, qb: np.ndarray) -> float:
     na, nb = np.linalg.norm(qa), np.linalg.norm(qb)
     if na == 0 or nb == 0:
         return float("nan")
-    dot = abs(float(np.dot(qa / na, qb / nb)))
-    return 2.0 * math.acos(min(1.0, dot))
+    qa, qb = qa / na, qb / nb
+    chord = min(float(np.linalg.norm(qa - qb)), float(np.linalg.norm(qa + qb)))
+    return 4.0 * math.asin(min(1.0, chord / 2.0))  # chord form: exact near zero, unlike acos
 
 
 def pose_divergence(

@@ -30,8 +30,9 @@ EMPTY_SCENE = SceneSpec(
 
 
 def quat_angle(qa: np.ndarray, qb: np.ndarray) -> float:
-    """Angle between two unit quaternions (wxyz) [rad]."""
-    return 2.0 * float(np.arccos(min(1.0, abs(float(np.dot(qa, qb))))))
+    """Angle between two unit quaternions (wxyz) [rad]; chord form, exact near zero."""
+    chord = min(np.linalg.norm(qa - qb), np.linalg.norm(qa + qb))
+    return 4.0 * float(np.arcsin(min(1.0, chord / 2.0)))
 
 
 @pytest.fixture(scope="module")
