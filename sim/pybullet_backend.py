@@ -80,9 +80,12 @@ class PyBulletOptions:
         timestep: physics step [s].
         solver_iterations: constraint solver iterations per step.
         object_density: density of movable boxes [kg/m^3].
-        friction: lateral friction of objects and table [-].
-        table_half_extents: half sizes of the table box [m].
+        friction: lateral friction of objects and fingers [-].
+        table_friction: lateral friction of the table [-].
+        table_half_extents: half sizes of the table box [m] (as in scene.xml).
         table_center_xy: table centre in x, y [m]; its top is at table_height.
+        floor_depth: a visual-only floor this far below the table top [m]
+            (scene.xml has one; cameras see it past the table's edge).
         arm_position_gain: PyBullet POSITION_CONTROL position gain [-].
         arm_velocity_gain: PyBullet POSITION_CONTROL velocity gain [-].
         finger_force: maximum force of each finger motor [N].
@@ -96,8 +99,10 @@ class PyBulletOptions:
     solver_iterations: int = 100
     object_density: float = 1000.0
     friction: float = 1.0
+    table_friction: float = 0.8
     table_half_extents: tuple[float, float, float] = (0.7, 0.8, 0.025)
-    table_center_xy: tuple[float, float] = (0.45, 0.0)
+    table_center_xy: tuple[float, float] = (0.4, 0.0)
+    floor_depth: float = 0.75
     arm_position_gain: float = 0.3
     arm_velocity_gain: float = 1.0
     finger_force: float = 40.0
@@ -193,8 +198,14 @@ class PyBulletBackend(PhysicsBackend):
         )
         centre = [o.table_center_xy[0], o.table_center_xy[1], self.scene.table_height - half[2]]
         body = self._pb.createMultiBody(0.0, shape, visual, centre)
-        self._pb.changeDynamics(body, -1, lateralFriction=o.friction)
+        self._pb.changeDynamics(body, -1, lateralFriction=o.table_friction)
         self._pb.setCollisionFilterGroupMask(body, -1, _GROUP_SCENE, _MASK_ALL)
+        floor = self._pb.createVisualShape(
+            pybullet.GEOM_BOX, halfExtents=[3, 3, 0.01], rgbaColor=[0.35, 0.35, 0.38, 1]
+        )
+        self._pb.createMultiBody(
+            0.0, -1, floor, [0, 0, self.scene.table_height - o.floor_depth - 0.01]
+        )
         return body
 
     def _load_robot(self) -> int:
