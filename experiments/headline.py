@@ -1,0 +1,297 @@
+"""The headline protocol (thesis Chapter 5): ``python -m experiments.headline``.
+
+Runs goals x variants x difficulties x seeds, one episode per cell, each in
+its own worker process under a wall-clock budget, appends every record to
+``OUT/results.jsonl`` as it finishes, then rebuilds ``OUT/report.md`` and
+``OUT/figures/*.png`` (Table 5.1 beside the thesis's values, Figures
+5.4-5.12) and prints Table 5.1.
+
+The defaults (3 goals x 3 variants x difficulties 2, 3, 4 x 3 seeds = 81
+cells, 120 s budget) are sized for about 20 minutes on 2 cores. The thesis's
+full protocol is ``--seeds 30 --budget 1800`` (810 cells); on a cluster add
+``--ray auto``.
+
+Examples::
+
+    python -m experiments.headline
+    python -m experiments.headline --goals holding --variants semantic,uniform --seeds 5
+    python -m experiments.headline --seeds 30 --budget 1800 --out out/full --ray auto
+    python -m experiments.headline --resume          # continue an interrupted run
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+from experiments.episode import BACKEND_NAMES, GOALS, VARIANTS
+from experiments.results import Cell, ResultsError
+from experiments.runner import DEFAULT_GRACE_S, EPISODE_CELL, RunSummary, run_cells
+
+DEFAULT_DIFFICULTIES = (2, 3, 4)
+DEFAULT_SEEDS = 3
+DEFAULT_BUDGET_S = 120.0
+DEFAULT_OUT = "out/headline"
+
+
+class HeadlineArgumentError(ValueError):
+    """A command-line value is not allowed.
+
+    Attributes:
+        option: the flag, for example ``--goals``.
+        value: the offending value.
+    """
+
+    def __init__(self, option: str, value: object, allowed: str) -> None:
+        self.option = option
+        self.value = value
+        super().__init__(f"{option}: {value!r} is not allowed; {allowed}")
+
+
+def parse_choices(option: str, text: str, allowed: Sequence[str]) -> tuple[str, ...]:
+    """A comma-separated list of names, each one of ``allowed`` (order kept, no repeats)."""
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise HeadlineArgumentError(option, text, f"give one or more of: {', '.join(allowed)}")
+    for name in names:
+        if name not in allowed:
+            raise HeadlineArgumentError(option, name, f"valid values: {', '.join(allowed)}")
+    return tuple(dict.fromkeys(names))
+
+
+def parse_ints(option: str, text: str, *, count_means_range: bool = False) -> tuple[int, ...]:
+    """Integers from ``"2,3,4"``, ranges ``"0-9"``, or (seeds) a count ``"30"`` = 0..29.
+
+    Args:
+        option: the flag, for messages.
+        text: the value.
+        count_means_range: a single integer N means ``0..N-1``.
+    """
+    text = text.strip()
+    if count_means_range and text.isdigit():
+        count = int(text)
+        if count < 1:
+            raise HeadlineArgumentError(option, text, "a seed count must be >= 1")
+        return tuple(range(count))
+    values: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        try:
+            if "-" in part[1:]:
+                lo, hi = part.split("-", 1) if not part.startswith("-") else (part, "")
+                values.extend(range(int(lo), int(hi) + 1))
+            else:
+                values.append(int(part))
+        except ValueError:
+            raise HeadlineArgumentError(
+                option, text, "expected integers like 2,3,4 or a range like 0-9"
+            ) from None
+    if not values:
+        raise HeadlineArgumentError(option, text, "expected at least one integer")
+    return tuple(dict.fromkeys(values))
+
+
+def headline_cells(
+    goals: Sequence[str],
+    variants: Sequence[str],
+    difficulties: Sequence[int],
+    seeds: Sequence[int],
+    budget: float,
+    backend: str = "mujoco",
+) -> list[Cell]:
+    """The protocol's cells, seed-major so a partial run covers every (goal, variant).
+
+    Args:
+        goals, variants, difficulties, seeds: the axes.
+        budget: wall-clock budget per episode [s].
+        backend: physics backend.
+    """
+    return [
+        Cell(goal, difficulty, seed, variant, budget=budget, backend=backend)
+        for seed in seeds
+        for difficulty in difficulties
+        for goal in goals
+        for variant in variants
+    ]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """CLI of the headline protocol."""
+    p = argparse.ArgumentParser(
+        prog="python -m experiments.headline",
+        description=(
+            "Run the thesis's headline evaluation (goals x variants x difficulties x seeds, one "
+            "episode per cell) and write OUT/results.jsonl, OUT/report.md and OUT/figures/. "
+            "Defaults: about 20 minutes on 2 cores. The thesis's protocol: --seeds 30 --budget 1800."
+        ),
+        epilog=__doc__.split("Examples::", 1)[1] if "Examples::" in __doc__ else None,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--goals",
+        default=",".join(GOALS),
+        help=f"comma list of goals (default all: {','.join(GOALS)})",
+    )
+    p.add_argument(
+        "--variants",
+        default=",".join(VARIANTS),
+        help=f"comma list of variants (default all: {','.join(VARIANTS)})",
+    )
+    p.add_argument(
+        "--difficulties",
+        default=",".join(map(str, DEFAULT_DIFFICULTIES)),
+        help="comma list or range of difficulties: occluders (holding, find-and-tray-stack) or "
+        "tower height (stack); default 2,3,4",
+    )
+    p.add_argument(
+        "--seeds",
+        default=str(DEFAULT_SEEDS),
+        help=f"a count N (seeds 0..N-1), a list 0,4,7 or a range 10-19; default {DEFAULT_SEEDS}",
+    )
+    p.add_argument(
+        "--budget",
+        type=float,
+        default=DEFAULT_BUDGET_S,
+        metavar="SECONDS",
+        help=f"wall-clock budget per episode (default {DEFAULT_BUDGET_S:g}; thesis 1800)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="episodes in parallel (default: the cores; with --ray: the cluster's CPUs)",
+    )
+    p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
+    p.add_argument("--resume", action="store_true", help="skip cells already in OUT/results.jsonl")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="move an existing OUT/results.jsonl aside (kept as .bak) and start over",
+    )
+    p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco", help="physics backend")
+    p.add_argument(
+        "--ray",
+        metavar="ADDRESS",
+        default=None,
+        help="run the cells as Ray tasks: 'auto' (the running cluster), 'local' (start Ray "
+        "here) or an address; needs the 'cluster' extra",
+    )
+    p.add_argument(
+        "--grace",
+        type=float,
+        default=DEFAULT_GRACE_S,
+        metavar="SECONDS",
+        help=f"hard-kill a cell this long past its budget (default {DEFAULT_GRACE_S:g})",
+    )
+    p.add_argument("--no-report", action="store_true", help="do not rebuild the report at the end")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
+    p.add_argument("--cell-fn", default=EPISODE_CELL, help=argparse.SUPPRESS)  # for tests
+    return p
+
+
+def _cells_from_args(args: argparse.Namespace) -> list[Cell]:
+    goals = parse_choices("--goals", args.goals, GOALS)
+    variants = parse_choices("--variants", args.variants, VARIANTS)
+    difficulties = parse_ints("--difficulties", args.difficulties)
+    if min(difficulties) < 1:
+        raise HeadlineArgumentError("--difficulties", args.difficulties, "difficulties are >= 1")
+    seeds = parse_ints("--seeds", args.seeds, count_means_range=True)
+    if not (args.budget > 0 and args.budget < float("inf")):
+        raise HeadlineArgumentError("--budget", args.budget, "a finite number of seconds > 0")
+    if args.workers is not None and args.workers < 1:
+        raise HeadlineArgumentError("--workers", args.workers, "an integer >= 1")
+    if args.resume and args.overwrite:
+        raise HeadlineArgumentError("--overwrite", True, "use either --resume or --overwrite")
+    return headline_cells(goals, variants, difficulties, seeds, args.budget, args.backend)
+
+
+def write_summary(out: Path, summary: RunSummary, args: argparse.Namespace) -> Path:
+    """``OUT/summary.json``: the run's counts, wall time and Table 5.1 rows."""
+    from experiments.report import table_5_1
+    from experiments.results import load_results
+
+    records = load_results(out).latest()
+    data = {
+        "command": " ".join(["python -m experiments.headline", *sys.argv[1:]]),
+        "wall_time_s": round(summary.wall_time_s, 2),
+        "workers": args.workers or (None if args.ray else os.cpu_count()),
+        "ray": args.ray,
+        "cells": summary.total,
+        "skipped": summary.skipped,
+        "finished": summary.finished,
+        "interrupted": summary.interrupted,
+        "exit_reasons_this_run": dict(summary.exit_reasons),
+        "corrupt_lines": [str(c) for c in summary.corrupt],
+        "table_5_1": [asdict(r) for r in table_5_1(records)] if records else [],
+    }
+    path = out / "summary.json"
+    path.write_text(json.dumps(data, indent=2) + "\n")
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point.
+
+    Returns:
+        0 when the run finished, 2 on bad arguments or an unwritable output,
+        130 after Ctrl-C (records so far are kept; rerun with ``--resume``).
+    """
+    args = build_parser().parse_args(argv)
+    try:
+        cells = _cells_from_args(args)
+    except HeadlineArgumentError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.dry_run:
+        for cell in cells:
+            print(cell.key())
+        print(f"{len(cells)} cells", file=sys.stderr)
+        return 0
+    out = Path(args.out)
+    print(
+        f"headline: {len(cells)} cells, budget {args.budget:g} s, "
+        f"{'ray ' + args.ray if args.ray else f'{args.workers or os.cpu_count()} worker(s)'}, "
+        f"results in {out / 'results.jsonl'}",
+        file=sys.stderr,
+    )
+    started = time.monotonic()
+    try:
+        summary = run_cells(
+            cells,
+            out,
+            cell_fn=args.cell_fn,
+            workers=args.workers,
+            resume=args.resume,
+            overwrite=args.overwrite,
+            grace_s=args.grace,
+            ray_address=args.ray,
+            progress=not args.no_progress,
+            desc="headline",
+        )
+    except ResultsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    write_summary(out, summary, args)
+    if not args.no_report and (summary.finished or summary.skipped):
+        from experiments.report import build_report, render_table_5_1, table_5_1
+        from experiments.results import load_results
+
+        report, figures = build_report(out)
+        print(render_table_5_1(table_5_1(load_results(out).latest())))
+        print(f"\nreport: {report} ({len(figures)} figures in {report.parent / 'figures'})")
+    print(
+        f"wall time {time.monotonic() - started:.0f} s: {summary.finished} cell(s) run, "
+        f"{summary.skipped} skipped (already done); exit reasons {dict(summary.exit_reasons)}",
+        file=sys.stderr,
+    )
+    return 130 if summary.interrupted else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
