@@ -1,0 +1,148 @@
+"""The Panda MJCF: names, FK against Franka's reference URDF, tracking, gripper."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pybullet
+import pybullet_data
+import pytest
+
+from sim import panda
+
+PB_LINKS = {f"link{i}": f"panda_link{i}" for i in range(1, 8)} | {
+    "hand": "panda_hand",
+    "left_finger": "panda_leftfinger",
+    "right_finger": "panda_rightfinger",
+}
+
+
+@pytest.fixture(scope="module")
+def model() -> mujoco.MjModel:
+    return panda.load_model()
+
+
+@pytest.fixture(scope="module")
+def pb():
+    client = pybullet.connect(pybullet.DIRECT)
+    pybullet.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
+    robot = pybullet.loadURDF("franka_panda/panda.urdf", useFixedBase=True, physicsClientId=client)
+    joints, links = {}, {}
+    for j in range(pybullet.getNumJoints(robot, physicsClientId=client)):
+        info = pybullet.getJointInfo(robot, j, physicsClientId=client)
+        joints[info[1].decode()] = j
+        links[info[12].decode()] = j
+    yield client, robot, joints, links
+    pybullet.disconnect(client)
+
+
+def _quat_angle(q1: np.ndarray, q2: np.ndarray) -> float:
+    return 2.0 * np.arccos(min(1.0, abs(float(np.dot(q1, q2)))))
+
+
+def test_shared_names_exist(model):
+    for body in panda.LINK_BODIES:
+        assert model.body(body).name == body
+    for joint in panda.ARM_JOINTS + panda.FINGER_JOINTS:
+        assert model.joint(joint).name == joint
+    for act in panda.ARM_ACTUATORS + (panda.GRIPPER_ACTUATOR,):
+        assert model.actuator(act).name == act
+    assert model.site(panda.GRIPPER_SITE).name == "gripper"
+    assert model.camera("front").name == "front"
+    key = model.key("home")
+    np.testing.assert_allclose(key.qpos[:7], panda.HOME_Q)
+    np.testing.assert_allclose(key.qpos[7:9], [0.04, 0.04])
+
+
+def test_robot_collision_geoms_are_primitives(model):
+    robot_bodies = {model.body(b).id for b in panda.LINK_BODIES}
+    prims = {mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_SPHERE}
+    n = 0
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] in robot_bodies and model.geom_contype[g]:
+            assert int(model.geom_type[g]) in prims, model.geom(g).name
+            assert model.geom_group[g] == panda.ROBOT_GEOM_GROUP
+            n += 1
+    assert n >= 15
+
+
+def test_fk_matches_pybullet_reference(model, pb):
+    client, robot, joints, links = pb
+    data = mujoco.MjData(model)
+    rng = np.random.default_rng(7)
+    lo, hi = model.jnt_range[:7, 0], model.jnt_range[:7, 1]
+    worst_pos, worst_ang = 0.0, 0.0
+    for _ in range(25):
+        q = rng.uniform(lo, hi)
+        f = rng.uniform(0.0, 0.04)
+        data.qpos[:7] = q
+        data.qpos[7:9] = f
+        mujoco.mj_kinematics(model, data)
+        for i, qi in enumerate(q):
+            pybullet.resetJointState(robot, joints[f"panda_joint{i + 1}"], qi, physicsClientId=client)
+        for name in ("panda_finger_joint1", "panda_finger_joint2"):
+            pybullet.resetJointState(robot, joints[name], f, physicsClientId=client)
+        for body, link in PB_LINKS.items():
+            state = pybullet.getLinkState(robot, links[link], computeForwardKinematics=True, physicsClientId=client)
+            pos, xyzw = np.array(state[4]), np.array(state[5])
+            wxyz = np.array([xyzw[3], *xyzw[:3]])
+            worst_pos = max(worst_pos, float(np.linalg.norm(data.body(body).xpos - pos)))
+            worst_ang = max(worst_ang, _quat_angle(data.body(body).xquat, wxyz))
+        # the gripper site is the reference's grasp target, 0.105 m out of the hand
+        state = pybullet.getLinkState(robot, links["panda_grasptarget"], computeForwardKinematics=True, physicsClientId=client)
+        worst_pos = max(worst_pos, float(np.linalg.norm(data.site("gripper").xpos - np.array(state[4]))))
+    assert worst_pos < 1e-3, worst_pos
+    assert worst_ang < 1e-3, worst_ang
+
+
+def test_home_gripper_points_down(model):
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_kinematics(model, data)
+    z_axis = data.site("gripper").xmat.reshape(3, 3)[:, 2]
+    np.testing.assert_allclose(z_axis, [0, 0, -1], atol=2e-3)
+    assert data.site("gripper").xpos[2] > 0.3
+
+
+def test_no_self_contact_at_home(model):
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    mujoco.mj_forward(model, data)
+    pairs = [(model.geom(c.geom1).name, model.geom(c.geom2).name) for c in data.contact[: data.ncon]]
+    assert pairs == []
+
+
+def test_position_actuators_track_a_held_pose(model):
+    """Gravity-compensated arm, position servos: holding a pose stays within 1 mrad."""
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    target = np.array([0.4, -0.3, 0.2, -2.0, 0.3, 1.9, 0.5])
+    data.ctrl[:7] = target
+    for _ in range(1500):  # 3 s
+        mujoco.mj_step(model, data)
+    err = np.abs(data.qpos[:7] - target).max()
+    assert err < 1e-3, err
+
+
+def test_gripper_opens_and_closes(model):
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
+    data.ctrl[7] = 0.0
+    for _ in range(500):
+        mujoco.mj_step(model, data)
+    assert data.qpos[7] + data.qpos[8] < 2e-3
+    assert abs(data.qpos[7] - data.qpos[8]) < 1e-3
+    data.ctrl[7] = panda.MAX_OPENING
+    for _ in range(500):
+        mujoco.mj_step(model, data)
+    assert data.qpos[7] + data.qpos[8] > 0.078
+
+
+def test_menagerie_is_optional_with_clear_message(monkeypatch, tmp_path):
+    monkeypatch.setenv("MUJOCO_MENAGERIE_PATH", str(tmp_path))
+    try:
+        path = panda.menagerie_panda_path()
+    except panda.BackendUnavailable as exc:
+        assert "optional" in str(exc) and str(tmp_path) in str(exc)
+    else:
+        assert path.name == "scene.xml"
