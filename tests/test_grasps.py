@@ -1,0 +1,136 @@
+"""Top-down grasps: face alignment, fit, neighbours, order, determinism."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from boxels.scene import ObjectSpec
+from planning.grasps import (
+    APPROACH_CLEARANCE,
+    FINGER_OPENING,
+    MAX_GRASP_DEPTH,
+    Grasp,
+    GraspError,
+    gripper_rotation,
+    preferred_closing_yaw,
+    sample_grasps,
+)
+
+
+def _cube(name="c", size=0.05, pos=(0.5, 0.0, None), yaw=0.0):
+    z = size / 2 if pos[2] is None else pos[2]
+    return ObjectSpec(name, size=(size, size, size), pos=(pos[0], pos[1], z), yaw=yaw)
+
+
+def _axis_angle(a: float, b: float) -> float:
+    """Angle between two closing axes, which are symmetric under a half turn [rad]."""
+    d = abs(math.remainder(a - b, math.pi))
+    return d
+
+
+def test_cube_gets_four_face_aligned_grasps_first_natural_first():
+    cube = _cube(pos=(0.5, 0.1, None), yaw=0.2)
+    grasps = list(sample_grasps(cube))
+    first = grasps[:4]
+    rels = sorted(round(g.yaw_in_object % (2 * math.pi), 6) % round(2 * math.pi, 6) for g in first)
+    assert rels == [round(k * math.pi / 2, 6) for k in range(4)]
+    assert [g.rank for g in grasps] == list(range(len(grasps)))
+    natural = preferred_closing_yaw(cube.pos)
+    assert (
+        abs(math.remainder(first[0].closing_yaw(cube) - natural, 2 * math.pi)) <= math.pi / 4 + 1e-9
+    )
+    for g in first:
+        assert g.depth == pytest.approx(0.025)
+        assert g.width == pytest.approx(0.05)
+        assert g.opening_margin == pytest.approx(FINGER_OPENING - 0.05)
+
+
+def test_contact_and_approach_poses():
+    box = ObjectSpec("b", size=(0.06, 0.04, 0.09), pos=(0.45, -0.1, 0.045), yaw=0.4)
+    g = next(sample_grasps(box))
+    np.testing.assert_allclose(g.approach_position(box), [0.45, -0.1, 0.045 + APPROACH_CLEARANCE])
+    np.testing.assert_allclose(g.contact_position(box), [0.45, -0.1, 0.09 - MAX_GRASP_DEPTH])
+    # The gripper points down and closes along the chosen face normal.
+    rot = g.rotation(box)
+    np.testing.assert_allclose(rot[:, 2], [0, 0, -1], atol=1e-12)
+    np.testing.assert_allclose(rot.T @ rot, np.eye(3), atol=1e-12)
+    assert np.linalg.det(rot) == pytest.approx(1.0)
+    closing = rot[:, 1]
+    assert math.atan2(closing[1], closing[0]) == pytest.approx(g.closing_yaw(box))
+
+
+def test_closing_axis_only_along_the_narrow_side():
+    box = ObjectSpec("b", size=(0.10, 0.05, 0.05), pos=(0.5, 0.0, 0.025))
+    grasps = list(sample_grasps(box))
+    assert grasps, "the 5 cm side fits the 8 cm opening"
+    for g in grasps:
+        # Closing along the object's y axis (the 5 cm side), up to the small tilts.
+        assert _axis_angle(g.yaw_in_object, math.pi / 2) <= math.radians(12.0) + 1e-9
+        assert g.width <= FINGER_OPENING
+
+
+def test_box_too_wide_for_the_fingers_has_no_grasp():
+    box = ObjectSpec("wide", size=(0.09, 0.085, 0.05), pos=(0.5, 0.0, 0.025))
+    assert list(sample_grasps(box)) == []
+
+
+def test_grasp_blocked_by_a_neighbour():
+    cube = _cube(pos=(0.5, 0.0, None))
+    # Neighbour 1 cm beside the cube's +x face: fingers closing along x would hit it.
+    neighbour = ObjectSpec("n", size=(0.05, 0.05, 0.05), pos=(0.5 + 0.05 + 0.01, 0.0, 0.025))
+    free = list(sample_grasps(cube))
+    blocked = list(sample_grasps(cube, [cube, neighbour]))
+    assert 0 < len(blocked) < len(free)
+    for g in blocked:
+        assert _axis_angle(g.closing_yaw(cube), math.pi / 2) <= math.radians(12.0) + 1e-9
+    # A far neighbour blocks nothing.
+    far = ObjectSpec("f", size=(0.05, 0.05, 0.05), pos=(0.5, 0.3, 0.025))
+    assert len(list(sample_grasps(cube, [far]))) == len(free)
+
+
+def test_hand_blocked_by_a_tall_neighbour_along_the_closing_axis():
+    cube = _cube(size=0.045, pos=(0.5, 0.0, None))
+    # A tall box 7.5 cm away along y (beyond the open fingers, under the hand).
+    tall = ObjectSpec("t", size=(0.05, 0.05, 0.2), pos=(0.5, 0.095, 0.1))
+    for g in sample_grasps(cube, [tall]):
+        assert _axis_angle(g.closing_yaw(cube), 0.0) <= math.radians(12.0) + 1e-9
+
+
+def test_more_candidates_on_demand_and_determinism():
+    cube = _cube(pos=(0.55, -0.1, None), yaw=0.7)
+    a = list(sample_grasps(cube))
+    b = list(sample_grasps(cube))
+    assert a == b
+    assert len(a) > 4
+    depths = [g.depth for g in a]
+    assert min(depths) < max(depths), "later candidates include shallower grasps"
+    assert len(set(a)) == len(a)
+
+
+def test_gripper_rotation_is_right_handed():
+    for yaw in np.linspace(-3, 3, 7):
+        r = gripper_rotation(float(yaw))
+        np.testing.assert_allclose(np.cross(r[:, 0], r[:, 1]), r[:, 2], atol=1e-12)
+
+
+def test_non_finite_pose_is_rejected():
+    cube = _cube()
+    bad = ObjectSpec.__new__(ObjectSpec)
+    object.__setattr__(bad, "name", "bad")
+    object.__setattr__(bad, "size", cube.size)
+    object.__setattr__(bad, "pos", (math.nan, 0.0, 0.0))
+    object.__setattr__(bad, "yaw", 0.0)
+    with pytest.raises(GraspError, match="non-finite pose"):
+        next(sample_grasps(bad))
+
+
+def test_grasp_is_relative_to_the_object():
+    cube = _cube(pos=(0.5, 0.0, None))
+    g = next(sample_grasps(cube))
+    assert isinstance(g, Grasp)
+    moved = cube.moved((0.4, 0.2, 0.025), yaw=1.0)
+    np.testing.assert_allclose(g.contact_position(moved)[:2], [0.4, 0.2])
+    assert g.closing_yaw(moved) == pytest.approx(math.remainder(1.0 + g.yaw_in_object, 2 * math.pi))
