@@ -66,3 +66,13 @@ def spawning_sleeper_cell(cell: dict[str, Any]) -> dict[str, Any]:
         handle.write(str(child.pid))
     time.sleep(600)
     return record_cell(cell)
+
+
+def leaf_record_cell(cell: dict[str, Any]) -> dict[str, Any]:
+    """A record whose free-space count follows the arm's leaf (auto = 0.08 m), as a sweep's would."""
+    leaf = cell["leaf"] if cell["leaf"] is not None else 0.08 * (cell["leaf_scale"] or 1.0)
+    record = record_cell(cell)
+    record["leaf"] = leaf
+    record["arm"] = cell["arm"]
+    record["counts"] = {"object": 3, "shadow": 2, "free_space": int(round(0.4 / leaf))}
+    return record

@@ -1,0 +1,104 @@
+"""Resolution sweep: arms, cells, report numbers from records, the CLI over the runner."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from experiments.results import load_results
+from experiments.sweep import ARMS, arm_rows, sweep_cells
+
+TESTS_DIR = Path(__file__).resolve().parent
+ROOT = TESTS_DIR.parent
+
+
+def test_arms_are_the_thesis_floors_in_leaf_order():
+    assert list(ARMS) == ["1mm", "1cm", "5cm", "auto", "10cm", "1.5x", "2x"]
+    assert ARMS["1mm"] == (0.001, None) and ARMS["auto"] == (None, None)
+    assert ARMS["2x"] == (None, 2.0)
+
+
+def test_sweep_cells_cover_every_arm_with_distinct_keys():
+    cells = sweep_cells(list(ARMS), ["holding"], [2, 3], [0, 1], 30.0)
+    assert len(cells) == 7 * 2 * 2
+    assert len({c.key() for c in cells}) == len(cells)
+    one_cm = next(c for c in cells if c.arm == "1cm")
+    assert (one_cm.leaf, one_cm.leaf_scale, one_cm.variant) == (0.01, None, "semantic")
+    assert one_cm.key() == "holding|semantic|d2|s0|mujoco|leaf=0.01|arm=1cm"
+
+
+def test_sweep_cli_runs_arms_and_reports_counts_per_leaf(tmp_path):
+    out = tmp_path / "sweep"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(TESTS_DIR)]))
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "experiments.sweep",
+            "--goals",
+            "holding",
+            "--seeds",
+            "2",
+            "--difficulties",
+            "2",
+            "--arms",
+            "1cm,auto,2x",
+            "--budget",
+            "5",
+            "--out",
+            str(out),
+            "--cell-fn",
+            "runner_cells:leaf_record_cell",
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        cwd=ROOT,
+    )
+    assert done.returncode == 0, done.stderr
+    records = load_results(out).records
+    assert len(records) == 6
+    rows = {r["arm"]: r for r in arm_rows(records)}
+    assert list(rows) == ["1cm", "auto", "2x"]
+    assert rows["1cm"]["mean_free_space"] == 40.0 and rows["1cm"]["mean_total"] == 45.0
+    assert rows["2x"]["mean_leaf_m"] == pytest.approx(0.16)
+    assert rows["auto"]["success_rate"] == 0.5  # seeds 0 and 1: even seeds succeed
+    text = (out / "report.md").read_text()
+    assert "| holding | 1cm | 1.0 | 2 | 50.0 % (1/2) | 0.50 | 0 | 45.0 | 40.0 |" in text
+    assert (out / "figures" / "fig5_10_boxel_count_vs_leaf.png").stat().st_size > 5000
+    assert (out / "figures" / "sweep_success_time.png").exists()
+
+
+def test_unknown_arm_lists_the_valid_ones(tmp_path):
+    done = subprocess.run(
+        [sys.executable, "-m", "experiments.sweep", "--arms", "3cm", "--out", str(tmp_path / "x")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
+    assert done.returncode == 2
+    assert (
+        "--arms: '3cm' is not allowed; valid values: 1mm, 1cm, 5cm, auto, 10cm, 1.5x, 2x"
+        in done.stderr
+    )
+    assert not (tmp_path / "x").exists()
+
+
+def test_scaled_auto_leaf_multiplies_the_visible_auto_leaf():
+    pytest.importorskip("sim.scenes", reason="sim.scenes (scene generator) not in the tree yet")
+    from sim.scenes import generate_scene
+
+    from boxels.partition import auto_leaf
+    from experiments.sweep import scaled_auto_leaf
+
+    scene = generate_scene("holding", 2, 0)
+    base = scaled_auto_leaf("holding", 2, 0, 1.0)
+    assert scaled_auto_leaf("holding", 2, 0, 2.0) == pytest.approx(2 * base)
+    assert base <= auto_leaf(scene) + 1e-12  # hidden objects do not count
