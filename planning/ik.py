@@ -1,0 +1,554 @@
+"""Inverse kinematics with mink: the ``compute-kin`` and ``compute-stack-kin`` streams.
+
+:class:`ArmIK` solves for an arm configuration that puts the Panda's
+``gripper`` site at a pose: a mink ``FrameTask`` on the site, a light
+``PostureTask`` (cost 1e-3; heavier drags the solution off target) and a
+``ConfigurationLimit``, solved with daqp. It tries several seeds: home steered
+to the target (joint 1 at the target's azimuth, joint 7 at the grasp yaw),
+then fixed perturbations of it, each steering the solver to another local
+solution. A solve converges to <= 1 mm and <= 0.01 rad or reports failure;
+solutions outside the joint limits are rejected; everything is
+deterministic. One ``mink.Configuration`` and one set of tasks are reused.
+
+The stream functions work on plain data (``ObjectSpec``, boxes as ``(lo, hi)``
+arrays, grasps) and yield :class:`KinSolution` records: the approach
+configuration plus what motion planning must exclude (the target at a pick)
+and the attachment the grasp produces.
+
+* :func:`compute_kin` (object ``o`` in boxel ``b`` with grasp ``g``): a pick
+  when ``o``'s centre lies in ``b`` (the object where it is), otherwise a
+  place: ``o`` centred on ``b``'s footprint, resting on ``b``'s bottom face.
+* :func:`compute_stack_kin` (``o`` on ``support`` with ``g``): ``o``'s bottom
+  on the support's current top face, centred on it.
+* :func:`descent` computes the contact configuration and the straight-line
+  descent from the approach, each waypoint seeded from the previous one so
+  the arm stays in the branch the planner validated.
+
+Example:
+    >>> from boxels.scene import ObjectSpec
+    >>> from planning.grasps import sample_grasps
+    >>> ik = ArmIK()
+    >>> cube = ObjectSpec("c", size=(0.05, 0.05, 0.05), pos=(0.5, 0.1, 0.025))
+    >>> grasp = next(sample_grasps(cube))
+    >>> sol = next(compute_kin(ik, cube, grasp, cube.aabb()))
+    >>> sol.kind, sol.exclude
+    ('pick', frozenset({'c'}))
+    >>> d = descent(ik, sol)
+    >>> d.ok, d.waypoints.shape[1]
+    (True, 7)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mink
+import mujoco
+import numpy as np
+
+from boxels.scene import ObjectSpec
+from planning.collision import ARM_JOINTS, PANDA_XML, Attachment, CollisionWorld
+from planning.errors import PlanningError
+from planning.grasps import Grasp
+
+__all__ = [
+    "ArmIK",
+    "Descent",
+    "IKConfig",
+    "IKError",
+    "IKResult",
+    "KinSolution",
+    "compute_kin",
+    "compute_stack_kin",
+    "descent",
+    "placement_on_boxel",
+    "placement_on_support",
+]
+
+SEED_PERTURBATIONS = np.array(
+    [
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        [0.0, 0.45, 0.0, 0.35, 0.0, -0.1, 0.0],
+        [0.0, -0.35, 0.0, -0.45, 0.0, 0.2, 0.0],
+        [0.35, 0.0, -0.6, 0.0, 0.5, 0.0, 0.0],
+        [-0.35, 0.0, 0.6, 0.0, -0.5, 0.0, 0.0],
+        [0.0, 0.2, 0.0, -0.3, 0.0, 0.5, 0.0],
+    ]
+)
+"""Fixed offsets [rad] added to the steered home seed (row 0: the seed itself)."""
+
+
+class IKError(PlanningError, ValueError):
+    """An IK request is malformed (non-finite target, bad rotation, bad boxel)."""
+
+    def __init__(self, message: str, value: object = None):
+        self.value = value
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    """Settings of the IK solver.
+
+    Attributes:
+        pos_tol: position tolerance [m].
+        rot_tol: orientation tolerance [rad].
+        max_iters: iterations per seed.
+        posture_cost: PostureTask cost (toward home).
+        damping: Levenberg-Marquardt damping of the QP.
+        n_seeds: how many seeds (steered home + perturbations) to try, <= 6.
+        distinct_tol: solutions closer than this [rad] (max joint difference) are the same.
+    """
+
+    pos_tol: float = 1e-3
+    rot_tol: float = 0.01
+    max_iters: int = 25
+    posture_cost: float = 1e-3
+    damping: float = 1e-3
+    n_seeds: int = 6
+    distinct_tol: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in ("pos_tol", "rot_tol", "posture_cost", "damping", "distinct_tol"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise IKError(f"IKConfig.{name} must be a finite number > 0, got {v!r}", v)
+        if not (1 <= self.n_seeds <= len(SEED_PERTURBATIONS)):
+            raise IKError(
+                f"IKConfig.n_seeds must be in [1, {len(SEED_PERTURBATIONS)}], got {self.n_seeds}",
+                self.n_seeds,
+            )
+        if self.max_iters < 1:
+            raise IKError(f"IKConfig.max_iters must be >= 1, got {self.max_iters}", self.max_iters)
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """Outcome of one IK solve from one seed.
+
+    Attributes:
+        success: converged within tolerance and inside the joint limits.
+        q: final arm configuration (7,) [rad] (also on failure, for diagnosis).
+        pos_error: final position error [m].
+        rot_error: final orientation error [rad].
+        iterations: QP iterations used.
+        seed_index: which seed (0 = steered home).
+    """
+
+    success: bool
+    q: np.ndarray
+    pos_error: float
+    rot_error: float
+    iterations: int
+    seed_index: int
+
+
+@dataclass(frozen=True)
+class KinSolution:
+    """A configuration yielded by ``compute-kin`` / ``compute-stack-kin``.
+
+    Attributes:
+        q: arm configuration at the approach pose (7,) [rad]; motions are
+            planned to and from it.
+        kind: ``"pick"``, ``"place"`` or ``"stack"``.
+        object_name: the object grasped or carried.
+        grasp: the grasp used.
+        object_pos: object centre at the pick/placement [m], shape (3,).
+        object_yaw: object yaw at the pick/placement [rad].
+        approach_pos: grasp-point position at the approach pose [m], shape (3,).
+        contact_pos: grasp-point position at contact [m], shape (3,).
+        rotation: gripper rotation (3, 3) for both poses.
+        exclude: world objects motion planning must ignore at this
+            configuration (the target at a pick, where contact is intended).
+        attachment: the held object once this grasp is closed (carried to a
+            place/stack configuration; carried away from a pick after it).
+        support: the support object of a stack, else None.
+    """
+
+    q: np.ndarray
+    kind: str
+    object_name: str
+    grasp: Grasp
+    object_pos: np.ndarray
+    object_yaw: float
+    approach_pos: np.ndarray
+    contact_pos: np.ndarray
+    rotation: np.ndarray
+    exclude: frozenset[str]
+    attachment: Attachment
+    support: str | None = None
+
+
+@dataclass(frozen=True)
+class Descent:
+    """The straight-line approach-to-contact motion of a grasp.
+
+    Attributes:
+        ok: every waypoint solved (and was collision-free when checked).
+        contact_q: arm configuration at contact (7,) [rad], None when not ok.
+        waypoints: (N, 7) [rad] from the approach configuration to contact
+            (reverse it to lift); up to the failure point when not ok.
+        reason: why it failed ("" when ok).
+        colliding_pair: the colliding (geom, geom) pair when a collision stopped it.
+    """
+
+    ok: bool
+    contact_q: np.ndarray | None
+    waypoints: np.ndarray
+    reason: str = ""
+    colliding_pair: tuple[str, str] | None = field(default=None)
+
+
+def _rotation_error(r_target: np.ndarray, r: np.ndarray) -> float:
+    c = (np.trace(r_target.T @ r) - 1.0) / 2.0
+    return float(math.acos(min(1.0, max(-1.0, c))))
+
+
+def _ik_model(robot_xml: Path) -> mujoco.MjModel:
+    """The arm alone: actuators, tendons, equalities and finger joints removed."""
+    spec = mujoco.MjSpec.from_file(str(robot_xml))
+    for group in (spec.actuators, spec.tendons, spec.equalities, spec.sensors, spec.excludes):
+        for el in list(group):
+            spec.delete(el)
+    removed = 0
+    for joint in list(spec.joints):
+        if joint.name not in ARM_JOINTS:
+            spec.delete(joint)
+            removed += 1
+    for key in spec.keys:
+        key.qpos = list(key.qpos)[:7]
+        key.qvel = list(key.qvel)[:7]
+        key.ctrl = []
+        key.act = []
+    model = spec.compile()
+    if model.nq != 7:
+        raise IKError(
+            f"expected a 7-joint arm after removing {removed} joints, got nq={model.nq}", model.nq
+        )
+    return model
+
+
+class ArmIK:
+    """mink IK for the Panda's ``gripper`` site (one instance per thread).
+
+    Args:
+        robot_xml: the Panda MJCF.
+        config: :class:`IKConfig`.
+    """
+
+    def __init__(self, robot_xml: str | Path = PANDA_XML, config: IKConfig | None = None):
+        self.config = config or IKConfig()
+        self.model = _ik_model(Path(robot_xml))
+        m = self.model
+        self.lower = m.jnt_range[:7, 0].copy()
+        self.upper = m.jnt_range[:7, 1].copy()
+        key = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_KEY, "home")
+        self.home = m.key_qpos[key].copy() if key >= 0 else np.zeros(7)
+        self._site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "gripper")
+        if self._site < 0:
+            raise IKError(f"robot model {robot_xml} has no site 'gripper'", str(robot_xml))
+        self.configuration = mink.Configuration(m, self.home)
+        self.frame_task = mink.FrameTask("gripper", "site", position_cost=1.0, orientation_cost=1.0)
+        self.posture_task = mink.PostureTask(m, cost=self.config.posture_cost)
+        self.posture_task.set_target(self.home)
+        self.tasks = [self.frame_task, self.posture_task]
+        self.limits = [mink.ConfigurationLimit(m)]
+        self._calibrate_yaw()
+
+    # -- kinematics ---------------------------------------------------------------
+    def forward(self, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """Gripper-site position (3,) [m] and rotation (3, 3) at ``q``."""
+        d = self.configuration.data
+        d.qpos[:] = q
+        mujoco.mj_kinematics(self.model, d)
+        return d.site_xpos[self._site].copy(), d.site_xmat[self._site].reshape(3, 3).copy()
+
+    def _closing_yaw(self, q: np.ndarray) -> float:
+        _, r = self.forward(q)
+        return math.atan2(r[1, 1], r[0, 1])  # direction of the site's y axis (finger closing)
+
+    def _calibrate_yaw(self) -> None:
+        # Closing yaw ~ yaw0 + s1 * q1 + s7 * (q7 - home7) near home: measured, not assumed.
+        h = self.home
+        self._yaw0 = self._closing_yaw(h)
+        eps = 0.05
+        dq1, dq7 = np.zeros(7), np.zeros(7)
+        dq1[0], dq7[6] = eps, eps
+        self._s1 = round((self._closing_yaw(h + dq1) - self._yaw0) / eps)
+        self._s7 = round((self._closing_yaw(h + dq7) - self._yaw0) / eps)
+
+    def natural_closing_yaw(self, position: Sequence[float]) -> float:
+        """Closing yaw [rad] of the home posture turned toward ``position``."""
+        phi = math.atan2(position[1], position[0])
+        return math.remainder(self._yaw0 + self._s1 * phi, 2 * math.pi)
+
+    # -- seeds --------------------------------------------------------------------
+    def seeds(self, position: Sequence[float], closing_yaw: float) -> np.ndarray:
+        """The seeds tried for a target, shape (n_seeds, 7) [rad]: steered home, then perturbations."""
+        base = self.home.copy()
+        phi = math.atan2(position[1], position[0])
+        base[0] = np.clip(phi, self.lower[0], self.upper[0])
+        # Joint 7 so the closing axis points at closing_yaw; pick the 2*pi branch nearest home.
+        want = self.home[6] + self._s7 * math.remainder(
+            closing_yaw - self._yaw0 - self._s1 * base[0], 2 * math.pi
+        )
+        branches = [want + k * 2 * math.pi for k in (-1, 0, 1)]
+        inside = [b for b in branches if self.lower[6] <= b <= self.upper[6]]
+        base[6] = min(inside or branches, key=lambda b: abs(b - self.home[6]))
+        seeds = base + SEED_PERTURBATIONS[: self.config.n_seeds]
+        return np.clip(seeds, self.lower + 1e-3, self.upper - 1e-3)
+
+    # -- solving ------------------------------------------------------------------
+    def solve(
+        self,
+        position: Sequence[float],
+        rotation: np.ndarray,
+        seed: Sequence[float],
+        seed_index: int = 0,
+    ) -> IKResult:
+        """Solve from one seed.
+
+        Args:
+            position: target site position [m], shape (3,).
+            rotation: target site rotation, shape (3, 3).
+            seed: starting configuration (7,) [rad].
+            seed_index: recorded in the result.
+        """
+        cfg = self.config
+        pos = np.asarray(position, dtype=float)
+        rot = np.asarray(rotation, dtype=float)
+        conf = self.configuration
+        conf.update(np.asarray(seed, dtype=float))
+        self.frame_task.set_target(
+            mink.SE3.from_rotation_and_translation(mink.SO3.from_matrix(rot), pos)
+        )
+        d, s = conf.data, self._site
+        pe = re = math.inf
+        for it in range(cfg.max_iters + 1):
+            pe = float(np.linalg.norm(d.site_xpos[s] - pos))
+            re = _rotation_error(rot, d.site_xmat[s].reshape(3, 3))
+            if pe <= cfg.pos_tol and re <= cfg.rot_tol:
+                q = d.qpos.copy()
+                inside = bool(np.all(q >= self.lower - 1e-9) and np.all(q <= self.upper + 1e-9))
+                return IKResult(inside, q, pe, re, it, seed_index)
+            if it == cfg.max_iters:
+                break
+            try:
+                v = mink.solve_ik(
+                    conf, self.tasks, 1.0, "daqp", damping=cfg.damping, limits=self.limits
+                )
+            except mink.NoSolutionFound:
+                break
+            conf.integrate_inplace(v, 1.0)
+        return IKResult(False, d.qpos.copy(), pe, re, cfg.max_iters, seed_index)
+
+    def solutions(self, position: Sequence[float], closing_yaw: float) -> Iterator[IKResult]:
+        """Distinct successful solutions for a top-down target, seed by seed.
+
+        Args:
+            position: target grasp-point position [m], shape (3,).
+            closing_yaw: world yaw of the finger closing axis [rad].
+        """
+        from planning.grasps import gripper_rotation
+
+        pos = np.asarray(position, dtype=float)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)) or not math.isfinite(closing_yaw):
+            raise IKError(
+                f"target must be 3 finite numbers [m] and a finite yaw, got {position!r}, {closing_yaw!r}",
+                position,
+            )
+        rot = gripper_rotation(closing_yaw)
+        found: list[np.ndarray] = []
+        for i, seed in enumerate(self.seeds(pos, closing_yaw)):
+            res = self.solve(pos, rot, seed, i)
+            if not res.success:
+                continue
+            if any(np.max(np.abs(res.q - f)) < self.config.distinct_tol for f in found):
+                continue
+            found.append(res.q)
+            yield res
+
+
+# -- placements ---------------------------------------------------------------------
+
+
+def placement_on_boxel(
+    obj: ObjectSpec, boxel: tuple[Sequence[float], Sequence[float]]
+) -> np.ndarray:
+    """Centre [m] of ``obj`` centred on a boxel's footprint, resting on its bottom face."""
+    lo, hi = (np.asarray(v, dtype=float) for v in boxel)
+    if (
+        lo.shape != (3,)
+        or hi.shape != (3,)
+        or np.any(hi < lo)
+        or not np.all(np.isfinite(np.r_[lo, hi]))
+    ):
+        raise IKError(
+            f"a boxel is (lo, hi) with 3 finite numbers each and hi >= lo, got {boxel!r}", boxel
+        )
+    return np.array([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, lo[2] + obj.size[2] / 2.0])
+
+
+def placement_on_support(obj: ObjectSpec, support: ObjectSpec) -> tuple[np.ndarray, float]:
+    """Centre [m] and yaw [rad] of ``obj`` resting centred on ``support``'s current top face.
+
+    The yaw is the support's face direction (support yaw + k * pi/2) nearest
+    the object's current yaw, so the tower stays aligned and the wrist turns least.
+    """
+    top = support.pos[2] + support.size[2] / 2.0
+    k = round((obj.yaw - support.yaw) / (math.pi / 2))
+    yaw = math.remainder(support.yaw + k * math.pi / 2, 2 * math.pi)
+    return np.array([support.pos[0], support.pos[1], top + obj.size[2] / 2.0]), yaw
+
+
+def _kin_solutions(
+    ik: ArmIK,
+    obj: ObjectSpec,
+    grasp: Grasp,
+    pos: np.ndarray,
+    yaw: float,
+    kind: str,
+    support: str | None,
+) -> Iterator[KinSolution]:
+    if grasp.object_name != obj.name:
+        raise IKError(f"grasp is for {grasp.object_name!r}, not for object {obj.name!r}", grasp)
+    placed = obj.moved(tuple(pos), yaw)
+    approach = grasp.approach_position(placed)
+    contact = grasp.contact_position(placed)
+    closing = grasp.closing_yaw(placed)
+    rot = grasp.rotation(placed)
+    attachment = Attachment.from_grasp(obj, grasp)
+    exclude = frozenset({obj.name}) if kind == "pick" else frozenset()
+    for res in ik.solutions(approach, closing):
+        yield KinSolution(
+            res.q,
+            kind,
+            obj.name,
+            grasp,
+            pos,
+            yaw,
+            approach,
+            contact,
+            rot,
+            exclude,
+            attachment,
+            support,
+        )
+
+
+def compute_kin(
+    ik: ArmIK,
+    obj: ObjectSpec,
+    grasp: Grasp,
+    boxel: tuple[Sequence[float], Sequence[float]] | None = None,
+) -> Iterator[KinSolution]:
+    """The ``compute-kin`` stream: approach configurations for ``obj`` at ``boxel``.
+
+    Args:
+        ik: the solver.
+        obj: the object as believed (current pose).
+        grasp: a grasp of ``obj``.
+        boxel: ``(lo, hi)`` [m]. When it contains ``obj``'s centre (or is
+            None) this is a pick at the current pose; otherwise a place:
+            ``obj`` centred on the boxel's footprint, on its bottom face, with
+            its current yaw.
+
+    Yields:
+        distinct :class:`KinSolution` s, one per seed that converges.
+    """
+    centre = np.asarray(obj.pos, dtype=float)
+    if boxel is None:
+        kind, pos = "pick", centre
+    else:
+        lo, hi = (np.asarray(v, dtype=float) for v in boxel)
+        if (
+            lo.shape == (3,)
+            and hi.shape == (3,)
+            and np.all(centre >= lo - 1e-6)
+            and np.all(centre <= hi + 1e-6)
+        ):
+            kind, pos = "pick", centre
+        else:
+            kind, pos = "place", placement_on_boxel(obj, boxel)
+    yield from _kin_solutions(ik, obj, grasp, pos, obj.yaw, kind, None)
+
+
+def compute_stack_kin(
+    ik: ArmIK, obj: ObjectSpec, support: ObjectSpec, grasp: Grasp
+) -> Iterator[KinSolution]:
+    """The ``compute-stack-kin`` stream: approach configurations to put ``obj`` on ``support``.
+
+    The end-effector height comes from the support's current top face (as
+    believed), so towers of any height place exactly: ``obj``'s bottom rests
+    on it, centred, aligned with the support's faces.
+    """
+    if support.name == obj.name:
+        raise IKError(f"an object cannot be stacked on itself ({obj.name!r})", obj.name)
+    pos, yaw = placement_on_support(obj, support)
+    yield from _kin_solutions(ik, obj, grasp, pos, yaw, "stack", support.name)
+
+
+def descent(
+    ik: ArmIK,
+    solution: KinSolution,
+    world: CollisionWorld | None = None,
+    *,
+    step: float = 0.01,
+    max_joint_jump: float = 0.25,
+) -> Descent:
+    """Contact configuration and straight-line descent waypoints of a grasp.
+
+    Each waypoint is solved by IK seeded from the previous one (starting at
+    the approach configuration), so the arm stays in the branch the planner
+    validated; a joint jump larger than ``max_joint_jump`` [rad] between
+    waypoints counts as a branch switch and fails.
+
+    Args:
+        ik: the solver.
+        solution: the approach configuration to descend from.
+        world: when given, waypoints are collision-checked: at a pick the
+            target is excluded; at a place/stack the held object is attached
+            and the final waypoint (resting on the support) is not checked
+            against the world. Checked with zero safety margin.
+        step: spacing of the waypoints along the line [m].
+        max_joint_jump: largest allowed joint change between waypoints [rad].
+    """
+    a, c = solution.approach_pos, solution.contact_pos
+    n = max(1, math.ceil(float(np.linalg.norm(c - a)) / step))
+    waypoints = [solution.q.copy()]
+    q = solution.q
+    for i in range(1, n + 1):
+        target = a + (c - a) * (i / n)
+        res = ik.solve(target, solution.rotation, q)
+        if not res.success:
+            return Descent(
+                False,
+                None,
+                np.array(waypoints),
+                f"IK failed {i}/{n} of the way down (error {res.pos_error:.4f} m)",
+            )
+        if np.max(np.abs(res.q - q)) > max_joint_jump:
+            return Descent(
+                False, None, np.array(waypoints), f"branch switch {i}/{n} of the way down"
+            )
+        q = res.q
+        waypoints.append(q)
+    path = np.array(waypoints)
+    if world is not None:
+        if solution.kind == "pick":
+            ctx = world.context(exclude=solution.exclude)
+            checked = path
+        else:
+            ctx = world.context(attachment=solution.attachment, exclude=solution.exclude)
+            checked = path[:-1]
+        with ctx, world.margin(0.0):
+            for k, wq in enumerate(checked):
+                if not world.check(wq):
+                    pair = world.colliding_pair(wq)
+                    return Descent(
+                        False, None, path[: k + 1], f"collision at waypoint {k}/{n}", pair
+                    )
+    return Descent(True, q.copy(), path)

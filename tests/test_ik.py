@@ -1,0 +1,189 @@
+"""mink IK streams: reachability, limits, determinism, stacking heights, descent."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from boxels.scene import ObjectSpec
+from planning.collision import CollisionWorld
+from planning.grasps import gripper_rotation, sample_grasps
+from planning.ik import (
+    ArmIK,
+    IKConfig,
+    IKError,
+    compute_kin,
+    compute_stack_kin,
+    descent,
+    placement_on_boxel,
+    placement_on_support,
+)
+
+
+@pytest.fixture(scope="module")
+def ik():
+    return ArmIK()
+
+
+def _cube(name, pos, size=0.05, yaw=0.0):
+    return ObjectSpec(name, size=(size, size, size), pos=pos, yaw=yaw)
+
+
+def _assert_at(ik, q, pos, rot):
+    p, r = ik.forward(q)
+    assert np.linalg.norm(p - pos) <= 1e-3
+    c = (np.trace(rot.T @ r) - 1) / 2
+    assert math.acos(min(1.0, c)) <= 0.01
+    assert np.all(q >= ik.lower) and np.all(q <= ik.upper)
+
+
+def test_reachable_table_targets_all_solve(ik):
+    rng = np.random.default_rng(3)
+    failures = []
+    for _ in range(60):
+        pos = np.array([rng.uniform(0.3, 0.75), rng.uniform(-0.3, 0.3), rng.uniform(0.05, 0.25)])
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        sols = list(ik.solutions(pos, yaw))
+        if not sols:
+            failures.append((pos, yaw))
+            continue
+        for s in sols:
+            _assert_at(ik, s.q, pos, gripper_rotation(yaw))
+    assert not failures
+
+
+def test_unreachable_target_reports_failure(ik):
+    far = np.array([1.4, 0.0, 0.1])
+    assert list(ik.solutions(far, 0.0)) == []
+    res = ik.solve(far, gripper_rotation(0.0), ik.home)
+    assert not res.success
+    assert res.pos_error > 0.3
+    assert res.iterations == ik.config.max_iters
+
+
+def test_solutions_are_distinct_and_deterministic(ik):
+    cube = _cube("c", (0.55, -0.12, 0.025))
+    g = next(sample_grasps(cube))
+    a = [s.q for s in compute_kin(ik, cube, g, cube.aabb())]
+    b = [s.q for s in compute_kin(ArmIK(), cube, g, cube.aabb())]
+    assert len(a) >= 2
+    assert len(a) == len(b)
+    for qa, qb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(qa, qb)
+    for i in range(len(a)):
+        for j in range(i):
+            assert np.max(np.abs(a[i] - a[j])) >= ik.config.distinct_tol
+
+
+def test_joint_limit_violations_are_rejected():
+    ik = ArmIK()
+    pos = np.array([0.5, 0.0, 0.15])
+    free = next(ik.solutions(pos, -math.pi / 2))
+    # Narrow joint 4's accepted range to exclude what the solver finds: it must refuse it.
+    ik.upper[3] = free.q[3] - 0.2
+    res = ik.solve(pos, gripper_rotation(-math.pi / 2), free.q)
+    assert res.pos_error <= 1e-3 and not res.success
+
+
+def test_pick_solution_records_target_exclusion(ik):
+    cube = _cube("t", (0.5, 0.1, 0.025))
+    g = next(sample_grasps(cube))
+    sol = next(compute_kin(ik, cube, g, cube.aabb()))
+    assert sol.kind == "pick"
+    assert sol.exclude == frozenset({"t"})
+    assert sol.attachment.object_name == "t"
+    np.testing.assert_allclose(sol.approach_pos, [0.5, 0.1, 0.125])
+    _assert_at(ik, sol.q, sol.approach_pos, sol.rotation)
+
+
+def test_place_on_a_free_boxel(ik):
+    cube = _cube("p", (0.5, 0.1, 0.025), yaw=0.3)
+    boxel = (np.array([0.4, -0.2, 0.0]), np.array([0.5, -0.1, 0.12]))
+    g = next(sample_grasps(cube))
+    sol = next(compute_kin(ik, cube, g, boxel))
+    assert sol.kind == "place"
+    assert sol.exclude == frozenset()
+    np.testing.assert_allclose(sol.object_pos, [0.45, -0.15, 0.025])
+    np.testing.assert_allclose(placement_on_boxel(cube, boxel), sol.object_pos)
+    assert sol.object_yaw == pytest.approx(0.3)
+    _assert_at(ik, sol.q, sol.approach_pos, sol.rotation)
+
+
+@pytest.mark.parametrize("height", [1, 2, 3, 4, 5])
+def test_stack_places_exactly_on_the_current_top(ik, height):
+    size = 0.05
+    tower = [_cube(f"s{i}", (0.55, 0.05, size / 2 + i * size), yaw=0.1) for i in range(height)]
+    held = _cube("h", (0.45, -0.2, 0.025), size=0.045, yaw=-0.4)
+    g = next(sample_grasps(held))
+    sol = next(compute_stack_kin(ik, held, tower[-1], g))
+    assert sol.kind == "stack" and sol.support == tower[-1].name
+    top = height * size
+    assert sol.object_pos[2] - 0.045 / 2 == pytest.approx(top)
+    np.testing.assert_allclose(sol.object_pos[:2], [0.55, 0.05])
+    # The yaw follows the support's faces.
+    assert abs(math.remainder(sol.object_yaw - 0.1, math.pi / 2)) < 1e-9
+    # At contact the held box's bottom face rests on the top face, checked through the world.
+    world = CollisionWorld([*tower, held])
+    d = descent(ik, sol, world)
+    assert d.ok, d.reason
+    world.attach(sol.attachment)
+    centre, rot = world.held_pose(d.contact_q)
+    assert centre[2] - 0.045 / 2 == pytest.approx(top, abs=1.5e-3)
+    np.testing.assert_allclose(centre[:2], [0.55, 0.05], atol=1.5e-3)
+    assert (
+        abs(math.remainder(math.atan2(rot[1, 0], rot[0, 0]) - sol.object_yaw, math.pi / 2)) < 0.01
+    )
+    assert placement_on_support(held, tower[-1])[0][2] == pytest.approx(sol.object_pos[2])
+
+
+def test_descent_is_straight_continuous_and_reaches_contact(ik):
+    cube = _cube("c", (0.6, -0.15, 0.03), size=0.06)
+    g = next(sample_grasps(cube))
+    sol = next(compute_kin(ik, cube, g, cube.aabb()))
+    d = descent(ik, sol)
+    assert d.ok
+    np.testing.assert_array_equal(d.waypoints[0], sol.q)
+    np.testing.assert_array_equal(d.waypoints[-1], d.contact_q)
+    assert np.max(np.abs(np.diff(d.waypoints, axis=0))) < 0.25
+    _assert_at(ik, d.contact_q, sol.contact_pos, sol.rotation)
+    for w in d.waypoints:
+        p, _ = ik.forward(w)
+        # Every waypoint on the vertical line through the grasp point.
+        assert np.linalg.norm(p[:2] - sol.contact_pos[:2]) <= 1e-3
+
+
+def test_descent_blocked_by_a_neighbour(ik):
+    cube = _cube("c", (0.5, 0.0, 0.025))
+    g = next(sample_grasps(cube))  # closes along the natural yaw
+    axis = np.array([math.cos(g.closing_yaw(cube)), math.sin(g.closing_yaw(cube))])
+    # A neighbour right where one open finger comes down.
+    n_pos = np.r_[np.array(cube.pos[:2]) + axis * 0.06, 0.025]
+    neighbour = _cube("n", tuple(n_pos), size=0.04)
+    world = CollisionWorld([cube, neighbour])
+    sol = next(compute_kin(ik, cube, g, cube.aabb()))
+    d = descent(ik, sol, world)
+    assert not d.ok
+    assert d.colliding_pair is not None and d.colliding_pair[1] == "n"
+    assert "collision" in d.reason
+    # The sampler, told about the neighbour, offers only grasps that avoid it, and those descend.
+    g2 = next(sample_grasps(cube, [neighbour]))
+    sol2 = next(compute_kin(ik, cube, g2, cube.aabb()))
+    assert descent(ik, sol2, world).ok
+
+
+def test_errors(ik):
+    cube = _cube("c", (0.5, 0.0, 0.025))
+    other = _cube("o", (0.5, 0.2, 0.025))
+    g = next(sample_grasps(cube))
+    with pytest.raises(IKError, match="grasp is for 'c'"):
+        next(compute_kin(ik, other, g, other.aabb()))
+    with pytest.raises(IKError, match="stacked on itself"):
+        next(compute_stack_kin(ik, cube, cube, g))
+    with pytest.raises(IKError, match="3 finite numbers"):
+        next(ik.solutions([0.5, math.nan, 0.1], 0.0))
+    with pytest.raises(IKError, match="a boxel is"):
+        placement_on_boxel(cube, ([0, 0, 0], [1, 1]))
+    with pytest.raises(IKError, match="n_seeds"):
+        IKConfig(n_seeds=0)
