@@ -237,6 +237,17 @@ class BoxelDomain:
         a.add_effect(f["clear"](s), False)
         return a
 
+    def precondition_atoms(self, action: str) -> list[tuple[str, tuple[str, ...]]]:
+        """Positive atomic preconditions of ``action`` as (fluent, parameter names)."""
+        out = []
+        for pre in self.actions[action].preconditions:
+            if pre.is_fluent_exp() and all(a.is_parameter_exp() for a in pre.args):
+                out.append((pre.fluent().name, tuple(a.parameter().name for a in pre.args)))
+        return out
+
+    def parameter_names(self, action: str) -> tuple[str, ...]:
+        return tuple(p.name for p in self.actions[action].parameters)
+
     def costs(self) -> dict:
         """Action -> UP integer constant cost, for ``MinimizeActionCosts``."""
         em = self.env.expression_manager

@@ -17,7 +17,7 @@ from planning.errors import PlanningError
 __all__ = ["PartitionError", "BoxelRecord", "PartitionView", "view_partition"]
 
 KINDS = ("object", "shadow", "free_space")
-_SURFACE_TOL = 1e-3  # [m] a boxel whose floor is this close to the table rests on it
+_SURFACE_TOL = 1e-9  # [m] as boxels.visibility.on_surface
 
 
 class PartitionError(PlanningError, ValueError):
@@ -85,7 +85,7 @@ class PartitionView:
     counts: dict[str, int] = field(default_factory=dict)
 
     def surface_ids(self) -> frozenset[str]:
-        """Boxels resting on the table (given, or floors within 1 mm of it)."""
+        """Boxels resting on the table (given, or floors at its height)."""
         if self.on_surface is not None:
             return self.on_surface
         return frozenset(
@@ -98,8 +98,9 @@ class PartitionView:
             return (obj, boxel) in self.boxel_fits
         b = self.boxels[boxel].size
         sx, sy, sz = size
-        fits_xy = (sx <= b[0] and sy <= b[1]) or (sy <= b[0] and sx <= b[1])
-        return fits_xy and sz <= b[2]
+        t = _SURFACE_TOL
+        fits_xy = (sx <= b[0] + t and sy <= b[1] + t) or (sy <= b[0] + t and sx <= b[1] + t)
+        return fits_xy and sz <= b[2] + t
 
     def to_dict(self) -> dict:
         d: dict[str, Any] = {
@@ -117,14 +118,16 @@ class PartitionView:
 
 
 def _get(source: Any, key: str, default: Any = None) -> Any:
+    """A key of a dict, or a data attribute of an object (methods are not data)."""
     if isinstance(source, dict):
         return source.get(key, default)
-    return getattr(source, key, default)
+    value = getattr(source, key, default)
+    return default if callable(value) else value
 
 
 def _record(b: Any) -> BoxelRecord:
-    kind = str(_get(b, "kind"))
-    kind = getattr(kind, "value", kind)
+    kind = _get(b, "kind")
+    kind = str(getattr(kind, "value", kind))
     if kind not in KINDS:
         raise PartitionError(f"boxel {_get(b, 'id')!r} has kind {kind!r}; allowed: {KINDS}", kind)
     occ = _get(b, "occluders", ()) or ()

@@ -1,0 +1,568 @@
+"""Streams: declarations of the samplers that certify continuous facts (thesis Listing A.2).
+
+A :class:`Stream` is an object: typed inputs, the domain facts its inputs
+need, typed outputs, the facts it certifies, and a sampler object that makes
+the values. No string lookups bind a stream to its code and nothing is
+global: the samplers hold the planning scene they work in.
+
+Two kinds of sampler:
+
+* :class:`ContextFreeSampler`: values that depend only on the inputs
+  (``sample-grasp``, ``compute-kin``). ``samples(inputs)`` is a generator; each
+  ``next`` is one attempt: a tuple of outputs, or None when this attempt
+  failed but asking again may still succeed. Exhaustion ends it.
+* :class:`ContextSampler`: values that depend on where the plan has put the
+  objects when they are used (``plan-motion``: the obstacles; and
+  ``compute-stack-kin``: the support's top). ``sample(inputs, state, attempt)``
+  is evaluated at the plan step that uses it, with growing ``attempt``.
+
+:func:`thesis_streams` binds the four thesis streams to the motion-stream
+implementations (``planning.grasps``, ``planning.ik``, ``planning.motion``,
+``planning.collision``) through a :class:`PlanningScene` built from the belief.
+``boxel_fits`` stays a static fact of the problem, as in the thesis.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from boxels.scene import ObjectSpec
+from planning.belief import Belief
+from planning.collision import Attachment, CollisionWorld
+from planning.errors import PlanningError
+from planning.grasps import Grasp, sample_grasps
+from planning.ik import ArmIK, IKConfig, KinSolution, compute_kin, compute_stack_kin
+from planning.motion import MotionConfig, plan_motion
+
+__all__ = [
+    "Atom",
+    "Stream",
+    "StreamError",
+    "ContextFreeSampler",
+    "ContextSampler",
+    "ConfigValue",
+    "TrajectoryValue",
+    "PlanState",
+    "PlanningScene",
+    "GraspSampler",
+    "KinSampler",
+    "StackKinSampler",
+    "MotionSampler",
+    "thesis_streams",
+]
+
+PARK_POS = (0.0, 0.0, -5.0)  # [m] where a hidden object's collision box waits, out of reach
+
+
+class StreamError(PlanningError, ValueError):
+    """A stream declaration is inconsistent.
+
+    Attributes:
+        value: the offending value.
+    """
+
+    def __init__(self, message: str, value=None):
+        self.value = value
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class Atom:
+    """A fact pattern: predicate over parameter names (``?o``) or constants."""
+
+    predicate: str
+    args: tuple[str, ...]
+
+    def ground(self, binding: dict[str, str]) -> tuple[str, ...]:
+        return (self.predicate, *(binding.get(a, a) for a in self.args))
+
+
+class ContextFreeSampler:
+    """Base of samplers whose values depend only on the inputs."""
+
+    context_dependent = False
+
+    def relevant(self, inputs: tuple) -> bool:
+        """Whether an instance with these input values can matter to a plan."""
+        return True
+
+    def samples(self, inputs: tuple) -> Iterator[tuple | None]:
+        raise NotImplementedError
+
+    def describe(self, inputs: tuple) -> tuple:
+        """Optimistic output values (placeholders' metadata), one per output."""
+        raise NotImplementedError
+
+
+class ContextSampler:
+    """Base of samplers evaluated in the plan state where their values are used.
+
+    Attributes:
+        max_attempts: attempts per instance before it counts as exhausted.
+    """
+
+    context_dependent = True
+    max_attempts = 3
+
+    def relevant(self, inputs: tuple) -> bool:
+        return True
+
+    def context_key(self, inputs: tuple, state: PlanState) -> tuple:
+        """What of ``state`` the value depends on (results are cached per key)."""
+        return state.key()
+
+    def sample(self, inputs: tuple, state: PlanState, attempt: int) -> tuple | None:
+        raise NotImplementedError
+
+    def describe(self, inputs: tuple) -> tuple:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Stream:
+    """A stream declaration.
+
+    Attributes:
+        name: the thesis's stream name (``sample-grasp``...).
+        inputs: (parameter, type) pairs, e.g. ``(("?o", "Obj"),)``.
+        domain: facts the inputs must satisfy (type facts are implied by ``inputs``).
+        outputs: (parameter, type) pairs of the values it makes.
+        certified: facts that hold for inputs and outputs once a sample exists.
+        sampler: the object that makes the values.
+    """
+
+    name: str
+    inputs: tuple[tuple[str, str], ...]
+    domain: tuple[Atom, ...]
+    outputs: tuple[tuple[str, str], ...]
+    certified: tuple[Atom, ...]
+    sampler: ContextFreeSampler | ContextSampler
+
+    def __post_init__(self) -> None:
+        params = {p for p, _ in self.inputs}
+        outs = {p for p, _ in self.outputs}
+        for atom in self.domain:
+            unknown = {a for a in atom.args if a.startswith("?")} - params
+            if unknown:
+                raise StreamError(
+                    f"stream {self.name}: domain fact {atom} uses non-inputs {unknown}", atom
+                )
+        for atom in self.certified:
+            unknown = {a for a in atom.args if a.startswith("?")} - params - outs
+            if unknown:
+                raise StreamError(
+                    f"stream {self.name}: certified fact {atom} uses unknown {unknown}", atom
+                )
+
+    @property
+    def context_dependent(self) -> bool:
+        return self.sampler.context_dependent
+
+    def certified_facts(
+        self, inputs: tuple[str, ...], outputs: tuple[str, ...]
+    ) -> list[tuple[str, ...]]:
+        binding = {p: v for (p, _), v in zip(self.inputs, inputs, strict=True)}
+        binding.update({p: v for (p, _), v in zip(self.outputs, outputs, strict=True)})
+        return [a.ground(binding) for a in self.certified]
+
+
+# --- values -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ConfigValue:
+    """A named arm configuration and what it is for.
+
+    Attributes:
+        kind: ``initial``, ``pick``, ``place`` or ``stack``.
+        object: the object grasped / carried (None for ``initial``).
+        boxel: the boxel (pick/place) or support object (stack) it serves.
+        q: arm configuration (7,) [rad], None while optimistic.
+        solution: the IK stream's record (grasp, object pose, exclusions), if any.
+    """
+
+    kind: str
+    object: str | None = None
+    boxel: str | None = None
+    q: np.ndarray | None = field(default=None, compare=False)
+    solution: KinSolution | None = field(default=None, compare=False)
+
+
+@dataclass(frozen=True)
+class TrajectoryValue:
+    """A collision-free arm path (N, 7) [rad] between two configurations."""
+
+    path: np.ndarray | None = field(default=None, compare=False)
+    direct: bool = False
+
+
+@dataclass(frozen=True)
+class PlanState:
+    """Where the plan has put things at one step.
+
+    Attributes:
+        poses: object -> (centre [m] (3,), yaw [rad]) of every object not held.
+        held: the held object and its grasp, or None.
+        on: top -> support.
+    """
+
+    poses: tuple[tuple[str, tuple[float, float, float], float], ...]
+    held: tuple[str, Grasp] | None = None
+    on: tuple[tuple[str, str], ...] = ()
+
+    def pose(self, name: str) -> tuple[tuple[float, float, float], float] | None:
+        for n, p, y in self.poses:
+            if n == name:
+                return p, y
+        return None
+
+    def key(self) -> tuple:
+        held = None if self.held is None else (self.held[0], self.held[1])
+        return (
+            tuple((n, tuple(round(v, 5) for v in p), round(y, 5)) for n, p, y in self.poses),
+            held,
+        )
+
+    def moved(self, name: str, pos, yaw: float) -> PlanState:
+        rest = [(n, p, y) for n, p, y in self.poses if n != name]
+        rest.append((name, tuple(float(v) for v in pos), float(yaw)))
+        return replace(self, poses=tuple(sorted(rest)))
+
+    def lifted(self, name: str, grasp: Grasp) -> PlanState:
+        return replace(
+            self,
+            poses=tuple((n, p, y) for n, p, y in self.poses if n != name),
+            held=(name, grasp),
+            on=tuple((a, b) for a, b in self.on if a != name),
+        )
+
+    def released(self, pos, yaw: float, support: str | None = None) -> PlanState:
+        name = self.held[0]
+        state = replace(self, held=None).moved(name, pos, yaw)
+        if support is not None:
+            state = replace(state, on=tuple(sorted((*state.on, (name, support)))))
+        return state
+
+
+# --- the planning scene the samplers work in --------------------------------------------
+
+
+class PlanningScene:
+    """The belief's objects as specs, the IK solver and the collision world.
+
+    Built once per planner call from the belief (never the simulator's truth).
+    A hidden object is assumed at a shadow's floor centre when a plan senses
+    it there; its collision box is parked out of reach until then.
+
+    Args:
+        belief: the robot's belief.
+        ik_config: IK settings.
+        motion_config: motion-planning settings (attempt k multiplies the
+            time budget by 2**k and changes the seed).
+    """
+
+    def __init__(
+        self,
+        belief: Belief,
+        ik_config: IKConfig | None = None,
+        motion_config: MotionConfig | None = None,
+        ik: ArmIK | None = None,
+    ):
+        self.belief = belief
+        self.specs: dict[str, ObjectSpec] = {}
+        for name, ob in belief.objects.items():
+            pos = ob.pos if ob.pos is not None else PARK_POS
+            self.specs[name] = ObjectSpec(
+                name,
+                ob.size,
+                pos,
+                ob.yaw,
+                movable=ob.movable,
+                role="tray" if ob.is_tray else "cube",
+            )
+        self.ik = ik or ArmIK(config=ik_config)
+        view = belief.partition
+        self.world = CollisionWorld(list(self.specs.values()), table_height=view.table_height)
+        self.motion_config = motion_config or MotionConfig()
+        self.pickable = self._pickable_boxels()
+
+    def _pickable_boxels(self) -> dict[str, set[str]]:
+        """Object -> boxels it can be picked from now or after a sense."""
+        out: dict[str, set[str]] = {}
+        unknown = set(self.belief.unknown_shadows)
+        for name, ob in self.belief.objects.items():
+            where = self.belief.location(name)
+            boxels = {where} if where is not None else set()
+            if not ob.pose_known:
+                boxels |= unknown
+            out[name] = boxels
+        return out
+
+    def assumed_spec(self, name: str, boxel: str | None = None) -> ObjectSpec:
+        """The object's spec, placed at a shadow's floor centre if it is hidden there."""
+        spec = self.specs[name]
+        if self.belief.objects[name].pose_known or boxel is None:
+            return spec
+        r = self.belief.partition.boxels[boxel]
+        pos = (0.5 * (r.lo[0] + r.hi[0]), 0.5 * (r.lo[1] + r.hi[1]), r.lo[2] + spec.size[2] / 2.0)
+        return spec.moved(pos)
+
+    def initial_state(self) -> PlanState:
+        poses = []
+        for name, ob in self.belief.objects.items():
+            if ob.pos is not None and name != self.belief.held:
+                poses.append((name, tuple(ob.pos), ob.yaw))
+        return PlanState(tuple(sorted(poses)), None, tuple(sorted(self.belief.on.items())))
+
+    def apply_state(self, state: PlanState) -> Attachment | None:
+        """Move the collision world's boxes to ``state``; return the held object's attachment."""
+        present = {n for n, _, _ in state.poses}
+        for n, p, y in state.poses:
+            self.world.set_object_pose(n, p, y)
+        for n in self.specs:
+            if n not in present and (state.held is None or state.held[0] != n):
+                self.world.set_object_pose(n, PARK_POS, 0.0)
+        if state.held is None:
+            return None
+        name, grasp = state.held
+        return Attachment.from_grasp(self.specs[name], grasp)
+
+    def spec_in(self, name: str, state: PlanState) -> ObjectSpec:
+        pose = state.pose(name)
+        spec = self.specs[name]
+        return spec if pose is None else spec.moved(pose[0], pose[1])
+
+
+# --- the four thesis streams ---------------------------------------------------------------
+
+
+class GraspSampler(ContextFreeSampler):
+    """``sample-grasp``: top-down grasps of a movable box, best first."""
+
+    def __init__(self, scene: PlanningScene):
+        self.scene = scene
+
+    def relevant(self, inputs: tuple) -> bool:
+        (obj,) = inputs
+        ob = self.scene.belief.objects[obj]
+        return ob.movable and not ob.is_tray
+
+    def describe(self, inputs: tuple) -> tuple:
+        return (None,)
+
+    def samples(self, inputs: tuple) -> Iterator[tuple | None]:
+        (obj,) = inputs
+        others = [
+            s
+            for n, s in self.scene.specs.items()
+            if n != obj and self.scene.belief.objects[n].pose_known
+        ]
+        spec = self.scene.specs[obj]
+        if not self.scene.belief.objects[obj].pose_known:
+            spec = spec.moved((0.5, 0.0, spec.size[2] / 2.0))  # grasps are object-relative
+            others = []
+        for grasp in sample_grasps(spec, others):
+            yield (grasp,)
+
+
+class KinSampler(ContextFreeSampler):
+    """``compute-kin``: approach configurations for picking or placing ``o`` at ``b``.
+
+    Relevant (o, b): the boxel where o is (or, for a hidden o, every unknown
+    shadow), and every free boxel on the table that fits o and does not block
+    the view of an unknown shadow (``place`` would refuse it anyway).
+    """
+
+    def __init__(self, scene: PlanningScene, place_boxels: dict[str, set[str]]):
+        self.scene = scene
+        self.place_boxels = place_boxels
+
+    def relevant(self, inputs: tuple) -> bool:
+        obj, boxel, _ = inputs
+        return boxel in self.scene.pickable.get(obj, ()) or boxel in self.place_boxels.get(obj, ())
+
+    def describe(self, inputs: tuple) -> tuple:
+        obj, boxel, _ = inputs
+        kind = "pick" if boxel in self.scene.pickable.get(obj, ()) else "place"
+        return (ConfigValue(kind, obj, boxel),)
+
+    def samples(self, inputs: tuple) -> Iterator[tuple | None]:
+        obj, boxel, grasp = inputs
+        kind = "pick" if boxel in self.scene.pickable.get(obj, ()) else "place"
+        spec = self.scene.assumed_spec(obj, boxel if kind == "pick" else None)
+        r = self.scene.belief.partition.boxels.get(boxel)
+        box = None if r is None else (r.lo, r.hi)
+        if kind == "pick":
+            box = None  # the object where it is (or is assumed)
+        elif not self.scene.belief.objects[obj].pose_known:
+            spec = spec.moved((0.5, 0.0, spec.size[2] / 2.0))
+        for sol in compute_kin(self.scene.ik, spec, grasp, box):
+            yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
+
+
+class StackKinSampler(ContextSampler):
+    """``compute-stack-kin``: approach configuration putting ``o`` on ``on_obj``'s current top.
+
+    Context-dependent: the support's top is where the plan has put it.
+    Relevant only for the goal's ``on`` pairs (stacking elsewhere costs 2 and
+    is never needed for the three goals).
+    """
+
+    max_attempts = 1  # IK is deterministic given the support's pose
+
+    def __init__(self, scene: PlanningScene, pairs: set[tuple[str, str]]):
+        self.scene = scene
+        self.pairs = pairs
+
+    def relevant(self, inputs: tuple) -> bool:
+        obj, support, _ = inputs
+        return (obj, support) in self.pairs
+
+    def describe(self, inputs: tuple) -> tuple:
+        obj, support, _ = inputs
+        return (ConfigValue("stack", obj, support),)
+
+    def context_key(self, inputs: tuple, state: PlanState) -> tuple:
+        _, support, _ = inputs
+        pose = state.pose(support)
+        return (None if pose is None else (tuple(round(v, 5) for v in pose[0]), round(pose[1], 5)),)
+
+    def sample(self, inputs: tuple, state: PlanState, attempt: int) -> tuple | None:
+        obj, support, grasp = inputs
+        if state.pose(support) is None:
+            return None  # support held or unknown
+        support_spec = self.scene.spec_in(support, state)
+        for sol in compute_stack_kin(self.scene.ik, self.scene.specs[obj], support_spec, grasp):
+            return (ConfigValue("stack", obj, support, sol.q, sol),)
+        return None
+
+
+class MotionSampler(ContextSampler):
+    """``plan-motion``: a collision-free path from ``q1`` to ``q2`` in the plan's state.
+
+    Relevant pairs follow the task's structure: a move always leads to a
+    pick, place or stack, so from the start or after a place/stack the arm
+    goes to a pick configuration of another object; after a pick it goes to a
+    place or stack configuration of the same object.
+    """
+
+    max_attempts = 3
+
+    def __init__(self, scene: PlanningScene, initially_held: str | None):
+        self.scene = scene
+        self.initially_held = initially_held
+
+    def relevant(self, inputs: tuple) -> bool:
+        a, b = inputs
+        if a is b or b.kind == "initial":
+            return False
+        if a.kind == "initial":
+            if self.initially_held is not None:
+                return b.object == self.initially_held and b.kind in ("place", "stack")
+            return b.kind == "pick"
+        if a.kind == "pick":
+            return b.object == a.object and b.kind in ("place", "stack")
+        return b.kind == "pick" and b.object != a.object
+
+    def describe(self, inputs: tuple) -> tuple:
+        return (TrajectoryValue(),)
+
+    def sample(self, inputs: tuple, state: PlanState, attempt: int) -> tuple | None:
+        a, b = inputs
+        attachment = self.scene.apply_state(state)
+        exclude = set()
+        for c in (a, b):
+            if (
+                c.solution is not None
+                and c.kind == "pick"
+                and (state.held is None or state.held[0] != c.object)
+            ):
+                exclude |= set(c.solution.exclude)
+        base = self.scene.motion_config
+        config = replace(
+            base, time_budget=base.time_budget * (2**attempt), seed=base.seed + attempt
+        )
+        res = plan_motion(
+            self.scene.world,
+            a.q,
+            b.q,
+            attachment=attachment,
+            exclude=sorted(exclude),
+            config=config,
+        )
+        if not res.ok:
+            return None
+        return (TrajectoryValue(res.trajectory, res.direct),)
+
+
+def thesis_streams(scene: PlanningScene, goal_pairs: set[tuple[str, str]]) -> tuple[Stream, ...]:
+    """The four thesis streams (Listing A.2) bound to the motion-stream implementations."""
+    belief = scene.belief
+    place_boxels = _place_boxels(belief)
+    return (
+        Stream(
+            "sample-grasp",
+            inputs=(("?o", "Obj"),),
+            domain=(),
+            outputs=(("?g", "Grasp"),),
+            certified=(Atom("valid_grasp", ("?o", "?g")),),
+            sampler=GraspSampler(scene),
+        ),
+        Stream(
+            "compute-kin",
+            inputs=(("?o", "Obj"), ("?b", "Boxel"), ("?g", "Grasp")),
+            domain=(Atom("valid_grasp", ("?o", "?g")),),
+            outputs=(("?q", "Config"),),
+            certified=(
+                Atom("kin_solution", ("?o", "?b", "?g", "?q")),
+                Atom("config_for_boxel", ("?q", "?b")),
+            ),
+            sampler=KinSampler(scene, place_boxels),
+        ),
+        Stream(
+            "compute-stack-kin",
+            inputs=(("?o", "Obj"), ("?on_obj", "Obj"), ("?g", "Grasp")),
+            domain=(Atom("valid_grasp", ("?o", "?g")),),
+            outputs=(("?q", "Config"),),
+            certified=(
+                Atom("stack_kin", ("?o", "?on_obj", "?g", "?q")),
+                Atom("config_for_boxel", ("?q", "?on_obj")),
+            ),
+            sampler=StackKinSampler(scene, goal_pairs),
+        ),
+        Stream(
+            "plan-motion",
+            inputs=(("?q1", "Config"), ("?q2", "Config")),
+            domain=(),
+            outputs=(("?t", "Trajectory"),),
+            certified=(Atom("motion", ("?q1", "?q2", "?t")),),
+            sampler=MotionSampler(scene, belief.held),
+        ),
+    )
+
+
+def _place_boxels(belief: Belief) -> dict[str, set[str]]:
+    """Object -> free boxels on the table that fit it and keep unknown shadows visible."""
+    view = belief.partition
+    surface = view.surface_ids()
+    live = set(belief.unknown_shadows)
+    blocking: dict[str, set[str]] = {}
+    for o, b, r in view.blocks_view_at:
+        if r in live:
+            blocking.setdefault(o, set()).add(b)
+    out: dict[str, set[str]] = {}
+    for name, ob in belief.objects.items():
+        if not ob.movable or ob.is_tray:
+            continue
+        out[name] = {
+            b.id
+            for b in view.boxels.values()
+            if b.kind == "free_space"
+            and b.id in surface
+            and view.fits(name, ob.size, b.id)
+            and b.id not in blocking.get(name, ())
+        }
+    return out
