@@ -79,18 +79,26 @@ def test_fk_matches_pybullet_reference(model, pb):
         data.qpos[7:9] = f
         mujoco.mj_kinematics(model, data)
         for i, qi in enumerate(q):
-            pybullet.resetJointState(robot, joints[f"panda_joint{i + 1}"], qi, physicsClientId=client)
+            pybullet.resetJointState(
+                robot, joints[f"panda_joint{i + 1}"], qi, physicsClientId=client
+            )
         for name in ("panda_finger_joint1", "panda_finger_joint2"):
             pybullet.resetJointState(robot, joints[name], f, physicsClientId=client)
         for body, link in PB_LINKS.items():
-            state = pybullet.getLinkState(robot, links[link], computeForwardKinematics=True, physicsClientId=client)
+            state = pybullet.getLinkState(
+                robot, links[link], computeForwardKinematics=True, physicsClientId=client
+            )
             pos, xyzw = np.array(state[4]), np.array(state[5])
             wxyz = np.array([xyzw[3], *xyzw[:3]])
             worst_pos = max(worst_pos, float(np.linalg.norm(data.body(body).xpos - pos)))
             worst_ang = max(worst_ang, _quat_angle(data.body(body).xquat, wxyz))
         # the gripper site is the reference's grasp target, 0.105 m out of the hand
-        state = pybullet.getLinkState(robot, links["panda_grasptarget"], computeForwardKinematics=True, physicsClientId=client)
-        worst_pos = max(worst_pos, float(np.linalg.norm(data.site("gripper").xpos - np.array(state[4]))))
+        state = pybullet.getLinkState(
+            robot, links["panda_grasptarget"], computeForwardKinematics=True, physicsClientId=client
+        )
+        worst_pos = max(
+            worst_pos, float(np.linalg.norm(data.site("gripper").xpos - np.array(state[4])))
+        )
     assert worst_pos < 1e-3, worst_pos
     assert worst_ang < 1e-3, worst_ang
 
@@ -108,7 +116,9 @@ def test_no_self_contact_at_home(model):
     data = mujoco.MjData(model)
     mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
     mujoco.mj_forward(model, data)
-    pairs = [(model.geom(c.geom1).name, model.geom(c.geom2).name) for c in data.contact[: data.ncon]]
+    pairs = [
+        (model.geom(c.geom1).name, model.geom(c.geom2).name) for c in data.contact[: data.ncon]
+    ]
     assert pairs == []
 
 

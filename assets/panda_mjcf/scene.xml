@@ -28,6 +28,6 @@
     <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" material="floor"
           group="1" contype="0" conaffinity="0"/>
     <!-- In front of the table looking down obliquely at (0.5, 0, 0): fovy 50 deg, 320 x 240. -->
-    <camera name="front" pos="1.35 0 0.6" xyaxes="0 1 0 -0.576695 0 0.816960" fovy="50"/>
+    <camera name="front" pos="1.35 0 0.45" xyaxes="0 1 0 -0.467888 0 0.883788" fovy="50"/>
   </worldbody>
 </mujoco>
