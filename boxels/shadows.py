@@ -1,0 +1,363 @@
+"""Conservative shadow boxes: the volumes detected objects hide from the cameras.
+
+Geometry. For a convex box ``K`` (an object's AABB) and a camera at ``c``,
+the hidden set is ``S = {c + t (q - c) : q in K, t >= 1}``, which is convex.
+Inside the workspace ``W`` the parameter ``t`` is bounded: when the camera
+is above ``K``'s top, a point below ``K`` with height >= ``W.lo_z`` has
+``t <= (c_z - W.lo_z) / (c_z - q_z)``, largest on ``K``'s top face; in any
+case ``t <= D / dist(c, K)`` with ``D`` the farthest workspace corner from
+``c``. With ``T`` the smaller bound, ``S ∩ W`` lies in the convex hull ``P``
+of ``K``'s corners and their images ``c + T (q - c)`` (the union of the
+homothets of ``K`` about ``c`` with ratio in ``[1, T]``), and ``P`` restricted
+to ``z >= W.lo_z`` is exactly ``S`` there.
+
+The hull is sliced by height into ``n_slabs`` slabs. The AABB of ``P ∩ slab``
+is exactly the AABB of the hull points inside the slab plus the points where
+the segments between all hull-point pairs cross the slab planes (every vertex
+of ``P ∩ slab`` is one of these, and all of them lie in ``P ∩ slab``). Each
+slab box, clipped to ``W``, therefore contains every hidden point of its slab:
+the cover is conservative by construction, and much tighter than one box per
+object (the shadow is a wedge that falls to the table).
+
+Several objects: a camera's hidden set is the union of its per-object sets,
+split into disjoint fragments carrying every object whose box contains them.
+Several cameras: a point is hidden only if every camera is blocked, so the
+hidden set is the intersection over cameras of those unions. Object boxes
+are subtracted last, and fragments hidden by the same objects that share a
+full face are merged.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from boxels.geometry import AABB, GeometryError, box_distance, overlay, subtract_all
+from boxels.scene import ObjectSpec
+
+__all__ = [
+    "DEFAULT_SLABS",
+    "DEFAULT_WASTE",
+    "Occluder",
+    "hidden_hull_points",
+    "coalesce",
+    "shadow_slab_boxes",
+    "camera_hidden_fragments",
+    "hidden_fragments",
+    "points_hidden",
+    "shadow_tightness",
+]
+
+log = logging.getLogger(__name__)
+
+DEFAULT_SLABS = 1
+DEFAULT_WASTE = 0.5
+
+
+@dataclass(frozen=True)
+class Occluder:
+    """A convex occluding object: its name, bounding box and vertices.
+
+    Attributes:
+        name: the object's name.
+        box: its axis-aligned bounding box [m] (its OBJECT boxel).
+        vertices: the vertices of the convex solid [m], shape (n, 3); for a
+            yaw-rotated box its 8 true corners, so shadows follow the real
+            box rather than its larger AABB.
+    """
+
+    name: str
+    box: AABB
+    vertices: np.ndarray = field(compare=False, repr=False)
+
+    @classmethod
+    def from_object(cls, obj: ObjectSpec) -> Occluder:
+        return cls(obj.name, AABB.from_object(obj), obj.corners())
+
+    @classmethod
+    def from_box(cls, name: str, box: AABB) -> Occluder:
+        return cls(name, box, box.corners())
+
+
+def hidden_hull_points(
+    occluder: Occluder, camera: Sequence[float], workspace: AABB
+) -> np.ndarray | None:
+    """Vertices of a convex hull containing everything ``occluder`` hides from ``camera`` in ``workspace``.
+
+    Args:
+        occluder: the occluding solid.
+        camera: camera position [m], shape (3,).
+        workspace: the workspace box [m].
+
+    Returns:
+        Points of shape (2n, 3) [m] whose convex hull contains ``S ∩ W``, or
+        None when the camera touches the occluder's box (then anything may be hidden).
+    """
+    c = np.asarray(camera, float)
+    box = occluder.box
+    dist = box_distance(box, c)  # <= distance to the solid itself: a safe (larger) bound on t
+    if dist <= 0.0:
+        return None
+    wc = workspace.corners()
+    t_max = float(np.max(np.linalg.norm(wc - c, axis=1))) / dist
+    if c[2] > box.hi[2]:
+        t_max = min(t_max, (c[2] - workspace.lo[2]) / (c[2] - box.hi[2]))
+    t_max = max(t_max, 1.0)
+    q = np.asarray(occluder.vertices, float)
+    return np.vstack([q, c + t_max * (q - c)])
+
+
+def _slab_aabb(points: np.ndarray, z0: float, z1: float) -> AABB | None:
+    """Exact AABB of (hull of ``points``) ∩ {z0 <= z <= z1}, or None if empty."""
+    z = points[:, 2]
+    cand = [points[(z >= z0) & (z <= z1)]]
+    n = len(points)
+    ii, jj = np.triu_indices(n, k=1)
+    a, b = points[ii], points[jj]
+    dz = b[:, 2] - a[:, 2]
+    nz = dz != 0.0
+    for h in (z0, z1):
+        s = np.full(len(a), -1.0)
+        s[nz] = (h - a[nz, 2]) / dz[nz]
+        ok = nz & (s >= 0.0) & (s <= 1.0)
+        if ok.any():
+            p = a[ok] + s[ok, None] * (b[ok] - a[ok])
+            p[:, 2] = h
+            cand.append(p)
+    pts = np.vstack(cand)
+    if len(pts) == 0:
+        return None
+    return AABB(tuple(pts.min(axis=0)), tuple(pts.max(axis=0)))
+
+
+def shadow_slab_boxes(
+    occluder: Occluder, camera: Sequence[float], workspace: AABB, n_slabs: int = DEFAULT_SLABS
+) -> list[AABB]:
+    """Boxes covering everything ``occluder`` hides from ``camera`` within ``workspace``.
+
+    The boxes are stacked height slabs (disjoint interiors) clipped to the
+    workspace; they include the occluder itself (``t = 1``).
+
+    Args:
+        occluder: the occluding solid.
+        camera: camera position [m].
+        workspace: workspace box [m].
+        n_slabs: number of height slabs (>= 1); more is tighter but more boxes.
+
+    Returns:
+        Up to ``n_slabs`` boxes [m] of positive volume.
+    """
+    if isinstance(n_slabs, bool) or not isinstance(n_slabs, int) or n_slabs < 1:
+        raise GeometryError(f"n_slabs must be an integer >= 1, got {n_slabs!r}", n_slabs)
+    pts = hidden_hull_points(occluder, camera, workspace)
+    if pts is None:
+        return [workspace]
+    z_lo = max(workspace.lo[2], float(pts[:, 2].min()))
+    z_hi = min(workspace.hi[2], float(pts[:, 2].max()))
+    if z_hi <= z_lo:
+        return []
+    edges = np.linspace(z_lo, z_hi, n_slabs + 1)
+    edges[0], edges[-1] = z_lo, z_hi
+    out = []
+    for z0, z1 in zip(edges[:-1], edges[1:], strict=True):
+        slab = _slab_aabb(pts, float(z0), float(z1))
+        if slab is None:
+            continue
+        clipped = slab.intersection(workspace)
+        if clipped is not None:
+            out.append(clipped)
+    return out
+
+
+def coalesce(pieces: list[AABB], obstacles: Sequence[AABB], waste: float) -> list[AABB]:
+    """Greedily replace two pieces by their hull while that stays cheap and clear.
+
+    Two pieces merge when their hull overlaps no obstacle and no other piece,
+    and adds at most ``waste`` times the pieces' volume. The result covers
+    the input (a superset: shadows stay conservative) with disjoint interiors.
+    """
+    pieces = sorted(pieces)
+    merged = True
+    while merged and len(pieces) > 1:
+        merged = False
+        best = None
+        for i in range(len(pieces)):
+            for j in range(i + 1, len(pieces)):
+                a, b = pieces[i], pieces[j]
+                h = a.hull(b)
+                base = a.volume + b.volume
+                extra = h.volume - base
+                if extra > waste * base + 1e-15:
+                    continue
+                if any(h.overlaps(o) for o in obstacles):
+                    continue
+                if any(h.overlaps(p) for k, p in enumerate(pieces) if k not in (i, j)):
+                    continue
+                if best is None or extra < best[0]:
+                    best = (extra, i, j, h)
+        if best is not None:
+            _, i, j, h = best
+            pieces = sorted([p for k, p in enumerate(pieces) if k not in (i, j)] + [h])
+            merged = True
+    return pieces
+
+
+def camera_hidden_fragments(
+    occluders: Sequence[Occluder],
+    camera: Sequence[float],
+    workspace: AABB,
+    n_slabs: int = DEFAULT_SLABS,
+    waste: float = DEFAULT_WASTE,
+) -> list[tuple[AABB, frozenset[str]]]:
+    """Disjoint fragments covering what one camera cannot see, outside every object box.
+
+    Each occluder's slab boxes minus all object boxes are coalesced
+    (:func:`coalesce`), then overlapping occluders' pieces are split into
+    fragments labelled with every occluder whose pieces contain them.
+    """
+    obstacles = [o.box for o in occluders]
+    labelled = []
+    for occ in sorted(occluders, key=lambda o: o.name):
+        pieces = []
+        for b in shadow_slab_boxes(occ, camera, workspace, n_slabs):
+            pieces.extend(subtract_all(b, obstacles))
+        if waste > 0:
+            pieces = coalesce(pieces, obstacles, waste)
+        labelled.extend((p, frozenset([occ.name])) for p in pieces)
+    return overlay(labelled)
+
+
+def _merge_same_labels(
+    frags: list[tuple[AABB, frozenset[str]]],
+) -> list[tuple[AABB, frozenset[str]]]:
+    """Merge fragments with equal labels that share a full face, to a fixed point."""
+    frags = sorted(frags, key=lambda f: (sorted(f[1]), f[0].lo, f[0].hi))
+    changed = True
+    while changed:
+        changed = False
+        for i in range(len(frags)):
+            for j in range(i + 1, len(frags)):
+                (a, la), (b, lb) = frags[i], frags[j]
+                if la == lb and a.shared_face_axis(b) is not None:
+                    frags[i] = (a.merge(b), la)
+                    del frags[j]
+                    changed = True
+                    break
+            if changed:
+                break
+    return frags
+
+
+def hidden_fragments(
+    occluders: Sequence[Occluder],
+    cameras: Sequence[Sequence[float]],
+    workspace: AABB,
+    n_slabs: int = DEFAULT_SLABS,
+    waste: float = DEFAULT_WASTE,
+) -> list[tuple[AABB, frozenset[str]]]:
+    """Shadow fragments: hidden from every camera, outside every object box.
+
+    Args:
+        occluders: the detected objects as occluders.
+        cameras: camera positions [m], at least one.
+        workspace: workspace box [m].
+        n_slabs: height slabs per object shadow.
+        waste: allowed extra volume when coalescing an object's pieces
+            (0 disables coalescing), as a share of the merged pieces' volume.
+
+    Returns:
+        Fragments with disjoint interiors, each with the set of objects that
+        hide it from some camera (its occluders), sorted by (lo, hi).
+    """
+    if not cameras:
+        raise GeometryError("hidden_fragments needs at least one camera", cameras)
+    if not occluders:
+        return []
+    frags = camera_hidden_fragments(occluders, cameras[0], workspace, n_slabs, waste)
+    for cam in cameras[1:]:
+        other = camera_hidden_fragments(occluders, cam, workspace, n_slabs, waste)
+        nxt = []
+        for a, la in frags:
+            for b, lb in other:
+                inter = a.intersection(b)
+                if inter is not None:
+                    nxt.append((inter, la | lb))
+        frags = nxt
+    merged = _merge_same_labels(frags)
+    return sorted(merged, key=lambda f: (f[0].lo, f[0].hi))
+
+
+def points_hidden(
+    points: np.ndarray, camera: Sequence[float], objects: Sequence[ObjectSpec]
+) -> np.ndarray:
+    """Exact ray test: is the segment from each point to the camera blocked by an object?
+
+    Uses the objects' true (yaw-rotated) boxes, independent of the shadow
+    construction, so it can check it.
+
+    Args:
+        points: shape (n, 3) [m].
+        camera: camera position [m].
+        objects: the occluders.
+
+    Returns:
+        bool array (n,): True when the closed segment meets some object box.
+    """
+    p = np.asarray(points, float).reshape(-1, 3)
+    c = np.asarray(camera, float)
+    hidden = np.zeros(len(p), bool)
+    for o in objects:
+        cy, sy = np.cos(o.yaw), np.sin(o.yaw)
+        rot = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+        a = (p - np.asarray(o.pos)) @ rot  # local start points (n, 3)
+        b = (c - np.asarray(o.pos)) @ rot  # local camera (3,)
+        d = b - a
+        h = o.half_extents
+        t0 = np.zeros(len(p))
+        t1 = np.ones(len(p))
+        ok = np.ones(len(p), bool)
+        for i in range(3):
+            di = d[:, i]
+            par = np.abs(di) < 1e-15
+            ok &= ~par | (np.abs(a[:, i]) <= h[i])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ta = (-h[i] - a[:, i]) / di
+                tb = (h[i] - a[:, i]) / di
+            lo = np.where(par, -np.inf, np.minimum(ta, tb))
+            hi = np.where(par, np.inf, np.maximum(ta, tb))
+            t0 = np.maximum(t0, lo)
+            t1 = np.minimum(t1, hi)
+        hidden |= ok & (t0 <= t1)
+    return hidden
+
+
+def shadow_tightness(
+    shadow_boxes: Sequence[AABB],
+    objects: Sequence[ObjectSpec],
+    cameras: Sequence[Sequence[float]],
+    n_samples: int = 4000,
+    seed: int = 0,
+) -> float:
+    """Share of shadow volume that is really hidden from every camera (Monte Carlo).
+
+    Samples points uniformly by volume over the shadow boxes and ray-tests
+    them against the objects' true boxes.
+
+    Returns:
+        A fraction in [0, 1]; 1.0 when there is no shadow volume.
+    """
+    vols = np.array([b.volume for b in shadow_boxes])
+    if len(vols) == 0 or vols.sum() <= 0:
+        return 1.0
+    rng = np.random.default_rng(seed)
+    idx = rng.choice(len(vols), size=n_samples, p=vols / vols.sum())
+    lo = np.array([shadow_boxes[i].lo for i in idx])
+    hi = np.array([shadow_boxes[i].hi for i in idx])
+    pts = lo + rng.random((n_samples, 3)) * (hi - lo)
+    hidden = np.ones(n_samples, bool)
+    for cam in cameras:
+        hidden &= points_hidden(pts, cam, objects)
+    return float(hidden.mean())

@@ -1,0 +1,165 @@
+"""View corridors and the planner-facing facts ``blocks_view_at``, ``boxel_fits``, ``on_surface``.
+
+The view corridor from a camera at ``c`` to a region box ``r`` is the convex
+hull of ``c`` and ``r``: every sightline from the camera to a point of ``r``
+lies in it, so an object whose box does not meet the corridor can never
+block the view of ``r``. The corridor-box test is exact: both are convex
+polytopes, so they are disjoint iff some axis separates them, and the
+candidate axes are the face normals of both and the cross products of their
+edge directions. The box's normals and edges are the coordinate axes; the
+corridor's edges are the axes and the 8 directions ``corner - c``, and its
+faces through ``c`` are spanned by one axis and one such direction. So the
+3 axes plus the 24 products ``e_i x (corner_j - c)`` suffice.
+
+"Intersects" means a positive-volume intersection (projections overlap by
+more than ``1e-9`` m on every candidate axis); touching along a face does
+not count.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from boxels.geometry import AABB
+from boxels.scene import ObjectSpec
+
+if TYPE_CHECKING:
+    from boxels.partition import Boxel
+
+__all__ = [
+    "SEPARATION_TOL",
+    "corridor_axes",
+    "corridor_intersects",
+    "blocks_view_facts",
+    "boxel_fits",
+    "on_surface",
+]
+
+SEPARATION_TOL = 1e-9  # [m]
+_EYE = np.eye(3)
+
+
+def corridor_axes(camera: Sequence[float], region: AABB) -> np.ndarray:
+    """The 27 candidate separating axes of the corridor hull(camera, region) vs boxes: (27, 3)."""
+    c = np.asarray(camera, float)
+    dirs = region.corners() - c  # (8, 3)
+    cross = np.cross(_EYE[:, None, :], dirs[None, :, :]).reshape(-1, 3)  # (24, 3)
+    return np.vstack([_EYE, cross])
+
+
+def corridor_intersects(
+    camera: Sequence[float], region: AABB, lo: np.ndarray, hi: np.ndarray
+) -> np.ndarray:
+    """Which boxes meet the view corridor from ``camera`` to ``region`` (exact SAT).
+
+    Args:
+        camera: camera position [m], shape (3,).
+        region: the viewed region [m].
+        lo, hi: candidate boxes, shape (n, 3) [m].
+
+    Returns:
+        bool (n,): True when box i and the corridor share positive volume.
+    """
+    lo = np.asarray(lo, float).reshape(-1, 3)
+    hi = np.asarray(hi, float).reshape(-1, 3)
+    if len(lo) == 0:
+        return np.zeros(0, bool)
+    axes = corridor_axes(camera, region)  # (27, 3)
+    verts = np.vstack([region.corners(), np.asarray(camera, float)[None]])  # (9, 3)
+    proj = verts @ axes.T  # (9, 27)
+    h_min, h_max = proj.min(axis=0), proj.max(axis=0)
+    centre = (lo + hi) / 2.0
+    half = (hi - lo) / 2.0
+    c_proj = centre @ axes.T  # (n, 27)
+    radius = half @ np.abs(axes).T  # (n, 27)
+    norms = np.linalg.norm(axes, axis=1)
+    tol = SEPARATION_TOL * np.where(norms > 0, norms, 1.0)
+    degenerate = norms < 1e-12  # e.g. an axis parallel to a direction: no information
+    separated = ((c_proj + radius <= h_min + tol) | (c_proj - radius >= h_max - tol)) & ~degenerate
+    return ~separated.any(axis=1)
+
+
+def blocks_view_facts(
+    boxels: Sequence[Boxel],
+    objects: Sequence[ObjectSpec],
+    cameras: Sequence[Sequence[float]],
+) -> list[tuple[str, str, str]]:
+    """All ``(object, boxel_id, shadow_id)`` triples: o at b blocks the view of shadow r.
+
+    Rule. Each shadow ``r`` gets one *designated* camera: the camera whose
+    corridor to ``r`` meets the fewest object boxels (ties: the first camera).
+    The facts say what must be clear for that camera to see all of ``r``:
+
+    * ``(o, object boxel of o, r)`` for every object ``o`` that is one of
+      ``r``'s occluders or whose object boxel meets the designated corridor;
+    * ``(o, b, r)`` for every movable object ``o`` and every free-space boxel
+      ``b`` meeting the designated corridor.
+
+    So "no fact holds" implies the designated camera sees ``r``: sound (never
+    optimistic) for any number of cameras. With one camera this is exactly
+    "blocked by some object in the corridor". With several cameras it is
+    stricter than "blocked for every camera", which a flat fact list cannot
+    express (that would need an AND over cameras of ORs over blockers).
+
+    Args:
+        boxels: the partition's boxels.
+        objects: the detected objects (``movable`` is read).
+        cameras: camera positions [m].
+
+    Returns:
+        Sorted, duplicate-free triples.
+    """
+    from boxels.partition import BoxelKind
+
+    obj_boxels = [b for b in boxels if b.kind is BoxelKind.OBJECT]
+    free = [b for b in boxels if b.kind is BoxelKind.FREE_SPACE]
+    movable = sorted(o.name for o in objects if o.movable)
+    o_lo = np.array([b.box.lo for b in obj_boxels]).reshape(-1, 3)
+    o_hi = np.array([b.box.hi for b in obj_boxels]).reshape(-1, 3)
+    f_lo = np.array([b.box.lo for b in free]).reshape(-1, 3)
+    f_hi = np.array([b.box.hi for b in free]).reshape(-1, 3)
+    facts: set[tuple[str, str, str]] = set()
+    for r in boxels:
+        if r.kind is not BoxelKind.SHADOW:
+            continue
+        best = None
+        for cam in cameras:
+            hit = corridor_intersects(cam, r.box, o_lo, o_hi)
+            if best is None or hit.sum() < best[0].sum():
+                best = (hit, cam)
+        obj_hit, cam = best
+        blockers = set(r.occluders)
+        for b, h in zip(obj_boxels, obj_hit, strict=True):
+            if h:
+                blockers.add(b.object)
+        for b in obj_boxels:
+            if b.object in blockers:
+                facts.add((b.object, b.id, r.id))
+        if movable and free:
+            for b, h in zip(free, corridor_intersects(cam, r.box, f_lo, f_hi), strict=True):
+                if h:
+                    facts.update((o, b.id, r.id) for o in movable)
+    return sorted(facts)
+
+
+def on_surface(box: AABB, table_height: float, tol: float = 1e-9) -> bool:
+    """True when the box's bottom lies at table height (within ``tol`` [m])."""
+    return abs(box.lo[2] - table_height) <= tol
+
+
+def boxel_fits(obj: ObjectSpec, box: AABB, table_height: float, tol: float = 1e-9) -> bool:
+    """Whether ``obj`` can be set down inside ``box`` on the table.
+
+    True when the box rests on the table and admits the object's footprint at
+    yaw 0 or 90 degrees (``size[0] x size[1]`` or swapped, within the box's
+    x/y extents) and its height ``size[2]``.
+    """
+    if not on_surface(box, table_height, tol):
+        return False
+    bx, by, bz = box.size
+    sx, sy, sz = obj.size
+    fits_xy = (sx <= bx + tol and sy <= by + tol) or (sy <= bx + tol and sx <= by + tol)
+    return bool(fits_xy and sz <= bz + tol)

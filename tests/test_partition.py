@@ -1,0 +1,229 @@
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from boxels.examples import thesis_like_scene
+from boxels.geometry import AABB, boxes_to_arrays, overlap_matrix
+from boxels.partition import (
+    AUTO_MARGIN,
+    BoxelKind,
+    Partition,
+    PartitionError,
+    auto_leaf,
+    build_partition,
+    resolve_leaf,
+)
+from boxels.scene import CameraSpec, ObjectSpec, SceneError, SceneSpec, Workspace
+from boxels.shadows import points_hidden
+
+WS = Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
+FRONT = CameraSpec("front", (1.35, 0.0, 0.60), (0.5, 0.0, 0.0), fovy=50)
+
+
+def _scene(objects, cameras=(FRONT,)):
+    return SceneSpec(workspace=WS, table_height=0.0, cameras=tuple(cameras), objects=tuple(objects))
+
+
+@st.composite
+def scenes(draw):
+    n = draw(st.integers(0, 3))
+    objs = []
+    for i in range(n):
+        s = draw(st.tuples(st.floats(0.03, 0.1), st.floats(0.03, 0.1), st.floats(0.03, 0.12)))
+        x, y = draw(st.floats(0.35, 0.7)), draw(st.floats(-0.25, 0.25))
+        z = s[2] / 2 + draw(st.sampled_from([0.0, 0.0, 0.0, 0.04]))
+        objs.append(
+            ObjectSpec(
+                f"o{i}",
+                s,
+                (x, y, z),
+                yaw=draw(st.floats(-math.pi, math.pi)),
+                movable=draw(st.booleans()),
+            )
+        )
+    cams = [FRONT]
+    if draw(st.booleans()):
+        pos = draw(st.tuples(st.floats(0.9, 1.6), st.floats(-0.8, 0.8), st.floats(0.1, 1.0)))
+        cams.append(CameraSpec("side", pos, (0.5, 0.0, 0.0)))
+    try:
+        return _scene(objs, cams)
+    except SceneError:  # e.g. a camera inside an object
+        return _scene(objs[:0], cams)
+
+
+def _boxes(p: Partition, kinds=None):
+    return [b.box for b in p.boxels if kinds is None or b.kind in kinds]
+
+
+def check_true_partition(p: Partition, scene: SceneSpec):
+    ws = AABB(scene.workspace.lo, scene.workspace.hi)
+    boxes = _boxes(p)
+    assert all(ws.contains(b) and not b.is_empty for b in boxes)
+    lo, hi = boxes_to_arrays(boxes)
+    m = overlap_matrix(lo, hi, lo, hi)
+    np.fill_diagonal(m, False)
+    assert not m.any(), "boxel interiors overlap"
+    assert sum(b.volume for b in boxes) == pytest.approx(ws.volume, rel=1e-9)
+
+
+def check_conservative(p: Partition, scene: SceneSpec, n=4000, seed=0):
+    rng = np.random.default_rng(seed)
+    ws = AABB(scene.workspace.lo, scene.workspace.hi)
+    pts = [np.asarray(ws.lo) + rng.random((n, 3)) * ws.size]
+    c = np.asarray(scene.cameras[0].pos)
+    for o in scene.objects:  # rays from the camera through the object, past it
+        q = o.corners()[rng.integers(0, 8, n // 4)] * 0.999 + np.asarray(o.pos) * 0.001
+        pts.append(c + (1 + 3 * rng.random((n // 4, 1))) * (q - c))
+    pts = np.vstack(pts)
+    pts = pts[np.all((pts >= ws.lo) & (pts <= ws.hi), axis=1)]
+    hidden = np.ones(len(pts), bool)
+    for cam in scene.cameras:
+        hidden &= points_hidden(pts, cam.pos, scene.objects)
+    occ = _boxes(p, {BoxelKind.OBJECT, BoxelKind.SHADOW})
+    if not hidden.any():
+        return
+    lo, hi = boxes_to_arrays(occ)
+    inside = (pts[hidden, None, :] >= lo[None] - 1e-12) & (pts[hidden, None, :] <= hi[None] + 1e-12)
+    assert inside.all(axis=2).any(axis=1).all(), "a hidden point lies in no shadow/object boxel"
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(scenes(), st.sampled_from(["semantic", "uniform"]))
+def test_random_scenes_partition_properties(scene, strategy):
+    p = build_partition(scene, strategy)
+    check_true_partition(p, scene)
+    check_conservative(p, scene)
+    # tight object boxels: the AABB of each (rotated) object whose AABB overlaps no other's
+    aabbs = {o.name: AABB.from_object(o) for o in scene.objects}
+    for o in scene.objects:
+        if not any(aabbs[o.name].overlaps(b) for n, b in aabbs.items() if n != o.name):
+            assert p.object_boxel(o.name).box == aabbs[o.name]
+    # ids and determinism
+    assert [b.id for b in p.boxels] == [f"b{i}" for i in range(len(p.boxels))]
+    assert build_partition(scene, strategy).to_dict() == p.to_dict()
+    free = p.free_cells
+    if strategy == "semantic":  # merged to a fixed point
+        for i, a in enumerate(free):
+            assert all(a.box.shared_face_axis(b.box) is None for b in free[i + 1 :])
+    else:
+        assert all(np.all(b.box.size <= p.leaf + 1e-12) for b in free)
+
+
+def test_thesis_scene_counts_and_conservative():
+    scene = thesis_like_scene(4, 3)
+    detected = scene.visible_only()
+    sem = build_partition(detected)
+    uni = build_partition(detected, "uniform")
+    check_true_partition(sem, detected)
+    check_true_partition(uni, detected)
+    check_conservative(sem, detected)
+    assert sem.counts["object"] == 4
+    assert sem.counts["free_space"] * 8 <= uni.counts["free_space"]
+    # every hidden cube lies inside the shadow/object boxels
+    occ = [b.box for b in sem.boxels if b.kind is not BoxelKind.FREE_SPACE]
+    for o in scene.objects:
+        if o.hidden:
+            corners = o.corners()
+            assert all(any(b.contains_point(c, 1e-9) for b in occ) for c in corners)
+
+
+def test_auto_leaf_and_floor():
+    a = ObjectSpec("a", (0.06, 0.08, 0.05), (0.5, 0.0, 0.025))
+    b = ObjectSpec("b", (0.07, 0.07, 0.07), (0.4, 0.2, 0.035), yaw=math.pi / 4)
+    scene = _scene([a, b])
+    assert auto_leaf(scene) == pytest.approx(0.07 * math.sqrt(2) + AUTO_MARGIN)
+    assert auto_leaf(_scene([])) == 0.10
+    assert resolve_leaf(scene, 0.01) == 0.01
+    assert resolve_leaf(scene, 0.01, min_boxel_size=0.05) == 0.05
+    assert resolve_leaf(scene, "auto", min_boxel_size=0.5) == 0.5
+    assert build_partition(scene, leaf=0.05).leaf == 0.05
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"strategy": "voxel"}, "strategy"),
+        ({"leaf": -0.1}, "leaf"),
+        ({"leaf": float("nan")}, "leaf"),
+        ({"leaf": 1e-6}, "leaf"),
+        ({"leaf": "fine"}, "leaf"),
+        ({"min_boxel_size": 0.0}, "min_boxel_size"),
+    ],
+)
+def test_bad_requests_raise_typed_errors(kwargs, field):
+    with pytest.raises(PartitionError) as exc:
+        build_partition(_scene([]), **kwargs)
+    assert exc.value.field == field
+    assert field in str(exc.value)
+
+
+def test_empty_scene_is_one_free_cell():
+    p = build_partition(_scene([]))
+    assert p.counts == {"object": 0, "shadow": 0, "free_space": 1}
+    assert p.boxels[0].box == AABB(WS.lo, WS.hi)
+    assert p.blocks_view_at == ()
+
+
+def test_json_contract_round_trip():
+    scene = thesis_like_scene(2, 0).visible_only()
+    p = build_partition(scene)
+    d = json.loads(p.to_json())
+    assert {"leaf", "strategy", "boxels", "blocks_view_at", "counts"} <= set(d)
+    assert set(d["boxels"][0]) == {"id", "kind", "lo", "hi", "object", "occluders"}
+    assert d["counts"] == p.counts
+    shadow = next(b for b in d["boxels"] if b["kind"] == "shadow")
+    assert shadow["occluders"] and shadow["object"] is None
+    again = Partition.from_dict(d)
+    assert again == p
+    assert again.to_dict() == p.to_dict()
+    with pytest.raises(PartitionError, match=r"boxels\[0\].kind: unknown kind 'rock'"):
+        Partition.from_dict({**d, "boxels": [{**d["boxels"][0], "kind": "rock"}]})
+    with pytest.raises(PartitionError, match="strategy: missing required key"):
+        Partition.from_dict({"leaf": 0.1, "boxels": []})
+
+
+def test_repartition_after_a_move():
+    scene = thesis_like_scene(2, 1).visible_only()
+    moved = scene.with_objects(
+        [scene.objects[0].moved((0.36, 0.27, scene.objects[0].pos[2]))] + list(scene.objects[1:])
+    )
+    p = build_partition(moved)
+    check_true_partition(p, moved)
+    check_conservative(p, moved)
+    assert p.object_boxel(scene.objects[0].name).box.lo[0] < 0.36
+
+
+def test_overlapping_object_aabbs_still_partition():
+    a = ObjectSpec("a", (0.08, 0.08, 0.08), (0.5, 0.0, 0.04), yaw=math.pi / 4)
+    b = ObjectSpec("b", (0.08, 0.08, 0.08), (0.5, 0.105, 0.04), yaw=math.pi / 4)
+    scene = _scene([a, b])
+    p = build_partition(scene)
+    check_true_partition(p, scene)
+    check_conservative(p, scene)
+    assert p.object_boxel("a").box == AABB.from_object(a)
+    (b_box,) = [x.box for x in p.objects if x.object == "b"]
+    assert AABB.from_object(b).contains(b_box) and not b_box.overlaps(AABB.from_object(a))
+    assert b_box.volume < AABB.from_object(b).volume
+
+
+def test_locate_and_lookup():
+    p = build_partition(thesis_like_scene(2, 0).visible_only())
+    b = p.boxels[0]
+    assert p.locate(b.box.center) == b
+    assert p.boxel(b.id) == b
+    with pytest.raises(KeyError, match="no boxel 'b999'"):
+        p.boxel("b999")
+    with pytest.raises(KeyError, match="outside the workspace"):
+        p.locate((5.0, 0.0, 0.0))
+
+
+def test_one_millimetre_leaf_finishes():
+    scene = thesis_like_scene(2, 0).visible_only()
+    p = build_partition(scene, leaf=0.001)
+    check_true_partition(p, scene)
+    assert p.leaf == 0.001
+    assert p.stats["octree"]["raw_cells"] > 1000
