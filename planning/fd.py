@@ -35,11 +35,11 @@ __all__ = [
     "SEARCH_PRESETS",
 ]
 
-# Named searches; anything else is passed to FD as a --search string.
+# Named searches; anything else is passed to FD as a --search string (no spaces: UP splits on them).
 SEARCH_PRESETS = {
     "lama-first": None,  # FD alias
-    "wastar-ff": "eager_wastar([ff()], w=5)",
-    "lazy-greedy-ff": "lazy_greedy([ff()], preferred=[ff()])",
+    "wastar-ff": "eager_wastar([ff()],w=5)",
+    "lazy-greedy-ff": "lazy_greedy([ff()],preferred=[ff()])",
 }
 
 
@@ -170,7 +170,7 @@ class FastDownward:
         if config.search in SEARCH_PRESETS and preset is None:
             params = {"fast_downward_alias": config.search}
         else:
-            params = {"fast_downward_search_config": preset}
+            params = {"fast_downward_search_config": preset.replace(" ", "")}  # UP splits on spaces
         self._engine = env.factory.OneshotPlanner(name="fast-downward", params=params)
         self.exporter = PddlExporter(config.export_dir) if config.export_dir else None
         self.calls = 0

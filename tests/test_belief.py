@@ -1,0 +1,126 @@
+"""Tests of planning.belief: Know-If values, observations, re-partition, JSON."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from boxels.partition import build_partition
+from planning.belief import Belief, BeliefError, KnowIf, box_covered
+from sim.scenes import generate_scene
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return generate_scene("holding", 3, 0)
+
+
+@pytest.fixture()
+def belief(scene):
+    vis = scene.visible_only()
+    part = build_partition(vis, "semantic")
+    target = scene.goal["target"]
+    return Belief.from_partition(part, vis, hidden={target: scene.object(target).size})
+
+
+def test_detected_objects_known_at_their_object_boxel(belief, scene):
+    for ob in scene.visible_only().objects:
+        where = belief.location(ob.name)
+        assert belief.partition.boxels[where].object == ob.name
+        assert belief.kif(ob.name, where) is KnowIf.KNOWN_AT
+        other = next(b for b in belief.partition.boxels if b != where)
+        assert belief.kif(ob.name, other) is KnowIf.KNOWN_NOT_AT
+
+
+def test_hidden_target_unknown_exactly_at_unobserved_shadows(belief, scene):
+    target = scene.goal["target"]
+    assert belief.hidden == [target]
+    for b in belief.partition.boxels.values():
+        expected = KnowIf.UNKNOWN if b.kind == "shadow" else KnowIf.KNOWN_NOT_AT
+        assert belief.kif(target, b.id) is expected
+    assert belief.unknown_shadows == belief.shadows
+
+
+def test_observing_an_empty_region_makes_it_known_not_at(belief, scene):
+    target = scene.goal["target"]
+    region = belief.shadows[0]
+    belief.observe_region(region)
+    assert belief.kif(target, region) is KnowIf.KNOWN_NOT_AT
+    assert region not in belief.unknown_shadows
+    assert len(belief.unknown_shadows) == len(belief.shadows) - 1
+
+
+def test_finding_the_target_gives_it_a_pose(belief, scene):
+    target = scene.goal["target"]
+    truth = scene.object(target)
+    belief.observe_region(belief.shadows[0], {target: (truth.pos, truth.yaw)})
+    assert belief.hidden == []
+    assert belief.unknown_shadows == []
+    assert belief.object(target).pos == pytest.approx(truth.pos)
+
+
+def test_pick_and_place_update_holding_and_stacking(belief):
+    name = belief.partition.boxels[next(iter(belief.partition.boxels))].object
+    belief.picked(name)
+    assert belief.held == name and belief.location(name) is None
+    with pytest.raises(BeliefError, match="already holding"):
+        belief.picked(name)
+    other = next(n for n in belief.objects if n != name and belief.objects[n].pose_known)
+    belief.placed(name, (0.5, 0.0, 0.2), 0.0, support=other)
+    assert belief.on == {name: other}
+    assert belief.location(name) == name  # a stacked object's boxel is itself
+    assert not belief.clear(other)
+
+
+def test_json_round_trip(belief, scene):
+    belief.observe_region(belief.shadows[1])
+    text = json.dumps(belief.to_dict())
+    back = Belief.from_dict(json.loads(text))
+    assert back.observed == belief.observed
+    assert back.hidden == belief.hidden
+    for n in belief.objects:
+        for b in list(belief.partition.boxels)[:10]:
+            assert back.kif(n, b) is belief.kif(n, b)
+
+
+def test_rebind_keeps_observed_regions_only_when_fully_covered(belief, scene):
+    vis = scene.visible_only()
+    for s in belief.shadows:
+        belief.observe_region(s)
+    belief.rebind(build_partition(vis, "semantic"))  # same detections: same shadows
+    assert belief.unknown_shadows == []
+    moved = vis.with_objects(
+        [
+            o.moved((o.pos[0] - 0.08, o.pos[1], o.pos[2])) if i == 0 else o
+            for i, o in enumerate(vis.objects)
+        ]
+    )
+    belief.rebind(build_partition(moved, "semantic"))
+    assert belief.unknown_shadows, "a shadow cast from a new pose was never observed"
+
+
+def test_box_covered_is_exact():
+    box = ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
+    halves = [((0.0, 0.0, 0.0), (0.5, 1.0, 1.0)), ((0.5, 0.0, 0.0), (1.0, 1.0, 1.0))]
+    assert box_covered(box, halves)
+    assert not box_covered(box, halves[:1])
+    assert not box_covered(box, [((0.0, 0.0, 0.0), (1.0, 1.0, 0.999))])
+
+
+def test_bad_queries_name_what_is_allowed(belief):
+    with pytest.raises(BeliefError, match="unknown object 'nope'; known"):
+        belief.kif("nope", belief.shadows[0])
+    free = next(b.id for b in belief.partition.boxels.values() if b.kind == "free_space")
+    with pytest.raises(BeliefError, match="is not a shadow boxel"):
+        belief.observe_region(free)
+    with pytest.raises(BeliefError, match="also detected"):
+        Belief.from_partition(belief.partition.to_dict(), [], hidden={}).__class__.from_partition(
+            belief.partition, [_spec("a")], hidden={"a": (0.05, 0.05, 0.05)}
+        )
+
+
+def _spec(name):
+    from boxels.scene import ObjectSpec
+
+    return ObjectSpec(name, (0.05, 0.05, 0.05), (0.5, 0.0, 0.025))

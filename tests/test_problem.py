@@ -1,0 +1,100 @@
+"""Tests of planning.problem: facts from partition + belief, goals, the explicit-facts problem."""
+
+from __future__ import annotations
+
+import pytest
+from unified_planning.environment import Environment
+from unified_planning.io import PDDLWriter
+
+from boxels.partition import build_partition
+from planning.belief import Belief
+from planning.domain import BoxelDomain
+from planning.problem import ExplicitInitProblem, GoalError, GoalSpec, task_facts, to_up_problem
+from sim.scenes import generate_scene
+
+
+@pytest.fixture(scope="module")
+def domain():
+    env = Environment()
+    env.credits_stream = None
+    return BoxelDomain.build(env)
+
+
+def _belief(goal, difficulty, seed, strategy="semantic"):
+    scene = generate_scene(goal, difficulty, seed)
+    vis = scene.visible_only()
+    target = scene.goal.get("target")
+    hidden = {target: scene.object(target).size} if target and scene.object(target).hidden else {}
+    return scene, Belief.from_partition(build_partition(vis, strategy), vis, hidden=hidden)
+
+
+def test_holding_facts_describe_belief_and_goal():
+    scene, belief = _belief("holding", 3, 0)
+    tf = task_facts(belief, GoalSpec.from_dict(scene.goal))
+    target = scene.goal["target"]
+    assert tf.goal == [("holding", target)]
+    assert ("handempty",) in tf.init and ("at_config", "q0") in tf.init
+    for ob in scene.visible_only().objects:
+        where = belief.location(ob.name)
+        assert {
+            ("obj_at_boxel", ob.name, where),
+            ("obj_at_boxel_KIF", ob.name, where),
+            ("obj_pose_known", ob.name),
+        } <= tf.init
+        assert ("on_table", ob.name) in tf.init and ("clear", ob.name) in tf.init
+    assert ("obj_pose_known", target) not in tf.init
+    assert not any(f[0] == "obj_at_boxel_KIF" and f[1] == target for f in tf.init)  # all unknown
+    kinds = {f[0] for f in tf.init}
+    assert {
+        "is_object",
+        "is_shadow",
+        "is_free_space",
+        "blocks_view_at",
+        "boxel_fits",
+        "on_surface",
+    } <= kinds
+
+
+def test_observed_shadows_drop_their_view_facts():
+    scene, belief = _belief("holding", 3, 0)
+    goal = GoalSpec.from_dict(scene.goal)
+    before = {f for f in task_facts(belief, goal).init if f[0] == "blocks_view_at"}
+    region = belief.shadows[0]
+    belief.observe_region(region)
+    tf = task_facts(belief, goal)
+    after = {f for f in tf.init if f[0] == "blocks_view_at"}
+    assert ("obj_at_boxel_KIF", scene.goal["target"], region) in tf.init
+    assert after == {f for f in before if f[3] != region}
+
+
+def test_stack_and_tray_goals():
+    scene, belief = _belief("find-and-tray-stack", 2, 0)
+    tf = task_facts(belief, GoalSpec.from_dict(scene.goal))
+    assert tf.goal == [("on", a, b) for a, b in scene.goal["on"]]
+    assert ("is_tray", scene.goal["tray"]) in tf.init
+    assert not any(
+        f[0] == "boxel_fits" and f[1] == scene.goal["tray"] for f in tf.init
+    )  # never placed
+
+
+def test_goal_errors_say_what_is_allowed():
+    with pytest.raises(GoalError, match="allowed"):
+        GoalSpec.from_dict({"kind": "juggle"})
+    with pytest.raises(GoalError, match="needs 'target'"):
+        GoalSpec.from_dict({"kind": "holding"})
+    _, belief = _belief("holding", 2, 0)
+    with pytest.raises(GoalError, match="unknown objects"):
+        task_facts(belief, GoalSpec("holding", "ghost"))
+
+
+def test_up_problem_holds_only_explicit_facts_and_writes_them(domain, tmp_path):
+    scene, belief = _belief("holding", 3, 0, "uniform")
+    tf = task_facts(belief, GoalSpec.from_dict(scene.goal))
+    assert len(belief.partition.boxels) > 250  # uniform scale
+    problem = to_up_problem(domain, tf)
+    assert isinstance(problem, ExplicitInitProblem)
+    assert len(problem.initial_values) == len(tf.init)  # nothing grounded beyond the facts
+    PDDLWriter(problem).write_problem(str(tmp_path / "p.pddl"))
+    text = (tmp_path / "p.pddl").read_text()
+    for fact in sorted(tf.init)[:50]:
+        assert f"({' '.join(fact)})" in text
