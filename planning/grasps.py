@@ -229,11 +229,14 @@ def _candidates(obj: ObjectSpec, preferred: float) -> list[tuple[float, float, f
     fit = [(rel, w) for rel, w in aligned if w <= FINGER_OPENING - FIT_MARGIN]
 
     def order(cands: list[tuple[float, float]]) -> list[tuple[float, float]]:
-        # Narrower boxes first (more opening to spare), then the yaw nearest the natural one.
-        return sorted(
-            cands,
-            key=lambda c: (round(c[1], 4), abs(_wrap(obj.yaw + c[0] - preferred)), c[0]),
-        )
+        # Wrist-friendly first (closing yaw within 90 deg of the natural one; the
+        # half-turned twin needs the wrist near its limit), then narrower boxes
+        # (more opening to spare), then the yaw nearest the natural one.
+        def key(c: tuple[float, float]) -> tuple[bool, float, float, float]:
+            dist = abs(_wrap(obj.yaw + c[0] - preferred))
+            return (dist > math.pi / 2 + 1e-6, round(c[1], 4), dist, c[0])
+
+        return sorted(cands, key=key)
 
     levels.append([(rel, w, base_depth) for rel, w in order(fit)])
     shallow = max(0.6 * base_depth, 0.01)
@@ -263,7 +266,8 @@ def sample_grasps(
     """Top-down grasps of a box, best first (the ``sample-grasp`` stream).
 
     Yields face-aligned grasps whose closing-axis extent fits the finger
-    opening (narrower first, then nearest ``preferred_yaw``), then the same at
+    opening (those within 90 deg of ``preferred_yaw`` first, as the wrist's
+    range favours them, then narrower first, then nearest), then the same at
     a shallower depth, then small yaw offsets from the faces. Grasps whose open
     fingers would sweep into one of ``obstacles`` (boxes, e.g. the believed
     neighbours) are skipped. A box too wide on both horizontal axes yields

@@ -99,7 +99,9 @@ class IKConfig:
         max_iters: iterations per seed.
         posture_cost: PostureTask cost (toward home).
         damping: Levenberg-Marquardt damping of the QP.
-        n_seeds: how many seeds (steered home + perturbations) to try, <= 6.
+        n_seeds: how many home seeds (steered home + perturbations) to try, <= 6.
+        seed_table: also try first a seed interpolated from a table of
+            solutions precomputed at construction (~0.2 s; fewer iterations).
         distinct_tol: solutions closer than this [rad] (max joint difference) are the same.
     """
 
@@ -110,6 +112,7 @@ class IKConfig:
     damping: float = 1e-3
     n_seeds: int = 6
     distinct_tol: float = 0.05
+    seed_table: bool = True
 
     def __post_init__(self) -> None:
         for name in ("pos_tol", "rot_tol", "posture_cost", "damping", "distinct_tol"):
@@ -257,6 +260,9 @@ class ArmIK:
         self.tasks = [self.frame_task, self.posture_task]
         self.limits = [mink.ConfigurationLimit(m)]
         self._calibrate_yaw()
+        self._table: np.ndarray | None = None
+        if self.config.seed_table:
+            self._build_seed_table()
 
     # -- kinematics ---------------------------------------------------------------
     def forward(self, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
@@ -286,20 +292,97 @@ class ArmIK:
         return math.remainder(self._yaw0 + self._s1 * phi, 2 * math.pi)
 
     # -- seeds --------------------------------------------------------------------
-    def seeds(self, position: Sequence[float], closing_yaw: float) -> np.ndarray:
-        """The seeds tried for a target, shape (n_seeds, 7) [rad]: steered home, then perturbations."""
+    def _set_wrist(self, q: np.ndarray, ref_q7: float, delta_yaw: float) -> bool:
+        """Turn joint 7 from ``ref_q7`` so the closing yaw changes by ``delta_yaw`` [rad].
+
+        The gripper site lies on joint 7's axis, vertical for a top-down grasp,
+        so this rotates the grasp without moving it. Picks the 2*pi branch
+        inside the limits nearest home; False when none is inside.
+        """
+        want = ref_q7 + self._s7 * math.remainder(delta_yaw, 2 * math.pi)
+        inside = [
+            b
+            for b in (want - 2 * math.pi, want, want + 2 * math.pi)
+            if self.lower[6] <= b <= self.upper[6]
+        ]
+        q[6] = min(inside or [want], key=lambda b: abs(b - self.home[6]))
+        return bool(inside)
+
+    def _build_seed_table(self) -> None:
+        # Solutions at azimuth 0 with the natural closing yaw on an (r, z) grid:
+        # turning joint 1 by the azimuth and joint 7 by the yaw maps them exactly
+        # onto any top-down target on the same circle, so interpolated entries
+        # start the solver within a few mm of the answer.
+        self._table_r = np.arange(0.15, 0.90 + 1e-9, 0.05)
+        self._table_z = np.arange(-0.05, 0.65 + 1e-9, 0.05)
+        table = np.full((len(self._table_r), len(self._table_z), 7), np.nan)
+        from planning.grasps import gripper_rotation
+
+        rot = gripper_rotation(self._yaw0)
+        for i, r in enumerate(self._table_r):
+            prev = None  # continuation: each cell starts from the one below it
+            for j, z in enumerate(self._table_z):
+                pos = np.array([r, 0.0, z])
+                seeds = [self._home_seeds(pos, self._yaw0)[0]] if prev is None else [prev]
+                res = self.solve(pos, rot, seeds[0], 0, max_iters=12)
+                if not res.success and prev is not None:
+                    res = self.solve(
+                        pos, rot, self._home_seeds(pos, self._yaw0)[0], 0, max_iters=12
+                    )
+                if res.success:
+                    table[i, j] = res.q
+                prev = res.q if res.success else None
+        self._table = table
+
+    def _table_seed(self, position: np.ndarray, closing_yaw: float) -> np.ndarray | None:
+        r = math.hypot(position[0], position[1])
+        z = float(position[2])
+        fr = (r - self._table_r[0]) / 0.05
+        fz = (z - self._table_z[0]) / 0.05
+        i, j = math.floor(fr), math.floor(fz)
+        if not (0 <= i < len(self._table_r) - 1 and 0 <= j < len(self._table_z) - 1):
+            return None
+        tr, tz = fr - i, fz - j
+        corners = self._table[i : i + 2, j : j + 2]  # (2, 2, 7)
+        weights = np.array([[(1 - tr) * (1 - tz), (1 - tr) * tz], [tr * (1 - tz), tr * tz]])
+        valid = ~np.isnan(corners[..., 0])
+        if not valid.any():
+            return None
+        weights = np.where(valid, weights, 0.0)
+        if weights.sum() <= 1e-12:
+            weights = valid.astype(float)
+        q = np.einsum("ij,ijk->k", weights, np.nan_to_num(corners)) / weights.sum()
+        phi = math.atan2(position[1], position[0])
+        q0 = q[0] + phi
+        if not (self.lower[0] <= q0 <= self.upper[0]):
+            return None
+        ref_q7 = q[6]
+        q[0] = q0
+        if not self._set_wrist(q, ref_q7, closing_yaw - self._yaw0 - self._s1 * phi):
+            return None
+        return q
+
+    def _home_seeds(self, position: Sequence[float], closing_yaw: float) -> np.ndarray:
         base = self.home.copy()
         phi = math.atan2(position[1], position[0])
         base[0] = np.clip(phi, self.lower[0], self.upper[0])
-        # Joint 7 so the closing axis points at closing_yaw; pick the 2*pi branch nearest home.
-        want = self.home[6] + self._s7 * math.remainder(
-            closing_yaw - self._yaw0 - self._s1 * base[0], 2 * math.pi
-        )
-        branches = [want + k * 2 * math.pi for k in (-1, 0, 1)]
-        inside = [b for b in branches if self.lower[6] <= b <= self.upper[6]]
-        base[6] = min(inside or branches, key=lambda b: abs(b - self.home[6]))
+        self._set_wrist(base, self.home[6], closing_yaw - self._yaw0 - self._s1 * base[0])
         seeds = base + SEED_PERTURBATIONS[: self.config.n_seeds]
         return np.clip(seeds, self.lower + 1e-3, self.upper - 1e-3)
+
+    def seeds(self, position: Sequence[float], closing_yaw: float) -> np.ndarray:
+        """The seeds tried for a top-down target, shape (k, 7) [rad].
+
+        First the interpolated seed-table entry (when the target lies in the
+        table's range), then home steered to the target (joint 1 at its
+        azimuth, joint 7 at the closing yaw), then fixed perturbations of it.
+        """
+        pos = np.asarray(position, dtype=float)
+        home = self._home_seeds(pos, closing_yaw)
+        first = self._table_seed(pos, closing_yaw) if self._table is not None else None
+        if first is None:
+            return home
+        return np.vstack([np.clip(first, self.lower + 1e-6, self.upper - 1e-6), home])
 
     # -- solving ------------------------------------------------------------------
     def solve(
@@ -308,6 +391,7 @@ class ArmIK:
         rotation: np.ndarray,
         seed: Sequence[float],
         seed_index: int = 0,
+        max_iters: int | None = None,
     ) -> IKResult:
         """Solve from one seed.
 
@@ -316,8 +400,10 @@ class ArmIK:
             rotation: target site rotation, shape (3, 3).
             seed: starting configuration (7,) [rad].
             seed_index: recorded in the result.
+            max_iters: overrides ``config.max_iters``.
         """
         cfg = self.config
+        n_iters = cfg.max_iters if max_iters is None else max_iters
         pos = np.asarray(position, dtype=float)
         rot = np.asarray(rotation, dtype=float)
         conf = self.configuration
@@ -327,14 +413,14 @@ class ArmIK:
         )
         d, s = conf.data, self._site
         pe = re = math.inf
-        for it in range(cfg.max_iters + 1):
+        for it in range(n_iters + 1):
             pe = float(np.linalg.norm(d.site_xpos[s] - pos))
             re = _rotation_error(rot, d.site_xmat[s].reshape(3, 3))
             if pe <= cfg.pos_tol and re <= cfg.rot_tol:
                 q = d.qpos.copy()
                 inside = bool(np.all(q >= self.lower - 1e-9) and np.all(q <= self.upper + 1e-9))
                 return IKResult(inside, q, pe, re, it, seed_index)
-            if it == cfg.max_iters:
+            if it == n_iters:
                 break
             try:
                 v = mink.solve_ik(
@@ -343,7 +429,7 @@ class ArmIK:
             except mink.NoSolutionFound:
                 break
             conf.integrate_inplace(v, 1.0)
-        return IKResult(False, d.qpos.copy(), pe, re, cfg.max_iters, seed_index)
+        return IKResult(False, d.qpos.copy(), pe, re, n_iters, seed_index)
 
     def solutions(self, position: Sequence[float], closing_yaw: float) -> Iterator[IKResult]:
         """Distinct successful solutions for a top-down target, seed by seed.
