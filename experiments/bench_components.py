@@ -280,7 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(_line("  of which RRT-Connect", m["rrt"], "ms"), file=log)
     print(
-        f"(skipped {m['endpoint_in_collision_skipped']} queries with an endpoint in collision)",
+        f"(skipped {m['endpoint_in_collision_skipped']} queries with an endpoint in collision; "
+        f"trajectories free when re-checked at 0.005 rad, zero margin: {m['fine_recheck_free_fraction']:.3f})",
         file=log,
     )
     results["wall_time_s"] = time.perf_counter() - t0
