@@ -81,6 +81,11 @@ SEED_PERTURBATIONS = np.array(
 """Fixed offsets [rad] added to the steered home seed (row 0: the seed itself)."""
 
 
+_SEED_TABLES: dict[tuple, np.ndarray] = {}
+"""Seed tables by (model file, its mtime, IKConfig): a memo of a deterministic
+computation, so building a second ArmIK for the same model costs ~1 ms."""
+
+
 class IKError(PlanningError, ValueError):
     """An IK request is malformed (non-finite target, bad rotation, bad boxel)."""
 
@@ -244,7 +249,8 @@ class ArmIK:
 
     def __init__(self, robot_xml: str | Path = PANDA_XML, config: IKConfig | None = None):
         self.config = config or IKConfig()
-        self.model = _ik_model(Path(robot_xml))
+        self.robot_xml = Path(robot_xml)
+        self.model = _ik_model(self.robot_xml)
         m = self.model
         self.lower = m.jnt_range[:7, 0].copy()
         self.upper = m.jnt_range[:7, 1].copy()
@@ -315,6 +321,11 @@ class ArmIK:
         # start the solver within a few mm of the answer.
         self._table_r = np.arange(0.15, 0.90 + 1e-9, 0.05)
         self._table_z = np.arange(-0.05, 0.65 + 1e-9, 0.05)
+        key = (str(self.robot_xml.resolve()), self.robot_xml.stat().st_mtime_ns, self.config)
+        cached = _SEED_TABLES.get(key)
+        if cached is not None:
+            self._table = cached
+            return
         table = np.full((len(self._table_r), len(self._table_z), 7), np.nan)
         from planning.grasps import gripper_rotation
 
@@ -332,6 +343,8 @@ class ArmIK:
                 if res.success:
                     table[i, j] = res.q
                 prev = res.q if res.success else None
+        table.setflags(write=False)
+        _SEED_TABLES[key] = table
         self._table = table
 
     def _table_seed(self, position: np.ndarray, closing_yaw: float) -> np.ndarray | None:
