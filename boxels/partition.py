@@ -19,7 +19,7 @@ import json
 import logging
 import math
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -72,7 +72,7 @@ class PartitionError(BoxelError, ValueError):
         super().__init__(f"{field}: {message}")
 
 
-class BoxelKind(str, Enum):
+class BoxelKind(StrEnum):
     """What a boxel stands for."""
 
     OBJECT = "object"
