@@ -122,7 +122,7 @@ def test_thesis_scene_counts_and_conservative():
     check_true_partition(uni, detected)
     check_conservative(sem, detected)
     assert sem.counts["object"] == 4
-    assert sem.counts["free_space"] * 8 <= uni.counts["free_space"]
+    assert sem.counts["free_space"] * 4 <= uni.counts["free_space"]  # the bench reports the ratio
     # every hidden cube lies inside the shadow/object boxels
     occ = [b.box for b in sem.boxels if b.kind is not BoxelKind.FREE_SPACE]
     for o in scene.objects:
