@@ -36,14 +36,31 @@ from sim.backend import (
 
 __all__ = [
     "PyBulletBackend",
+    "PyBulletStateError",
     "PyBulletOptions",
     "HOME_ARM_Q",
+    "ARM_LIMITS",
+    "OBJECT_DENSITY",
     "GRIPPER_SITE_OFFSET",
     "PANDA_URDF",
 ]
 
 PANDA_URDF = "franka_panda/panda.urdf"
 HOME_ARM_Q = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+# Franka's published joint ranges [rad] (the URDF's soft safety limits; panda.xml uses them too)
+ARM_LIMITS = np.array(
+    [
+        [-2.8973, 2.8973],
+        [-1.7628, 1.7628],
+        [-2.8973, 2.8973],
+        [-3.0718, -0.0698],
+        [-2.8973, 2.8973],
+        [-0.0175, 3.7525],
+        [-2.8973, 2.8973],
+    ]
+)
+OBJECT_DENSITY = 600.0  # [kg/m^3], as the MuJoCo backend: a 5 cm cube weighs 75 g
+_REST_SPEED = 2e-3  # [m/s] and [rad/s]: an object below this is at rest
 # Grasp point along the hand's z-axis [m]: the URDF's panda_grasptarget, which
 # the MJCF's ``gripper`` site copies (midway between the fingertip pads).
 GRIPPER_SITE_OFFSET = 0.105
@@ -72,6 +89,18 @@ _MASK_ALL = 0xFFFF
 _RAY_BATCH = 8192
 
 
+class PyBulletStateError(SimError, ValueError):
+    """A PyBullet backend call with an invalid argument or in an invalid state.
+
+    Attributes:
+        value: the offending value.
+    """
+
+    def __init__(self, message: str, value=None):
+        self.value = value
+        super().__init__(message)
+
+
 @dataclass(frozen=True)
 class PyBulletOptions:
     """Physics settings of a :class:`PyBulletBackend`.
@@ -90,14 +119,12 @@ class PyBulletOptions:
         arm_velocity_gain: PyBullet POSITION_CONTROL velocity gain [-].
         finger_force: maximum force of each finger motor [N].
         finger_speed: maximum finger speed [m/s].
-        hold_time: extra time at the last waypoint to let the arm converge [s].
-        converge_tol: joint error at which the final hold stops early [rad].
         near, far: camera clipping planes [m].
     """
 
     timestep: float = 1.0 / 240.0
     solver_iterations: int = 100
-    object_density: float = 1000.0
+    object_density: float = OBJECT_DENSITY
     friction: float = 1.0
     table_friction: float = 0.8
     table_half_extents: tuple[float, float, float] = (0.7, 0.8, 0.025)
@@ -107,8 +134,6 @@ class PyBulletOptions:
     arm_velocity_gain: float = 1.0
     finger_force: float = 40.0
     finger_speed: float = 0.1
-    hold_time: float = 0.5
-    converge_tol: float = 2e-3
     near: float = 0.01
     far: float = 10.0
 
@@ -178,6 +203,7 @@ class PyBulletBackend(PhysicsBackend):
         self._objects: dict[str, int] = {}
         for obj in scene.objects:
             self._objects[obj.name] = self._build_object(obj)
+        self._movable = {o.name for o in scene.objects if o.movable}
         self._body_names = {self._table: "table", **{b: n for n, b in self._objects.items()}}
         self._held: str | None = None
         self._weld: int | None = None
@@ -330,7 +356,9 @@ class PyBulletBackend(PhysicsBackend):
 
     def _object_body(self, name: str) -> int:
         if name not in self._objects:
-            raise KeyError(f"no object named {name!r}; objects: {list(self._objects)}")
+            raise PyBulletStateError(
+                f"no object named {name!r}; objects: {list(self._objects)}", name
+            )
         return self._objects[name]
 
     # -- robot state ---------------------------------------------------------------
@@ -338,13 +366,25 @@ class PyBulletBackend(PhysicsBackend):
         self._check_open()
         return self._joint_positions(self._arm_joints)
 
-    def set_arm_q(self, q: np.ndarray) -> None:
-        self._check_open()
+    def _check_q(self, q, what: str) -> np.ndarray:
         q = np.asarray(q, float).reshape(-1)
         if q.shape != (7,) or not np.all(np.isfinite(q)):
-            raise ValueError(
-                f"arm configuration must be 7 finite joint angles [rad], got {q.tolist()}"
+            raise PyBulletStateError(
+                f"{what} must be 7 finite joint angles [rad], got {q.tolist()}", q
             )
+        bad = np.flatnonzero((q < ARM_LIMITS[:, 0] - 1e-6) | (q > ARM_LIMITS[:, 1] + 1e-6))
+        if len(bad):
+            j = int(bad[0])
+            raise PyBulletStateError(
+                f"{what}: joint{j + 1} = {q[j]:.4f} rad outside its limits "
+                f"[{ARM_LIMITS[j, 0]}, {ARM_LIMITS[j, 1]}]",
+                q,
+            )
+        return q
+
+    def set_arm_q(self, q: np.ndarray) -> None:
+        self._check_open()
+        q = self._check_q(q, "q")
         self._pb.resetJointStatesMultiDof(
             self._robot, self._arm_joints, [[float(v)] for v in q], [[0.0]] * len(self._arm_joints)
         )
@@ -361,7 +401,9 @@ class PyBulletBackend(PhysicsBackend):
         """Teleport the fingers to ``opening`` [m] (0 to 0.08) and hold them there."""
         self._check_open()
         if not 0.0 <= opening <= 2 * FINGER_MAX + 1e-9:
-            raise ValueError(f"gripper opening must be in [0, {2 * FINGER_MAX}] m, got {opening}")
+            raise PyBulletStateError(
+                f"gripper opening must be in [0, {2 * FINGER_MAX}] m, got {opening}", opening
+            )
         self._set_fingers(opening)
         self._command()
 
@@ -375,7 +417,9 @@ class PyBulletBackend(PhysicsBackend):
         ``left_finger``, ``right_finger``): position (3,) [m], quaternion (4,) wxyz."""
         self._check_open()
         if name not in self._link_index:
-            raise KeyError(f"no robot link {name!r}; links: {sorted(self._link_index)}")
+            raise PyBulletStateError(
+                f"no robot link {name!r}; links: {sorted(self._link_index)}", name
+            )
         pos, quat = self._link_frame(self._link_index[name])
         return pos, xyzw_to_wxyz(quat)
 
@@ -420,31 +464,55 @@ class PyBulletBackend(PhysicsBackend):
         return out
 
     def follow_trajectory(
-        self, waypoints: np.ndarray, *, max_joint_speed: float = 1.0
+        self,
+        waypoints: np.ndarray,
+        *,
+        max_joint_speed: float = 1.0,
+        settle_time: float = 0.3,
+        tolerance: float = 2e-3,
     ) -> TrackingReport:
-        """Drive the arm through ``waypoints`` (N, 7) [rad] with POSITION_CONTROL motors.
+        """Drive the arm through joint waypoints with POSITION_CONTROL motors, stepping physics.
 
-        Between waypoints the target moves linearly in joint space so that no
-        joint exceeds ``max_joint_speed`` [rad/s]; after the last waypoint the
-        target holds until the error is below ``converge_tol`` or ``hold_time``
-        passes. Errors are the largest absolute joint error [rad]. Contacts are
-        those of the robot or the held object with anything else that were not
-        already touching when the motion began (resting contacts, e.g. a cube
-        being lifted off the table, are left out).
+        The reference starts at the current configuration and moves linearly
+        between waypoints, each segment timed so no joint exceeds
+        ``max_joint_speed``; after the last waypoint the motors hold it until
+        the error is below ``tolerance`` or ``settle_time`` has passed (the
+        MuJoCo backend's semantics).
+
+        Args:
+            waypoints: (N, 7) joint configurations [rad].
+            max_joint_speed: reference speed limit [rad/s].
+            settle_time: longest hold at the end [s].
+            tolerance: end error at which the hold stops early [rad].
+
+        Returns:
+            TrackingReport: max/final largest absolute joint error [rad], the
+            contacts of the robot or the held object with anything else
+            (gripper-to-held-object excluded) that were not already touching
+            when the motion began (so lifting a cube off the table is not a
+            collision), and the simulated time [s].
+
+        Raises:
+            PyBulletStateError: bad shape, non-finite values, a waypoint outside
+                the joint limits, or a non-positive speed.
         """
         self._check_open()
         wps = np.asarray(waypoints, float)
-        if wps.ndim != 2 or wps.shape[1] != 7 or len(wps) == 0 or not np.all(np.isfinite(wps)):
-            raise ValueError(
-                f"waypoints must be a finite (N, 7) array with N >= 1, got shape {wps.shape}"
+        if wps.ndim != 2 or wps.shape[1] != 7 or len(wps) == 0:
+            raise PyBulletStateError(
+                f"waypoints must have shape (N, 7), got {wps.shape}", wps.shape
             )
+        for i, q in enumerate(wps):
+            self._check_q(q, f"waypoints[{i}]")
         if not max_joint_speed > 0:
-            raise ValueError(f"max_joint_speed must be > 0 rad/s, got {max_joint_speed}")
+            raise PyBulletStateError(
+                f"max_joint_speed must be > 0 rad/s, got {max_joint_speed!r}", max_joint_speed
+            )
         dt = self.options.timestep
         resting = self._touching()
         contacts: set[tuple[str, str]] = set()
         max_err, steps = 0.0, 0
-        start = self._arm_target.copy()
+        start = self.arm_q()
         for goal in wps:
             n = max(1, math.ceil(np.max(np.abs(goal - start)) / max_joint_speed / dt))
             for k in range(1, n + 1):
@@ -454,15 +522,18 @@ class PyBulletBackend(PhysicsBackend):
                 steps += 1
                 max_err = max(max_err, float(np.max(np.abs(self.arm_q() - self._arm_target))))
             start = goal.copy()
-        err = float(np.max(np.abs(self.arm_q() - self._arm_target)))
-        for _ in range(math.ceil(self.options.hold_time / dt)):
-            if err < self.options.converge_tol:
-                break
+        for _ in range(max(1, round(settle_time / dt))):
             self._step(contacts)
             steps += 1
-            err = float(np.max(np.abs(self.arm_q() - self._arm_target)))
-        new = tuple(sorted(contacts - resting))
-        return TrackingReport(max_error=max_err, final_error=err, contacts=new, duration=steps * dt)
+            if float(np.max(np.abs(self.arm_q() - self._arm_target))) < tolerance:
+                break
+        final = float(np.max(np.abs(self.arm_q() - self._arm_target)))
+        return TrackingReport(
+            max_error=max(max_err, final),
+            final_error=final,
+            contacts=tuple(sorted(contacts - resting)),
+            duration=steps * dt,
+        )
 
     def _drive_fingers(self, target_half: float, max_time: float = 1.5) -> float:
         self._finger_target = target_half
@@ -496,10 +567,17 @@ class PyBulletBackend(PhysicsBackend):
         """
         self._check_open()
         body = self._object_body(obj)
+        if self._held == obj:
+            self.detach()  # re-attach at the current relative pose, as the MuJoCo weld does
         if self._held is not None:
-            raise SimError(f"already holding {self._held!r}; detach it before attaching {obj!r}")
-        if not self.scene.object(obj).movable:
-            raise SimError(f"object {obj!r} is fixed (movable=false) and cannot be attached")
+            raise PyBulletStateError(
+                f"already holding {self._held!r}; detach it before attaching {obj!r}", obj
+            )
+        if obj not in self._movable:
+            movable = sorted(o.name for o in self.scene.objects if o.movable)
+            raise PyBulletStateError(
+                f"object {obj!r} is fixed and cannot be attached; movable: {movable}", obj
+            )
         hand_pos, hand_quat = self._hand_com()
         obj_pos, obj_quat = self._pb.getBasePositionAndOrientation(body)
         inv_pos, inv_quat = self._pb.invertTransform(hand_pos, hand_quat)
@@ -545,13 +623,47 @@ class PyBulletBackend(PhysicsBackend):
     def held_object(self) -> str | None:
         return self._held
 
-    def settle(self, seconds: float = 0.5) -> None:
+    def settle(self, seconds: float = 0.5) -> float:
+        """Step with the arm motors holding their targets until objects rest.
+
+        Stops early once every free object (the held one excepted) has moved
+        slower than 2 mm/s and 2 mrad/s for 50 ms; at least 20 ms are simulated.
+
+        Returns:
+            The simulated time spent [s].
+        """
         self._check_open()
-        if seconds < 0:
-            raise ValueError(f"settle time must be >= 0 s, got {seconds}")
+        if not seconds >= 0:
+            raise PyBulletStateError(f"settle time must be >= 0 s, got {seconds!r}", seconds)
         self._command()
-        for _ in range(math.ceil(seconds / self.options.timestep)):
+        dt = self.options.timestep
+        need = max(1, round(0.05 / dt))
+        calm, steps = 0, 0
+        for i in range(max(1, int(seconds / dt))):
             self._step()
+            steps += 1
+            calm = calm + 1 if self._objects_at_rest() else 0
+            if i * dt >= 0.02 and calm >= need:
+                break
+        return steps * dt
+
+    def _objects_at_rest(self) -> bool:
+        for name, body in self._objects.items():
+            if name == self._held or name not in self._movable:
+                continue
+            lin, ang = self._pb.getBaseVelocity(body)
+            if max(map(abs, lin)) > _REST_SPEED or max(map(abs, ang)) > _REST_SPEED:
+                return False
+        return True
+
+    def contacts(self) -> list[tuple[str, str]]:
+        """Current contact pairs as sorted (name, name): objects by name, the table as
+        ``table``, robot parts by link name (as the MuJoCo backend reports them)."""
+        self._check_open()
+        pairs = set()
+        for c in self._pb.getContactPoints():
+            pairs.add(tuple(sorted((self._body_label(c[1], c[3]), self._body_label(c[2], c[4])))))
+        return sorted(pairs)
 
     # -- world state ---------------------------------------------------------------
     def object_names(self) -> list[str]:
@@ -575,8 +687,8 @@ class PyBulletBackend(PhysicsBackend):
         o = np.asarray(origins, float).reshape(-1, 3)
         e = np.asarray(ends, float).reshape(-1, 3)
         if o.shape != e.shape:
-            raise ValueError(
-                f"origins and ends must have the same shape (N, 3); got {o.shape} and {e.shape}"
+            raise PyBulletStateError(
+                f"origins and ends must both be (N, 3), got {o.shape} and {e.shape}", o.shape
             )
         hits: list[RayHit] = []
         batch = _RAY_BATCH
@@ -597,7 +709,9 @@ class PyBulletBackend(PhysicsBackend):
         for cam in self.scene.cameras:
             if cam.name == name:
                 return cam
-        raise KeyError(f"no camera named {name!r}; cameras: {[c.name for c in self.scene.cameras]}")
+        raise PyBulletStateError(
+            f"unknown camera {name!r}; cameras: {[c.name for c in self.scene.cameras]}", name
+        )
 
     def camera_matrices(self, camera: str) -> tuple[list[float], list[float]]:
         """PyBullet view and projection matrices (column-major, 16 floats each) of a camera."""

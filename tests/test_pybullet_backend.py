@@ -10,7 +10,13 @@ import pytest
 
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec, Workspace
 from sim.backend import SimError, make_backend
-from sim.pybullet_backend import GRIPPER_SITE_OFFSET, HOME_ARM_Q, PyBulletBackend
+from sim.pybullet_backend import (
+    ARM_LIMITS,
+    GRIPPER_SITE_OFFSET,
+    HOME_ARM_Q,
+    PyBulletBackend,
+    PyBulletStateError,
+)
 
 CAMERA = CameraSpec("front", (1.35, 0.0, 0.60), (0.50, 0.0, 0.0), 50.0, 160, 120)
 WORKSPACE = Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
@@ -105,13 +111,17 @@ def test_closed_backend_refuses_work(world):
 def test_unknown_options_and_names_are_explained(world):
     with pytest.raises(ValueError, match="allowed: .*timestep"):
         PyBulletBackend(two_cubes(), time_step=0.01)
-    with pytest.raises(KeyError, match=r"objects: \['occ0', 't0'\]"):
+    with pytest.raises(PyBulletStateError, match=r"objects: \['occ0', 't0'\]"):
         world.object_pose("nope")
-    with pytest.raises(KeyError, match=r"cameras: \['front'\]"):
+    with pytest.raises(PyBulletStateError, match=r"cameras: \['front'\]"):
         world.render("side")
-    with pytest.raises(ValueError, match="7 finite joint angles"):
+    with pytest.raises(PyBulletStateError, match="7 finite joint angles"):
         world.set_arm_q(np.zeros(6))
-    with pytest.raises(ValueError, match=r"\(N, 7\)"):
+    with pytest.raises(
+        PyBulletStateError, match=r"joint4 = 0.5000 rad outside its limits \[-3.0718, -0.0698\]"
+    ):
+        world.follow_trajectory(np.array([[0, 0, 0, 0.5, 0, 1, 0]]))
+    with pytest.raises(PyBulletStateError, match=r"\(N, 7\)"):
         world.follow_trajectory(np.zeros((3, 6)))
 
 
@@ -212,7 +222,7 @@ def test_ray_cast_sees_objects_and_table_but_not_the_robot(world):
     assert hits[1].body == "table" and hits[1].fraction == pytest.approx(1.0 / 1.5, abs=1e-6)
     assert hits[2].body is None and hits[2].fraction == 1.0
     assert hits[3].body == "table"  # straight through the hand at home
-    with pytest.raises(ValueError, match="same shape"):
+    with pytest.raises(PyBulletStateError, match=r"must both be \(N, 3\)"):
         world.ray_cast(origins, ends[:2])
 
 
@@ -326,9 +336,7 @@ def franka_dh_frames(q: np.ndarray) -> list[np.ndarray]:
 
 def test_forward_kinematics_matches_franka_dh(world):
     rng = np.random.default_rng(0)
-    lower = np.array([-2.8, -1.7, -2.8, -3.0, -2.8, 0.0, -2.8])
-    upper = np.array([2.8, 1.7, 2.8, -0.1, 2.8, 3.7, 2.8])
-    for q in rng.uniform(lower, upper, size=(20, 7)):
+    for q in rng.uniform(ARM_LIMITS[:, 0], ARM_LIMITS[:, 1], size=(20, 7)):
         world.set_arm_q(q)
         frames = franka_dh_frames(q)
         for i, name in enumerate([f"link{k}" for k in range(1, 8)] + ["hand"]):
@@ -347,3 +355,28 @@ def test_forward_kinematics_matches_franka_dh(world):
         np.testing.assert_allclose(
             site, frames[-1][:3, 3] + GRIPPER_SITE_OFFSET * frames[-1][:3, 2], atol=1e-6
         )
+
+
+def test_settle_stops_early_once_objects_rest(world):
+    spent = world.settle(2.0)
+    assert 0.02 <= spent < 0.2  # everything already rests on the table
+    world.set_object_pose("t0", [0.45, 0.15, 0.1])
+    assert world.settle(2.0) > spent
+
+
+def test_contacts_name_objects_table_and_links(world):
+    world.settle(0.05)
+    pairs = world.contacts()
+    assert ("occ0", "table") in pairs and ("t0", "table") in pairs
+    world.set_arm_q(top_down_q(world, [0.45, 0.15, 0.025]))
+    world.close_gripper()
+    assert {("left_finger", "t0"), ("right_finger", "t0")} <= set(world.contacts())
+
+
+def test_attaching_the_held_object_again_re_welds_it(world):
+    world.set_arm_q(top_down_q(world, [0.45, 0.15, 0.025]))
+    world.close_gripper()
+    world.attach("t0")
+    world.attach("t0")
+    assert world.held_object() == "t0"
+    assert world.detach() == "t0" and world.held_object() is None
