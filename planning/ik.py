@@ -3,10 +3,11 @@
 :class:`ArmIK` solves for an arm configuration that puts the Panda's
 ``gripper`` site at a pose: a mink ``FrameTask`` on the site, a light
 ``PostureTask`` (cost 1e-3; heavier drags the solution off target) and a
-``ConfigurationLimit``, solved with daqp. It tries several seeds: home steered
-to the target (joint 1 at the target's azimuth, joint 7 at the grasp yaw),
-then fixed perturbations of it, each steering the solver to another local
-solution. A solve converges to <= 1 mm and <= 0.01 rad or reports failure;
+``ConfigurationLimit``, solved with daqp. It tries several seeds: an entry
+interpolated from a table of solutions precomputed at construction (most
+targets then converge in 0-2 iterations), home steered to the target (joint 1
+at the target's azimuth, joint 7 at the grasp yaw), then fixed perturbations
+of it, each steering the solver to another local solution. A solve converges to <= 1 mm and <= 0.01 rad or reports failure;
 solutions outside the joint limits are rejected; everything is
 deterministic. One ``mink.Configuration`` and one set of tasks are reused.
 

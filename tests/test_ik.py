@@ -187,3 +187,26 @@ def test_errors(ik):
         placement_on_boxel(cube, ([0, 0, 0], [1, 1]))
     with pytest.raises(IKError, match="n_seeds"):
         IKConfig(n_seeds=0)
+
+
+def test_home_seeds_alone_also_solve_table_targets():
+    plain = ArmIK(config=IKConfig(seed_table=False))
+    rng = np.random.default_rng(11)
+    for _ in range(15):
+        pos = np.array([rng.uniform(0.35, 0.7), rng.uniform(-0.25, 0.25), rng.uniform(0.08, 0.2)])
+        yaw = plain.natural_closing_yaw(pos) + float(rng.uniform(-1.2, 1.2))
+        seeds = plain.seeds(pos, yaw)
+        assert len(seeds) == plain.config.n_seeds
+        sol = next(plain.solutions(pos, yaw))
+        _assert_at(plain, sol.q, pos, gripper_rotation(yaw))
+
+
+def test_seed_table_gives_a_near_solution_first(ik):
+    pos = np.array([0.52, 0.13, 0.117])
+    yaw = ik.natural_closing_yaw(pos) + 0.4
+    seeds = ik.seeds(pos, yaw)
+    assert len(seeds) == ik.config.n_seeds + 1
+    p, _ = ik.forward(seeds[0])
+    assert np.linalg.norm(p - pos) < 0.01
+    res = ik.solve(pos, gripper_rotation(yaw), seeds[0])
+    assert res.success and res.iterations <= 3
