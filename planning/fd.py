@@ -14,6 +14,7 @@ inspect and re-run it with any PDDL planner.
 from __future__ import annotations
 
 import enum
+import os
 import re
 import time
 from dataclasses import dataclass
@@ -172,6 +173,7 @@ class FastDownward:
         else:
             params = {"fast_downward_search_config": preset.replace(" ", "")}  # UP splits on spaces
         self._engine = env.factory.OneshotPlanner(name="fast-downward", params=params)
+        _private_sas_file(self._engine)
         self.exporter = PddlExporter(config.export_dir) if config.export_dir else None
         self.calls = 0
 
@@ -216,6 +218,22 @@ class FastDownward:
         if self.exporter is not None:
             self.exporter.write(problem, actions if status is FDStatus.SOLVED else None)
         return FDResult(status, actions, cost, total, planner_time, init_facts, message)
+
+
+def _private_sas_file(engine) -> None:
+    """Write FD's translator output beside the call's plan file (a private temp dir).
+
+    By default FD writes ``output.sas`` into the working directory, so two
+    planner processes started in the same directory overwrite each other's task
+    ("Error reading task ... Unexpected end of task").
+    """
+    base = engine._base_cmd
+
+    def base_cmd(plan_filename: str):
+        sas = os.path.join(os.path.dirname(plan_filename), "output.sas")
+        return [*base(plan_filename), "--sas-file", sas]
+
+    engine._base_cmd = base_cmd
 
 
 def _tail(log: str, lines: int = 12) -> str:
