@@ -8,9 +8,10 @@ with the held object and excluded bodies of the query. A query:
 1. checks both endpoints (typed failure ``start_in_collision`` /
    ``goal_in_collision`` carrying the colliding pair when known);
 2. tries the straight joint-space segment, checked every ``resolution`` rad;
-3. otherwise runs RRT-Connect (OMPL 2.x, nanobind bindings) under
-   ``ob.timedPlannerTerminationCondition`` (never a float to ``solve()``,
-   which starts a watchdog thread), with edges checked at ``resolution``;
+3. otherwise runs RRT-Connect (OMPL 2.x, nanobind bindings) until a time
+   budget (``ob.timedPlannerTerminationCondition``; never a float to
+   ``solve()``, which starts a watchdog thread) or a budget of validity
+   checks ends, with edges checked at ``resolution``;
 4. shortens the path with ``PathSimplifier.ropeShortcutPath`` (the full
    ``simplifySolution`` is several times slower for little gain).
 
@@ -84,6 +85,9 @@ class MotionConfig:
         resolution: largest joint-space step between collision checks along an
             edge [rad] (Euclidean in 7-D, so no joint moves more per step).
         time_budget: RRT-Connect wall-clock budget [s].
+        max_checks: RRT-Connect budget in state-validity checks (the search
+            stops at whichever budget ends first; this one makes the outcome
+            independent of machine load).
         range: RRT-Connect extension step [rad].
         shortcut: shorten the found path with rope shortcutting.
         try_direct: try the straight segment before searching.
@@ -93,6 +97,7 @@ class MotionConfig:
 
     resolution: float = 0.05
     time_budget: float = 0.5
+    max_checks: int = 30000
     range: float = 0.6
     shortcut: bool = True
     try_direct: bool = True
@@ -104,6 +109,15 @@ class MotionConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise MotionError(f"MotionConfig.{name} must be a finite number > 0, got {v!r}", v)
+        if (
+            isinstance(self.max_checks, bool)
+            or not isinstance(self.max_checks, int)
+            or self.max_checks <= 0
+        ):
+            raise MotionError(
+                f"MotionConfig.max_checks must be an integer > 0, got {self.max_checks!r}",
+                self.max_checks,
+            )
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed <= 0:
             raise MotionError(
                 f"MotionConfig.seed must be an integer > 0, got {self.seed!r}", self.seed
@@ -274,11 +288,17 @@ class MotionPlanner:
         ss = og.SimpleSetup(space)
         buf = np.zeros(self.dim)
         dim, is_valid = self.dim, self.is_valid
+        checks = [0]
+        max_checks = cfg.max_checks
 
         def valid(state: ob.State) -> bool:
+            checks[0] += 1
             for i in range(dim):
                 buf[i] = state[i]
             return bool(is_valid(buf))
+
+        def out_of_checks() -> bool:
+            return checks[0] >= max_checks
 
         ss.setStateValidityChecker(valid)
         si = ss.getSpaceInformation()
@@ -292,9 +312,12 @@ class MotionPlanner:
             goal[i] = float(qg[i])
         ss.setStartAndGoalStates(start, goal)
         ss.setup()
-        status = ss.solve(ob.timedPlannerTerminationCondition(cfg.time_budget))
+        ptc = ob.plannerOrTerminationCondition(
+            ob.timedPlannerTerminationCondition(cfg.time_budget),
+            ob.PlannerTerminationCondition(out_of_checks),
+        )
+        ss.solve(ptc)
         if not ss.haveExactSolutionPath():
-            del status
             return None
         path = ss.getSolutionPath()
         if cfg.shortcut:

@@ -153,6 +153,17 @@ def test_no_path_within_budget():
     res = planner.plan(np.r_[-1.0, np.zeros(6)], np.r_[1.0, np.zeros(6)])
     assert res.status is MotionStatus.NO_PATH and res.trajectory is None
     assert res.time_s < 1.0
+    # The check budget ends the search long before a generous time budget.
+    calls = [0]
+
+    def counted(q):
+        calls[0] += 1
+        return split(q)
+
+    planner = MotionPlanner(counted, lo, hi, MotionConfig(time_budget=30.0, max_checks=3000))
+    res = planner.plan(np.r_[-1.0, np.zeros(6)], np.r_[1.0, np.zeros(6)])
+    assert res.status is MotionStatus.NO_PATH
+    assert 3000 <= calls[0] < 3000 + 200
 
 
 def test_invalid_queries_raise():
