@@ -68,9 +68,11 @@ TWIN_PREFIX = "held:"
 DEFAULT_WORKSPACE = Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
 TABLE_THICKNESS = 0.05
 TABLE_BORDER = 0.25
-"""How far the table extends beyond the workspace footprint [m] (not under the base)."""
-TABLE_MIN_X = 0.15
-"""The table's near edge [m]: the robot base (origin) stands in front of it."""
+"""How far the table extends beyond the workspace footprint [m]."""
+TABLE_NEAR_X = -0.30
+"""The table's edge behind the robot [m]: the base stands on the table, as in
+``assets/panda_mjcf/scene.xml``; ``link0`` is not checked and ``link1`` stays
+above z = 0.12 m, so only links that really dip below the top touch it."""
 
 
 class CollisionError(PlanningError, ValueError):
@@ -135,7 +137,7 @@ class CollisionWorld:
         objects: believed boxes (detections), each a world obstacle.
         table_height: z of the table top [m].
         workspace: the workspace box; the table covers its footprint plus a
-            border (but not the robot base).
+            border, and the area under the robot base.
         robot_xml: the Panda MJCF.
         margin: safety distance [m] between robot (or held object) and the
             world; closer counts as colliding. A few mm keep plans valid
@@ -195,7 +197,7 @@ class CollisionWorld:
                     geom.margin = self._compiled_margin
         wb = spec.worldbody
         lo, hi = np.asarray(self.workspace.lo), np.asarray(self.workspace.hi)
-        x0 = max(TABLE_MIN_X, lo[0] - TABLE_BORDER)
+        x0 = min(TABLE_NEAR_X, lo[0] - TABLE_BORDER)
         x1 = hi[0] + TABLE_BORDER
         y0, y1 = lo[1] - TABLE_BORDER, hi[1] + TABLE_BORDER
         wb.add_geom(
