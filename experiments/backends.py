@@ -24,6 +24,7 @@ Examples::
 
     python -m experiments.backends --goals holding stack --seeds 3 --difficulties 2 --budget 60
     python -m experiments.backends --out out/backends --report-only
+    python -m experiments.backends --bench
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ __all__ = [
     "write_table",
     "write_figure",
     "comparison_cells",
+    "bench_backends",
     "main",
 ]
 
@@ -386,6 +388,88 @@ def write_figure(
     plt.close(fig)
 
 
+# --- engine costs -------------------------------------------------------------------
+
+
+def bench_backends(
+    repeats: int = 7, goal: str = "holding", difficulty: int = 3, seed: int = 0
+) -> dict:
+    """Median costs of each backend on one generated scene.
+
+    Measures: world build [ms]; one physics step with the arm holding [us];
+    a 1 s joint-space move (simulated/wall time ratio); one ray of a
+    1024-ray batch from the camera [us]; a camera frame (RGB, depth,
+    segmentation) [ms]; the oracle ``detect`` [ms].
+    """
+    import time
+
+    from sim.backend import make_backend
+    from sim.perception import detect
+    from sim.scenes import generate_scene
+
+    scene = generate_scene(goal, difficulty, seed)
+    cam = scene.cameras[0]
+    rng = np.random.default_rng(0)
+    targets = rng.uniform([0.25, -0.35, 0.0], [0.8, 0.35, 0.2], size=(1024, 3))
+    out = {}
+    for name in BACKEND_PAIR:
+        costs: dict[str, list[float]] = {
+            k: [] for k in ("build_ms", "step_us", "move_rt", "ray_us", "render_ms", "detect_ms")
+        }
+        for _ in range(repeats):
+            t = time.perf_counter()
+            backend = make_backend(name, scene)
+            costs["build_ms"].append(1e3 * (time.perf_counter() - t))
+            try:
+                q0 = backend.arm_q()
+                t = time.perf_counter()
+                backend.step(200)
+                costs["step_us"].append(1e6 * (time.perf_counter() - t) / 200)
+                t = time.perf_counter()
+                report = backend.follow_trajectory(np.array([q0 + 0.5, q0]), max_joint_speed=1.0)
+                costs["move_rt"].append(report.duration / (time.perf_counter() - t))
+                origins = np.repeat(np.asarray(cam.pos, float)[None], len(targets), axis=0)
+                t = time.perf_counter()
+                backend.ray_cast(origins, targets)
+                costs["ray_us"].append(1e6 * (time.perf_counter() - t) / len(targets))
+                backend.render(cam.name)
+                t = time.perf_counter()
+                backend.render(cam.name)
+                costs["render_ms"].append(1e3 * (time.perf_counter() - t))
+                t = time.perf_counter()
+                detect(backend)
+                costs["detect_ms"].append(1e3 * (time.perf_counter() - t))
+            finally:
+                backend.close()
+        out[name] = {k: statistics.median(v) for k, v in costs.items()}
+    return {
+        "scene": f"{goal} d={difficulty} seed={seed}",
+        "camera": f"{cam.width}x{cam.height}",
+        "repeats": repeats,
+        "backends": out,
+    }
+
+
+def print_bench(result: dict) -> None:
+    """The bench figures as a small table on stdout."""
+    rows = [
+        ("build_ms", "world build [ms]"),
+        ("step_us", "physics step [us]"),
+        ("move_rt", "1 s move: sim time / wall time"),
+        ("ray_us", "ray cast, per ray of 1024 [us]"),
+        ("render_ms", f"camera frame {result['camera']} [ms]"),
+        ("detect_ms", "oracle detect [ms]"),
+    ]
+    names = list(result["backends"])
+    print(f"scene {result['scene']}, medians of {result['repeats']}")
+    print(f"| figure | {' | '.join(names)} |")
+    print("|---|" + "---|" * len(names))
+    for key, label in rows:
+        print(
+            f"| {label} | " + " | ".join(f"{result['backends'][n][key]:.3g}" for n in names) + " |"
+        )
+
+
 # --- running ------------------------------------------------------------------------
 
 
@@ -461,6 +545,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--report-only", action="store_true", help="only rebuild the outputs from OUT/results.jsonl"
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--bench",
+        action="store_true",
+        help="only measure each engine's costs (build, step, move, rays, camera) on one scene; "
+        "--json prints them as JSON",
+    )
+    p.add_argument("--json", action="store_true", help="with --bench: JSON on stdout")
     return p
 
 
@@ -494,6 +585,13 @@ def main(argv: list[str] | None = None) -> int:
     if any(d < 1 for d in args.difficulties):
         print(f"error: --difficulties must be >= 1, got {args.difficulties}", file=sys.stderr)
         return 2
+    if args.bench:
+        result = bench_backends()
+        if args.json:
+            print(json.dumps(result))
+        else:
+            print_bench(result)
+        return 0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if not args.report_only:
