@@ -107,6 +107,8 @@ class PyBulletOptions:
 
     Attributes:
         timestep: physics step [s].
+        grasp: ``"weld"`` (attach adds a JOINT_FIXED constraint) or
+            ``"friction"`` (attach only records the object: the fingers hold it).
         solver_iterations: constraint solver iterations per step.
         object_density: density of movable boxes [kg/m^3].
         friction: lateral friction of objects and fingers [-].
@@ -123,6 +125,7 @@ class PyBulletOptions:
     """
 
     timestep: float = 1.0 / 240.0
+    grasp: str = "weld"
     solver_iterations: int = 100
     object_density: float = OBJECT_DENSITY
     friction: float = 1.0
@@ -180,12 +183,19 @@ class PyBulletBackend(PhysicsBackend):
             allowed = sorted(PyBulletOptions.__dataclass_fields__)
             unknown = sorted(set(overrides) - set(allowed))
             if unknown:
-                raise ValueError(
-                    f"unknown PyBulletBackend options {unknown}; allowed: {', '.join(allowed)}"
+                raise PyBulletStateError(
+                    f"unknown PyBulletBackend options {unknown}; allowed: {', '.join(allowed)}",
+                    unknown,
                 )
             base = PyBulletOptions(**{**base.__dict__, **overrides})
-        if base.timestep <= 0:
-            raise ValueError(f"timestep must be > 0 s, got {base.timestep}")
+        if not base.timestep > 0:
+            raise PyBulletStateError(
+                f"timestep must be > 0 s, got {base.timestep!r}", base.timestep
+            )
+        if base.grasp not in ("weld", "friction"):
+            raise PyBulletStateError(
+                f"grasp must be 'weld' or 'friction', got {base.grasp!r}", base.grasp
+            )
         self.scene = scene
         self.options = base
         self._client = BulletClient(connection_mode=pybullet.DIRECT)
@@ -561,9 +571,11 @@ class PyBulletBackend(PhysicsBackend):
     def attach(self, obj: str) -> None:
         """Weld ``obj`` to the hand at its current relative pose (a JOINT_FIXED constraint).
 
-        The fingers then hold their current opening, and collisions between the
-        object and the robot are disabled while it is held, so the weld and the
-        finger contacts never fight.
+        With ``grasp="weld"`` (default) the fingers then hold their current
+        opening, and collisions between the object and the robot are disabled
+        while it is held, so the weld and the finger contacts never fight. With
+        ``grasp="friction"`` only the name is recorded: the squeezing fingers
+        hold the object.
         """
         self._check_open()
         body = self._object_body(obj)
@@ -582,6 +594,10 @@ class PyBulletBackend(PhysicsBackend):
         obj_pos, obj_quat = self._pb.getBasePositionAndOrientation(body)
         inv_pos, inv_quat = self._pb.invertTransform(hand_pos, hand_quat)
         rel_pos, rel_quat = self._pb.multiplyTransforms(inv_pos, inv_quat, obj_pos, obj_quat)
+        self._weld_rel = (np.array(rel_pos), np.array(rel_quat))
+        self._held = obj
+        if self.options.grasp == "friction":
+            return
         self._weld = self._pb.createConstraint(
             self._robot,
             self._hand_link,
@@ -595,11 +611,9 @@ class PyBulletBackend(PhysicsBackend):
             [0, 0, 0, 1],
         )
         self._pb.changeConstraint(self._weld, maxForce=2000.0)
-        self._weld_rel = (np.array(rel_pos), np.array(rel_quat))
         for link in [-1, *range(self._pb.getNumJoints(self._robot))]:
             self._pb.setCollisionFilterPair(self._robot, body, link, -1, 0)
         self._finger_target = float(self._joint_positions(self._finger_joints).mean())
-        self._held = obj
         self._command()
 
     def _carry_held_object(self) -> None:
@@ -614,9 +628,10 @@ class PyBulletBackend(PhysicsBackend):
         if self._held is None:
             return None
         name, body = self._held, self._objects[self._held]
-        self._pb.removeConstraint(self._weld)
-        for link in [-1, *range(self._pb.getNumJoints(self._robot))]:
-            self._pb.setCollisionFilterPair(self._robot, body, link, -1, 1)
+        if self._weld is not None:
+            self._pb.removeConstraint(self._weld)
+            for link in [-1, *range(self._pb.getNumJoints(self._robot))]:
+                self._pb.setCollisionFilterPair(self._robot, body, link, -1, 1)
         self._held, self._weld, self._weld_rel = None, None, None
         return name
 

@@ -380,3 +380,23 @@ def test_attaching_the_held_object_again_re_welds_it(world):
     world.attach("t0")
     assert world.held_object() == "t0"
     assert world.detach() == "t0" and world.held_object() is None
+
+
+def test_friction_grasp_lifts_a_cube_without_a_weld():
+    with PyBulletBackend(two_cubes(), grasp="friction") as backend:
+        backend.set_arm_q(top_down_q(backend, [0.45, 0.15, 0.025]))
+        backend.close_gripper()
+        backend.attach("t0")
+        assert backend._weld is None
+        start = backend.object_pose("t0")[0]
+        backend.follow_trajectory(
+            np.array([top_down_q(backend, [0.45, 0.15, 0.12])]), max_joint_speed=0.5
+        )
+        lifted = backend.object_pose("t0")[0] - start
+        assert lifted[2] > 0.07  # carried by the fingers alone
+        assert backend.detach() == "t0"
+        backend.open_gripper()
+        backend.settle(1.0)
+        assert backend.object_pose("t0")[0][2] == pytest.approx(0.025, abs=2e-3)
+    with pytest.raises(PyBulletStateError, match="grasp must be 'weld' or 'friction'"):
+        PyBulletBackend(two_cubes(), grasp="glue")
