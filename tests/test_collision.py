@@ -17,8 +17,10 @@ def _box(name, pos, size=(0.05, 0.05, 0.05), yaw=0.0):
 
 @pytest.fixture(scope="module")
 def world():
+    # "a" is wider than the open fingers (8 cm), so at the grasp point it touches them.
     return CollisionWorld(
-        [_box("a", (0.5, 0.0, 0.025)), _box("b", (0.5, 0.25, 0.025))], table_height=0.0
+        [_box("a", (0.5, 0.0, 0.025), size=(0.12, 0.12, 0.05)), _box("b", (0.5, 0.25, 0.025))],
+        table_height=0.0,
     )
 
 
@@ -135,7 +137,7 @@ def test_held_object_world_copy_is_disabled_and_returns_at_release():
     cube = _box("c", (0.5, 0.0, 0.025))
     w = CollisionWorld([cube], margin=0.0)
     p = _gripper_point(w)
-    w.set_object_pose("c", p)
+    w.set_object_pose("c", p + np.array([0.0, 0.0, 0.04]))  # up into the hand's underside
     assert not w.check(w.home)
     w.attach(Attachment.from_grasp(w.objects["c"], next(sample_grasps(w.objects["c"]))))
     # The world copy no longer collides; the twin hangs at the fingers (robot-robot ignored).
@@ -149,7 +151,7 @@ def test_add_object_rebuilds_and_keeps_state(world):
     w = CollisionWorld([_box("a", (0.5, 0.0, 0.025))])
     w.exclude(["a"])
     model = w.model
-    w.add_object(_box("new", _gripper_point(w)))
+    w.add_object(_box("new", _gripper_point(w), size=(0.12, 0.12, 0.05)))
     assert w.model is not model
     assert w.excluded == frozenset({"a"})
     assert not w.check(w.home)
