@@ -79,9 +79,15 @@ class RayHit:
 
 
 class PhysicsBackend(ABC):
-    """A physics world built from a :class:`~boxels.scene.SceneSpec`."""
+    """A physics world built from a :class:`~boxels.scene.SceneSpec`.
+
+    Implementations keep the scene they were built from in ``self.scene``
+    (the concrete helpers below and ``sim.perception`` read object sizes and
+    cameras from it).
+    """
 
     name: str = "abstract"
+    scene: SceneSpec
 
     @abstractmethod
     def __init__(self, scene: SceneSpec, **options) -> None: ...
@@ -105,7 +111,9 @@ class PhysicsBackend(ABC):
 
     # -- motion --------------------------------------------------------------
     @abstractmethod
-    def follow_trajectory(self, waypoints: np.ndarray, *, max_joint_speed: float = 1.0) -> TrackingReport:
+    def follow_trajectory(
+        self, waypoints: np.ndarray, *, max_joint_speed: float = 1.0
+    ) -> TrackingReport:
         """Drive the arm through ``waypoints`` (N, 7) with its actuators, stepping physics."""
 
     @abstractmethod
@@ -152,6 +160,27 @@ class PhysicsBackend(ABC):
     @abstractmethod
     def render(self, camera: str, *, rgb: bool = True, segmentation: bool = True) -> CameraImages:
         """Images from a named camera of the scene."""
+
+    # -- concrete helpers (optional overrides) ----------------------------------------
+    def object_size(self, name: str) -> np.ndarray:
+        """Full box extents (3,) [m] of a scene object (from ``self.scene``)."""
+        try:
+            return np.asarray(self.scene.object(name).size, float)
+        except KeyError as exc:
+            raise SimError(f"no object named {name!r}; objects: {self.scene.object_names}") from exc
+
+    def object_movable(self, name: str) -> bool:
+        """False for fixed objects (the tray)."""
+        try:
+            return bool(self.scene.object(name).movable)
+        except KeyError as exc:
+            raise SimError(f"no object named {name!r}; objects: {self.scene.object_names}") from exc
+
+    def set_object_pose(
+        self, name: str, pos: np.ndarray, quat: np.ndarray = (1.0, 0.0, 0.0, 0.0)
+    ) -> None:
+        """Teleport a movable object (for tests and constructed states)."""
+        raise NotImplementedError(f"{type(self).__name__} does not support set_object_pose")
 
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release engine resources."""

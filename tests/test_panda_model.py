@@ -156,3 +156,25 @@ def test_menagerie_is_optional_with_clear_message(monkeypatch, tmp_path):
         assert "optional" in str(exc) and str(tmp_path) in str(exc)
     else:
         assert path.name == "scene.xml"
+
+
+def test_finger_pads_face_each_other_at_the_opening(model):
+    """Inner pad faces are +-opening/2 from the grasp site across the hand's y axis."""
+    data = mujoco.MjData(model)
+    for q in (0.04, 0.02, 0.0):
+        data.qpos[:7] = panda.HOME_Q
+        data.qpos[7:9] = q
+        mujoco.mj_kinematics(model, data)
+        y_axis = data.site("gripper").xmat.reshape(3, 3)[:, 1]
+        site = data.site("gripper").xpos
+        faces = []
+        for side in ("left", "right"):
+            g = model.geom(f"{side}_finger_pad").id
+            centre = (data.geom_xpos[g] - site) @ y_axis
+            faces.append(abs(centre) - model.geom_size[g][1])
+            assert np.sign(centre) == (1 if side == "left" else -1)
+        np.testing.assert_allclose(faces, [q, q], atol=1e-9)
+        pad_z = (data.geom_xpos[model.geom("left_finger_pad").id] - site) @ data.site(
+            "gripper"
+        ).xmat.reshape(3, 3)[:, 2]
+        assert abs(pad_z) < 0.011  # the grasp point lies within the pads' height

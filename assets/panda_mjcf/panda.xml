@@ -102,10 +102,10 @@
                       <body name="right_finger" pos="0 0 0.0584" gravcomp="1">
                         <inertial mass="0.015" pos="0 -0.01 0.025" diaginertia="2.375e-06 2.375e-06 7.5e-07"/>
                         <joint name="finger_joint2" class="finger" axis="0 -1 0"/>
-                        <geom class='visual' type='box' pos='0 0.0065 0.0435' size='0.0105 0.0065 0.0105' quat='0 0 0 1'/>
-                        <geom class='visual' type='box' pos='0 0.0155 0.0165' size='0.0105 0.011 0.0165' quat='0 0 0 1'/>
-                        <geom class='fingertip' name='right_finger_pad' type='box' pos='0 0.0065 0.0435' size='0.0105 0.0065 0.0105' quat='0 0 0 1'/>
-                        <geom class='collision' name='right_finger_base' type='box' pos='0 0.0155 0.0165' size='0.0105 0.011 0.0165' quat='0 0 0 1'/>
+                        <geom class='visual' type='box' pos='0 -0.0065 0.0435' size='0.0105 0.0065 0.0105'/>
+                        <geom class='visual' type='box' pos='0 -0.0155 0.0165' size='0.0105 0.011 0.0165'/>
+                        <geom class='fingertip' name='right_finger_pad' type='box' pos='0 -0.0065 0.0435' size='0.0105 0.0065 0.0105'/>
+                        <geom class='collision' name='right_finger_base' type='box' pos='0 -0.0155 0.0165' size='0.0105 0.011 0.0165'/>
                       </body>
                     </body>
                   </body>

@@ -1,0 +1,382 @@
+"""Oracle perception through the backend's ray casts (thesis 4.4.3).
+
+An object is *detected* when some camera's ray to some corner of its box
+(aimed 1 mm inside the corner) reaches the object before any other object or
+the table: the oracle reads the object's true pose to know where its corners
+are, but only the camera's sightlines decide what is reported. Everything the
+planner learns about the world goes through :func:`detect` and
+:func:`sense_region`, never through the simulator's hidden state.
+
+``sense_region`` looks into a box of space (a boxel): when the camera's view
+into it is clear it reports what is there (the object sought, other objects
+newly revealed, or nothing); when objects outside the region block the view
+it says so and names them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
+from sim.backend import PhysicsBackend, SimError
+
+__all__ = [
+    "PerceptionError",
+    "Detection",
+    "Observation",
+    "FOUND",
+    "EMPTY",
+    "REVEALED",
+    "BLOCKED",
+    "OCCUPIED",
+    "corner_aims",
+    "detect",
+    "detections_scene",
+    "sense_region",
+]
+
+FOUND, EMPTY, REVEALED, BLOCKED, OCCUPIED = "found", "empty", "revealed", "blocked", "occupied"
+_CORNER_INSET = 1e-3  # [m]
+_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+
+
+class PerceptionError(SimError, ValueError):
+    """Bad perception input (unknown camera, degenerate region).
+
+    Attributes:
+        value: the offending value.
+    """
+
+    def __init__(self, message: str, value=None):
+        self.value = value
+        super().__init__(message)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detected object.
+
+    Attributes:
+        name: object name.
+        size: full box extents (3,) [m].
+        pos: box centre (3,) [m].
+        quat: orientation (4,) wxyz.
+        yaw: rotation about world z [rad] (of the box's x axis).
+        visible_corners: number of (camera, corner) sightlines that reached it.
+        movable: False for fixed objects (the tray).
+    """
+
+    name: str
+    size: tuple[float, float, float]
+    pos: tuple[float, float, float]
+    quat: tuple[float, float, float, float]
+    yaw: float
+    visible_corners: int
+    movable: bool = True
+
+    def to_object_spec(self) -> ObjectSpec:
+        """As a scene object (role ``cube``/``tray``; ground-truth roles are not perceived)."""
+        return ObjectSpec(
+            name=self.name,
+            size=self.size,
+            pos=self.pos,
+            yaw=self.yaw,
+            movable=self.movable,
+            role="cube" if self.movable else "tray",
+        )
+
+    def aabb(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounds of the (possibly tilted) box: (lo, hi) [m]."""
+        corners = _corners(np.asarray(self.size) / 2, np.asarray(self.pos), np.asarray(self.quat))
+        return corners.min(axis=0), corners.max(axis=0)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """The result of sensing one region.
+
+    Attributes:
+        status: ``found`` (the sought object is in the region), ``revealed``
+            (other, previously unknown objects are), ``empty`` (view clear,
+            nothing there), ``occupied`` (view clear, only already known
+            objects other than the sought one there) or ``blocked`` (objects outside the region hide part
+            of it; nothing can be concluded about that part).
+        region: (lo, hi) of the region [m].
+        sought: the object looked for, if any.
+        objects: every object detected in the region.
+        revealed: those not in ``known`` and not the sought object.
+        blocked_by: objects outside the region that block sightlines into it.
+        visible_fraction: share of the region's sample points some camera sees
+            (directly, or up to an object inside the region).
+    """
+
+    status: str
+    region: tuple[tuple[float, float, float], tuple[float, float, float]]
+    sought: str | None = None
+    objects: tuple[Detection, ...] = ()
+    revealed: tuple[Detection, ...] = ()
+    blocked_by: tuple[str, ...] = ()
+    visible_fraction: float = 1.0
+    detections: tuple[Detection, ...] = field(default=(), repr=False)
+
+    @property
+    def found(self) -> bool:
+        return self.status == FOUND
+
+    @property
+    def clear(self) -> bool:
+        return self.status != BLOCKED
+
+    def object(self, name: str) -> Detection | None:
+        return next((d for d in self.objects if d.name == name), None)
+
+
+# --- geometry ------------------------------------------------------------------------
+
+
+def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _corners(half: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
+    return (_SIGNS * half) @ _quat_to_mat(quat).T + pos
+
+
+def corner_aims(
+    half: np.ndarray, pos: np.ndarray, quat: np.ndarray, inset: float = _CORNER_INSET
+) -> np.ndarray:
+    """The 8 corners of a box moved ``inset`` [m] towards its centre, (8, 3)."""
+    corners = _corners(np.asarray(half, float), np.asarray(pos, float), np.asarray(quat, float))
+    d = np.asarray(pos, float) - corners
+    return corners + inset * d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _cameras_of(backend: PhysicsBackend, cameras) -> tuple[CameraSpec, ...]:
+    scene: SceneSpec = backend.scene
+    if cameras is None:
+        return scene.cameras
+    by_name = {c.name: c for c in scene.cameras}
+    out = []
+    for c in cameras:
+        if isinstance(c, CameraSpec):
+            out.append(c)
+        elif c in by_name:
+            out.append(by_name[c])
+        else:
+            raise PerceptionError(f"unknown camera {c!r}; cameras: {sorted(by_name)}", c)
+    return tuple(out)
+
+
+def _yaw_of(quat: np.ndarray) -> float:
+    x_axis = _quat_to_mat(quat)[:, 0]
+    return math.atan2(x_axis[1], x_axis[0])
+
+
+# --- detection -----------------------------------------------------------------------
+
+
+def detect(backend: PhysicsBackend, cameras=None) -> list[Detection]:
+    """Objects some camera sees (a ray to a corner reaches them first), in scene order.
+
+    Args:
+        backend: the physics world.
+        cameras: camera names or specs; default all the scene's cameras.
+
+    Returns:
+        Detections of the visible objects only; the held object counts too
+        when a camera sees it.
+    """
+    cams = _cameras_of(backend, cameras)
+    names = backend.object_names()
+    aims, poses = [], {}
+    for name in names:
+        pos, quat = backend.object_pose(name)
+        poses[name] = (pos, quat)
+        aims.append(corner_aims(backend.object_size(name) / 2, pos, quat))
+    if not names:
+        return []
+    points = np.concatenate(aims)  # (8N, 3)
+    seen = np.zeros(len(names), int)
+    for cam in cams:
+        origins = np.repeat(np.asarray(cam.pos, float)[None], len(points), axis=0)
+        hits = backend.ray_cast(origins, points)
+        for i, hit in enumerate(hits):
+            if hit.body == names[i // 8]:
+                seen[i // 8] += 1
+    out = []
+    for i, name in enumerate(names):
+        if seen[i] == 0:
+            continue
+        pos, quat = poses[name]
+        out.append(
+            Detection(
+                name=name,
+                size=tuple(float(s) for s in backend.object_size(name)),
+                pos=tuple(float(v) for v in pos),
+                quat=tuple(float(v) for v in quat),
+                yaw=_yaw_of(quat),
+                visible_corners=int(seen[i]),
+                movable=backend.object_movable(name),
+            )
+        )
+    return out
+
+
+def detections_scene(
+    backend: PhysicsBackend, detections: list[Detection] | None = None
+) -> SceneSpec:
+    """The scene as the robot perceives it: workspace, cameras, goal and the detected objects.
+
+    This is the partition's input (the same JSON contract as the ground
+    truth, with only detected objects and no hidden flags).
+    """
+    dets = detect(backend) if detections is None else detections
+    scene: SceneSpec = backend.scene
+    return scene.with_objects([d.to_object_spec() for d in dets])
+
+
+# --- region sensing ------------------------------------------------------------------
+
+
+def _region_samples(
+    lo: np.ndarray, hi: np.ndarray, spacing: float, max_per_axis: int
+) -> np.ndarray:
+    axes = []
+    for a, b in zip(lo, hi, strict=True):
+        n = int(min(max_per_axis, max(2, math.ceil((b - a) / spacing) + 1)))
+        # keep samples strictly inside so a ray to one is a ray into the region
+        axes.append(
+            np.linspace(a, b, n + 2)[1:-1]
+            if n > 2
+            else np.array([a + (b - a) * 0.25, a + (b - a) * 0.75])
+        )
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return grid
+
+
+def _overlap_fraction(det: Detection, lo: np.ndarray, hi: np.ndarray) -> float:
+    dlo, dhi = det.aabb()
+    inter = np.clip(np.minimum(dhi, hi) - np.maximum(dlo, lo), 0.0, None)
+    vol = float(np.prod(dhi - dlo))
+    return float(np.prod(inter)) / vol if vol > 0 else 0.0
+
+
+def sense_region(
+    backend: PhysicsBackend,
+    box_lo,
+    box_hi,
+    sought: str | None = None,
+    *,
+    known: set[str] | frozenset[str] = frozenset(),
+    cameras=None,
+    spacing: float = 0.02,
+    max_per_axis: int = 7,
+    min_overlap: float = 0.5,
+) -> Observation:
+    """Look into the region ``[box_lo, box_hi]`` with the cameras.
+
+    Args:
+        backend: the physics world.
+        box_lo, box_hi: region corners (3,) [m].
+        sought: the object the plan expects there (None: just look).
+        known: names the caller already knows; detected objects in the region
+            outside this set (and not ``sought``) are reported as revealed.
+        cameras: camera names or specs (default: all).
+        spacing: sample spacing inside the region [m] (at most
+            ``max_per_axis`` samples per axis).
+        min_overlap: share of a detected object's box that must lie in the
+            region for it to count as in the region.
+
+    Returns:
+        Observation: see its fields. ``found`` wins whenever the sought
+        object is detected in the region, even if part of the view is
+        blocked; ``blocked`` is reported only when the sought object was
+        not seen and some sightline into the region is stopped by an
+        object outside it.
+
+    Raises:
+        PerceptionError: the region is degenerate or not finite.
+    """
+    lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
+    if (
+        lo.shape != (3,)
+        or hi.shape != (3,)
+        or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)))
+    ):
+        raise PerceptionError(
+            f"region corners must be 3 finite numbers, got {lo.tolist()} and {hi.tolist()}",
+            (lo, hi),
+        )
+    if np.any(hi <= lo):
+        raise PerceptionError(
+            f"region is empty: hi {hi.tolist()} must exceed lo {lo.tolist()} on every axis",
+            (lo, hi),
+        )
+    cams = _cameras_of(backend, cameras)
+    detections = detect(backend, cams)
+    inside = [d for d in detections if _overlap_fraction(d, lo, hi) >= min_overlap]
+    inside_names = {d.name for d in inside}
+    all_names = set(backend.object_names())
+    table_z = backend.scene.table_height
+    samples = _region_samples(
+        np.maximum(lo, [-np.inf, -np.inf, table_z + 1e-3]), hi, spacing, max_per_axis
+    )
+
+    # rays may stop at an object that lies (mostly) in the region: that is its content;
+    # stopping at any other object before the sample means the view is blocked
+    touching = set()
+    for name in all_names:
+        pos, quat = backend.object_pose(name)
+        c = _corners(backend.object_size(name) / 2, pos, quat)
+        clo, chi = c.min(axis=0), c.max(axis=0)
+        inter = np.clip(np.minimum(chi, hi) - np.maximum(clo, lo), 0.0, None)
+        if np.prod(inter) >= min_overlap * np.prod(chi - clo):
+            touching.add(name)
+    seen = np.zeros(len(samples), bool)
+    blockers: set[str] = set()
+    for cam in cams:
+        origins = np.repeat(np.asarray(cam.pos, float)[None], len(samples), axis=0)
+        hits = backend.ray_cast(origins, samples)
+        for i, hit in enumerate(hits):
+            if hit.body is None or hit.fraction >= 1.0 - 1e-9 or hit.body in touching:
+                seen[i] = True
+            elif hit.body in all_names:
+                blockers.add(hit.body)
+            else:  # the table in front of a sample below its top cannot happen; count as seen
+                seen[i] = True
+    visible_fraction = float(seen.mean()) if len(seen) else 1.0
+    region = (tuple(float(v) for v in lo), tuple(float(v) for v in hi))
+    revealed = tuple(d for d in inside if d.name != sought and d.name not in known)
+    blocked_by = tuple(sorted(blockers)) if not seen.all() else ()
+    if sought is not None and sought in inside_names:
+        status = FOUND
+    elif not seen.all():
+        status = BLOCKED
+    elif revealed:
+        status = REVEALED
+    elif sought is None and inside:
+        status = FOUND
+    elif inside:
+        status = OCCUPIED
+    else:
+        status = EMPTY
+    return Observation(
+        status=status,
+        region=region,
+        sought=sought,
+        objects=tuple(inside),
+        revealed=revealed,
+        blocked_by=blocked_by,
+        visible_fraction=visible_fraction,
+        detections=tuple(detections),
+    )
