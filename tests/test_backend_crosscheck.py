@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from boxels.scene import CameraSpec, SceneSpec, Workspace
+from boxels.scene import CameraSpec, ObjectSpec, SceneSpec, Workspace
 from sim.pybullet_backend import PyBulletBackend
 
 PANDA_XML = Path(__file__).resolve().parent.parent / "assets" / "panda_mjcf" / "panda.xml"
@@ -68,3 +68,130 @@ def test_forward_kinematics_agree_below_a_millimetre(pybullet_world):
         assert pybullet_world.gripper_opening() == pytest.approx(opening, abs=1e-9)
     assert worst_pos < 1e-3, f"FK differs by {1000 * worst_pos:.3f} mm"
     assert worst_angle < 1e-3, f"FK orientation differs by {worst_angle:.2e} rad"
+
+
+# --- camera: generated scenes look the same on both engines ---------------------------
+
+CAMERA_CASES = [
+    (goal, seed) for goal in ("holding", "stack", "find-and-tray-stack") for seed in (0, 1, 2)
+]
+
+
+def pixel_counts(images) -> dict[str, int]:
+    return {name: int((images.segmentation == i).sum()) for i, name in images.labels.items()}
+
+
+@pytest.mark.parametrize(("goal", "seed"), CAMERA_CASES)
+def test_camera_sees_the_same_objects(goal, seed):
+    from sim.mujoco_backend import MujocoBackend
+    from sim.perception import detect
+    from sim.scenes import generate_scene
+
+    scene = generate_scene(goal, 3, seed)
+    camera = scene.cameras[0].name
+    mj, pb = MujocoBackend(scene), PyBulletBackend(scene)
+    try:
+        mj_images = mj.render(camera)
+        if mj.gl_error is not None:
+            pytest.skip(f"no GL for MuJoCo's renderer here: {mj.gl_error}")
+        pb_images = pb.render(camera)
+        assert mj_images.labels == pb_images.labels
+        mj_px, pb_px = pixel_counts(mj_images), pixel_counts(pb_images)
+        # an object covering a few pixels on one engine shows on the other too
+        assert {n for n, c in mj_px.items() if c >= 3} <= {n for n, c in pb_px.items() if c >= 1}
+        assert {n for n, c in pb_px.items() if c >= 3} <= {n for n, c in mj_px.items() if c >= 1}
+        for name, count in mj_px.items():
+            assert abs(count - pb_px[name]) <= max(3, 0.06 * count), (name, count, pb_px[name])
+        same = mj_images.segmentation == pb_images.segmentation
+        assert same.mean() > 0.99
+        on_objects = same & (mj_images.segmentation >= 0)
+        depth_gap = np.abs(mj_images.depth - pb_images.depth)[on_objects]
+        assert np.median(depth_gap) < 5e-3
+        # the ray-cast oracle (what the planner is told) agrees exactly
+        assert [d.name for d in detect(mj)] == [d.name for d in detect(pb)]
+        hidden = {o.name for o in scene.objects if o.hidden}
+        assert not hidden & {d.name for d in detect(pb)}
+    finally:
+        mj.close()
+        pb.close()
+
+
+# --- a fixed scripted pick-and-place: the same joint trajectories on both engines ------
+
+CUBE_A = ObjectSpec("a", (0.05, 0.05, 0.05), (0.50, -0.12, 0.025))
+CUBE_B = ObjectSpec("b", (0.05, 0.05, 0.05), (0.50, 0.12, 0.025))
+PNP_SCENE = SceneSpec(
+    Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40)),
+    0.0,
+    (CameraSpec("front", (1.35, 0.0, 0.45), (0.50, 0.0, 0.0), 50.0, 160, 120),),
+    (CUBE_A, CUBE_B),
+)
+
+
+@pytest.fixture(scope="module")
+def stack_plan():
+    """Joint trajectories (from the planner's own IK) that put cube a on cube b."""
+    from planning.grasps import sample_grasps
+    from planning.ik import ArmIK, compute_kin, compute_stack_kin, descent
+
+    ik = ArmIK()
+    grasp = next(sample_grasps(CUBE_A, [CUBE_B]))
+    pick = next(compute_kin(ik, CUBE_A, grasp))
+    stack = next(compute_stack_kin(ik, CUBE_A, CUBE_B, grasp))
+    pick_down, stack_down = descent(ik, pick), descent(ik, stack)
+    assert pick_down.ok and stack_down.ok
+    return pick.q, pick_down.waypoints, stack.q, stack_down.waypoints
+
+
+def run_stack_plan(backend, plan) -> dict:
+    """The agent's primitive sequence: move, descend, close, attach, lift, move, descend,
+    release, open, retreat, settle. Returns what an observer would check."""
+    pick_q, pick_down, stack_q, stack_down = plan
+    reports = [backend.follow_trajectory(np.array([pick_q]))]
+    backend.open_gripper()
+    reports.append(backend.follow_trajectory(pick_down))
+    width = backend.close_gripper()
+    backend.attach("a")
+    reports.append(backend.follow_trajectory(pick_down[::-1]))
+    lifted_z = float(backend.object_pose("a")[0][2])
+    reports.append(backend.follow_trajectory(np.array([stack_q])))
+    reports.append(backend.follow_trajectory(stack_down))
+    released = backend.detach()
+    backend.open_gripper()
+    reports.append(backend.follow_trajectory(stack_down[::-1]))
+    backend.settle(1.0)
+    a, b = backend.object_pose("a")[0], backend.object_pose("b")[0]
+    on = abs((a[2] - 0.025) - (b[2] + 0.025)) < 3e-3 and np.linalg.norm(a[:2] - b[:2]) < 0.015
+    return {
+        "width": width,
+        "lifted_z": lifted_z,
+        "released": released,
+        "held": backend.held_object(),
+        "a": a,
+        "b": b,
+        "on": bool(on),
+        "max_error": max(r.max_error for r in reports),
+        "lift_contacts": reports[2].contacts + reports[3].contacts,
+    }
+
+
+def test_scripted_pick_and_place_has_the_same_outcome(stack_plan):
+    from sim.mujoco_backend import MujocoBackend
+
+    outcomes = {}
+    for backend in (MujocoBackend(PNP_SCENE), PyBulletBackend(PNP_SCENE)):
+        try:
+            outcomes[backend.name] = run_stack_plan(backend, stack_plan)
+        finally:
+            backend.close()
+    mj, pb = outcomes["mujoco"], outcomes["pybullet"]
+    for out in (mj, pb):
+        assert out["width"] == pytest.approx(0.05, abs=2e-3)  # fingers stop on the 5 cm cube
+        assert out["lifted_z"] > 0.1  # carried clear of the table
+        assert out["lift_contacts"] == ()  # lifting and carrying touched nothing
+        assert out["released"] == "a" and out["held"] is None
+        assert out["on"], out
+        assert out["max_error"] < 0.05
+    assert np.linalg.norm(mj["a"] - pb["a"]) < 5e-3
+    assert np.linalg.norm(mj["b"] - pb["b"]) < 3e-3
+    np.testing.assert_allclose(pb["b"], CUBE_B.pos, atol=2e-3)  # the support did not move
