@@ -210,3 +210,12 @@ def test_seed_table_gives_a_near_solution_first(ik):
     assert np.linalg.norm(p - pos) < 0.01
     res = ik.solve(pos, gripper_rotation(yaw), seeds[0])
     assert res.success and res.iterations <= 3
+
+
+def test_grasp_preference_matches_the_arm(ik):
+    # The sampler's wrist-friendly yaw is the model's home closing yaw turned to the target.
+    from planning.grasps import preferred_closing_yaw
+
+    for pos in ([0.5, 0.0, 0.1], [0.4, 0.3, 0.1], [0.6, -0.25, 0.05]):
+        d = math.remainder(preferred_closing_yaw(pos) - ik.natural_closing_yaw(pos), 2 * math.pi)
+        assert abs(d) < 1e-3
