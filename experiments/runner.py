@@ -59,16 +59,24 @@ DEFAULT_GRACE_S = 15.0
 
 START_METHODS = ("forkserver", "spawn", "fork")
 
+#: Modules an episode imports (~2 s in all, half of it unified-planning):
+#: the fork server imports them once instead of every cell.
+EPISODE_PRELOAD: tuple[str, ...] = (
+    "experiments.episode",
+    "mujoco",
+    "mink",
+    "ompl",
+    "unified_planning.shortcuts",
+    "up_fast_downward",
+    "sim.scenes",
+    "sim.mujoco_backend",
+    "sim.perception",
+    "planning.agent",
+    "planning.lazy",
+)
+
 #: Extra modules the fork server imports for a cell function (missing ones are skipped).
-PRELOAD: dict[str, tuple[str, ...]] = {
-    EPISODE_CELL: (
-        "experiments.episode",
-        "mujoco",
-        "planning.agent",
-        "sim.scenes",
-        "sim.mujoco_backend",
-    ),
-}
+PRELOAD: dict[str, tuple[str, ...]] = {EPISODE_CELL: EPISODE_PRELOAD}
 
 
 class RunnerError(ResultsError):

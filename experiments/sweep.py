@@ -46,7 +46,7 @@ from experiments.report import (
     ordered,
 )
 from experiments.results import Cell, ResultsError, load_results
-from experiments.runner import DEFAULT_GRACE_S, run_cells
+from experiments.runner import DEFAULT_GRACE_S, EPISODE_PRELOAD, PRELOAD, run_cells
 
 #: Arm label -> (fixed leaf [m] or None, multiple of the auto leaf or None). Order = leaf order.
 ARMS: dict[str, tuple[float | None, float | None]] = {
@@ -59,6 +59,7 @@ ARMS: dict[str, tuple[float | None, float | None]] = {
     "2x": (None, 2.0),
 }
 SWEEP_CELL = "experiments.sweep:sweep_cell"
+PRELOAD[SWEEP_CELL] = (*EPISODE_PRELOAD, "boxels.partition")
 DEFAULT_GOALS = ("holding", "find-and-tray-stack")
 DEFAULT_DIFFICULTIES = (2, 3)
 DEFAULT_SEEDS = 1
@@ -99,9 +100,8 @@ def sweep_cells(
 
 def scaled_auto_leaf(goal: str, difficulty: int, seed: int, scale: float) -> float:
     """``scale`` times the automatic leaf of the scene's visible objects [m]."""
-    from sim.scenes import generate_scene
-
     from boxels.partition import auto_leaf
+    from sim.scenes import generate_scene
 
     scene = generate_scene(goal, difficulty, seed)
     visible = dataclasses.replace(scene, objects=[o for o in scene.objects if not o.hidden])

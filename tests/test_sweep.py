@@ -93,10 +93,9 @@ def test_unknown_arm_lists_the_valid_ones(tmp_path):
 
 def test_scaled_auto_leaf_multiplies_the_visible_auto_leaf():
     pytest.importorskip("sim.scenes", reason="sim.scenes (scene generator) not in the tree yet")
-    from sim.scenes import generate_scene
-
     from boxels.partition import auto_leaf
     from experiments.sweep import scaled_auto_leaf
+    from sim.scenes import generate_scene
 
     scene = generate_scene("holding", 2, 0)
     base = scaled_auto_leaf("holding", 2, 0, 1.0)
