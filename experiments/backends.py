@@ -361,10 +361,11 @@ def write_figure(
                 fontsize=8,
             )
     ax1.set_xticks(x, [s.goal for s in summaries])
-    ax1.set_ylim(0, 110)
+    ax1.set_ylim(0, 125)
+    ax1.set_yticks(range(0, 101, 20))
     ax1.set_ylabel("success [%]")
     ax1.set_title("success on the same seeds")
-    ax1.legend(loc="lower right")
+    ax1.legend(loc="upper center", ncol=2, fontsize=8)
     for i, s in enumerate(summaries):
         vals = [
             1000 * p.max_divergence_m
