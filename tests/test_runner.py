@@ -221,3 +221,45 @@ def _ray_runs(tmp_path):
         progress=False,
     )
     assert killed.exit_reasons == {"timed_out": 1}
+
+
+CONTRACT_FIELDS = {
+    "goal",
+    "variant",
+    "difficulty",
+    "seed",
+    "backend",
+    "success",
+    "exit_reason",
+    "planning_time_s",
+    "wall_time_s",
+    "replans",
+    "planner_calls",
+    "counts",
+    "init_facts",
+    "plan",
+    "version",
+    "goal_spec",
+    "final_state",
+}
+
+
+@pytest.mark.slow
+def test_the_default_cell_function_runs_a_real_episode(tmp_path):
+    pytest.importorskip("planning.agent")
+    cell = Cell("stack", 2, 0, "semantic", budget=60.0)
+    summary = run_cells([cell], tmp_path, workers=1, progress=False)
+    assert summary.finished == 1
+    (record,) = load_results(tmp_path).records
+    assert CONTRACT_FIELDS <= set(record)
+    assert record["key"] == cell.key() and record["cell"]["budget"] == 60.0
+    assert record["exit_reason"] in {
+        "success",
+        "timed_out",
+        "no_plan_found",
+        "search_exhausted",
+        "false_success",
+        "release_failed",
+        "error",
+    }
+    assert record["wall_time_s"] <= record["runner"]["worker_wall_time_s"]
