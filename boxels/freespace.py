@@ -20,7 +20,6 @@ from boxels.geometry import (
     GeometryError,
     boxes_to_arrays,
     merge_shared_faces,
-    overlap_matrix,
     subtract_box_from_cells,
 )
 
@@ -88,12 +87,50 @@ def _split_octants(lo: np.ndarray, hi: np.ndarray):
     return clo.reshape(-1, 3), chi.reshape(-1, 3)
 
 
-def _fully_covered(lo, hi, occ_lo, occ_hi) -> np.ndarray:
-    """Cells lying inside a single occupied box: bool (n,)."""
-    inside = np.all(lo[:, None, :] >= occ_lo[None], axis=2) & np.all(
-        hi[:, None, :] <= occ_hi[None], axis=2
-    )
-    return inside.any(axis=1)
+def _intersection_volumes(lo, hi, occ_lo, occ_hi) -> np.ndarray:
+    """Volume [m^3] of each cell's intersection with each occupied box: (n, k)."""
+    out = np.empty((len(lo), len(occ_lo)))
+    for j in range(len(occ_lo)):
+        d = np.minimum(hi, occ_hi[j]) - np.maximum(lo, occ_lo[j])
+        np.maximum(d, 0.0, out=d)
+        out[:, j] = d[:, 0] * d[:, 1] * d[:, 2]
+    return out
+
+
+def _covered_exactly(lo, hi, hits, occ_lo, occ_hi) -> np.ndarray:
+    """Which cells the occupied boxes they hit cover completely (exact box difference): bool (n,)."""
+    plo, phi, owner = lo, hi, np.arange(len(lo))
+    for j in np.flatnonzero(hits.any(axis=0)):
+        plo, phi, src = subtract_box_from_cells(plo, phi, occ_lo[j], occ_hi[j], return_index=True)
+        owner = owner[src]
+        if not len(plo):
+            break
+    covered = np.ones(len(lo), bool)
+    covered[owner] = False
+    return covered
+
+
+def _drop_covered(lo, hi, ivol, occ_lo, occ_hi):
+    """Drop cells covered by the union of the occupied boxes (disjoint, so volumes add)."""
+    cvol = np.prod(hi - lo, axis=1)
+    cand = np.flatnonzero(ivol.sum(axis=1) >= cvol * (1.0 - 1e-9))
+    if len(cand) == 0:
+        return lo, hi, ivol
+    single = (ivol[cand] > 0).sum(axis=1) == 1  # inside one box: no need to check exactly
+    drop = np.zeros(len(lo), bool)
+    drop[cand[single]] = True
+    multi = cand[~single]
+    if len(multi):
+        drop[multi] = _covered_exactly(lo[multi], hi[multi], ivol[multi] > 0, occ_lo, occ_hi)
+    keep = ~drop
+    return lo[keep], hi[keep], ivol[keep]
+
+
+def _pair_volumes(lo, hi, cell, box, occ_lo, occ_hi) -> np.ndarray:
+    """Intersection volume [m^3] of cell ``cell[i]`` with box ``box[i]``, for each pair i."""
+    d = np.minimum(hi[cell], occ_hi[box]) - np.maximum(lo[cell], occ_lo[box])
+    np.maximum(d, 0.0, out=d)
+    return d[:, 0] * d[:, 1] * d[:, 2]
 
 
 def octree_free_cells(
@@ -102,10 +139,14 @@ def octree_free_cells(
     """Free cells of the workspace by an adaptive octree, then merged.
 
     From one cell spanning the workspace: a cell overlapping no occupied box
-    is free; a cell inside one occupied box is dropped; any other cell whose
-    largest side exceeds ``leaf`` splits into its 8 octants; a cell at leaf
-    size keeps its exact free remainder (box difference). Free cells are then
-    merged across exactly shared full faces until a round merges nothing.
+    is free; a cell covered by the occupied boxes is dropped; any other cell
+    whose largest side exceeds ``leaf`` splits into its 8 octants; a cell at
+    leaf size keeps its exact free remainder (box difference). Free cells are
+    then merged across exactly shared full faces until a round merges nothing.
+
+    Each cell carries the list of occupied boxes its parent overlapped (a
+    child can only overlap those), so a level costs O(cells), not
+    O(cells x boxes): a 1 mm leaf stays a matter of seconds.
 
     Args:
         workspace: the workspace [m].
@@ -118,33 +159,45 @@ def octree_free_cells(
     """
     leaf = _check_leaf(leaf)
     occ_lo, occ_hi = boxes_to_arrays(list(occupied))
+    k = len(occ_lo)
     lo = np.array([workspace.lo], float)
     hi = np.array([workspace.hi], float)
+    pc = np.zeros(k, np.int64)  # pairs (cell, box) still to test
+    pb = np.arange(k, dtype=np.int64)
     free_lo, free_hi = [], []
     levels = 0
     while len(lo):
         levels += 1
-        if len(occ_lo) == 0:
-            free_lo.append(lo)
-            free_hi.append(hi)
-            break
-        hits = overlap_matrix(lo, hi, occ_lo, occ_hi)  # (n, k)
-        any_hit = hits.any(axis=1)
-        free_lo.append(lo[~any_hit])
-        free_hi.append(hi[~any_hit])
-        lo, hi, hits = lo[any_hit], hi[any_hit], hits[any_hit]
-        if not len(lo):
-            break
-        keep = ~_fully_covered(lo, hi, occ_lo, occ_hi)
-        lo, hi, hits = lo[keep], hi[keep], hits[keep]
-        at_leaf = np.max(hi - lo, axis=1) <= leaf
+        n = len(lo)
+        pv = _pair_volumes(lo, hi, pc, pb, occ_lo, occ_hi)
+        pos = pv > 0
+        pc, pb, pv = pc[pos], pb[pos], pv[pos]
+        nhit = np.bincount(pc, minlength=n)
+        free = nhit == 0
+        free_lo.append(lo[free])
+        free_hi.append(hi[free])
+        # covered by the union of the boxes it meets (disjoint boxes: volumes add)
+        cvol = np.prod(hi - lo, axis=1)
+        covered = ~free & (np.bincount(pc, weights=pv, minlength=n) >= cvol * (1.0 - 1e-9))
+        multi = np.flatnonzero(covered & (nhit > 1))
+        if len(multi):
+            sel = np.isin(pc, multi)
+            covered[multi] = _covered_exactly_pairs(lo, hi, multi, pc[sel], pb[sel], occ_lo, occ_hi)
+        live = ~free & ~covered
+        at_leaf = live & (np.max(hi - lo, axis=1) <= leaf)
         if at_leaf.any():
-            llo, lhi, lhits = lo[at_leaf], hi[at_leaf], hits[at_leaf]
-            for j in np.flatnonzero(lhits.any(axis=0)):
-                llo, lhi = subtract_box_from_cells(llo, lhi, occ_lo[j], occ_hi[j])
-            free_lo.append(llo)
-            free_hi.append(lhi)
-        lo, hi = _split_octants(lo[~at_leaf], hi[~at_leaf])
+            flo, fhi, _ = _remainder_pairs(lo, hi, np.flatnonzero(at_leaf), pc, pb, occ_lo, occ_hi)
+            free_lo.append(flo)
+            free_hi.append(fhi)
+        split = live & ~at_leaf
+        # renumber the cells that split; their children inherit their pairs
+        new_id = np.full(n, -1, np.int64)
+        new_id[split] = np.arange(int(split.sum()))
+        keep = split[pc]
+        pc, pb = new_id[pc[keep]], pb[keep]
+        lo, hi = _split_octants(lo[split], hi[split])
+        pc = (pc[:, None] * 8 + np.arange(8)[None, :]).reshape(-1)
+        pb = np.repeat(pb, 8)
     flo = np.concatenate(free_lo) if free_lo else np.zeros((0, 3))
     fhi = np.concatenate(free_hi) if free_hi else np.zeros((0, 3))
     raw = len(flo)
@@ -152,6 +205,39 @@ def octree_free_cells(
     if merge and raw:
         flo, fhi, rounds = best_merge(flo, fhi)
     return flo, fhi, FreeSpaceStats(levels=levels, raw_cells=raw, merge_rounds=rounds)
+
+
+def _remainder_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi):
+    """Exact free remainder of ``cells`` minus the boxes paired with them.
+
+    Returns:
+        ``(lo, hi, owner)``: the pieces and, for each, the index of its cell.
+    """
+    plo, phi, owner = lo[cells], hi[cells], cells.copy()
+    sel = np.isin(pc, cells)
+    pc, pb = pc[sel], pb[sel]
+    for j in np.unique(pb):
+        mine = np.zeros(len(lo), bool)
+        mine[pc[pb == j]] = True
+        m = mine[owner]
+        if not m.any():
+            continue
+        slo, shi, src = subtract_box_from_cells(
+            plo[m], phi[m], occ_lo[j], occ_hi[j], return_index=True
+        )
+        sown = owner[m][src]
+        plo = np.concatenate([plo[~m], slo])
+        phi = np.concatenate([phi[~m], shi])
+        owner = np.concatenate([owner[~m], sown])
+    return plo, phi, owner
+
+
+def _covered_exactly_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi) -> np.ndarray:
+    """For each of ``cells``: do its paired boxes cover it completely (exact)? bool (len(cells),)."""
+    _, _, owner = _remainder_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi)
+    left = np.zeros(len(lo), bool)
+    left[owner] = True
+    return ~left[cells]
 
 
 AXIS_ORDERS = tuple(itertools.permutations(range(3)))
@@ -205,9 +291,8 @@ def uniform_free_cells(
     hi = np.stack([edges[0][ix + 1], edges[1][iy + 1], edges[2][iz + 1]], axis=1)
     occ_lo, occ_hi = boxes_to_arrays(list(occupied))
     if len(occ_lo):
-        hits = overlap_matrix(lo, hi, occ_lo, occ_hi)
-        keep = ~(hits.any(axis=1) & _fully_covered(lo, hi, occ_lo, occ_hi))
-        lo, hi = lo[keep], hi[keep]
+        ivol = _intersection_volumes(lo, hi, occ_lo, occ_hi)
+        lo, hi, ivol = _drop_covered(lo, hi, ivol, occ_lo, occ_hi)
         lo, hi = exact_remainder(lo, hi, occ_lo, occ_hi)
     order = np.lexsort((hi[:, 2], hi[:, 1], hi[:, 0], lo[:, 2], lo[:, 1], lo[:, 0]))
     return lo[order], hi[order], FreeSpaceStats(levels=1, raw_cells=len(lo), merge_rounds=0)

@@ -308,34 +308,39 @@ def overlap_matrix(lo_a, hi_a, lo_b, hi_b) -> np.ndarray:
     return np.all(lo < hi, axis=2)
 
 
-def subtract_box_from_cells(lo: np.ndarray, hi: np.ndarray, box_lo, box_hi):
+def subtract_box_from_cells(
+    lo: np.ndarray, hi: np.ndarray, box_lo, box_hi, return_index: bool = False
+):
     """Subtract one box from many cells at once.
 
-    Cells that do not overlap the box are kept unchanged; each overlapping cell
-    is replaced by its (at most 6) pieces, split in the same order as
-    :meth:`AABB.subtract`. Cell order is preserved (pieces of a cell follow in
-    place of it), so the result is deterministic.
+    Cells that do not overlap the box are kept unchanged (and first, in their
+    order); each overlapping cell is replaced by its (at most 6) pieces, split
+    in the same order as :meth:`AABB.subtract`, appended after them in cell
+    order. The result is deterministic.
 
     Args:
         lo, hi: cells, shape (n, 3) [m].
         box_lo, box_hi: the box to remove, shape (3,) [m].
+        return_index: also return, for each piece, the index of its cell.
 
     Returns:
-        ``(lo, hi)`` of the remaining pieces, shape (m, 3).
+        ``(lo, hi)`` of the remaining pieces, shape (m, 3), plus the (m,)
+        source indices when ``return_index``.
     """
     box_lo = np.asarray(box_lo, float)
     box_hi = np.asarray(box_hi, float)
-    ilo = np.maximum(lo, box_lo)
-    ihi = np.minimum(hi, box_hi)
-    hit = np.all(ilo < ihi, axis=1)
+    hit = np.all((lo < box_hi) & (hi > box_lo), axis=1)
     if not hit.any():
-        return lo, hi
-    n = len(lo)
-    # candidate pieces: (n, 6, 3) with validity (n, 6)
-    plo = np.repeat(lo[:, None, :], 6, axis=1)
-    phi = np.repeat(hi[:, None, :], 6, axis=1)
-    valid = np.zeros((n, 6), bool)
-    cur_lo, cur_hi = lo.copy(), hi.copy()
+        return (lo, hi, np.arange(len(lo))) if return_index else (lo, hi)
+    miss = ~hit
+    clo, chi = lo[hit], hi[hit]
+    ilo = np.maximum(clo, box_lo)
+    ihi = np.minimum(chi, box_hi)
+    n = len(clo)
+    plo = np.empty((n, 6, 3))
+    phi = np.empty((n, 6, 3))
+    valid = np.empty((n, 6), bool)
+    cur_lo, cur_hi = clo.copy(), chi.copy()
     for axis in range(3):
         k0, k1 = 2 * axis, 2 * axis + 1
         plo[:, k0], phi[:, k0] = cur_lo, cur_hi
@@ -344,16 +349,15 @@ def subtract_box_from_cells(lo: np.ndarray, hi: np.ndarray, box_lo, box_hi):
         plo[:, k1], phi[:, k1] = cur_lo, cur_hi
         plo[:, k1, axis] = ihi[:, axis]
         valid[:, k1] = ihi[:, axis] < cur_hi[:, axis]
-        cur_lo = cur_lo.copy()
-        cur_hi = cur_hi.copy()
         cur_lo[:, axis] = ilo[:, axis]
         cur_hi[:, axis] = ihi[:, axis]
-    # a missed cell keeps itself as its single "piece"
-    plo[~hit, 0], phi[~hit, 0] = lo[~hit], hi[~hit]
-    valid[~hit] = False
-    valid[~hit, 0] = True
     keep = valid.reshape(-1)
-    return plo.reshape(-1, 3)[keep], phi.reshape(-1, 3)[keep]
+    out_lo = np.concatenate([lo[miss], plo.reshape(-1, 3)[keep]])
+    out_hi = np.concatenate([hi[miss], phi.reshape(-1, 3)[keep]])
+    if not return_index:
+        return out_lo, out_hi
+    src = np.concatenate([np.flatnonzero(miss), np.repeat(np.flatnonzero(hit), 6)[keep]])
+    return out_lo, out_hi, src
 
 
 def merge_shared_faces(

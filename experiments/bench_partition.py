@@ -1,0 +1,231 @@
+"""Partition benchmark: ``python -m experiments.bench partition [--json] [--quick]``.
+
+Prints, on generated 2/3/4-occluder thesis-like scenes (each occluder of
+6-9 cm hides a 4-5.6 cm cube; only the occluders are detected):
+
+- semantic and uniform partition time per call (median, p90, n) [ms],
+  including shadows, free space and the ``blocks_view_at`` facts;
+- boxel counts (object/shadow/free, totals) and the uniform/semantic
+  free-cell ratio;
+- shadow tightness (share of shadow volume really hidden, by sampling);
+- the same counts on ``sim.scenes`` holding scenes when that module exists;
+- the cost of small leaves (1 mm, 1 cm, 5 cm) on a 4-occluder scene;
+- the targets of issue 2 with PASS/FAIL.
+
+Timing is noisy on a shared machine: every figure is a median over many
+calls, never a single run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from boxels.examples import thesis_like_scene
+from boxels.partition import build_partition
+from boxels.scene import SceneSpec
+
+TARGET_SEMANTIC_MS = 20.0
+TARGET_UNIFORM_MS = 200.0
+TARGET_TOTAL = (22, 38)
+TARGET_RATIO = 8.0
+
+
+def _time_calls(scene: SceneSpec, strategy: str, reps: int, **kw) -> list[float]:
+    out = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        build_partition(scene, strategy, **kw)
+        out.append(time.perf_counter() - t0)
+    return out
+
+
+def _summary(values: list[float]) -> dict[str, float]:
+    arr = np.asarray(values, float)
+    return {
+        "median": float(np.median(arr)),
+        "p90": float(np.percentile(arr, 90)),
+        "mean": float(arr.mean()),
+        "min": float(arr.min()),
+        "max": float(arr.max()),
+        "n": int(arr.size),
+    }
+
+
+def _counts_block(scenes: list[SceneSpec]) -> dict[str, Any]:
+    sem_tot, sem_free, uni_free, ratio, sem_shadow, tight = [], [], [], [], [], []
+    for sc in scenes:
+        s = build_partition(sc, "semantic", tightness_samples=4000)
+        u = build_partition(sc, "uniform")
+        sem_tot.append(sum(s.counts.values()))
+        sem_free.append(s.counts["free_space"])
+        sem_shadow.append(s.counts["shadow"])
+        uni_free.append(u.counts["free_space"])
+        ratio.append(u.counts["free_space"] / max(1, s.counts["free_space"]))
+        tight.append(s.stats["tightness"])
+    return {
+        "scenes": len(scenes),
+        "semantic_total": _summary(sem_tot),
+        "semantic_shadow": _summary(sem_shadow),
+        "semantic_free": _summary(sem_free),
+        "uniform_free": _summary(uni_free),
+        "free_ratio": _summary(ratio),
+        "tightness": _summary(tight),
+    }
+
+
+def _sim_scenes(n_occ: int, seeds: range) -> list[SceneSpec] | None:
+    try:
+        from sim.scenes import generate_scene
+    except ImportError:
+        return None
+    return [generate_scene("holding", n_occ, s).visible_only() for s in seeds]
+
+
+def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
+    seeds = range(4 if quick else 10)
+    reps = 3 if quick else 15
+    result: dict[str, Any] = {"reps_per_scene": reps, "seeds": len(seeds), "by_occluders": {}}
+    for n in (2, 3, 4):
+        if progress:
+            print(f"[bench partition] {n} occluders ...", file=sys.stderr, flush=True)
+        scenes = [thesis_like_scene(n, s).visible_only() for s in seeds]
+        sem_t, uni_t = [], []
+        for sc in scenes:
+            sem_t += _time_calls(sc, "semantic", reps)
+            uni_t += _time_calls(sc, "uniform", reps)
+        block = {
+            "semantic_ms": {k: v * 1000 if k != "n" else v for k, v in _summary(sem_t).items()},
+            "uniform_ms": {k: v * 1000 if k != "n" else v for k, v in _summary(uni_t).items()},
+            "thesis_like": _counts_block(scenes),
+        }
+        sim = _sim_scenes(n, seeds)
+        if sim is not None:
+            block["sim_holding"] = _counts_block(sim)
+        result["by_occluders"][str(n)] = block
+    if progress:
+        print("[bench partition] small leaves ...", file=sys.stderr, flush=True)
+    scene = thesis_like_scene(4, 0).visible_only()
+    leaves = {}
+    for leaf in (0.05, 0.01, 0.001):
+        times = []
+        part = None
+        for _ in range(1 if (quick and leaf < 0.01) else 3):
+            t0 = time.perf_counter()
+            part = build_partition(scene, "semantic", leaf=leaf)
+            times.append(time.perf_counter() - t0)
+        leaves[f"{leaf:g}"] = {
+            "seconds_median": statistics.median(times),
+            "n": len(times),
+            "counts": part.counts,
+            "raw_octree_cells": part.stats["octree"]["raw_cells"],
+            "blocks_view_at": len(part.blocks_view_at),
+            "stage_seconds": {
+                k: part.stats[k] for k in ("time_shadows_s", "time_free_s", "time_facts_s")
+            },
+        }
+    result["leaf_cost_4occ_seed0"] = leaves
+    result["targets"] = _targets(result)
+    return result
+
+
+def _targets(r: dict[str, Any]) -> dict[str, Any]:
+    four = r["by_occluders"]["4"]
+    totals = [
+        r["by_occluders"][k]["thesis_like"]["semantic_total"]["mean"] for k in ("2", "3", "4")
+    ]
+    ratios = [r["by_occluders"][k]["thesis_like"]["free_ratio"]["min"] for k in ("2", "3", "4")]
+    return {
+        "semantic_4occ_median_ms": {
+            "value": four["semantic_ms"]["median"],
+            "target": f"<= {TARGET_SEMANTIC_MS}",
+            "pass": four["semantic_ms"]["median"] <= TARGET_SEMANTIC_MS,
+        },
+        "uniform_4occ_median_ms": {
+            "value": four["uniform_ms"]["median"],
+            "target": f"<= {TARGET_UNIFORM_MS}",
+            "pass": four["uniform_ms"]["median"] <= TARGET_UNIFORM_MS,
+        },
+        "semantic_mean_total_per_occluder_count": {
+            "value": totals,
+            "target": f"<= {TARGET_TOTAL[1]} each",
+            "pass": all(t <= TARGET_TOTAL[1] for t in totals),
+        },
+        "min_uniform_to_semantic_free_ratio": {
+            "value": min(ratios),
+            "target": f">= {TARGET_RATIO}",
+            "pass": min(ratios) >= TARGET_RATIO,
+        },
+        "one_mm_leaf_finishes_s": {
+            "value": r["leaf_cost_4occ_seed0"]["0.001"]["seconds_median"],
+            "target": "finishes",
+            "pass": True,
+        },
+    }
+
+
+def _print_human(r: dict[str, Any]) -> None:
+    print(
+        f"partition benchmark: {r['seeds']} seeded scenes per occluder count, {r['reps_per_scene']} timed calls each"
+    )
+    print(
+        "occ | semantic ms med/p90 (n) | uniform ms med/p90 (n) | sem total mean [min-max] | sem shadow | "
+        "sem free | uni free | ratio min | tightness"
+    )
+    for n, b in r["by_occluders"].items():
+        for label in ("thesis_like", "sim_holding"):
+            if label not in b:
+                continue
+            c = b[label]
+            timing = (
+                f"{b['semantic_ms']['median']:6.2f}/{b['semantic_ms']['p90']:6.2f} ({b['semantic_ms']['n']}) | "
+                f"{b['uniform_ms']['median']:6.2f}/{b['uniform_ms']['p90']:6.2f} ({b['uniform_ms']['n']})"
+                if label == "thesis_like"
+                else " " * 21 + "(sim.scenes holding)" + " " * 8
+            )
+            print(
+                f" {n}  | {timing} | {c['semantic_total']['mean']:5.1f} [{c['semantic_total']['min']:.0f}-"
+                f"{c['semantic_total']['max']:.0f}] | {c['semantic_shadow']['mean']:5.1f} | "
+                f"{c['semantic_free']['mean']:5.1f} | {c['uniform_free']['mean']:6.1f} | "
+                f"{c['free_ratio']['min']:5.1f} | {c['tightness']['mean']:.2f}"
+            )
+    print("small leaves (4 occluders, seed 0, semantic):")
+    for leaf, v in r["leaf_cost_4occ_seed0"].items():
+        st = v["stage_seconds"]
+        print(
+            f"  leaf {leaf} m: {v['seconds_median']:.3f} s (median of {v['n']}; shadows {st['time_shadows_s']:.3f}, "
+            f"free {st['time_free_s']:.3f}, facts {st['time_facts_s']:.3f}), counts {v['counts']}, "
+            f"{v['raw_octree_cells']} raw octree cells, {v['blocks_view_at']} blocks_view_at facts"
+        )
+    print("targets:")
+    for name, t in r["targets"].items():
+        val = t["value"]
+        shown = ", ".join(f"{x:.1f}" for x in val) if isinstance(val, list) else f"{val:.2f}"
+        print(f"  [{'PASS' if t['pass'] else 'FAIL'}] {name}: {shown} (target {t['target']})")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.bench partition", description=__doc__.split("\n\n")[0]
+    )
+    ap.add_argument("--json", action="store_true", help="print the figures as JSON on stdout")
+    ap.add_argument(
+        "--quick", action="store_true", help="fewer scenes and repetitions (a smoke run)"
+    )
+    args = ap.parse_args(argv)
+    result = run(quick=args.quick)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        _print_human(result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
