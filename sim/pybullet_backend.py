@@ -321,15 +321,20 @@ class PyBulletBackend(PhysicsBackend):
         )
         self._finger_target = half
 
-    def _command(self) -> None:
-        """Send the current arm and finger targets to the POSITION_CONTROL motors."""
+    def _command(self, arm_velocity: np.ndarray | None = None) -> None:
+        """Send the current arm and finger targets to the POSITION_CONTROL motors.
+
+        Args:
+            arm_velocity: reference joint velocity (7,) [rad/s] fed forward
+                while following a trajectory; None holds still.
+        """
         o = self.options
         self._pb.setJointMotorControlArray(
             self._robot,
             self._arm_joints,
             pybullet.POSITION_CONTROL,
             targetPositions=list(self._arm_target),
-            targetVelocities=[0.0] * 7,
+            targetVelocities=[0.0] * 7 if arm_velocity is None else list(arm_velocity),
             forces=list(ARM_EFFORT),
             positionGains=[o.arm_position_gain] * 7,
             velocityGains=[o.arm_velocity_gain] * 7,
@@ -525,13 +530,15 @@ class PyBulletBackend(PhysicsBackend):
         start = self.arm_q()
         for goal in wps:
             n = max(1, math.ceil(np.max(np.abs(goal - start)) / max_joint_speed / dt))
+            velocity = (goal - start) / (n * dt)
             for k in range(1, n + 1):
                 self._arm_target = start + (goal - start) * (k / n)
-                self._command()
+                self._command(velocity)
                 self._step(contacts)
                 steps += 1
                 max_err = max(max_err, float(np.max(np.abs(self.arm_q() - self._arm_target))))
             start = goal.copy()
+        self._command()
         for _ in range(max(1, round(settle_time / dt))):
             self._step(contacts)
             steps += 1
