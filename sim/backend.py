@@ -182,6 +182,10 @@ class PhysicsBackend(ABC):
         """Teleport a movable object (for tests and constructed states)."""
         raise NotImplementedError(f"{type(self).__name__} does not support set_object_pose")
 
+    def contacts(self) -> list[tuple[str, str]]:
+        """Current contact pairs (sorted names: objects, ``table``, robot body names)."""
+        raise NotImplementedError(f"{type(self).__name__} does not report contacts")
+
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release engine resources."""
 

@@ -33,6 +33,7 @@ __all__ = [
     "BLOCKED",
     "OCCUPIED",
     "corner_aims",
+    "quat_to_matrix",
     "detect",
     "detections_scene",
     "sense_region",
@@ -137,7 +138,9 @@ class Observation:
 # --- geometry ------------------------------------------------------------------------
 
 
-def _quat_to_mat(q: np.ndarray) -> np.ndarray:
+def quat_to_matrix(q) -> np.ndarray:
+    """Rotation matrix (3, 3) of a quaternion (w, x, y, z) (normalised first)."""
+    q = np.asarray(q, float)
     w, x, y, z = q / np.linalg.norm(q)
     return np.array(
         [
@@ -149,7 +152,7 @@ def _quat_to_mat(q: np.ndarray) -> np.ndarray:
 
 
 def _corners(half: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    return (_SIGNS * half) @ _quat_to_mat(quat).T + pos
+    return (_SIGNS * half) @ quat_to_matrix(quat).T + pos
 
 
 def corner_aims(
@@ -178,7 +181,7 @@ def _cameras_of(backend: PhysicsBackend, cameras) -> tuple[CameraSpec, ...]:
 
 
 def _yaw_of(quat: np.ndarray) -> float:
-    x_axis = _quat_to_mat(quat)[:, 0]
+    x_axis = quat_to_matrix(quat)[:, 0]
     return math.atan2(x_axis[1], x_axis[0])
 
 

@@ -51,7 +51,7 @@ def test_detection_matches_brute_force_marching():
     rng = np.random.default_rng(5)
     cam = scenes.DEFAULT_CAMERA
     mismatches = 0
-    for trial in range(6):
+    for _trial in range(6):
         objs = []
         for i in range(5):
             e = rng.uniform(0.04, 0.09)
