@@ -144,34 +144,24 @@ def stack_plan():
 
 
 def run_stack_plan(backend, plan) -> dict:
-    """The agent's primitive sequence: move, descend, close, attach, lift, move, descend,
-    release, open, retreat, settle. Returns what an observer would check."""
+    """Pick a, then stack it on b, with sim.execution's primitives; what an observer checks."""
+    from sim import checks
+    from sim.execution import PickMotion, PlaceMotion, execute_pick, execute_stack
+
     pick_q, pick_down, stack_q, stack_down = plan
-    reports = [backend.follow_trajectory(np.array([pick_q]))]
-    backend.open_gripper()
-    reports.append(backend.follow_trajectory(pick_down))
-    width = backend.close_gripper()
-    backend.attach("a")
-    reports.append(backend.follow_trajectory(pick_down[::-1]))
+    pick = execute_pick(backend, "a", PickMotion(approach=np.array([pick_q]), descend=pick_down))
     lifted_z = float(backend.object_pose("a")[0][2])
-    reports.append(backend.follow_trajectory(np.array([stack_q])))
-    reports.append(backend.follow_trajectory(stack_down))
-    released = backend.detach()
-    backend.open_gripper()
-    reports.append(backend.follow_trajectory(stack_down[::-1]))
-    backend.settle(1.0)
-    a, b = backend.object_pose("a")[0], backend.object_pose("b")[0]
-    on = abs((a[2] - 0.025) - (b[2] + 0.025)) < 3e-3 and np.linalg.norm(a[:2] - b[:2]) < 0.015
+    stack = execute_stack(
+        backend, "b", PlaceMotion(approach=np.array([stack_q]), descend=stack_down)
+    )
+    goal = checks.goal_satisfied(backend, {"kind": "stack", "on": [["a", "b"]]})
     return {
-        "width": width,
+        "pick": pick,
+        "stack": stack,
         "lifted_z": lifted_z,
-        "released": released,
-        "held": backend.held_object(),
-        "a": a,
-        "b": b,
-        "on": bool(on),
-        "max_error": max(r.max_error for r in reports),
-        "lift_contacts": reports[2].contacts + reports[3].contacts,
+        "goal": goal,
+        "a": backend.object_pose("a")[0],
+        "b": backend.object_pose("b")[0],
     }
 
 
@@ -185,13 +175,19 @@ def test_scripted_pick_and_place_has_the_same_outcome(stack_plan):
         finally:
             backend.close()
     mj, pb = outcomes["mujoco"], outcomes["pybullet"]
-    for out in (mj, pb):
-        assert out["width"] == pytest.approx(0.05, abs=2e-3)  # fingers stop on the 5 cm cube
+    for name, out in outcomes.items():
+        pick, stack = out["pick"], out["stack"]
+        assert (pick.success, pick.reason) == (True, "ok"), (name, pick.to_dict())
+        assert pick.opening == pytest.approx(0.05, abs=2e-3)  # fingers stop on the 5 cm cube
+        assert pick.collisions == () and pick.disturbed == ()
         assert out["lifted_z"] > 0.1  # carried clear of the table
-        assert out["lift_contacts"] == ()  # lifting and carrying touched nothing
-        assert out["released"] == "a" and out["held"] is None
-        assert out["on"], out
-        assert out["max_error"] < 0.05
+        assert (stack.success, stack.reason) == (True, "ok"), (name, stack.to_dict())
+        assert stack.held is None and stack.disturbed == ()
+        assert out["goal"].ok, (name, out["goal"])
+        assert pick.max_tracking_error < 0.05 and stack.max_tracking_error < 0.05
+    # same verdicts, same numbers behind them (within a few mm)
+    assert mj["stack"].details.keys() == pb["stack"].details.keys()
+    assert mj["stack"].details["gap"] == pytest.approx(pb["stack"].details["gap"], abs=3e-3)
     assert np.linalg.norm(mj["a"] - pb["a"]) < 5e-3
     assert np.linalg.norm(mj["b"] - pb["b"]) < 3e-3
     np.testing.assert_allclose(pb["b"], CUBE_B.pos, atol=2e-3)  # the support did not move
