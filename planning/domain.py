@@ -21,6 +21,10 @@ Differences, each for a reason:
   optimistic effect would let the planner "find" a visible object in a shadow.
 * ``place`` refuses a boxel from which the held object would block the view of
   a shadow some still-hidden object may occupy (``protect_unknown_views``).
+* ``just_moved`` (bookkeeping): no two moves in a row. A detour through a
+  configuration no action uses is never needed, and without the rule the
+  planner routes around a failed motion through unused configurations,
+  multiplying stream evaluations.
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ _FLUENTS: dict[str, tuple[str, ...]] = {
     "on_table": ("Obj",),
     "clear": ("Obj",),
     "is_tray": ("Obj",),
+    "just_moved": (),
     "stack_kin": ("Obj", "Obj", "Grasp", "Config"),
 }
 
@@ -159,8 +164,10 @@ class BoxelDomain:
         a.add_precondition(f["at_config"](q1))
         a.add_precondition(f["config_for_boxel"](q2, b))
         a.add_precondition(f["motion"](q1, q2, t))
+        a.add_precondition(self.env.expression_manager.Not(f["just_moved"]()))
         a.add_effect(f["at_config"](q2), True)
         a.add_effect(f["at_config"](q1), False)
+        a.add_effect(f["just_moved"](), True)
         return a
 
     def _pick(self) -> InstantaneousAction:
@@ -178,6 +185,7 @@ class BoxelDomain:
             a.add_precondition(pre)
         a.add_effect(f["holding"](o), True)
         a.add_effect(f["handempty"](), False)
+        a.add_effect(f["just_moved"](), False)
         a.add_effect(f["obj_at_boxel"](o, b), False)
         a.add_effect(f["on_table"](o), False)
         x = Variable("x", self.types["Obj"], self.env)
@@ -202,6 +210,7 @@ class BoxelDomain:
         if self.protect_unknown_views:
             a.add_precondition(self._keeps_unknown_views(o, b))
         a.add_effect(f["handempty"](), True)
+        a.add_effect(f["just_moved"](), False)
         a.add_effect(f["obj_at_boxel"](o, b), True)
         a.add_effect(f["obj_at_boxel_KIF"](o, b), True)
         a.add_effect(f["on_table"](o), True)
@@ -229,6 +238,7 @@ class BoxelDomain:
         ):
             a.add_precondition(pre)
         a.add_effect(f["handempty"](), True)
+        a.add_effect(f["just_moved"](), False)
         a.add_effect(f["on"](o, s), True)
         a.add_effect(f["clear"](o), True)
         a.add_effect(f["obj_at_boxel"](o, o), True)  # a stacked object's boxel is itself

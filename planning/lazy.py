@@ -228,9 +228,11 @@ class _Values:
     def new(
         self, type_name: str, value: Any, optimistic: bool, producer: _Instance | None = None
     ) -> str:
-        n = self.counter[type_name]
-        self.counter[type_name] += 1
-        name = f"{'opt_' if optimistic else ''}{_PREFIX[type_name]}{n}"
+        name = ""
+        while not name or name in self.value:  # never reuse a name (the robot's q0 is taken)
+            n = self.counter[type_name]
+            self.counter[type_name] += 1
+            name = f"{'opt_' if optimistic else ''}{_PREFIX[type_name]}{n}"
         self.value[name] = value
         self.type[name] = type_name
         if optimistic and producer is not None:
@@ -412,6 +414,9 @@ class LazySolver:
         values = tuple(self._input_value(n) for n in inst.inputs)
         key = sampler.context_key(values, state)
         if key in inst.cache:
+            if inst.cache[key] is None:  # asked again where it failed: count it, so it ends
+                inst.failures += 1
+                inst.exhausted = inst.exhausted or inst.failures >= sampler.max_attempts
             return inst.cache[key]
         self.stream_calls[inst.stream.name] += 1
         sample = sampler.sample(values, state, inst.failures)

@@ -51,6 +51,7 @@ __all__ = [
     "KinSampler",
     "StackKinSampler",
     "MotionSampler",
+    "grasp_clear",
     "thesis_streams",
 ]
 
@@ -354,18 +355,39 @@ class GraspSampler(ContextFreeSampler):
         return (None,)
 
     def samples(self, inputs: tuple) -> Iterator[tuple | None]:
+        """Grasps clear of the believed neighbours first, then the ones a neighbour blocks now.
+
+        The blocked ones may become usable once the plan moves that neighbour;
+        ``plan-motion`` checks the fingers' clearance where the plan uses them.
+        """
         (obj,) = inputs
-        others = [
-            s
-            for n, s in self.scene.specs.items()
-            if n != obj and self.scene.belief.objects[n].pose_known
-        ]
         spec = self.scene.specs[obj]
         if not self.scene.belief.objects[obj].pose_known:
             spec = spec.moved((0.5, 0.0, spec.size[2] / 2.0))  # grasps are object-relative
             others = []
-        for grasp in sample_grasps(spec, others):
+        else:
+            others = [
+                s
+                for n, s in self.scene.specs.items()
+                if n != obj and self.scene.belief.objects[n].pose_known
+            ]
+        clear = list(sample_grasps(spec, others))
+        for grasp in clear:
             yield (grasp,)
+        for grasp in sample_grasps(spec):
+            if not any(_same_grasp(grasp, c) for c in clear):
+                yield (grasp,)
+
+
+def _same_grasp(a: Grasp, b: Grasp) -> bool:
+    return abs(a.yaw_in_object - b.yaw_in_object) < 1e-9 and abs(a.depth - b.depth) < 1e-9
+
+
+def grasp_clear(scene: PlanningScene, obj: str, grasp: Grasp, state: PlanState) -> bool:
+    """Whether ``grasp``'s open fingers clear the neighbours where ``state`` puts them."""
+    spec = scene.spec_in(obj, state)
+    others = [scene.spec_in(n, state) for n, _, _ in state.poses if n != obj]
+    return any(_same_grasp(grasp, g) for g in sample_grasps(spec, others))
 
 
 class KinSampler(ContextFreeSampler):
@@ -397,8 +419,6 @@ class KinSampler(ContextFreeSampler):
         box = None if r is None else (r.lo, r.hi)
         if kind == "pick":
             box = None  # the object where it is (or is assumed)
-        elif not self.scene.belief.objects[obj].pose_known:
-            spec = spec.moved((0.5, 0.0, spec.size[2] / 2.0))
         for sol in compute_kin(self.scene.ik, spec, grasp, box):
             yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
 
@@ -446,7 +466,9 @@ class MotionSampler(ContextSampler):
     Relevant pairs follow the task's structure: a move always leads to a
     pick, place or stack, so from the start or after a place/stack the arm
     goes to a pick configuration of another object; after a pick it goes to a
-    place or stack configuration of the same object.
+    place or stack configuration of the same object. A move to a pick of an
+    object whose pose is known also needs the grasp's fingers to clear the
+    neighbours where they are then (a hidden object's pose is only assumed).
     """
 
     max_attempts = 3
@@ -472,6 +494,15 @@ class MotionSampler(ContextSampler):
 
     def sample(self, inputs: tuple, state: PlanState, attempt: int) -> tuple | None:
         a, b = inputs
+        known = b.object is not None and self.scene.belief.objects[b.object].pose_known
+        if (
+            b.kind == "pick"
+            and b.solution is not None
+            and known
+            and state.pose(b.object) is not None
+        ):
+            if not grasp_clear(self.scene, b.object, b.solution.grasp, state):
+                return None  # a neighbour is in the fingers' way here; maybe not after it moves
         attachment = self.scene.apply_state(state)
         exclude = set()
         for c in (a, b):
@@ -545,7 +576,11 @@ def thesis_streams(scene: PlanningScene, goal_pairs: set[tuple[str, str]]) -> tu
 
 
 def _place_boxels(belief: Belief) -> dict[str, set[str]]:
-    """Object -> free boxels on the table that fit it and keep unknown shadows visible."""
+    """Object -> free boxels on the table that fit it and keep unknown shadows visible.
+
+    Only for objects whose pose is known: a hidden object is sought; once found
+    the agent replans with it detected.
+    """
     view = belief.partition
     surface = view.surface_ids()
     live = set(belief.unknown_shadows)
@@ -555,8 +590,8 @@ def _place_boxels(belief: Belief) -> dict[str, set[str]]:
             blocking.setdefault(o, set()).add(b)
     out: dict[str, set[str]] = {}
     for name, ob in belief.objects.items():
-        if not ob.movable or ob.is_tray:
-            continue
+        if not ob.movable or ob.is_tray or not ob.pose_known:
+            continue  # a hidden object is sought, not put aside: the plan ends after finding it
         out[name] = {
             b.id
             for b in view.boxels.values()

@@ -1,0 +1,206 @@
+"""Tests of planning.lazy: the focused stream algorithm and the TaskPlanner entry point.
+
+Every plan is checked with unified-planning's sequential plan validator over
+the real facts the streams certified. Real Fast Downward, mink IK and OMPL.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from boxels.partition import build_partition
+from planning.belief import Belief
+from planning.lazy import (
+    LazyConfig,
+    LazySolver,
+    PlannerConfig,
+    PlanStatus,
+    TaskPlanner,
+    validate_plan,
+)
+from planning.problem import GoalSpec, task_facts
+from planning.streams import ContextSampler, GraspSampler, PlanningScene, Stream, thesis_streams
+from sim.scenes import generate_scene
+
+HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+
+
+@pytest.fixture(scope="module")
+def planner():
+    with TaskPlanner(PlannerConfig(budget_s=60.0)) as tp:
+        yield tp
+
+
+def _setup(goal, difficulty, seed):
+    scene = generate_scene(goal, difficulty, seed)
+    vis = scene.visible_only()
+    target = scene.goal.get("target")
+    hidden = {target: scene.object(target).size} if target and scene.object(target).hidden else {}
+    part = build_partition(vis, "semantic")
+    return scene, part, Belief.from_partition(part, vis, hidden=hidden)
+
+
+def _names(result):
+    return [a.name for a in result.plan]
+
+
+def test_hidden_target_plan_senses_before_it_picks(planner):
+    scene, part, belief = _setup("holding", 3, 0)
+    target = scene.goal["target"]
+    res = planner.solve(part, belief, HOME, scene.goal)
+    assert res.status is PlanStatus.SOLVED, res.message
+    assert validate_plan(planner.domain, res)
+    steps = [(a.name, a.object) for a in res.plan]
+    assert steps.index(("sense", target)) < steps.index(("pick", target))
+    assert res.plan[-1].name == "pick" and res.plan[-1].object == target
+    manipulations = [a for a in res.plan if a.name != "sense"]
+    for prev, act in zip(manipulations, manipulations[1:], strict=False):
+        if prev.name == "move":
+            assert act.name in ("pick", "place", "stack")  # never two moves in a row
+            assert np.allclose(prev.trajectory[-1], act.q)  # the move ends where the action starts
+    assert res.planner_calls >= 1 and res.init_facts[0] > 0 and res.planning_time_s > 0
+
+
+def test_blocked_view_moves_the_blocker_first_and_keeps_unknown_shadows_visible(planner):
+    scene, part, belief = _setup("holding", 2, 4)
+    res = planner.solve(part, belief, HOME, scene.goal)
+    assert res.status is PlanStatus.SOLVED, res.message
+    assert validate_plan(planner.domain, res)
+    sense = next(i for i, a in enumerate(res.plan) if a.name == "sense")
+    region = res.plan[sense].boxel
+    blockers = {o for o, b, r in part.blocks_view_at if r == region and belief.location(o) == b}
+    assert blockers, "the sensed region starts out blocked"
+    picked_before = {a.object for a in res.plan[:sense] if a.name == "pick"}
+    assert blockers <= picked_before
+    live = set(belief.unknown_shadows)
+    for a in res.plan:
+        if a.name == "place":
+            assert not any(
+                o == a.object and b == a.boxel and r in live for o, b, r in part.blocks_view_at
+            )
+
+
+@pytest.mark.parametrize("height", [2, 3, 4, 5])
+def test_towers(planner, height):
+    scene, part, belief = _setup("stack", height, 0)
+    res = planner.solve(part, belief, HOME, scene.goal)
+    assert res.status is PlanStatus.SOLVED, res.message
+    assert validate_plan(planner.domain, res)
+    stacks = [(a.object, a.boxel) for a in res.plan if a.name == "stack"]
+    assert sorted(stacks) == sorted(tuple(p) for p in scene.goal["on"])
+    assert len(stacks) == height - 1
+
+
+def test_find_and_tray_stack(planner):
+    scene, part, belief = _setup("find-and-tray-stack", 2, 0)
+    res = planner.solve(part, belief, HOME, scene.goal)
+    assert res.status is PlanStatus.SOLVED, res.message
+    assert validate_plan(planner.domain, res)
+    names = _names(res)
+    assert names.index("sense") < len(names) - 1 and names[-1] == "stack"
+
+
+def test_impossible_goal_is_no_plan_not_a_hang(planner):
+    scene, part, belief = _setup("find-and-tray-stack", 2, 0)
+    start = time.monotonic()
+    res = planner.solve(part, belief, HOME, {"kind": "holding", "target": scene.goal["tray"]})
+    assert res.status is PlanStatus.NO_PLAN
+    assert "no plan" in res.message
+    assert time.monotonic() - start < 30.0
+
+
+def test_deadline_in_the_past_times_out(planner):
+    scene, part, belief = _setup("holding", 2, 0)
+    res = planner.solve(part, belief, HOME, scene.goal, deadline=time.monotonic() - 1.0)
+    assert res.status is PlanStatus.TIMED_OUT
+
+
+class _FailFirstGrasp(GraspSampler):
+    """The thesis grasp sampler, except that its first attempt fails."""
+
+    def samples(self, inputs):
+        yield None
+        yield from super().samples(inputs)
+
+
+class _FailFirstMotion(ContextSampler):
+    """The thesis motion sampler, except that the first motion it is asked for fails."""
+
+    max_attempts = 3
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.failed = None
+
+    def relevant(self, inputs):
+        return self.inner.relevant(inputs)
+
+    def describe(self, inputs):
+        return self.inner.describe(inputs)
+
+    def sample(self, inputs, state, attempt):
+        if self.failed is None:
+            self.failed = inputs
+            return None
+        return self.inner.sample(inputs, state, attempt)
+
+
+def _solver(planner, scene, belief, replace_stream):
+    goal = GoalSpec.from_dict(scene.goal)
+    ps = PlanningScene(belief)
+    streams = tuple(replace_stream(s, ps) for s in thesis_streams(ps, set(goal.on)))
+    return LazySolver(
+        planner.domain,
+        task_facts(belief, goal),
+        streams,
+        ps.initial_state(),
+        HOME,
+        planner.fd,
+        LazyConfig(),
+        ps,
+    )
+
+
+def test_failed_grasp_is_retried_at_a_higher_effort(planner):
+    scene, _, belief = _setup("holding", 2, 0)
+
+    def swap(s, ps):
+        if s.name != "sample-grasp":
+            return s
+        return Stream(s.name, s.inputs, s.domain, s.outputs, s.certified, _FailFirstGrasp(ps))
+
+    res = _solver(planner, scene, belief, swap).solve(time.monotonic() + 60)
+    assert res.status is PlanStatus.SOLVED, res.message
+    assert res.effort >= 1 and res.planner_calls >= 3
+    assert validate_plan(planner.domain, res)
+
+
+def test_failed_motions_are_retried_with_new_attempts(planner):
+    scene, _, belief = _setup("holding", 2, 0)
+
+    def swap(s, ps):
+        if s.name != "plan-motion":
+            return s
+        return Stream(
+            s.name, s.inputs, s.domain, s.outputs, s.certified, _FailFirstMotion(s.sampler)
+        )
+
+    res = _solver(planner, scene, belief, swap).solve(time.monotonic() + 60)
+    assert res.status is PlanStatus.SOLVED, res.message
+    moves = [a for a in res.plan if a.name == "move"]
+    assert res.planner_calls >= 2 and res.stream_calls["plan-motion"] > len(moves)
+    assert all(a.trajectory is not None and a.trajectory.shape[1] == 7 for a in moves)
+    assert validate_plan(planner.domain, res)
+
+
+def test_eager_mode_agrees_and_evaluates_more(planner):
+    scene, part, belief = _setup("holding", 2, 0)
+    lazy = planner.solve(part, belief, HOME, scene.goal)
+    with TaskPlanner(PlannerConfig(eager=True)) as eager_planner:
+        eager = eager_planner.solve(part, belief, HOME, scene.goal)
+    assert lazy.status is eager.status is PlanStatus.SOLVED
+    assert validate_plan(planner.domain, eager)
+    assert sum(eager.stream_calls.values()) > sum(lazy.stream_calls.values())

@@ -1,0 +1,145 @@
+"""Tests of planning.streams: declarations, relevance, and the bound thesis streams."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from boxels.partition import build_partition
+from planning.belief import Belief
+from planning.streams import (
+    PARK_POS,
+    Atom,
+    ConfigValue,
+    ContextFreeSampler,
+    PlanningScene,
+    Stream,
+    StreamError,
+    grasp_clear,
+    thesis_streams,
+)
+from sim.scenes import generate_scene
+
+
+@pytest.fixture(scope="module")
+def setup():
+    scene = generate_scene("holding", 3, 0)
+    vis = scene.visible_only()
+    target = scene.goal["target"]
+    belief = Belief.from_partition(
+        build_partition(vis, "semantic"), vis, hidden={target: scene.object(target).size}
+    )
+    ps = PlanningScene(belief)
+    return scene, belief, ps, {s.name: s for s in thesis_streams(ps, set())}
+
+
+def test_declarations_match_listing_a2(setup):
+    *_, streams = setup
+    assert list(streams) == ["sample-grasp", "compute-kin", "compute-stack-kin", "plan-motion"]
+    kin = streams["compute-kin"]
+    assert kin.inputs == (("?o", "Obj"), ("?b", "Boxel"), ("?g", "Grasp"))
+    assert kin.domain == (Atom("valid_grasp", ("?o", "?g")),)
+    assert kin.certified_facts(("o", "b", "g"), ("q",)) == [
+        ("kin_solution", "o", "b", "g", "q"),
+        ("config_for_boxel", "q", "b"),
+    ]
+    assert streams["plan-motion"].certified == (Atom("motion", ("?q1", "?q2", "?t")),)
+    assert streams["plan-motion"].context_dependent and not kin.context_dependent
+
+
+def test_declaration_errors_name_the_bad_parameter():
+    with pytest.raises(StreamError, match="non-inputs"):
+        Stream("s", (("?a", "Obj"),), (Atom("p", ("?z",)),), (), (), ContextFreeSampler())
+    with pytest.raises(StreamError, match="unknown"):
+        Stream(
+            "s",
+            (("?a", "Obj"),),
+            (),
+            (("?b", "Grasp"),),
+            (Atom("p", ("?a", "?c")),),
+            ContextFreeSampler(),
+        )
+
+
+def test_kin_relevance_skips_cells_that_block_unknown_shadows(setup):
+    _, belief, ps, streams = setup
+    kin = streams["compute-kin"].sampler
+    live = set(belief.unknown_shadows)
+    for obj, cells in kin.place_boxels.items():
+        assert cells, f"{obj} has somewhere to go"
+        for o, b, r in belief.partition.blocks_view_at:
+            if o == obj and r in live:
+                assert b not in cells
+        for b in cells:
+            assert kin.relevant((obj, b, None))
+    occ = next(iter(kin.place_boxels))
+    assert kin.relevant((occ, belief.location(occ), None))  # where it is: a pick
+    shadow = belief.shadows[0]
+    assert not kin.relevant((occ, shadow, None))  # a visible object is never picked from a shadow
+    assert kin.relevant((belief.hidden[0], shadow, None))  # the hidden target may be there
+
+
+def test_motion_relevance_follows_pick_place_structure(setup):
+    *_, streams = setup
+    rel = streams["plan-motion"].sampler.relevant
+    q0 = ConfigValue("initial")
+    pick_a, place_a, pick_b = (
+        ConfigValue("pick", "a", "b1"),
+        ConfigValue("place", "a", "b2"),
+        ConfigValue("pick", "b", "b3"),
+    )
+    assert rel((q0, pick_a)) and not rel((q0, place_a))
+    assert rel((pick_a, place_a)) and not rel((pick_a, pick_b))
+    assert rel((place_a, pick_b)) and not rel((place_a, pick_a))
+    assert not rel((pick_a, q0))
+
+
+def test_samplers_make_real_grasps_configs_and_paths(setup):
+    scene, belief, ps, streams = setup
+    occ = next(iter(streams["compute-kin"].sampler.place_boxels))
+    (grasp,) = next(streams["sample-grasp"].sampler.samples((occ,)))
+    assert grasp.object_name == occ
+    here = belief.location(occ)
+    (pick,) = next(s for s in streams["compute-kin"].sampler.samples((occ, here, grasp)) if s)
+    assert pick.kind == "pick" and pick.q.shape == (7,)
+    cell = sorted(streams["compute-kin"].sampler.place_boxels[occ])[0]
+    (place,) = next(s for s in streams["compute-kin"].sampler.samples((occ, cell, grasp)) if s)
+    assert place.kind == "place"
+    box = belief.partition.boxels[cell]
+    assert np.all(place.solution.object_pos[:2] >= np.array(box.lo[:2])) and np.all(
+        place.solution.object_pos[:2] <= np.array(box.hi[:2])
+    )
+    state = ps.initial_state()
+    q0 = ConfigValue("initial", q=ps.world.home)
+    motion = streams["plan-motion"].sampler
+    (to_pick,) = motion.sample((q0, pick), state, 0)
+    assert np.allclose(to_pick.path[0], ps.world.home) and np.allclose(to_pick.path[-1], pick.q)
+    held = state.lifted(occ, grasp)
+    (carry,) = motion.sample((pick, place), held, 0)
+    assert carry.path.shape[1] == 7
+
+
+def test_hidden_object_is_parked_until_assumed_in_a_shadow(setup):
+    _, belief, ps, _ = setup
+    target = belief.hidden[0]
+    assert ps.specs[target].pos == PARK_POS
+    shadow = belief.partition.boxels[belief.shadows[0]]
+    spec = ps.assumed_spec(target, shadow.id)
+    assert shadow.lo[0] <= spec.pos[0] <= shadow.hi[0] and spec.pos[2] == pytest.approx(
+        shadow.lo[2] + spec.size[2] / 2
+    )
+
+
+def test_grasp_clearance_depends_on_where_neighbours_are(setup):
+    _, belief, ps, streams = setup
+    occ = next(iter(streams["compute-kin"].sampler.place_boxels))
+    grasp = next(streams["sample-grasp"].sampler.samples((occ,)))[0]
+    state = ps.initial_state()
+    assert grasp_clear(ps, occ, grasp, state)
+    (pos, yaw) = state.pose(occ)
+    other = next(n for n, _, _ in state.poses if n != occ)
+    offset = (
+        np.array([np.cos(yaw + grasp.yaw_in_object), np.sin(yaw + grasp.yaw_in_object), 0.0]) * 0.06
+    )
+    crowded = state.moved(other, tuple(np.asarray(pos) + offset), yaw)
+    assert not grasp_clear(ps, occ, grasp, crowded)
