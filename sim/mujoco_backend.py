@@ -87,6 +87,8 @@ class MujocoBackend(PhysicsBackend):
             ``"friction"`` (attach only records the object: the fingers hold it).
         model_path: the robot+table MJCF to build on.
         software_camera: force the ray-cast depth camera (no GL).
+        extra_cameras: more cameras to build in (e.g. an overview for
+            pictures); they are not scene cameras, so perception ignores them.
     """
 
     name = "mujoco"
@@ -99,6 +101,7 @@ class MujocoBackend(PhysicsBackend):
         grasp: str = "weld",
         model_path=panda.SCENE_XML,
         software_camera: bool = False,
+        extra_cameras: tuple[CameraSpec, ...] = (),
     ) -> None:
         if grasp not in ("weld", "friction"):
             raise BackendStateError(f"grasp must be 'weld' or 'friction', got {grasp!r}", grasp)
@@ -107,11 +110,11 @@ class MujocoBackend(PhysicsBackend):
         self.scene = scene
         self.grasp_mode = grasp
         self.software_camera = software_camera
-        self._cameras = {c.name: c for c in scene.cameras}
+        self._cameras = {c.name: c for c in tuple(scene.cameras) + tuple(extra_cameras)}
         spec = panda.load_spec(model_path)
         spec.option.timestep = timestep
         self._add_objects(spec, scene)
-        self._add_cameras(spec, scene.cameras)
+        self._add_cameras(spec, tuple(self._cameras.values()))
         self.spec = spec
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
