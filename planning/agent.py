@@ -1,0 +1,637 @@
+"""The sense-plan-act loop (thesis Section 4.5, Algorithm 2), made sound.
+
+One :class:`SensePlanActAgent` drives one episode on a physics backend:
+
+1. detect the visible objects (``sim.perception``), build the partition
+   (``boxels.partition.build_partition``) and a belief in which every shadow
+   is unknown;
+2. plan from the belief and the arm's configuration (``planning`` task
+   planner, bounded by the episode's deadline);
+3. execute the plan action by action (``sim.execution``); after each
+   ``sense`` observe the region through perception and update what is known:
+   target found, region empty, or a new object revealed; any contradiction
+   with the optimistic assumption abandons the rest of the plan;
+4. re-partition when the partition is stale (an object moved, a new object
+   was revealed) and replan, until the goal holds physically
+   (``sim.checks``) or the episode ends.
+
+Beyond the thesis:
+
+- Observed volume is remembered as geometry (a union of boxes), not as boxel
+  IDs, so it survives re-partitioning: a moved object casts a fresh shadow at
+  its new pose, and any part of that shadow already observed stays known
+  empty. Every sense either finds something or observes new volume, so the
+  search cannot loop forever.
+- A region is never declared empty without being observed; a region whose
+  view is blocked stays unknown and the planner must clear the view first
+  (``blocks_view_at`` facts re-derived from current poses by the partition).
+- The wall-clock budget also bounds planner calls (the deadline is passed
+  down).
+
+The agent learns the world only through perception; it never reads the
+simulator's hidden state (the scene spec gives it the workspace, cameras and
+goal, not the hidden objects).
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from boxels.scene import ObjectSpec, SceneSpec
+from planning.errors import PlanningError
+
+__all__ = [
+    "ExitReason",
+    "AgentConfig",
+    "AgentReport",
+    "AgentError",
+    "SensePlanActAgent",
+]
+
+#: Unobserved remainder below which a shadow counts as fully observed [m^3]:
+#: 1 cm^3, far below the smallest hidden cube (4 cm side: 64 cm^3).
+OBSERVED_REMAINDER_TOL = 1e-6
+#: Largest distance [m] a detected object may poke out of the workspace and be nudged in.
+WORKSPACE_NUDGE = 0.01
+#: Largest gap [m] between an object's bottom and another's top for it to count as on it.
+STACK_GAP_TOL = 0.01
+#: Size assumed for a sought object no camera has seen [m]: the largest hidden cube.
+SOUGHT_SIZE = (0.056, 0.056, 0.056)
+
+
+class AgentError(PlanningError):
+    """The agent met a state it cannot act on (carries the offending value)."""
+
+    def __init__(self, message: str, value: Any = None):
+        self.value = value
+        super().__init__(message)
+
+
+class ExitReason(StrEnum):
+    """Why an episode ended."""
+
+    SUCCESS = "success"
+    TIMED_OUT = "timed_out"
+    NO_PLAN_FOUND = "no_plan_found"
+    SEARCH_EXHAUSTED = "search_exhausted"
+    FALSE_SUCCESS = "false_success"
+    RELEASE_FAILED = "release_failed"
+    ERROR = "error"
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """How the agent partitions and plans.
+
+    Attributes:
+        strategy: partition strategy, ``semantic`` or ``uniform``.
+        leaf: free-space leaf size [m]; None = automatic.
+        min_boxel_size: floor on free-space boxel size [m]; None = none.
+        export_pddl: directory for the domain, problems and plans; None = off.
+        max_planner_calls: safety bound on planner calls in one episode.
+    """
+
+    strategy: str = "semantic"
+    leaf: float | None = None
+    min_boxel_size: float | None = None
+    export_pddl: Path | None = None
+    max_planner_calls: int = 60
+
+
+@dataclass
+class AgentReport:
+    """What the agent did in one episode.
+
+    Attributes:
+        exit_reason: why it ended.
+        message: the reason in words (the error text for ``error``).
+        planning_time_s: wall time inside planner calls [s].
+        planner_calls: planner calls made.
+        counts: boxel counts of the first partition.
+        init_facts: grounded initial facts of the first planner call.
+        plan: executed actions, in order.
+        leaf: leaf size of the first partition [m].
+        senses: sense actions executed.
+        repartitions: partitions built after the first.
+        events: observations, contradictions and replans, in order.
+        final_state: physical snapshot at the end.
+    """
+
+    exit_reason: ExitReason = ExitReason.ERROR
+    message: str = ""
+    planning_time_s: float = 0.0
+    planner_calls: int = 0
+    counts: dict[str, int] = field(
+        default_factory=lambda: {"object": 0, "shadow": 0, "free_space": 0}
+    )
+    init_facts: int = 0
+    plan: list[str] = field(default_factory=list)
+    leaf: float | None = None
+    senses: int = 0
+    repartitions: int = 0
+    events: list[str] = field(default_factory=list)
+    final_state: dict[str, Any] = field(default_factory=dict)
+
+
+class _Contradiction(Exception):
+    """Internal: execution disagrees with the plan; abandon the rest and replan."""
+
+
+class _EpisodeEnd(Exception):
+    """Internal: unwinds the loop with an exit reason."""
+
+    def __init__(self, reason: ExitReason, message: str = ""):
+        self.reason = reason
+        self.message = message
+        super().__init__(message)
+
+
+def _releases(actions: list, obj: str) -> bool:
+    """True when ``actions`` put ``obj`` down (place or stack) before acting on anything else."""
+    for a in actions:
+        if a.name in ("place", "stack"):
+            return a.object == obj
+        if a.name in ("pick", "sense"):
+            return False
+    return False
+
+
+# --- the agent -------------------------------------------------------------------
+
+
+StepHook = Callable[[Any, str], None]
+
+
+class SensePlanActAgent:
+    """Runs the sense-plan-act loop on a backend until the goal holds physically.
+
+    Args:
+        backend: the physics world (``sim.backend.PhysicsBackend``).
+        scene: the scene spec; only its workspace, table height, cameras and
+            goal are used (the objects come from perception).
+        config: partition and planner settings.
+        on_step: optional ``hook(partition, label)`` called after the first
+            partition and after every executed action (e.g. video frames).
+    """
+
+    def __init__(
+        self,
+        backend: Any,
+        scene: SceneSpec,
+        config: AgentConfig | None = None,
+        *,
+        on_step: StepHook | None = None,
+    ):
+        self.backend = backend
+        self.frame = scene.with_objects([])  # workspace, cameras, goal: no ground truth
+        self.goal_spec = dict(scene.goal)
+        if self.goal_spec.get("kind") not in ("holding", "stack", "find-and-tray-stack"):
+            raise AgentError(
+                f"scene goal must be holding, stack or find-and-tray-stack, got {self.goal_spec!r}",
+                self.goal_spec,
+            )
+        self.config = config or AgentConfig()
+        self.on_step = on_step
+        self.report = AgentReport()
+        self.known: dict[str, ObjectSpec] = {}
+        self.partition: Any = None
+        self._partition_key: Any = None
+        self._no_progress = 0
+        self._revealed: set[str] = set()
+        self._t0 = time.monotonic()
+
+    # -- public ------------------------------------------------------------------
+    def run(self, deadline: float) -> AgentReport:
+        """Run until success or an exit reason; never raises.
+
+        Args:
+            deadline: ``time.monotonic()`` value at which the episode ends [s].
+        """
+        self.deadline = deadline
+        try:
+            self._loop()
+        except _EpisodeEnd as end:
+            self.report.exit_reason = end.reason
+            self.report.message = end.message
+        except Exception as exc:
+            self.report.exit_reason = ExitReason.ERROR
+            self.report.message = f"{type(exc).__name__}: {exc}"
+            self._log(traceback.format_exc(limit=8))
+        self.report.final_state = self._final_state()
+        return self.report
+
+    # -- the loop -------------------------------------------------------------------
+    def _loop(self) -> None:
+        self._start()
+        while True:
+            self._check_time("before planning")
+            if self.report.planner_calls >= self.config.max_planner_calls:
+                raise _EpisodeEnd(
+                    ExitReason.NO_PLAN_FOUND,
+                    f"gave up after {self.report.planner_calls} planner calls without reaching the goal",
+                )
+            self._refresh_belief()
+            if self._search_exhausted():
+                raise _EpisodeEnd(
+                    ExitReason.SEARCH_EXHAUSTED,
+                    f"every shadow observed and {sorted(self.belief.hidden)} not found",
+                )
+            plan = self._plan()
+            if self._execute(plan):
+                self._final_check()
+                return
+
+    def _start(self) -> None:
+        from planning.ik import ArmIK
+        from planning.lazy import PlannerConfig, TaskPlanner
+
+        self.ik = ArmIK()
+        self.planner = TaskPlanner(
+            PlannerConfig(
+                export_pddl=str(self.config.export_pddl) if self.config.export_pddl else None
+            )
+        )
+        self.sought = self._sought_objects()
+        self.held: str | None = None
+        self.on: dict[str, str] = {}
+        self._detect()
+        self._refresh_belief()
+        self._step(None)
+
+    def _sought_objects(self) -> dict[str, tuple[float, float, float]]:
+        """Objects the goal names that no camera sees yet, with an assumed size [m]."""
+        names = set()
+        if self.goal_spec.get("target"):
+            names.add(self.goal_spec["target"])
+        for pair in self.goal_spec.get("on", ()):
+            names.update(pair)
+        return {n: SOUGHT_SIZE for n in sorted(names)}
+
+    # -- perception and partition ------------------------------------------------------
+    def _detect(self) -> None:
+        """Refresh the known objects from perception (visible objects only)."""
+        for spec in self._perceive():
+            if spec.name not in self.known and self.partition is not None:
+                self._revealed.add(spec.name)
+            self.known[spec.name] = spec
+        for name in list(self.sought):
+            if name in self.known:
+                del self.sought[name]
+
+    def _detections_scene(self, include_held: bool = False) -> SceneSpec:
+        """The partition's input: the known objects at their current poses.
+
+        Resting objects that poke out of the workspace by settling noise
+        (a fraction of a millimetre into the table) are nudged inside; the
+        held object is left out unless asked for, and only when inside.
+        """
+        objs = []
+        for name, o in sorted(self.known.items()):
+            if name == self.held and not include_held:
+                continue
+            inside = self._nudged_inside(o)
+            if inside is not None:
+                objs.append(inside)
+        return self.frame.with_objects(objs)
+
+    def _nudged_inside(self, obj: ObjectSpec) -> ObjectSpec | None:
+        """``obj`` moved inside the workspace when it pokes out by <= 1 cm, else None if outside."""
+        lo, hi = obj.aabb()
+        ws_lo, ws_hi = np.asarray(self.frame.workspace.lo), np.asarray(self.frame.workspace.hi)
+        shift = np.maximum(0.0, ws_lo - lo) - np.maximum(0.0, hi - ws_hi)
+        if np.all(shift == 0.0):
+            return obj
+        if np.max(np.abs(shift)) > WORKSPACE_NUDGE:
+            return None
+        return obj.moved(tuple(np.asarray(obj.pos) + shift + np.sign(shift) * 1e-7))
+
+    def _pose_key(self) -> tuple:
+        return tuple(
+            (n, tuple(round(v, 3) for v in o.pos), round(o.yaw, 2))
+            for n, o in sorted(self.known.items())
+            if n != self.held
+        )
+
+    def _is_stale(self) -> bool:
+        return self._pose_key() != self._partition_key
+
+    def _refresh_belief(self) -> None:
+        """Re-partition if stale, then rebuild the belief from what is known now.
+
+        The partition is rebuilt when an object moved, appeared or was picked
+        since the last one (its shadows move with the objects). The belief is
+        rebuilt every time from the detections, the gripper and the stacking
+        seen now, keeping every box observed so far: a shadow is known empty
+        only when observed boxes cover it.
+        """
+        from boxels.partition import build_partition
+        from planning.belief import Belief
+
+        observed = [] if self.partition is None else list(self.belief.observed_boxes)
+        if self._is_stale():
+            why = "initial" if self.partition is None else "stale"
+            partition = build_partition(
+                self._detections_scene(),
+                self.config.strategy,
+                self.config.leaf,
+                self.config.min_boxel_size,
+            )
+            if self.partition is None:
+                self.report.counts = dict(partition.counts)
+                self.report.leaf = float(partition.leaf)
+            else:
+                self.report.repartitions += 1
+            self.partition = partition
+            self._partition_key = self._pose_key()
+            # Free space is seen by the camera and holds no detection: known empty.
+            observed.extend((b.lo, b.hi) for b in self._visible_free_cells(partition))
+        else:
+            why = None
+        self.on = self._stacking()
+        self.belief = Belief.from_partition(
+            self.partition,
+            [o for _, o in sorted(self.known.items())],
+            hidden=dict(self.sought),
+            held=self.held,
+            on=dict(self.on),
+        )
+        self.belief.observed_boxes = observed
+        self.belief.rebind(self.partition)
+        if why is not None:
+            c = self.partition.counts
+            self._log(
+                f"partition ({why}): {c['object']} object, {c['shadow']} shadow, {c['free_space']} free; "
+                f"{len(self.belief.unknown_shadows)} shadow(s) unknown"
+            )
+
+    def _visible_free_cells(self, partition: Any) -> list:
+        """Free cells of ``partition`` that no object hides now, the held one included."""
+        if self.held is None or self.held not in self.known:
+            return list(partition.free_cells)
+        hidden = self._hidden_now()
+        visible = []
+        for cell in partition.free_cells:
+            visible.extend(self._visible_part(cell.box, hidden))
+        return visible
+
+    def _stacking(self) -> dict[str, str]:
+        """Top -> support for the known objects resting on another one (measured poses)."""
+        on: dict[str, str] = {}
+        for a, oa in self.known.items():
+            if a == self.held:
+                continue
+            alo, ahi = oa.aabb()
+            for b, ob in self.known.items():
+                if b in (a, self.held):
+                    continue
+                blo, bhi = ob.aabb()
+                over = blo[0] <= oa.pos[0] <= bhi[0] and blo[1] <= oa.pos[1] <= bhi[1]
+                if over and abs(alo[2] - bhi[2]) <= STACK_GAP_TOL:
+                    on[a] = b
+        return on
+
+    def _search_exhausted(self) -> bool:
+        return bool(self.belief.hidden) and not self.belief.unknown_shadows and self.held is None
+
+    # -- planning ---------------------------------------------------------------------------
+    def _plan(self) -> list:
+        from planning.lazy import PlanStatus
+
+        t0 = time.monotonic()
+        try:
+            result = self.planner.solve(
+                self.partition, self.belief, self.backend.arm_q(), self.goal_spec, self.deadline
+            )
+        finally:
+            self.report.planning_time_s += time.monotonic() - t0
+            self.report.planner_calls += 1
+        if self.report.planner_calls == 1 and result.init_facts:
+            self.report.init_facts = int(result.init_facts[0])
+        if result.status is PlanStatus.SOLVED:
+            self._log(f"plan {self.report.planner_calls}: " + " ".join(str(a) for a in result.plan))
+            return list(result.plan)
+        if result.status is PlanStatus.TIMED_OUT or time.monotonic() >= self.deadline:
+            raise _EpisodeEnd(
+                ExitReason.TIMED_OUT,
+                f"budget spent inside planner call {self.report.planner_calls}",
+            )
+        if result.status is PlanStatus.NO_PLAN:
+            raise _EpisodeEnd(ExitReason.NO_PLAN_FOUND, result.message or "planner found no plan")
+        raise _EpisodeEnd(ExitReason.ERROR, f"planner error: {result.message}")
+
+    # -- execution -----------------------------------------------------------------------------
+    def _execute(self, plan: list) -> bool:
+        """Execute ``plan``; True when it ran to the end, False when a contradiction cut it short.
+
+        A sense that contradicts the plan while an object is held does not
+        stop the arm mid-air: the plan's own moves carry on until it releases
+        the object, then the agent replans (from a free hand).
+        """
+        deferred: str | None = None
+        for i, action in enumerate(plan):
+            if deferred is not None and self.held is None:
+                self._log(f"object released; replanning: {deferred}")
+                return False
+            self._check_time(f"before {action}")
+            self.report.plan.append(str(action))
+            try:
+                if action.name == "sense":
+                    if not self._sense(action, plan[i + 1 :]):
+                        if self.held is not None and _releases(plan[i + 1 :], self.held):
+                            deferred = f"{action} contradicted the plan while holding {self.held}"
+                        else:
+                            self._step(str(action))
+                            return False
+                elif action.name == "move":
+                    self._move(action)
+                elif action.name == "pick":
+                    self._pick(action)
+                elif action.name in ("place", "stack"):
+                    self._release(action)
+                else:
+                    raise AgentError(f"unknown action {action.name!r}", action.name)
+            except _Contradiction as why:
+                self._log(f"abandoning the plan: {why}")
+                return False
+            self._step(str(action))
+        return deferred is None
+
+    def _check_time(self, where: str) -> None:
+        if time.monotonic() >= self.deadline:
+            raise _EpisodeEnd(ExitReason.TIMED_OUT, f"budget spent {where}")
+
+    def _step(self, label: str | None) -> None:
+        if self.on_step is not None:
+            try:
+                self.on_step(self.partition, label or "start")
+            except Exception as exc:  # a broken video must not end the episode
+                self._log(f"frame hook failed: {type(exc).__name__}: {exc}")
+                self.on_step = None
+
+    # -- sensing -------------------------------------------------------------------------------
+    def _perceive(self) -> list[ObjectSpec]:
+        """Objects some camera sees now, at their measured poses (sim.perception)."""
+        from sim.perception import detect
+
+        return [d.to_object_spec() for d in detect(self.backend, self.frame.cameras)]
+
+    def _sense(self, action: Any, rest: list) -> bool:
+        """Observe the sensed region; True when the plan may carry on.
+
+        The region is looked into through perception; whatever the camera sees
+        now is detected, and the part of the region that no detected object
+        hides any more is recorded as observed (geometry, so it survives
+        re-partitioning). The sought object found: carry on unless later
+        actions rely on its assumed pose (then replan from the measured one).
+        Empty, blocked, or another object revealed: the optimistic assumption
+        failed; replan.
+        """
+        from boxels.geometry import AABB
+        from sim.perception import sense_region
+
+        self.report.senses += 1
+        sought = action.object
+        lo, hi = action.box
+        obs = sense_region(
+            self.backend, lo, hi, sought, known=set(self.known), cameras=self.frame.cameras
+        )
+        self._detect()
+        revealed = sorted(self._revealed | {d.name for d in obs.revealed})
+        self._revealed.clear()
+        region = AABB(lo, hi)
+        visible = self._visible_part(region)
+        gained = sum(b.volume for b in visible)
+        self.belief.observed_boxes.extend((b.lo, b.hi) for b in visible)
+        found = sought in self.known
+        self._log(
+            f"sense {sought} in {action.boxel}: {obs.status}"
+            + (
+                f"; {sought} seen at {np.round(self.known[sought].pos, 3).tolist()}"
+                if found
+                else ""
+            )
+            + (f"; revealed {revealed}" if revealed else "")
+            + (f"; blocked by {list(obs.blocked_by)}" if obs.blocked_by else "")
+            + f"; camera sees {obs.visible_fraction:.0%}, {gained / region.volume:.0%} now observed"
+        )
+        if gained <= OBSERVED_REMAINDER_TOL and not revealed and not found:
+            self._no_progress += 1
+            if self._no_progress >= 3:
+                raise _EpisodeEnd(
+                    ExitReason.NO_PLAN_FOUND,
+                    f"view of {action.boxel} stays blocked: 3 senses observed nothing new",
+                )
+        else:
+            self._no_progress = 0
+        return found and not any(sought in a.args for a in rest)
+
+    def _hidden_now(self) -> list:
+        """Boxes [AABB] that detected objects occupy or hide now, the held one included."""
+        from boxels.partition import build_partition
+
+        scene = self._detections_scene(include_held=True)
+        fresh = build_partition(scene, "semantic", self.config.leaf, self.config.min_boxel_size)
+        return [b.box for b in fresh.boxels if b.kind.value != "free_space"]
+
+    def _visible_part(self, region: Any, hidden: list | None = None) -> list:
+        """Boxes of ``region`` [AABB] that no detected object occupies or hides now."""
+        from boxels.geometry import subtract_all
+
+        return subtract_all(region, self._hidden_now() if hidden is None else hidden)
+
+    # -- actions on the physics backend -------------------------------------------------------
+    def _move(self, action: Any) -> None:
+        from sim.execution import execute_move
+
+        res = execute_move(self.backend, np.asarray(action.trajectory, float))
+        self._after(action, res)
+
+    def _descent(self, action: Any) -> np.ndarray:
+        """Waypoints (N, 7) [rad] from the action's approach configuration down to contact."""
+        from planning.ik import descent
+
+        d = descent(self.ik, action.solution)
+        if not d.ok:
+            raise _Contradiction(f"no straight descent for {action}: {d.reason}")
+        return d.waypoints
+
+    def _pick(self, action: Any) -> None:
+        from sim.execution import PickMotion, execute_pick
+
+        name = action.object
+        down = self._descent(action)
+        res = execute_pick(self.backend, name, PickMotion(self.backend.arm_q()[None], down))
+        if res.success:
+            self.held = name
+            self.belief.picked(name)
+        self._after(action, res)
+
+    def _release(self, action: Any) -> None:
+        from sim.execution import PlaceMotion, execute_place, execute_stack
+
+        name = action.object
+        down = self._descent(action)
+        motion = PlaceMotion(self.backend.arm_q()[None], down)
+        if action.name == "stack":
+            support = action.args[1]
+            res = execute_stack(self.backend, support, motion)
+        else:
+            support = None
+            res = execute_place(self.backend, motion)
+        if res.reason == "release_failed" or self.backend.held_object() is not None:
+            raise _EpisodeEnd(
+                ExitReason.RELEASE_FAILED, f"{name} still in the gripper after {action}"
+            )
+        self.held = None
+        self._detect()
+        spec = self.known.get(name)
+        if res.success and spec is not None:
+            self.belief.placed(name, spec.pos, spec.yaw, support)
+        self._after(action, res)
+
+    def _after(self, action: Any, res: Any) -> None:
+        """Check what an executed action did; a failure or a disturbed object means replanning."""
+        self.held = self.backend.held_object()  # proprioception: the gripper knows what it holds
+        if res.collisions:
+            self._log(f"contacts during {action}: {[list(c) for c in res.collisions]}")
+        if not res.success:
+            self._detect()
+            raise _Contradiction(f"{action} failed physically: {res.reason}")
+        if res.disturbed:
+            self._detect()
+            known = [n for n in res.disturbed if n in self.known]
+            if known:
+                raise _Contradiction(f"{action} disturbed {known}")
+
+    def _goal_holds(self) -> tuple[bool, str]:
+        from sim.checks import goal_satisfied
+
+        verdict = goal_satisfied(self.backend, self.goal_spec)
+        return bool(verdict.ok), f"{verdict.reason} {verdict.details}"
+
+    def _final_check(self) -> None:
+        ok, why = self._goal_holds()
+        if ok:
+            raise _EpisodeEnd(ExitReason.SUCCESS, "")
+        raise _EpisodeEnd(
+            ExitReason.FALSE_SUCCESS, f"plan finished but the physics check failed: {why}"
+        )
+
+    def _final_state(self) -> dict[str, Any]:
+        try:
+            from sim.checks import final_state
+
+            return final_state(self.backend)
+        except Exception as exc:
+            return {"error": f"{type(exc).__name__}: {exc}"}
+
+    def _log(self, text: str) -> None:
+        self.report.events.append(f"[{time.monotonic() - self._t0:.2f}s] {text}")
