@@ -19,7 +19,7 @@ import math
 import sys
 from pathlib import Path
 
-from boxels.partition import STRATEGIES, Partition, build_partition
+from boxels.partition import FREE_MERGES, STRATEGIES, Partition, build_partition
 from boxels.scene import BoxelError, SceneSpec, load_scene
 
 EXIT_BAD_INPUT = 2
@@ -86,6 +86,13 @@ def _add_partition_options(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="N",
         help="height slabs per object shadow (default 1; more is tighter, with more boxels)",
+    )
+    p.add_argument(
+        "--free-merge",
+        choices=FREE_MERGES,
+        default="faces",
+        help="faces: merge free cells sharing a full face (thesis, default); maximal: then re-cover the free "
+        "space with fewer, maximal boxes (leaf-independent)",
     )
     p.add_argument(
         "--include-hidden",
@@ -184,7 +191,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def _build(scene: SceneSpec, args: argparse.Namespace) -> Partition:
     detected = scene if args.include_hidden else scene.visible_only()
-    kwargs = {} if args.slabs is None else {"n_slabs": args.slabs}
+    kwargs = {"free_merge": args.free_merge}
+    if args.slabs is not None:
+        kwargs["n_slabs"] = args.slabs
     return build_partition(detected, args.strategy, args.leaf, args.min_boxel_size, **kwargs)
 
 

@@ -134,7 +134,11 @@ def _pair_volumes(lo, hi, cell, box, occ_lo, occ_hi) -> np.ndarray:
 
 
 def octree_free_cells(
-    workspace: AABB, occupied: Sequence[AABB], leaf: float, merge: bool = True
+    workspace: AABB,
+    occupied: Sequence[AABB],
+    leaf: float,
+    merge: bool = True,
+    maximal: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, FreeSpaceStats]:
     """Free cells of the workspace by an adaptive octree, then merged.
 
@@ -153,6 +157,8 @@ def octree_free_cells(
         occupied: object and shadow boxes [m] (disjoint interiors).
         leaf: leaf size [m] (> 0).
         merge: merge free cells (the partition always does).
+        maximal: after the merge, re-cover the free space with greedy
+            maximal boxes when that is fewer (:func:`maximal_recover`).
 
     Returns:
         ``(lo, hi, stats)`` with cells of shape (n, 3) [m].
@@ -204,6 +210,10 @@ def octree_free_cells(
     rounds = 0
     if merge and raw:
         flo, fhi, rounds = best_merge(flo, fhi)
+        if maximal:
+            flo, fhi = maximal_recover(flo, fhi)
+            order = np.lexsort((fhi[:, 2], fhi[:, 1], fhi[:, 0], flo[:, 2], flo[:, 1], flo[:, 0]))
+            flo, fhi = flo[order], fhi[order]
     return flo, fhi, FreeSpaceStats(levels=levels, raw_cells=raw, merge_rounds=rounds)
 
 
@@ -258,6 +268,70 @@ def best_merge(lo: np.ndarray, hi: np.ndarray):
         if best is None or len(res[0]) < len(best[0]):
             best = res
     return best
+
+
+def maximal_recover(lo: np.ndarray, hi: np.ndarray):
+    """Re-cover a free space with greedily grown maximal boxes, if that gives fewer cells.
+
+    The cells' coordinates define a grid in which every cell is a block of
+    grid cells. Seeds are taken in grid order; each box grows as far as the
+    free, unclaimed grid cells allow along one axis, then the second, then
+    the third. All 6 axis orders are tried and the fewest boxes kept (then
+    face-merged to a fixed point); the input is returned if nothing is
+    fewer. The union is unchanged, so the result still tiles the free space.
+
+    Args:
+        lo, hi: free cells with disjoint interiors, shape (n, 3) [m].
+
+    Returns:
+        ``(lo, hi)`` of the new cells.
+    """
+    if len(lo) < 2:
+        return lo, hi
+    axes = [np.unique(np.concatenate([lo[:, a], hi[:, a]])) for a in range(3)]
+    shape = tuple(len(x) - 1 for x in axes)
+    free = np.zeros(shape, bool)
+    ilo = [np.searchsorted(axes[a], lo[:, a]) for a in range(3)]
+    ihi = [np.searchsorted(axes[a], hi[:, a]) for a in range(3)]
+    for c in range(len(lo)):
+        free[ilo[0][c] : ihi[0][c], ilo[1][c] : ihi[1][c], ilo[2][c] : ihi[2][c]] = True
+    best = (lo, hi)
+    for order in AXIS_ORDERS:
+        boxes = _grow_boxes(free.copy(), order)
+        if len(boxes) < len(best[0]):
+            b = np.array(boxes)  # (m, 2, 3) grid indices
+            blo = np.stack([axes[a][b[:, 0, a]] for a in range(3)], axis=1)
+            bhi = np.stack([axes[a][b[:, 1, a]] for a in range(3)], axis=1)
+            best = (blo, bhi)
+    if best[0] is lo:
+        return lo, hi
+    mlo, mhi, _ = merge_shared_faces(*best)
+    return mlo, mhi
+
+
+def _grow_boxes(free: np.ndarray, order: tuple[int, ...]) -> list:
+    """Greedy maximal boxes over a boolean grid (consumed), growing axes in ``order``."""
+    out = []
+    perm = np.transpose(free, order[::-1])  # seeds in order: last grown axis slowest
+    while True:
+        idx = np.argwhere(perm)
+        if not len(idx):
+            break
+        seed = idx[0][::-1]  # back to (order[0], order[1], order[2]) positions
+        start = [0, 0, 0]
+        for pos, a in enumerate(order):
+            start[a] = int(seed[pos])
+        end = [s + 1 for s in start]
+        for a in order:
+            while end[a] < free.shape[a]:
+                sl = [slice(start[i], end[i]) for i in range(3)]
+                sl[a] = slice(end[a], end[a] + 1)
+                if not free[tuple(sl)].all():
+                    break
+                end[a] += 1
+        free[start[0] : end[0], start[1] : end[1], start[2] : end[2]] = False
+        out.append((start, end))
+    return out
 
 
 def uniform_free_cells(

@@ -42,6 +42,7 @@ __all__ = [
     "Boxel",
     "Partition",
     "STRATEGIES",
+    "FREE_MERGES",
     "AUTO_MARGIN",
     "DEFAULT_AUTO_LEAF",
     "MIN_LEAF",
@@ -53,6 +54,7 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 STRATEGIES = ("semantic", "uniform")
+FREE_MERGES = ("faces", "maximal")
 AUTO_MARGIN = 0.01  # [m] added to the largest footprint (thesis)
 DEFAULT_AUTO_LEAF = 0.10  # [m] auto leaf when nothing is detected
 MIN_LEAF = 1e-4  # [m] smallest accepted leaf (0.1 mm); 1 mm is supported
@@ -354,6 +356,7 @@ def build_partition(
     *,
     n_slabs: int = DEFAULT_SLABS,
     waste: float = DEFAULT_WASTE,
+    free_merge: str = "faces",
     tightness_samples: int = 0,
 ) -> Partition:
     """Partition the workspace of ``scene`` (its objects = the detections) into boxels.
@@ -365,6 +368,9 @@ def build_partition(
             largest detected footprint + 1 cm.
         min_boxel_size: floor on the leaf [m] (``semantic+mbs0.05`` uses 0.05).
         n_slabs: height slabs per shadow (tightness vs boxel count).
+        free_merge: ``"faces"`` (thesis: merge cells sharing a full face to a
+            fixed point) or ``"maximal"`` (then re-cover the free space with
+            greedy maximal boxes when fewer; semantic strategy only).
         waste: extra shadow volume allowed when coalescing an object's
             shadow pieces, as a share of their volume (0: never coalesce).
         tightness_samples: if > 0, estimate the shadows' tightness with this
@@ -383,6 +389,12 @@ def build_partition(
         raise PartitionError(
             "strategy", f"unknown strategy {strategy!r}; allowed: {', '.join(STRATEGIES)}", strategy
         )
+    if free_merge not in FREE_MERGES:
+        raise PartitionError(
+            "free_merge",
+            f"unknown free-space merge {free_merge!r}; allowed: {', '.join(FREE_MERGES)}",
+            free_merge,
+        )
     size = resolve_leaf(scene, leaf, min_boxel_size)
     t0 = time.perf_counter()
     ws = AABB(scene.workspace.lo, scene.workspace.hi)
@@ -397,7 +409,7 @@ def build_partition(
     t1 = time.perf_counter()
     occupied = occupied_objects + [b for b, _ in shadow]
     if strategy == "semantic":
-        flo, fhi, fstats = octree_free_cells(ws, occupied, size)
+        flo, fhi, fstats = octree_free_cells(ws, occupied, size, maximal=free_merge == "maximal")
     else:
         flo, fhi, fstats = uniform_free_cells(ws, occupied, size)
     t2 = time.perf_counter()

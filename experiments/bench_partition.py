@@ -60,9 +60,14 @@ def _summary(values: list[float]) -> dict[str, float]:
 
 def _counts_block(scenes: list[SceneSpec]) -> dict[str, Any]:
     sem_tot, sem_free, uni_free, ratio, sem_shadow, tight = [], [], [], [], [], []
+    max_tot, max_free, max_ratio = [], [], []
     for sc in scenes:
         s = build_partition(sc, "semantic", tightness_samples=4000)
         u = build_partition(sc, "uniform")
+        m = build_partition(sc, "semantic", free_merge="maximal")
+        max_tot.append(sum(m.counts.values()))
+        max_free.append(m.counts["free_space"])
+        max_ratio.append(u.counts["free_space"] / max(1, m.counts["free_space"]))
         sem_tot.append(sum(s.counts.values()))
         sem_free.append(s.counts["free_space"])
         sem_shadow.append(s.counts["shadow"])
@@ -77,6 +82,9 @@ def _counts_block(scenes: list[SceneSpec]) -> dict[str, Any]:
         "uniform_free": _summary(uni_free),
         "free_ratio": _summary(ratio),
         "tightness": _summary(tight),
+        "maximal_total": _summary(max_tot),
+        "maximal_free": _summary(max_free),
+        "maximal_free_ratio": _summary(max_ratio),
     }
 
 
@@ -137,22 +145,25 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
 
 def _targets(r: dict[str, Any]) -> dict[str, Any]:
     four = r["by_occluders"]["4"]
-    totals = [
-        r["by_occluders"][k]["thesis_like"]["semantic_total"]["mean"] for k in ("2", "3", "4")
-    ]
-    ratios = [r["by_occluders"][k]["thesis_like"]["free_ratio"]["min"] for k in ("2", "3", "4")]
+    occ = ("2", "3", "4")
+    fam = [r["by_occluders"][k]["thesis_like"] for k in occ]
+    totals = [f["semantic_total"]["mean"] for f in fam]
+    ratios = [f["free_ratio"]["min"] for f in fam]
+    max_totals = [f["maximal_total"]["mean"] for f in fam]
+    max_ratios = [f["maximal_free_ratio"]["min"] for f in fam]
+    sem_ms, uni_ms = four["semantic_ms"]["median"], four["uniform_ms"]["median"]
     return {
         "semantic_4occ_median_ms": {
-            "value": four["semantic_ms"]["median"],
+            "value": sem_ms,
             "target": f"<= {TARGET_SEMANTIC_MS}",
-            "pass": four["semantic_ms"]["median"] <= TARGET_SEMANTIC_MS,
+            "pass": sem_ms <= TARGET_SEMANTIC_MS,
         },
         "uniform_4occ_median_ms": {
-            "value": four["uniform_ms"]["median"],
+            "value": uni_ms,
             "target": f"<= {TARGET_UNIFORM_MS}",
-            "pass": four["uniform_ms"]["median"] <= TARGET_UNIFORM_MS,
+            "pass": uni_ms <= TARGET_UNIFORM_MS,
         },
-        "semantic_mean_total_per_occluder_count": {
+        "semantic_mean_total_by_occluders_2_3_4": {
             "value": totals,
             "target": f"<= {TARGET_TOTAL[1]} each",
             "pass": all(t <= TARGET_TOTAL[1] for t in totals),
@@ -161,6 +172,16 @@ def _targets(r: dict[str, Any]) -> dict[str, Any]:
             "value": min(ratios),
             "target": f">= {TARGET_RATIO}",
             "pass": min(ratios) >= TARGET_RATIO,
+        },
+        "maximal_mean_total_by_occluders_2_3_4": {
+            "value": max_totals,
+            "target": f"<= {TARGET_TOTAL[1]} each",
+            "pass": all(t <= TARGET_TOTAL[1] for t in max_totals),
+        },
+        "min_uniform_to_maximal_free_ratio": {
+            "value": min(max_ratios),
+            "target": f">= {TARGET_RATIO}",
+            "pass": min(max_ratios) >= TARGET_RATIO,
         },
         "one_mm_leaf_finishes_s": {
             "value": r["leaf_cost_4occ_seed0"]["0.001"]["seconds_median"],
@@ -172,30 +193,36 @@ def _targets(r: dict[str, Any]) -> dict[str, Any]:
 
 def _print_human(r: dict[str, Any]) -> None:
     print(
-        f"partition benchmark: {r['seeds']} seeded scenes per occluder count, {r['reps_per_scene']} timed calls each"
+        f"partition benchmark: {r['seeds']} seeded scenes per occluder count; timings over {r['reps_per_scene']} calls per scene"
     )
     print(
-        "occ | semantic ms med/p90 (n) | uniform ms med/p90 (n) | sem total mean [min-max] | sem shadow | "
-        "sem free | uni free | ratio min | tightness"
+        "time per build_partition call (shadows + free space + blocks_view_at), thesis-like scenes [ms]:"
+    )
+    print("  occ | semantic median / p90 (n) | uniform median / p90 (n)")
+    for n, b in r["by_occluders"].items():
+        s, u = b["semantic_ms"], b["uniform_ms"]
+        print(
+            f"   {n}  | {s['median']:7.2f} / {s['p90']:7.2f} ({s['n']:3d}) | {u['median']:7.2f} / {u['p90']:7.2f} ({u['n']:3d})"
+        )
+    print(
+        "boxel counts (mean [min-max] over scenes); faces = default merge, maximal = --free-merge maximal:"
+    )
+    print(
+        "  scenes        occ | total faces     | shadow | free faces | total maximal   | free max | uniform free | ratio faces/max (min) | tightness"
     )
     for n, b in r["by_occluders"].items():
         for label in ("thesis_like", "sim_holding"):
             if label not in b:
                 continue
             c = b[label]
-            timing = (
-                f"{b['semantic_ms']['median']:6.2f}/{b['semantic_ms']['p90']:6.2f} ({b['semantic_ms']['n']}) | "
-                f"{b['uniform_ms']['median']:6.2f}/{b['uniform_ms']['p90']:6.2f} ({b['uniform_ms']['n']})"
-                if label == "thesis_like"
-                else " " * 21 + "(sim.scenes holding)" + " " * 8
-            )
+            t, m = c["semantic_total"], c["maximal_total"]
             print(
-                f" {n}  | {timing} | {c['semantic_total']['mean']:5.1f} [{c['semantic_total']['min']:.0f}-"
-                f"{c['semantic_total']['max']:.0f}] | {c['semantic_shadow']['mean']:5.1f} | "
-                f"{c['semantic_free']['mean']:5.1f} | {c['uniform_free']['mean']:6.1f} | "
-                f"{c['free_ratio']['min']:5.1f} | {c['tightness']['mean']:.2f}"
+                f"  {label:13s} {n}  | {t['mean']:5.1f} [{t['min']:.0f}-{t['max']:.0f}] | {c['semantic_shadow']['mean']:6.1f} | "
+                f"{c['semantic_free']['mean']:10.1f} | {m['mean']:5.1f} [{m['min']:.0f}-{m['max']:.0f}] | "
+                f"{c['maximal_free']['mean']:8.1f} | {c['uniform_free']['mean']:12.1f} | "
+                f"{c['free_ratio']['min']:9.1f} / {c['maximal_free_ratio']['min']:5.1f}   | {c['tightness']['mean']:.2f}"
             )
-    print("small leaves (4 occluders, seed 0, semantic):")
+    print("small leaves (4 occluders, seed 0, semantic, faces):")
     for leaf, v in r["leaf_cost_4occ_seed0"].items():
         st = v["stage_seconds"]
         print(
@@ -203,7 +230,7 @@ def _print_human(r: dict[str, Any]) -> None:
             f"free {st['time_free_s']:.3f}, facts {st['time_facts_s']:.3f}), counts {v['counts']}, "
             f"{v['raw_octree_cells']} raw octree cells, {v['blocks_view_at']} blocks_view_at facts"
         )
-    print("targets:")
+    print("targets (issue 2):")
     for name, t in r["targets"].items():
         val = t["value"]
         shown = ", ".join(f"{x:.1f}" for x in val) if isinstance(val, list) else f"{val:.2f}"

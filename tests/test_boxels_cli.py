@@ -47,6 +47,8 @@ def test_partition_options(scene_file, capsys, tmp_path):
     assert main(["partition", str(scene_file), "--min-boxel-size", "0.2", "--include-hidden"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["leaf"] == 0.2 and d["counts"]["object"] == 6
+    assert main(["partition", str(scene_file), "--free-merge", "maximal", "--slabs", "2"]) == 0
+    assert json.loads(capsys.readouterr().out)["strategy"] == "semantic"
 
 
 def test_render_writes_png(scene_file, tmp_path, capsys):

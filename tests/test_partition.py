@@ -92,9 +92,11 @@ def check_conservative(p: Partition, scene: SceneSpec, n=4000, seed=0):
 
 
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(scenes(), st.sampled_from(["semantic", "uniform"]))
+@given(scenes(), st.sampled_from(["semantic", "uniform", "maximal"]))
 def test_random_scenes_partition_properties(scene, strategy):
-    p = build_partition(scene, strategy)
+    free_merge = "maximal" if strategy == "maximal" else "faces"
+    strategy = "semantic" if strategy == "maximal" else strategy
+    p = build_partition(scene, strategy, free_merge=free_merge)
     check_true_partition(p, scene)
     check_conservative(p, scene)
     # tight object boxels: the AABB of each (rotated) object whose AABB overlaps no other's
@@ -104,7 +106,7 @@ def test_random_scenes_partition_properties(scene, strategy):
             assert p.object_boxel(o.name).box == aabbs[o.name]
     # ids and determinism
     assert [b.id for b in p.boxels] == [f"b{i}" for i in range(len(p.boxels))]
-    assert build_partition(scene, strategy).to_dict() == p.to_dict()
+    assert build_partition(scene, strategy, free_merge=free_merge).to_dict() == p.to_dict()
     free = p.free_cells
     if strategy == "semantic":  # merged to a fixed point
         for i, a in enumerate(free):
@@ -152,6 +154,7 @@ def test_auto_leaf_and_floor():
         ({"leaf": 1e-6}, "leaf"),
         ({"leaf": "fine"}, "leaf"),
         ({"min_boxel_size": 0.0}, "min_boxel_size"),
+        ({"free_merge": "glue"}, "free_merge"),
     ],
 )
 def test_bad_requests_raise_typed_errors(kwargs, field):
@@ -227,3 +230,14 @@ def test_one_millimetre_leaf_finishes():
     check_true_partition(p, scene)
     assert p.leaf == 0.001
     assert p.stats["octree"]["raw_cells"] > 1000
+
+
+def test_maximal_recover_is_fewer_and_leaf_independent():
+    scene = thesis_like_scene(4, 1).visible_only()
+    faces = build_partition(scene)
+    maximal = build_partition(scene, free_merge="maximal")
+    check_true_partition(maximal, scene)
+    assert maximal.counts["free_space"] < faces.counts["free_space"]
+    assert maximal.counts["shadow"] == faces.counts["shadow"]
+    fine = build_partition(scene, leaf=0.02, free_merge="maximal")
+    assert fine.counts == maximal.counts
