@@ -1,0 +1,183 @@
+"""The sense-plan-act agent on constructed scenes: real MuJoCo, Fast Downward, mink, OMPL.
+
+Each scene is built so one behaviour of the loop must happen (two senses with a
+replan, a view blocked until a second cube moves, a revealed distractor, a
+target that does not exist, a budget spent mid-plan); each test checks the
+agent's report and the physical end state, not only the exit reason.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from boxels.scene import ObjectSpec, SceneSpec  # noqa: E402
+from planning.agent import AgentConfig, AgentError, ExitReason, SensePlanActAgent  # noqa: E402
+from sim.backend import make_backend  # noqa: E402
+from sim.scenes import DEFAULT_CAMERA, DEFAULT_WORKSPACE, TABLE_HEIGHT, is_hidden  # noqa: E402
+
+BUDGET = 90.0  # [s] generous: the machine is shared
+
+
+def cube(
+    name: str,
+    x: float,
+    y: float,
+    s: float,
+    h: float | None = None,
+    role: str = "cube",
+    hidden: bool = False,
+):
+    h = s if h is None else h
+    return ObjectSpec(name, (s, s, h), (x, y, TABLE_HEIGHT + h / 2), 0.0, True, role, hidden)
+
+
+def scene(objects, goal) -> SceneSpec:
+    s = SceneSpec(DEFAULT_WORKSPACE, TABLE_HEIGHT, (DEFAULT_CAMERA,), tuple(objects), goal, 0, 2)
+    for o in s.objects:  # the scene means what it says: hidden cubes are hidden
+        assert is_hidden(o, list(s.objects), s.cameras) == o.hidden, o.name
+    return s
+
+
+def run(s: SceneSpec, on_step=None, budget: float = BUDGET, **config):
+    backend = make_backend("mujoco", s)
+    agent = SensePlanActAgent(backend, s, AgentConfig(**config), on_step=on_step)
+    report = agent.run(time.monotonic() + budget)
+    return agent, backend, report
+
+
+def executed(report, name: str) -> list[str]:
+    return [a for a in report.plan if a.startswith(f"({name} ")]
+
+
+def test_two_occluders_two_senses_one_replan():
+    # tgt hides behind occB; the planner looks behind occA first, does not find
+    # it, replans and looks behind occB.
+    s = scene(
+        [
+            cube("occA", 0.56, 0.12, 0.07, 0.09, "occluder"),
+            cube("occB", 0.56, -0.12, 0.07, 0.09, "occluder"),
+            cube("tgt", 0.48, -0.132, 0.045, role="target", hidden=True),
+        ],
+        {"kind": "holding", "target": "tgt"},
+    )
+    agent, backend, r = run(s)
+    assert r.exit_reason is ExitReason.SUCCESS, (r.message, r.events)
+    senses = executed(r, "sense")
+    assert len(senses) == 2, r.plan
+    assert r.planner_calls >= 2 and r.repartitions >= 1
+    sense_events = [e for e in r.events if "] sense tgt in" in e]
+    assert "seen at" not in sense_events[0] and "tgt seen at" in sense_events[1], sense_events
+    assert r.plan[-1].startswith("(pick tgt")
+    assert backend.held_object() == "tgt"
+    assert r.final_state["held"] == "tgt"
+    assert r.counts["shadow"] >= 2 and r.init_facts > 0 and r.planning_time_s > 0
+
+
+def test_view_blocked_until_a_second_cube_moves():
+    # tgt is hidden by occA and, on its own, by the tall occF in front of it.
+    # Moving occA clears only part of the shadow; the part occF still hides must
+    # stay unknown (never declared empty unseen) until occF is moved too.
+    s = scene(
+        [
+            cube("occA", 0.55, 0.0, 0.065, 0.09, "occluder"),
+            cube("occF", 0.68, 0.0, 0.065, 0.14, "occluder"),
+            cube("tgt", 0.47, 0.0, 0.045, role="target", hidden=True),
+        ],
+        {"kind": "holding", "target": "tgt"},
+    )
+    agent, backend, r = run(s)
+    assert r.exit_reason is ExitReason.SUCCESS, (r.message, r.events)
+    picks = [a.split()[1] for a in executed(r, "pick")]
+    assert picks[-1] == "tgt" and {"occA", "occF"} <= set(picks[:-1]), r.plan
+    # after the first occluder moved, shadows were still unknown: still blocked, not emptied
+    repartitions = [e for e in r.events if "partition (stale)" in e]
+    assert "0 shadow(s) unknown" not in repartitions[0], repartitions
+    assert backend.held_object() == "tgt" and r.final_state["held"] == "tgt"
+
+
+def test_revealed_distractor_is_added_and_partition_rebuilt():
+    s = scene(
+        [
+            cube("occA", 0.56, 0.12, 0.07, 0.09, "occluder"),
+            cube("occB", 0.56, -0.12, 0.07, 0.09, "occluder"),
+            cube("dis", 0.48, 0.132, 0.045, role="hidden", hidden=True),
+            cube("tgt", 0.48, -0.132, 0.045, role="target", hidden=True),
+        ],
+        {"kind": "holding", "target": "tgt"},
+    )
+    agent, backend, r = run(s)
+    assert r.exit_reason is ExitReason.SUCCESS, (r.message, r.events)
+    assert any("revealed ['dis']" in e for e in r.events), r.events
+    assert "dis" in agent.known  # added to what the robot knows
+    assert any(b.object == "dis" for b in agent.partition.objects)  # and it got its own boxel
+    assert r.repartitions >= 1
+    assert backend.held_object() == "tgt"
+
+
+def test_missing_target_ends_search_exhausted_after_observing_every_shadow():
+    # The goal names a cube that is nowhere: the search must end, and only after
+    # every shadow was observed (never declared empty unseen).
+    s = scene(
+        [cube("occA", 0.55, 0.05, 0.07, 0.09, "occluder")],
+        {"kind": "holding", "target": "ghost"},
+    )
+    agent, backend, r = run(s)
+    assert r.exit_reason is ExitReason.SEARCH_EXHAUSTED, (r.message, r.events)
+    assert r.senses >= 1
+    assert agent.belief.hidden == ["ghost"] and agent.belief.unknown_shadows == []
+    assert len(agent.belief.observed) == len(agent.belief.shadows)
+    assert "ghost" in r.message
+
+
+def test_budget_spent_mid_plan_is_timed_out_with_partial_plan():
+    s = scene(
+        [
+            cube("occA", 0.56, 0.0, 0.07, 0.09, "occluder"),
+            cube("tgt", 0.48, 0.0, 0.045, role="target", hidden=True),
+        ],
+        {"kind": "holding", "target": "tgt"},
+    )
+    holder = {}
+
+    def expire_after_first_action(partition, label):
+        if label != "start":
+            holder["agent"].deadline = time.monotonic() - 1e-3  # the budget runs out here
+
+    backend = make_backend("mujoco", s)
+    agent = SensePlanActAgent(backend, s, on_step=expire_after_first_action)
+    holder["agent"] = agent
+    r = agent.run(time.monotonic() + BUDGET)
+    assert r.exit_reason is ExitReason.TIMED_OUT
+    assert len(r.plan) == 1 and r.plan[0].startswith("(move")
+    assert r.planner_calls == 1
+    assert "budget spent before" in r.message
+    assert r.final_state["held"] is None
+
+
+def test_bad_goal_is_refused_with_the_value():
+    s = scene([cube("occA", 0.55, 0.05, 0.07, 0.09, "occluder")], {})
+    with pytest.raises(AgentError, match="holding, stack or find-and-tray-stack"):
+        SensePlanActAgent(make_backend("mujoco", s), s)
+
+
+def test_agent_never_reads_hidden_objects_from_the_scene():
+    s = scene(
+        [
+            cube("occA", 0.56, 0.0, 0.07, 0.09, "occluder"),
+            cube("tgt", 0.48, 0.0, 0.045, role="target", hidden=True),
+        ],
+        {"kind": "holding", "target": "tgt"},
+    )
+    agent = SensePlanActAgent(make_backend("mujoco", s), s)
+    assert agent.frame.objects == ()
+    agent.sought = agent._sought_objects()
+    agent.held, agent.on = None, {}
+    agent._detect()
+    assert set(agent.known) == {"occA"}
+    assert np.allclose(agent.known["occA"].pos, s.object("occA").pos, atol=1e-3)
