@@ -176,15 +176,36 @@ def _disturbed(before: dict, after: dict, skip: set[str]) -> tuple[str, ...]:
     )
 
 
-def _unintended(contacts: set, obj: str | None, allow_obj: bool) -> tuple[tuple[str, str], ...]:
-    """Drop the acted-on object's own contacts with the gripper (expected while grasping)."""
+def _unintended(
+    contacts: set, obj: str | None, allow_obj: bool, expected: frozenset[str] = frozenset()
+) -> tuple[tuple[str, str], ...]:
+    """Drop expected contacts: the acted-on object with the gripper (grasping) and with the
+    surfaces in ``expected`` (what it rests on when picked, its support when placed)."""
     gripper = {"hand", "left_finger", "right_finger"}
     out = []
     for a, b in sorted(contacts):
-        if allow_obj and obj in (a, b) and ({a, b} & gripper):
-            continue
+        if allow_obj and obj in (a, b):
+            other = b if a == obj else a
+            if other in gripper or other in expected:
+                continue
         out.append((a, b))
     return tuple(out)
+
+
+def _resting_on(backend: PhysicsBackend, obj: str) -> frozenset[str]:
+    """What ``obj`` rests on now: the table when its bottom is within 5 mm of it, objects it
+    is on (``checks.is_on``), and any non-robot contact the backend reports."""
+    out = set()
+    if checks.object_bounds(backend, obj)[0][2] - backend.scene.table_height < 0.005:
+        out.add("table")
+    out |= {o for o in backend.object_names() if o != obj and checks.is_on(backend, obj, o)}
+    try:
+        pairs = backend.contacts()
+    except NotImplementedError:
+        pairs = []
+    robot = {"hand", "left_finger", "right_finger"} | {f"link{i}" for i in range(8)}
+    out |= {(b if a == obj else a) for a, b in pairs if obj in (a, b)} - robot
+    return frozenset(out)
 
 
 def grasp_offset(backend: PhysicsBackend, obj: str) -> np.ndarray:
@@ -266,6 +287,7 @@ def execute_pick(
     descend = _as_path(motion.descend, "descend")
     lift = _as_path(motion.lift if motion.lift is not None else descend[::-1], "lift")
     before = _poses(backend)
+    supports = _resting_on(backend, obj)
     reports, contacts = [], set()
     backend.open_gripper()
     _run(backend, approach, speeds.travel, reports, contacts)
@@ -278,7 +300,7 @@ def execute_pick(
             reason,
             obj,
             tuple(reports),
-            _unintended(contacts, obj, True),
+            _unintended(contacts, obj, True, supports),
             _disturbed(before, _poses(backend), {obj}),
             backend.held_object(),
             backend.gripper_opening(),
@@ -341,13 +363,14 @@ def _release(
         details = dict(rest.details)
         if not rest:
             ok, reason = False, "not_resting"
+    expected = frozenset({support} if support else {"table"})
     return ExecutionResult(
         action,
         ok,
         reason,
         obj,
         tuple(reports),
-        _unintended(contacts, obj, True),
+        _unintended(contacts, obj, True, expected),
         disturbed,
         backend.held_object(),
         backend.gripper_opening(),

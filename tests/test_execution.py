@@ -149,3 +149,22 @@ def test_primitive_input_errors():
         execution.execute_pick(b, "zz", execution.PickMotion(np.zeros((1, 7)), np.zeros((1, 7))))
     with pytest.raises(execution.ExecutionError, match="place needs a held object"):
         execution.execute_place(b, execution.PlaceMotion(np.zeros((1, 7)), np.zeros((1, 7))))
+
+
+@pytest.mark.parametrize("seed", [0, 2, 5])
+def test_hidden_cube_is_pickable_behind_its_occluder(ik, seed):
+    """Grasp axis along the occluder's face: the hand clears the occluder, nothing is disturbed."""
+    scene = scenes.generate_scene("holding", 3, seed)
+    b = MujocoBackend(scene)
+    t = scene.object(scene.goal["target"])
+    u = np.subtract(t.pos[:2], scene.cameras[0].pos[:2])
+    u /= np.linalg.norm(u)
+    yaw = min((t.yaw, t.yaw + np.pi / 2), key=lambda a: abs(np.cos(a) * u[0] + np.sin(a) * u[1]))
+    yaw = (yaw + np.pi / 2) % np.pi - np.pi / 2
+    grasp = np.array(t.pos) + [0, 0, t.size[2] / 2 - 0.012]
+    pre = grasp + [0, 0, 0.12]
+    approach = ik.line(b.gripper_pose()[0], pre, yaw, b.arm_q(), n=6)
+    descend = ik.line(pre, grasp, yaw, approach[-1], n=8)
+    res = execution.execute_pick(b, t.name, execution.PickMotion(approach, descend))
+    assert res.success, res
+    assert res.collisions == () and res.disturbed == ()
