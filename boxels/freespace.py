@@ -3,7 +3,9 @@
 Both strategies return cells as ``(lo, hi)`` arrays of shape (n, 3) [m] that,
 together with the occupied boxes, tile the workspace exactly (disjoint
 interiors, union = workspace): cells are only ever produced by halving a
-cell or by subtracting an occupied box from it.
+cell, by subtracting an occupied box from it, by merging cells whose union
+is a box, or (optionally, :func:`maximal_recover`) by re-covering the same
+union with other boxes on the grid of the cells' own coordinates.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ __all__ = [
     "uniform_free_cells",
     "exact_remainder",
     "best_merge",
+    "maximal_recover",
+    "AXIS_ORDERS",
 ]
 
 

@@ -299,8 +299,9 @@ class Partition:
 def auto_leaf(scene: SceneSpec) -> float:
     """The thesis's auto leaf [m]: largest detected footprint + 1 cm.
 
-    The footprint of an object is the larger side of its (yaw-rotated) AABB
-    on the table plane. With no detected objects: ``DEFAULT_AUTO_LEAF``.
+    An object's footprint is that of its OBJECT boxel: the larger horizontal
+    side of its (yaw-rotated) AABB, so 5 cm cubes at yaw 0 give the thesis's
+    6 cm leaf. With no detected objects: ``DEFAULT_AUTO_LEAF``.
     """
     if not scene.objects:
         return DEFAULT_AUTO_LEAF

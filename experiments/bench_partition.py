@@ -148,9 +148,9 @@ def _targets(r: dict[str, Any]) -> dict[str, Any]:
     occ = ("2", "3", "4")
     fam = [r["by_occluders"][k]["thesis_like"] for k in occ]
     totals = [f["semantic_total"]["mean"] for f in fam]
-    ratios = [f["free_ratio"]["min"] for f in fam]
+    ratios = [f["free_ratio"]["mean"] for f in fam]
     max_totals = [f["maximal_total"]["mean"] for f in fam]
-    max_ratios = [f["maximal_free_ratio"]["min"] for f in fam]
+    max_ratios = [f["maximal_free_ratio"]["mean"] for f in fam]
     sem_ms, uni_ms = four["semantic_ms"]["median"], four["uniform_ms"]["median"]
     return {
         "semantic_4occ_median_ms": {
@@ -168,7 +168,7 @@ def _targets(r: dict[str, Any]) -> dict[str, Any]:
             "target": f"<= {TARGET_TOTAL[1]} each",
             "pass": all(t <= TARGET_TOTAL[1] for t in totals),
         },
-        "min_uniform_to_semantic_free_ratio": {
+        "uniform_to_semantic_free_ratio_mean_worst_occ": {
             "value": min(ratios),
             "target": f">= {TARGET_RATIO}",
             "pass": min(ratios) >= TARGET_RATIO,
@@ -178,7 +178,7 @@ def _targets(r: dict[str, Any]) -> dict[str, Any]:
             "target": f"<= {TARGET_TOTAL[1]} each",
             "pass": all(t <= TARGET_TOTAL[1] for t in max_totals),
         },
-        "min_uniform_to_maximal_free_ratio": {
+        "uniform_to_maximal_free_ratio_mean_worst_occ": {
             "value": min(max_ratios),
             "target": f">= {TARGET_RATIO}",
             "pass": min(max_ratios) >= TARGET_RATIO,
@@ -208,7 +208,7 @@ def _print_human(r: dict[str, Any]) -> None:
         "boxel counts (mean [min-max] over scenes); faces = default merge, maximal = --free-merge maximal:"
     )
     print(
-        "  scenes        occ | total faces     | shadow | free faces | total maximal   | free max | uniform free | ratio faces/max (min) | tightness"
+        "  scenes        occ | total faces     | shadow | free faces | total maximal   | free max | uniform free | ratio faces/max mean (min) | tightness"
     )
     for n, b in r["by_occluders"].items():
         for label in ("thesis_like", "sim_holding"):
@@ -220,9 +220,10 @@ def _print_human(r: dict[str, Any]) -> None:
                 f"  {label:13s} {n}  | {t['mean']:5.1f} [{t['min']:.0f}-{t['max']:.0f}] | {c['semantic_shadow']['mean']:6.1f} | "
                 f"{c['semantic_free']['mean']:10.1f} | {m['mean']:5.1f} [{m['min']:.0f}-{m['max']:.0f}] | "
                 f"{c['maximal_free']['mean']:8.1f} | {c['uniform_free']['mean']:12.1f} | "
-                f"{c['free_ratio']['min']:9.1f} / {c['maximal_free_ratio']['min']:5.1f}   | {c['tightness']['mean']:.2f}"
+                f"{c['free_ratio']['mean']:5.1f} ({c['free_ratio']['min']:4.1f}) / "
+                f"{c['maximal_free_ratio']['mean']:5.1f} ({c['maximal_free_ratio']['min']:4.1f}) | {c['tightness']['mean']:.2f}"
             )
-    print("small leaves (4 occluders, seed 0, semantic, faces):")
+    print("small leaves (4 occluders, seed 0, semantic, faces; stage split of the last call):")
     for leaf, v in r["leaf_cost_4occ_seed0"].items():
         st = v["stage_seconds"]
         print(

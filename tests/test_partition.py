@@ -137,7 +137,7 @@ def test_auto_leaf_and_floor():
     a = ObjectSpec("a", (0.06, 0.08, 0.05), (0.5, 0.0, 0.025))
     b = ObjectSpec("b", (0.07, 0.07, 0.07), (0.4, 0.2, 0.035), yaw=math.pi / 4)
     scene = _scene([a, b])
-    assert auto_leaf(scene) == pytest.approx(0.07 * math.sqrt(2) + AUTO_MARGIN)
+    assert auto_leaf(scene) == pytest.approx(0.07 * math.sqrt(2) + AUTO_MARGIN)  # the AABB's side
     assert auto_leaf(_scene([])) == 0.10
     assert resolve_leaf(scene, 0.01) == 0.01
     assert resolve_leaf(scene, 0.01, min_boxel_size=0.05) == 0.05
