@@ -121,6 +121,7 @@ class PyBulletOptions:
         arm_velocity_gain: PyBullet POSITION_CONTROL velocity gain [-].
         finger_force: maximum force of each finger motor [N].
         finger_speed: maximum finger speed [m/s].
+        finger_sync_force: strength of the gear that keeps the fingers symmetric [N].
         near, far: camera clipping planes [m].
     """
 
@@ -137,6 +138,7 @@ class PyBulletOptions:
     arm_velocity_gain: float = 1.0
     finger_force: float = 40.0
     finger_speed: float = 0.1
+    finger_sync_force: float = 200.0
     near: float = 0.01
     far: float = 10.0
 
@@ -284,6 +286,21 @@ class PyBulletBackend(PhysicsBackend):
             self._pb.setCollisionFilterPair(robot, self._table, link, -1, 0)
         for j in fingers:
             self._pb.changeDynamics(robot, j, lateralFriction=self.options.friction)
+        # The URDF's <mimic> is ignored by PyBullet: a gear keeps the fingers symmetric
+        # (as panda.xml's joint equality does), so a grasp centres the object between them.
+        gear = self._pb.createConstraint(
+            robot,
+            fingers[0],
+            robot,
+            fingers[1],
+            pybullet.JOINT_GEAR,
+            [1, 0, 0],
+            [0, 0, 0],
+            [0, 0, 0],
+        )
+        self._pb.changeConstraint(
+            gear, gearRatio=-1, erp=0.1, maxForce=self.options.finger_sync_force
+        )
         return robot
 
     def _build_object(self, obj: ObjectSpec) -> int:

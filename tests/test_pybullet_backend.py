@@ -400,3 +400,23 @@ def test_friction_grasp_lifts_a_cube_without_a_weld():
         assert backend.object_pose("t0")[0][2] == pytest.approx(0.025, abs=2e-3)
     with pytest.raises(PyBulletStateError, match="grasp must be 'weld' or 'friction'"):
         PyBulletBackend(two_cubes(), grasp="glue")
+
+
+def finger_positions_after_closing_beside_a_post(**options) -> tuple[float, float]:
+    # a fixed post 2.5 cm to one side of the hand's centre stops one finger only
+    scene = make_scene(
+        [ObjectSpec("post", (0.04, 0.01, 0.08), (0.45, 0.175, 0.04), movable=False, role="tray")]
+    )
+    with PyBulletBackend(scene, **options) as backend:
+        backend.set_arm_q(top_down_q(backend, [0.45, 0.15, 0.05]))
+        backend.close_gripper()
+        q1, q2 = backend._joint_positions(backend._finger_joints)
+    return float(q1), float(q2)
+
+
+def test_fingers_stay_symmetric_when_one_is_blocked():
+    q1, q2 = finger_positions_after_closing_beside_a_post()
+    assert q1 == pytest.approx(q2, abs=2e-3)  # as panda.xml's finger equality keeps them
+    assert 0.02 < q1 < 0.03
+    free = finger_positions_after_closing_beside_a_post(finger_sync_force=0.0)
+    assert abs(free[0] - free[1]) > 0.015  # without the gear the other finger closes on
