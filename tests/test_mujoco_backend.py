@@ -91,19 +91,18 @@ def test_attach_carries_object_and_detach_drops_it():
     assert pos[2] == pytest.approx(0.025, abs=2e-3)  # fell and rests on the table
 
 
-def test_friction_grasp_holds_a_cube_without_weld():
-    b = MujocoBackend(_scene(CUBE), grasp="friction")
+@pytest.mark.parametrize("edge", [0.04, 0.056, 0.07])
+def test_friction_grasp_holds_cubes_without_weld(edge):
+    cube = ObjectSpec("c0", (edge, edge, edge), (0.55, 0.0, edge / 2))
+    b = MujocoBackend(_scene(cube), grasp="friction")
     _grasp_cube_in_place(b, "c0")
-    b.close_gripper()
+    assert b.close_gripper() == pytest.approx(edge, abs=2e-3)
     b.attach("c0")
     start = b.object_pose("c0")[0]
     q_up = LIFT_Q + np.array([0.0, -0.25, 0.0, 0.25, 0.0, 0.0, 0.0])
     b.follow_trajectory(np.array([LIFT_Q, q_up]), max_joint_speed=0.5)
-    moved = b.object_pose("c0")[0] - start
-    hand_moved = b.gripper_pose()[0] - b.gripper_pose()[0]
-    assert np.linalg.norm(hand_moved) == 0
-    assert np.linalg.norm(b._relative_pose("c0")[0] - b._relative_pose("c0")[0]) == 0
-    assert moved[2] > 0.02  # lifted by the fingers alone
+    assert b.object_pose("c0")[0][2] - start[2] > 0.02  # lifted by the fingers alone
+    assert np.linalg.norm(b.object_pose("c0")[0] - b.gripper_pose()[0]) < 0.01
 
 
 def test_attach_errors():
