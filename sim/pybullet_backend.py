@@ -714,10 +714,21 @@ class PyBulletBackend(PhysicsBackend):
         return np.array(pos), xyzw_to_wxyz(quat)
 
     def set_object_pose(self, name: str, pos, quat=(1.0, 0.0, 0.0, 0.0)) -> None:
-        """Teleport an object to ``pos`` (3,) [m] with quaternion ``quat`` (4,) wxyz, at rest."""
+        """Teleport a movable object to ``pos`` (3,) [m] with quaternion ``quat`` (4,) wxyz, at rest."""
         self._check_open()
         body = self._object_body(name)
-        self._pb.resetBasePositionAndOrientation(body, [float(v) for v in pos], wxyz_to_xyzw(quat))
+        if name not in self._movable:
+            raise PyBulletStateError(
+                f"object {name!r} is fixed; movable: {sorted(self._movable)}", name
+            )
+        q = np.asarray(quat, float)
+        if q.shape != (4,) or not np.linalg.norm(q) > 0:
+            raise PyBulletStateError(
+                f"quat must be 4 numbers (w, x, y, z), not all zero; got {q.tolist()}", q
+            )
+        self._pb.resetBasePositionAndOrientation(
+            body, [float(v) for v in pos], wxyz_to_xyzw(q / np.linalg.norm(q))
+        )
         self._pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
 
     def ray_cast(self, origins: np.ndarray, ends: np.ndarray) -> list[RayHit]:

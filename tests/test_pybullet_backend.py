@@ -279,6 +279,8 @@ def test_fixed_tray_does_not_move_and_cannot_be_attached():
     with PyBulletBackend(scene) as backend:
         with pytest.raises(SimError, match="fixed"):
             backend.attach("tray")
+        with pytest.raises(PyBulletStateError, match=r"'tray' is fixed; movable: \[\]"):
+            backend.set_object_pose("tray", [0.5, 0.0, 0.2])
         backend.settle(0.2)
         np.testing.assert_allclose(backend.object_pose("tray")[0], [0.5, 0.0, 0.01], atol=1e-12)
 
