@@ -19,7 +19,7 @@ import math
 import sys
 from pathlib import Path
 
-from boxels.partition import FREE_MERGES, STRATEGIES, Partition, build_partition
+from boxels.partition import DEFAULT_FREE_MERGE, FREE_MERGES, STRATEGIES, Partition, build_partition
 from boxels.scene import BoxelError, SceneSpec, load_scene
 
 EXIT_BAD_INPUT = 2
@@ -90,7 +90,7 @@ def _add_partition_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--free-merge",
         choices=FREE_MERGES,
-        default="faces",
+        default=DEFAULT_FREE_MERGE,
         help="faces: merge free cells sharing a full face (thesis, default); maximal: then re-cover the free "
         "space with fewer, maximal boxes (leaf-independent)",
     )

@@ -43,6 +43,7 @@ __all__ = [
     "Partition",
     "STRATEGIES",
     "FREE_MERGES",
+    "DEFAULT_FREE_MERGE",
     "AUTO_MARGIN",
     "DEFAULT_AUTO_LEAF",
     "MIN_LEAF",
@@ -55,6 +56,7 @@ log = logging.getLogger(__name__)
 
 STRATEGIES = ("semantic", "uniform")
 FREE_MERGES = ("faces", "maximal")
+DEFAULT_FREE_MERGE = "faces"  # thesis merge; "maximal" gives fewer, leaf-independent free cells
 AUTO_MARGIN = 0.01  # [m] added to the largest footprint (thesis)
 DEFAULT_AUTO_LEAF = 0.10  # [m] auto leaf when nothing is detected
 MIN_LEAF = 1e-4  # [m] smallest accepted leaf (0.1 mm); 1 mm is supported
@@ -340,8 +342,8 @@ def _object_boxes(scene: SceneSpec, workspace: AABB) -> list[tuple[str, AABB]]:
             continue
         pieces = subtract_all(box, [b for _, b in out])
         if len(pieces) > 1 or (pieces and pieces[0] != box):
-            log.warning(
-                "object %s overlaps an earlier object's AABB; its boxel is split in %d",
+            log.debug(
+                "object %s: its AABB overlaps an earlier object's; its boxel is trimmed to %d piece(s)",
                 o.name,
                 len(pieces),
             )
@@ -357,7 +359,7 @@ def build_partition(
     *,
     n_slabs: int = DEFAULT_SLABS,
     waste: float = DEFAULT_WASTE,
-    free_merge: str = "faces",
+    free_merge: str = DEFAULT_FREE_MERGE,
     tightness_samples: int = 0,
 ) -> Partition:
     """Partition the workspace of ``scene`` (its objects = the detections) into boxels.
