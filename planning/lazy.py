@@ -289,6 +289,7 @@ class LazySolver:
         self.values.value[q0] = ConfigValue("initial", q=np.asarray(robot_q, dtype=float))
         self.values.type[q0] = "Config"
         self.instances: dict[tuple, _Instance] = {}
+        self.shared: dict[str, tuple[str, ...]] = {}  # stream -> its shared placeholders
         self.stream_calls = {s.name: 0 for s in streams}
         self.fd_results: list[FDResult] = []
 
@@ -310,22 +311,38 @@ class LazySolver:
         """Input tuples whose domain facts hold and that the sampler finds relevant."""
         params = [p for p, _ in stream.inputs]
         pools = [objects[t] + (objects["Obj"] if t == "Boxel" else []) for _, t in stream.inputs]
+        pool_sets = [set(p) for p in pools]
+        keyed: list[dict[tuple, list[str]]] = []
+        for i, pool in enumerate(pools):
+            groups: dict[tuple, list[str]] = {}
+            for n in pool:
+                key = stream.sampler.index_key(i, self._input_value(n))
+                if key is not None:
+                    groups.setdefault(key, []).append(n)
+            keyed.append(groups)
         checks: list[list] = [[] for _ in params]
         for atom in stream.domain:
             last = max(params.index(a) for a in atom.args if a.startswith("?"))
             checks[last].append(atom)
 
+        sampler = stream.sampler
+
         def extend(i: int, binding: dict[str, str]) -> Iterator[dict[str, str]]:
             if i == len(params):
                 yield binding
                 return
-            for name in pools[i]:
+            bound = tuple(self._input_value(binding[p]) for p in params[:i])
+            narrowed = sampler.narrow(i, bound)
+            pool = pools[i] if narrowed is None else [n for n in narrowed if n in pool_sets[i]]
+            keys = sampler.wanted_keys(i, bound)
+            if keys is not None:
+                pool = [n for k in keys for n in keyed[i].get(k, ())]
+            for name in pool:
                 binding[params[i]] = name
                 if all(atom.ground(binding) in facts for atom in checks[i]):
                     yield from extend(i + 1, binding)
             binding.pop(params[i], None)
 
-        sampler = stream.sampler
         for binding in extend(0, {}):
             inputs = tuple(binding[p] for p in params)
             if sampler.relevant(tuple(self._input_value(n) for n in inputs)):
@@ -371,6 +388,18 @@ class LazySolver:
     def _placeholders(self, inst: _Instance) -> tuple[str, ...]:
         round_ = inst.offer_round()
         outs = inst.offers.get(round_)
+        if outs is None and inst.stream.shared_placeholders:
+            outs = self.shared.get(inst.stream.name)
+            if outs is None:
+                described = inst.stream.sampler.describe(
+                    tuple(self._input_value(n) for n in inst.inputs)
+                )
+                outs = tuple(
+                    self.values.new(t, v, optimistic=True, producer=inst)
+                    for (_, t), v in zip(inst.stream.outputs, described, strict=True)
+                )
+                self.shared[inst.stream.name] = outs
+            inst.offers[round_] = outs
         if outs is None:
             described = inst.stream.sampler.describe(
                 tuple(self._input_value(n) for n in inst.inputs)
@@ -497,13 +526,6 @@ class LazySolver:
                 if inst is None or not inst.stream.context_dependent:
                     continue
                 inputs = tuple(subst.get(n, n) for n in inst.inputs)
-                outs_opt = tuple(
-                    n
-                    for n in fact[1:]
-                    if self.values.optimistic(n) and self.values.producer[n] is inst
-                )
-                if all(n in subst for n in outs_opt) and outs_opt:
-                    continue  # bound earlier in this step (e.g. config_for_boxel then stack_kin)
                 real = self._instance(inst.stream, inputs)
                 outs = self._evaluate_in(real, state)
                 if outs is None:

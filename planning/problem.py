@@ -9,10 +9,12 @@ UP's own property grounds every fluent over every object tuple (with the
 calls it. The explicit facts are exactly what the writer prints, so the PDDL
 is the same, minus the wait.
 
-Pruning that keeps the semantics: ``blocks_view_at`` facts are kept only for
-shadows still unknown for some hidden object (the only ones ``sense`` and the
-view-protecting ``place`` precondition can ask about), and ``boxel_fits`` only
-for free boxels on the table (the only ones ``place`` accepts).
+Pruning that keeps the semantics: ``blocks_view_at(o, b, r)`` facts are kept
+only for shadows ``r`` still unknown for some hidden object (the only ones
+``sense`` and the view-protecting ``place`` precondition can ask about) and
+only for boxels ``b`` where ``o`` can ever be (where it is, or a cell ``place``
+accepts for it); ``boxel_fits`` only for free boxels on the table (the only
+ones ``place`` accepts).
 """
 
 from __future__ import annotations
@@ -185,11 +187,14 @@ def task_facts(
                 if ("on_surface", b.id) in init and view.fits(name, ob.size, b.id):
                     init.add(("boxel_fits", name, b.id))
         live = set(belief.unknown_shadows)
-        init.update(
-            ("blocks_view_at", o, b, r)
-            for o, b, r in view.blocks_view_at
-            if r in live and o in belief.objects
-        )
+        for o, b, r in view.blocks_view_at:
+            # o can only ever be where it is or in a cell `place` accepts for it
+            if (
+                r in live
+                and o in belief.objects
+                and (belief.location(o) == b or ("boxel_fits", o, b) in init)
+            ):
+                init.add(("blocks_view_at", o, b, r))
     if belief.held is None:
         init.add(("handempty",))
     else:
@@ -203,12 +208,22 @@ class ExplicitInitProblem(upm.Problem):
     """A UP problem whose ``initial_values`` are its explicit facts.
 
     Valid because every fluent defaults to False: the writer prints only true
-    values, and those are exactly the explicit ones.
+    values, and those are exactly the explicit ones. Object names are indexed
+    so adding objects is linear.
     """
 
     @property
     def initial_values(self):  # noqa: D401 - property override
         return self.explicit_initial_values
+
+    def add_object(self, obj_or_name, typename=None):
+        obj = super().add_object(obj_or_name, typename)
+        self.__dict__.setdefault("_object_names", set()).add(obj.name)
+        return obj
+
+    def has_object(self, name: str) -> bool:
+        # UP scans the object list per call, which makes adding n objects O(n^2)
+        return name in self.__dict__.get("_object_names", ())
 
 
 def to_up_problem(

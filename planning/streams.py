@@ -90,6 +90,18 @@ class ContextFreeSampler:
         """Whether an instance with these input values can matter to a plan."""
         return True
 
+    def narrow(self, index: int, bound: tuple) -> list[str] | None:
+        """Names input ``index`` may take given the inputs bound before it, or None for any."""
+        return None
+
+    def index_key(self, index: int, value) -> tuple | None:
+        """A key grouping candidate values of input ``index`` (with :meth:`wanted_keys`)."""
+        return None
+
+    def wanted_keys(self, index: int, bound: tuple) -> set[tuple] | None:
+        """Keys of the values input ``index`` may take given earlier inputs, or None for any."""
+        return None
+
     def samples(self, inputs: tuple) -> Iterator[tuple | None]:
         raise NotImplementedError
 
@@ -110,6 +122,15 @@ class ContextSampler:
 
     def relevant(self, inputs: tuple) -> bool:
         return True
+
+    def narrow(self, index: int, bound: tuple) -> list[str] | None:
+        return None
+
+    def index_key(self, index: int, value) -> tuple | None:
+        return None
+
+    def wanted_keys(self, index: int, bound: tuple) -> set[tuple] | None:
+        return None
 
     def context_key(self, inputs: tuple, state: PlanState) -> tuple:
         """What of ``state`` the value depends on (results are cached per key)."""
@@ -133,6 +154,9 @@ class Stream:
         outputs: (parameter, type) pairs of the values it makes.
         certified: facts that hold for inputs and outputs once a sample exists.
         sampler: the object that makes the values.
+        shared_placeholders: all instances share one optimistic output (sound
+            when no other stream takes these outputs as inputs, e.g.
+            trajectories); keeps the problem small.
     """
 
     name: str
@@ -141,6 +165,7 @@ class Stream:
     outputs: tuple[tuple[str, str], ...]
     certified: tuple[Atom, ...]
     sampler: ContextFreeSampler | ContextSampler
+    shared_placeholders: bool = False
 
     def __post_init__(self) -> None:
         params = {p for p, _ in self.inputs}
@@ -291,9 +316,11 @@ class PlanningScene:
         self.pickable = self._pickable_boxels()
 
     def _pickable_boxels(self) -> dict[str, set[str]]:
-        """Object -> boxels it can be picked from now or after a sense."""
+        """Object -> boxels it can be picked from now or after a sense (table-level shadows)."""
         out: dict[str, set[str]] = {}
-        unknown = set(self.belief.unknown_shadows)
+        # A hidden cube rests on the table, so it meets a shadow whose floor is the table.
+        surface = self.belief.partition.surface_ids()
+        unknown = {s for s in self.belief.unknown_shadows if s in surface}
         for name, ob in self.belief.objects.items():
             where = self.belief.location(name)
             boxels = {where} if where is not None else set()
@@ -406,6 +433,12 @@ class KinSampler(ContextFreeSampler):
         obj, boxel, _ = inputs
         return boxel in self.scene.pickable.get(obj, ()) or boxel in self.place_boxels.get(obj, ())
 
+    def narrow(self, index: int, bound: tuple) -> list[str] | None:
+        if index != 1:
+            return None
+        (obj,) = bound
+        return sorted(self.scene.pickable.get(obj, set()) | self.place_boxels.get(obj, set()))
+
     def describe(self, inputs: tuple) -> tuple:
         obj, boxel, _ = inputs
         kind = "pick" if boxel in self.scene.pickable.get(obj, ()) else "place"
@@ -440,6 +473,12 @@ class StackKinSampler(ContextSampler):
     def relevant(self, inputs: tuple) -> bool:
         obj, support, _ = inputs
         return (obj, support) in self.pairs
+
+    def narrow(self, index: int, bound: tuple) -> list[str] | None:
+        if index != 1:
+            return None
+        (obj,) = bound
+        return sorted(s for o, s in self.pairs if o == obj)
 
     def describe(self, inputs: tuple) -> tuple:
         obj, support, _ = inputs
@@ -491,6 +530,23 @@ class MotionSampler(ContextSampler):
 
     def describe(self, inputs: tuple) -> tuple:
         return (TrajectoryValue(),)
+
+    def index_key(self, index: int, value) -> tuple | None:
+        return (value.kind, value.object) if index == 1 else None
+
+    def wanted_keys(self, index: int, bound: tuple) -> set[tuple] | None:
+        """Keys (kind, object) of the configurations a move from ``bound[0]`` may go to."""
+        if index != 1:
+            return None
+        (a,) = bound
+        objects = self.scene.specs
+        if a.kind == "initial" and self.initially_held is not None:
+            return {("place", self.initially_held), ("stack", self.initially_held)}
+        if a.kind == "initial":
+            return {("pick", o) for o in objects}
+        if a.kind == "pick":
+            return {("place", a.object), ("stack", a.object)}
+        return {("pick", o) for o in objects if o != a.object}
 
     def sample(self, inputs: tuple, state: PlanState, attempt: int) -> tuple | None:
         a, b = inputs
@@ -571,6 +627,7 @@ def thesis_streams(scene: PlanningScene, goal_pairs: set[tuple[str, str]]) -> tu
             outputs=(("?t", "Trajectory"),),
             certified=(Atom("motion", ("?q1", "?q2", "?t")),),
             sampler=MotionSampler(scene, belief.held),
+            shared_placeholders=True,
         ),
     )
 

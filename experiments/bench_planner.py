@@ -1,0 +1,193 @@
+"""Task-planner benchmark: ``python -m experiments.bench planner [--json] [--reps N]``.
+
+Figures (medians over repetitions; this machine is shared, so medians, not means):
+
+* ``call_semantic``: one planner call at semantic scale (holding scenes with
+  4 occluders + the hidden target = 5 objects, <= 40 boxels): building the
+  problem (symbolic facts, stream instantiation with optimistic
+  placeholders, the unified-planning problem) plus one Fast Downward call.
+* ``call_uniform``: the same call on the uniform grid (auto leaf: ~300-400
+  cells); ``call_semantic_stack`` / ``call_uniform_stack``: a 5-cube stack
+  goal, semantic vs uniform at leaf 0.052 m (~1300-1400 cells, the thesis's
+  stack scale).
+* ``full_lazy`` / ``full_eager``: a complete plan for a holding scene with a
+  hidden target, streams included (grasps, mink IK, OMPL motions), through
+  ``TaskPlanner.solve``; lazy (focused) and eager stream evaluation.
+
+Each figure prints with its sample size, median, p90 and the grounded
+initial facts per call (the thesis's representation-size metric).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+
+
+def _belief(goal: str, difficulty: int, seed: int, strategy: str, leaf=None):
+    from boxels.partition import build_partition
+    from planning.belief import Belief
+    from sim.scenes import generate_scene
+
+    scene = generate_scene(goal, difficulty, seed)
+    vis = scene.visible_only()
+    target = scene.goal.get("target")
+    hidden = {target: scene.object(target).size} if target and scene.object(target).hidden else {}
+    part = build_partition(vis, strategy, leaf=leaf)
+    return scene, part, Belief.from_partition(part, vis, hidden=hidden)
+
+
+def _summary(samples: list[float], **extra) -> dict:
+    a = np.asarray(samples)
+    return {
+        "n": int(a.size),
+        "median_s": float(np.median(a)),
+        "p90_s": float(np.percentile(a, 90)),
+        "min_s": float(a.min()),
+        **extra,
+    }
+
+
+def _one_call(planner, belief, goal) -> tuple[float, float, int, str]:
+    """Problem construction + one Fast Downward call; (total [s], FD [s], init facts, status)."""
+    from planning.lazy import LazyConfig, LazySolver
+    from planning.problem import GoalSpec, task_facts, to_up_problem
+    from planning.streams import PlanningScene, thesis_streams
+
+    t0 = time.perf_counter()
+    g = GoalSpec.from_dict(goal)
+    ps = PlanningScene(belief)
+    solver = LazySolver(
+        planner.domain,
+        task_facts(belief, g),
+        thesis_streams(ps, set(g.on)),
+        ps.initial_state(),
+        HOME,
+        planner.fd,
+        LazyConfig(),
+        ps,
+    )
+    tf, _ = solver._problem(0)
+    problem = to_up_problem(planner.domain, tf)
+    res = planner.fd.solve(problem)
+    return time.perf_counter() - t0, res.total_time_s, res.init_facts, res.status.value
+
+
+def bench_calls(
+    planner, goal: str, difficulty: int, strategy: str, leaf, seeds, reps: int, progress
+) -> dict:
+    times, fd_times, facts, cells, statuses, objects = [], [], [], [], set(), set()
+    for seed in seeds:
+        scene, part, belief = _belief(goal, difficulty, seed, strategy, leaf)
+        objects.add(len(belief.objects))
+        cells.append(len(part.boxels))
+        for _ in range(reps):
+            total, fd_s, n, status = _one_call(planner, belief, scene.goal)
+            times.append(total)
+            fd_times.append(fd_s)
+            facts.append(n)
+            statuses.add(status)
+            progress()
+    return _summary(
+        times,
+        fd_median_s=float(np.median(fd_times)),
+        goal=f"{goal} {difficulty}",
+        strategy=strategy,
+        boxels=[min(cells), max(cells)],
+        objects=sorted(objects),
+        init_facts=[min(facts), max(facts)],
+        statuses=sorted(statuses),
+        leaf=leaf or "auto",
+    )
+
+
+def bench_full(eager: bool, seeds, reps: int, progress) -> dict:
+    from planning.lazy import PlannerConfig, TaskPlanner
+
+    times, calls, facts, solved, streams = [], [], [], 0, []
+    with TaskPlanner(PlannerConfig(eager=eager)) as planner:
+        for seed in seeds:
+            scene, part, belief = _belief("holding", 3, seed, "semantic")
+            for _ in range(reps):
+                res = planner.solve(part, belief, HOME, scene.goal)
+                times.append(res.planning_time_s)
+                calls.append(res.planner_calls)
+                facts.extend(res.init_facts)
+                solved += res.status.is_positive
+                streams.append(sum(res.stream_calls.values()))
+                progress()
+    return _summary(
+        times,
+        solved=solved,
+        planner_calls_median=float(np.median(calls)),
+        stream_evaluations_median=float(np.median(streams)),
+        init_facts=[min(facts), max(facts)],
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m experiments.bench planner",
+        description="Time the task planner: single Fast Downward calls (semantic vs uniform) and full plans (lazy vs eager).",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    parser.add_argument("--reps", type=int, default=5, help="repetitions per scene (default 5)")
+    parser.add_argument(
+        "--seeds", type=int, default=4, help="scenes (seeds 0..N-1) per figure (default 4)"
+    )
+    parser.add_argument("--quick", action="store_true", help="1 seed, 3 reps: a smoke run")
+    args = parser.parse_args(argv)
+    seeds = range(1 if args.quick else args.seeds)
+    reps = 3 if args.quick else args.reps
+
+    from planning.lazy import PlannerConfig, TaskPlanner
+
+    done = [0]
+
+    def progress() -> None:
+        done[0] += 1
+        print(f"\r  {done[0]} runs", end="", file=sys.stderr, flush=True)
+
+    out: dict = {}
+    with TaskPlanner(PlannerConfig()) as planner:
+        print("one planner call, semantic ...", file=sys.stderr)
+        out["call_semantic"] = bench_calls(
+            planner, "holding", 4, "semantic", None, seeds, reps, progress
+        )
+        print("\none planner call, uniform (auto leaf) ...", file=sys.stderr)
+        few = max(1, reps // 2)
+        out["call_uniform"] = bench_calls(
+            planner, "holding", 4, "uniform", None, seeds, few, progress
+        )
+        print("\none planner call, semantic stack of 5 ...", file=sys.stderr)
+        out["call_semantic_stack"] = bench_calls(
+            planner, "stack", 5, "semantic", None, seeds, few, progress
+        )
+        print("\none planner call, uniform stack of 5 (leaf 0.052 m) ...", file=sys.stderr)
+        out["call_uniform_stack"] = bench_calls(
+            planner, "stack", 5, "uniform", 0.052, seeds, few, progress
+        )
+    print("\nfull plan, lazy ...", file=sys.stderr)
+    out["full_lazy"] = bench_full(False, seeds, reps, progress)
+    print("\nfull plan, eager ...", file=sys.stderr)
+    out["full_eager"] = bench_full(True, seeds, reps, progress)
+    print(file=sys.stderr)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for name, fig in out.items():
+            rest = {k: v for k, v in fig.items() if k not in ("n", "median_s", "p90_s", "min_s")}
+            print(
+                f"{name:18s} n={fig['n']:3d} median {fig['median_s']:.3f} s  p90 {fig['p90_s']:.3f} s  {rest}"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
