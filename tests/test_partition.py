@@ -91,7 +91,7 @@ def check_conservative(p: Partition, scene: SceneSpec, n=4000, seed=0):
     assert inside.all(axis=2).any(axis=1).all(), "a hidden point lies in no shadow/object boxel"
 
 
-@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(scenes(), st.sampled_from(["semantic", "uniform", "maximal"]))
 def test_random_scenes_partition_properties(scene, strategy):
     free_merge = "maximal" if strategy == "maximal" else "faces"
