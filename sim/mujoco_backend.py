@@ -45,6 +45,7 @@ ROLE_COLOURS = {
     "cube": (0.3, 0.7, 0.35, 1.0),
 }
 _WORLD_GROUPS = np.array([1, 0, 0, 0, 0, 0], np.uint8)  # ray casts: group 0 only
+SMOOTHING_WINDOW = 0.1  # [s] moving-average window of the joint reference
 _REST_SPEED = 2e-3  # [m/s] and [rad/s]: an object below this is at rest
 
 
@@ -235,9 +236,12 @@ class MujocoBackend(PhysicsBackend):
         """Drive the arm through joint waypoints with the position servos.
 
         The reference moves linearly between waypoints, each segment timed so
-        no joint exceeds ``max_joint_speed``; after the last waypoint the
-        servos hold it until the error is below ``tolerance`` or
-        ``settle_time`` has passed.
+        no joint exceeds ``max_joint_speed``, then is smoothed by a 0.1 s
+        moving average (continuous velocity; a corner where the joint velocity
+        changes by dv [rad/s] is rounded by at most dv * 0.1 / 8 rad, and the
+        motion takes 0.1 s longer); the servos get the reference velocity fed
+        forward. After the last waypoint they hold it until the error is
+        below ``tolerance`` or ``settle_time`` has passed.
 
         Args:
             waypoints: (N, 7) joint configurations [rad]; the first may be the
@@ -247,7 +251,8 @@ class MujocoBackend(PhysicsBackend):
             tolerance: end error at which the hold stops early [rad].
 
         Returns:
-            TrackingReport: max/final joint error [rad], unintended contacts
+            TrackingReport: max joint error against the (smoothed) reference and
+            final error against the last waypoint [rad], unintended contacts
             (robot or held object against anything else), simulated time [s].
 
         Raises:
@@ -264,21 +269,17 @@ class MujocoBackend(PhysicsBackend):
                 f"max_joint_speed must be > 0 rad/s, got {max_joint_speed!r}", max_joint_speed
             )
         dt = self.model.opt.timestep
-        ref_prev = self.arm_q()
+        raw = self._reference(self.arm_q(), wp, max_joint_speed, dt)
+        smooth, vel, _ = self._smoothed(raw, dt)
         max_err, t0 = 0.0, self.data.time
         contacts: set[tuple[str, str]] = set()
-        for q_next in wp:
-            span = float(np.max(np.abs(q_next - ref_prev)))
-            steps = max(1, math.ceil(span / max_joint_speed / dt))
-            vel = (q_next - ref_prev) / (steps * dt)
-            for k in range(1, steps + 1):
-                ref = ref_prev + (q_next - ref_prev) * (k / steps)
-                # feed the reference velocity forward: the servo's damping term then tracks it
-                self.data.ctrl[self._arm_act] = ref + self._lag * vel
-                mujoco.mj_step(self.model, self.data)
-                max_err = max(max_err, float(np.max(np.abs(self.data.qpos[self._arm_qpos] - ref))))
-                self._collect_contacts(contacts)
-            ref_prev = q_next
+        for ref, v in zip(smooth, vel, strict=True):
+            # feed the reference velocity forward: the servo's damping term then tracks it
+            self.data.ctrl[self._arm_act] = ref + self._lag * v
+            mujoco.mj_step(self.model, self.data)
+            max_err = max(max_err, float(np.max(np.abs(self.data.qpos[self._arm_qpos] - ref))))
+            self._collect_contacts(contacts)
+        ref_prev = wp[-1]
         self.data.ctrl[self._arm_act] = ref_prev
         hold_steps = max(1, int(round(settle_time / dt)))
         for _ in range(hold_steps):
@@ -293,6 +294,38 @@ class MujocoBackend(PhysicsBackend):
             contacts=tuple(sorted(contacts)),
             duration=float(self.data.time - t0),
         )
+
+    @staticmethod
+    def _reference(q0: np.ndarray, wp: np.ndarray, speed: float, dt: float) -> np.ndarray:
+        """The planned path sampled every step: straight joint-space segments, each timed so
+        no joint exceeds ``speed``. Shape (T, 7)."""
+        rows, prev = [q0[None]], q0
+        for q_next in wp:
+            span = float(np.max(np.abs(q_next - prev)))
+            steps = max(1, math.ceil(span / speed / dt))
+            frac = np.arange(1, steps + 1)[:, None] / steps
+            rows.append(prev + (q_next - prev) * frac)
+            prev = q_next
+        return np.concatenate(rows)
+
+    @staticmethod
+    def _smoothed(raw: np.ndarray, dt: float, window: float = SMOOTHING_WINDOW):
+        """Moving average of the reference (start and end held): velocity becomes continuous,
+        corners are rounded by at most speed-change x window / 8.
+
+        Returns:
+            (smoothed reference, its velocity, the unsmoothed reference on the same clock),
+            each (T + window / dt, 7).
+        """
+        h = max(1, int(round(window / dt / 2)))
+        padded = np.concatenate(
+            [np.repeat(raw[:1], 2 * h, axis=0), raw, np.repeat(raw[-1:], 2 * h, axis=0)]
+        )
+        csum = np.cumsum(np.vstack([np.zeros((1, 7)), padded]), axis=0)
+        smooth = (csum[2 * h + 1 :] - csum[: -2 * h - 1]) / (2 * h + 1)  # centred on padded[h:-h]
+        target = padded[h:-h]
+        vel = np.gradient(smooth, dt, axis=0)
+        return smooth, vel, target
 
     def _move_fingers(self, target: float, max_time: float) -> float:
         self.data.ctrl[self._grip_act] = target

@@ -61,7 +61,7 @@ def test_follow_trajectory_tracks_within_tolerance():
     q1 = np.array([0.3, -0.3, 0.0, -2.2, 0.0, 1.9, 0.785])
     q2 = np.array([-0.5, 0.2, 0.3, -1.8, 0.2, 2.2, 0.3])
     report = b.follow_trajectory(np.array([b.arm_q(), q1, q2]), max_joint_speed=1.0)
-    assert report.max_error < 0.02
+    assert report.max_error < 5e-3
     assert report.final_error < 3e-3
     assert report.contacts == ()
     assert report.duration > 1.0  # 1.25 rad at 1 rad/s, at least
