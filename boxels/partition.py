@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import time
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -384,10 +385,9 @@ def build_partition(
         The partition, with ``stats`` holding timings [s] and diagnostics.
 
     Raises:
-        PartitionError: unknown strategy, or a leaf that is not a number >= 0.1 mm.
+        PartitionError: unknown strategy or free-space merge, a leaf that is not
+            a number >= 0.1 mm, or bad ``n_slabs``/``waste``.
     """
-    import time
-
     if strategy not in STRATEGIES:
         raise PartitionError(
             "strategy", f"unknown strategy {strategy!r}; allowed: {', '.join(STRATEGIES)}", strategy
@@ -398,6 +398,14 @@ def build_partition(
             f"unknown free-space merge {free_merge!r}; allowed: {', '.join(FREE_MERGES)}",
             free_merge,
         )
+    if isinstance(n_slabs, bool) or not isinstance(n_slabs, int) or n_slabs < 1:
+        raise PartitionError("n_slabs", f"must be an integer >= 1, got {n_slabs!r}", n_slabs)
+    if (
+        isinstance(waste, bool)
+        or not isinstance(waste, (int, float))
+        or not (waste >= 0 and math.isfinite(waste))
+    ):
+        raise PartitionError("waste", f"must be a finite number >= 0, got {waste!r}", waste)
     size = resolve_leaf(scene, leaf, min_boxel_size)
     t0 = time.perf_counter()
     ws = AABB(scene.workspace.lo, scene.workspace.hi)

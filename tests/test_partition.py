@@ -155,6 +155,8 @@ def test_auto_leaf_and_floor():
         ({"leaf": "fine"}, "leaf"),
         ({"min_boxel_size": 0.0}, "min_boxel_size"),
         ({"free_merge": "glue"}, "free_merge"),
+        ({"n_slabs": 0}, "n_slabs"),
+        ({"waste": -1.0}, "waste"),
     ],
 )
 def test_bad_requests_raise_typed_errors(kwargs, field):
