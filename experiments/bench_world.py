@@ -90,9 +90,9 @@ def bench_generation(repeats: int) -> dict:
             times, attempts = [], []
             for seed in range(repeats):
                 t = time.perf_counter()
-                scenes.generate_scene(goal, difficulty, seed)
+                _, tried = scenes.generate_scene_counted(goal, difficulty, seed)
                 times.append(time.perf_counter() - t)
-                attempts.append(scenes._STATS["attempts"])
+                attempts.append(tried)
             out[f"{goal}/{difficulty}"] = {
                 "time_s": _stats(times),
                 "rerolls_median": float(np.median(attempts)) - 1,

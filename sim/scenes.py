@@ -47,6 +47,7 @@ __all__ = [
     "TRAY_SPEC",
     "SceneGenerationError",
     "generate_scene",
+    "generate_scene_counted",
     "segment_box_fractions",
     "corner_visibility",
     "is_hidden",
@@ -392,7 +393,6 @@ def _stack_scene(rng: np.random.Generator, layout: _Layout, difficulty: int) -> 
     return {"on": on}
 
 
-_STATS = {"attempts": 0}  # re-rolls used by the last generate_scene call (for the benchmark)
 _DIFFICULTY_RANGE = {"holding": (1, 6), "stack": (2, 5), "find-and-tray-stack": (1, 5)}
 
 
@@ -404,7 +404,19 @@ def generate_scene(
     workspace: Workspace = DEFAULT_WORKSPACE,
     cameras: tuple[CameraSpec, ...] = (DEFAULT_CAMERA,),
 ) -> SceneSpec:
-    """A seeded ground-truth scene for one goal.
+    """A seeded ground-truth scene for one goal (see :func:`generate_scene_counted`)."""
+    return generate_scene_counted(goal, difficulty, seed, workspace=workspace, cameras=cameras)[0]
+
+
+def generate_scene_counted(
+    goal: str,
+    difficulty: int,
+    seed: int,
+    *,
+    workspace: Workspace = DEFAULT_WORKSPACE,
+    cameras: tuple[CameraSpec, ...] = (DEFAULT_CAMERA,),
+) -> tuple[SceneSpec, int]:
+    """A seeded ground-truth scene for one goal, and how many layouts were tried.
 
     Args:
         goal: ``holding``, ``stack`` or ``find-and-tray-stack``.
@@ -415,7 +427,8 @@ def generate_scene(
         cameras: hidden cubes are hidden from every one of these.
 
     Returns:
-        A validated :class:`SceneSpec` with roles, ``hidden`` flags and the goal.
+        A validated :class:`SceneSpec` with roles, ``hidden`` flags and the
+        goal; and the number of layouts tried (1 = no re-roll).
 
     Raises:
         SceneGenerationError: unknown goal, difficulty out of range, negative
@@ -461,8 +474,7 @@ def generate_scene(
                 "target": parts["target"],
                 "on": [[parts["base"], TRAY_SPEC.name], [parts["target"], parts["base"]]],
             }
-        _STATS["attempts"] = attempt + 1
-        return SceneSpec(
+        scene = SceneSpec(
             workspace=workspace,
             table_height=TABLE_HEIGHT,
             cameras=cameras,
@@ -471,6 +483,7 @@ def generate_scene(
             seed=seed,
             difficulty=difficulty,
         )
+        return scene, attempt + 1
     raise SceneGenerationError(
         f"no valid {goal} scene at difficulty {difficulty} for seed {seed} after {_MAX_SCENE_ATTEMPTS} re-rolls",
         _MAX_SCENE_ATTEMPTS,
