@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import statistics
 import sys
 from collections import Counter
@@ -49,6 +50,7 @@ __all__ = [
     "object_poses",
     "pose_divergence",
     "first_plan_difference",
+    "first_event_difference",
     "pair_records",
     "summarise",
     "write_table",
@@ -121,6 +123,33 @@ def first_plan_difference(plan_a: Sequence[str], plan_b: Sequence[str]) -> int |
     return None if len(plan_a) == len(plan_b) else min(len(plan_a), len(plan_b))
 
 
+_EVENT_TIME = re.compile(r"^\[[0-9.]+s\]\s*")
+
+
+def first_event_difference(
+    events_a: Sequence[str], events_b: Sequence[str]
+) -> tuple[str, str] | None:
+    """The first pair of agent log lines that differ (timestamps and tracebacks ignored).
+
+    This is where two runs of the same seed parted: e.g. a contact that moved a
+    cube on one engine only. Returns None when the logs agree; a missing line
+    is ``""``.
+    """
+
+    def clean(events: Sequence[str]) -> list[str]:
+        lines = [_EVENT_TIME.sub("", str(e)).strip() for e in events]
+        return [line for line in lines if line and not line.startswith("Traceback")]
+
+    a, b = clean(events_a), clean(events_b)
+    for x, y in zip(a, b, strict=False):
+        if x != y:
+            return x, y
+    if len(a) != len(b):
+        n = min(len(a), len(b))
+        return (a[n] if len(a) > n else ""), (b[n] if len(b) > n else "")
+    return None
+
+
 @dataclass
 class PairedEpisode:
     """One seed run on both backends.
@@ -134,6 +163,7 @@ class PairedEpisode:
         plan_length: backend -> executed actions.
         same_plan: the executed plans are identical.
         first_plan_difference: index of the first differing action (None = same).
+        first_event_difference: the first differing agent log lines (a, b), or None.
         divergence: object -> {"pos_m", "angle_rad"} between final states.
         max_divergence_m: largest object position difference [m] (None = no objects).
     """
@@ -150,6 +180,7 @@ class PairedEpisode:
     plan_length: dict[str, int] = field(default_factory=dict)
     same_plan: bool = False
     first_plan_difference: int | None = None
+    first_event_difference: tuple[str, str] | None = None
     divergence: dict[str, dict] = field(default_factory=dict)
     max_divergence_m: float | None = None
 
@@ -201,6 +232,9 @@ def pair_records(
         a, b = (recs[x] for x in backends[:2])
         p.first_plan_difference = first_plan_difference(a.get("plan") or [], b.get("plan") or [])
         p.same_plan = p.first_plan_difference is None
+        p.first_event_difference = first_event_difference(
+            a.get("events") or [], b.get("events") or []
+        )
         p.divergence = pose_divergence(a.get("final_state"), b.get("final_state"))
         if p.divergence:
             p.max_divergence_m = max(d["pos_m"] for d in p.divergence.values())
@@ -289,6 +323,13 @@ def _reasons(counts: Mapping[str, int]) -> str:
     return ", ".join(f"{k} {n}" for k, n in sorted(counts.items(), key=lambda kv: -kv[1])) or "-"
 
 
+def _parting(p: PairedEpisode, a: str, b: str) -> str:
+    if p.first_event_difference is None:
+        return "; agent logs identical"
+    x, y = (t[:200] or "(log ends)" for t in p.first_event_difference)
+    return f"; logs first differ at: {a} `{x}` / {b} `{y}`"
+
+
 def write_table(
     pairs: Sequence[PairedEpisode], path: Path, backends: Sequence[str] = BACKEND_PAIR
 ) -> str:
@@ -330,6 +371,15 @@ def write_table(
             f"({p.message[a][:160] or '-'}); {b} {p.exit_reason[b]} ({p.message[b][:160] or '-'}); "
             f"plans {'identical' if p.same_plan else f'differ from action {p.first_plan_difference}'}; "
             f"max divergence {_fmt(None if p.max_divergence_m is None else 1000 * p.max_divergence_m, 1)} mm"
+            + _parting(p, a, b)
+        )
+    parted = [p for p in pairs if p.agree and p.first_event_difference is not None]
+    lines += ["", "## Same verdict, different course (agent logs part)", ""]
+    if not parted:
+        lines.append("None.")
+    for p in parted:
+        lines.append(
+            f"- {p.goal} d={p.difficulty} seed={p.seed} ({p.exit_reason[a]})" + _parting(p, a, b)
         )
     text = "\n".join(lines) + "\n"
     path.write_text(text)

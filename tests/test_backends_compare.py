@@ -10,6 +10,7 @@ import pytest
 
 from experiments.backends import (
     comparison_cells,
+    first_event_difference,
     first_plan_difference,
     main,
     object_poses,
@@ -76,6 +77,22 @@ def test_pose_divergence_per_object():
     assert div["b"] == {"pos_m": 0.0, "angle_rad": pytest.approx(0.0, abs=1e-7)}
 
 
+def test_first_event_difference_ignores_timestamps():
+    a = [
+        "[0.25s] partition: 2 object",
+        "[1.19s] contacts: [['hid0', 'left_finger']]",
+        "[1.20s] disturbed ['hid0']",
+    ]
+    b = [
+        "[0.50s] partition: 2 object",
+        "[1.15s] contacts: [['hid0', 'left_finger']]",
+        "[1.17s] sense hid1: empty",
+    ]
+    assert first_event_difference(a, b) == ("disturbed ['hid0']", "sense hid1: empty")
+    assert first_event_difference(a[:2], b[:2]) is None
+    assert first_event_difference(a, a[:2]) == ("disturbed ['hid0']", "")
+
+
 def test_first_plan_difference():
     assert first_plan_difference(["a", "b"], ["a", "b"]) is None
     assert first_plan_difference(["a", "b"], ["a", "c"]) == 1
@@ -124,6 +141,7 @@ def test_report_only_writes_pairs_table_and_figure(tmp_path, capsys):
     table = (tmp_path / "backends.md").read_text()
     assert "| holding | 1 | 100.0 (1) | 100.0 (1) | 0.0 | 1/1 |" in table
     assert "stack d=2 seed=0: mujoco success" in table and "pybullet false_success" in table
+    assert "agent logs identical" in table
     assert (tmp_path / "backends.png").stat().st_size > 1000
     assert "wrote" in capsys.readouterr().out
 
