@@ -60,6 +60,15 @@ ARM_LIMITS = np.array(
     ]
 )
 OBJECT_DENSITY = 600.0  # [kg/m^3], as the MuJoCo backend: a 5 cm cube weighs 75 g
+# the MuJoCo backend's colours, so both engines' pictures read the same
+ROLE_COLOURS = {
+    "occluder": (0.85, 0.55, 0.15, 1.0),
+    "target": (0.1, 0.75, 0.85, 1.0),
+    "hidden": (0.3, 0.45, 0.9, 1.0),
+    "visible": (0.9, 0.25, 0.3, 1.0),
+    "tray": (0.35, 0.35, 0.4, 1.0),
+    "cube": (0.3, 0.7, 0.35, 1.0),
+}
 _REST_SPEED = 2e-3  # [m/s] and [rad/s]: an object below this is at rest
 # Grasp point along the hand's z-axis [m]: the URDF's panda_grasptarget, which
 # the MJCF's ``gripper`` site copies (midway between the fingertip pads).
@@ -232,7 +241,7 @@ class PyBulletBackend(PhysicsBackend):
         half = list(o.table_half_extents)
         shape = self._pb.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
         visual = self._pb.createVisualShape(
-            pybullet.GEOM_BOX, halfExtents=half, rgbaColor=[0.55, 0.45, 0.35, 1]
+            pybullet.GEOM_BOX, halfExtents=half, rgbaColor=[0.7, 0.58, 0.44, 1]
         )
         centre = [o.table_center_xy[0], o.table_center_xy[1], self.scene.table_height - half[2]]
         body = self._pb.createMultiBody(0.0, shape, visual, centre)
@@ -306,9 +315,7 @@ class PyBulletBackend(PhysicsBackend):
     def _build_object(self, obj: ObjectSpec) -> int:
         half = list(obj.half_extents)
         shape = self._pb.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
-        colour = {"tray": [0.6, 0.6, 0.6, 1], "occluder": [0.2, 0.4, 0.8, 1]}.get(
-            obj.role, [0.85, 0.2, 0.2, 1]
-        )
+        colour = list(ROLE_COLOURS.get(obj.role, (0.6, 0.6, 0.6, 1.0)))
         visual = self._pb.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=colour)
         mass = self.options.object_density * float(np.prod(obj.size)) if obj.movable else 0.0
         body = self._pb.createMultiBody(mass, shape, visual, list(obj.pos), yaw_to_xyzw(obj.yaw))
