@@ -63,6 +63,8 @@ OBSERVED_REMAINDER_TOL = 1e-6
 WORKSPACE_NUDGE = 0.01
 #: Largest gap [m] between an object's bottom and another's top for it to count as on it.
 STACK_GAP_TOL = 0.01
+#: Senses of one same region box after which a still-blocked view ends the episode.
+MAX_SENSES_PER_REGION = 3
 #: Size assumed for a sought object no camera has seen [m]: the largest hidden cube.
 SOUGHT_SIZE = (0.056, 0.056, 0.056)
 
@@ -155,11 +157,11 @@ class _EpisodeEnd(Exception):
 
 
 def _releases(actions: list, obj: str) -> bool:
-    """True when ``actions`` put ``obj`` down (place or stack) before acting on anything else."""
+    """True when ``actions`` put ``obj`` down (place or stack) before picking anything else."""
     for a in actions:
         if a.name in ("place", "stack"):
             return a.object == obj
-        if a.name in ("pick", "sense"):
+        if a.name == "pick":
             return False
     return False
 
@@ -204,7 +206,7 @@ class SensePlanActAgent:
         self.known: dict[str, ObjectSpec] = {}
         self.partition: Any = None
         self._partition_key: Any = None
-        self._no_progress = 0
+        self._sensed: dict[tuple, int] = {}
         self._revealed: set[str] = set()
         self._t0 = time.monotonic()
 
@@ -254,13 +256,16 @@ class SensePlanActAgent:
         from planning.lazy import PlannerConfig, TaskPlanner
 
         self.ik = ArmIK()
-        self.planner = TaskPlanner(
+        export = str(self.config.export_pddl) if self.config.export_pddl else None
+        self.planner = TaskPlanner(PlannerConfig(export_pddl=export))
+        self.planner_unprotected = TaskPlanner(
             PlannerConfig(
-                export_pddl=str(self.config.export_pddl) if self.config.export_pddl else None
+                export_pddl=export and export + "/unprotected", protect_unknown_views=False
             )
         )
         self.sought = self._sought_objects()
         self.held: str | None = None
+        self.held_grasp: Any = None
         self.on: dict[str, str] = {}
         self._detect()
         self._refresh_belief()
@@ -364,6 +369,9 @@ class SensePlanActAgent:
             on=dict(self.on),
         )
         self.belief.observed_boxes = observed
+        self.belief.held_grasp = (
+            self.held_grasp if self.held is not None else None
+        )  # for the planner
         self.belief.rebind(self.partition)
         if why is not None:
             c = self.partition.counts
@@ -403,17 +411,20 @@ class SensePlanActAgent:
 
     # -- planning ---------------------------------------------------------------------------
     def _plan(self) -> list:
+        """One plan from the current belief; the view-protecting domain first.
+
+        ``place`` refuses cells that block the view of a shadow still unknown;
+        with coarse free cells that can leave no cell at all to put an
+        occluder, so a failed call is retried once with that protection off
+        (sound either way: a blocked view is only ever a reason to replan).
+        """
         from planning.lazy import PlanStatus
 
-        t0 = time.monotonic()
-        try:
-            result = self.planner.solve(
-                self.partition, self.belief, self.backend.arm_q(), self.goal_spec, self.deadline
-            )
-        finally:
-            self.report.planning_time_s += time.monotonic() - t0
-            self.report.planner_calls += 1
-        if self.report.planner_calls == 1 and result.init_facts:
+        result = self._solve(self.planner)
+        if result.status is PlanStatus.NO_PLAN and time.monotonic() < self.deadline:
+            self._log(f"no plan with view-protecting places ({result.message}); retrying without")
+            result = self._solve(self.planner_unprotected)
+        if self.report.planner_calls <= 2 and result.init_facts and not self.report.init_facts:
             self.report.init_facts = int(result.init_facts[0])
         if result.status is PlanStatus.SOLVED:
             self._log(f"plan {self.report.planner_calls}: " + " ".join(str(a) for a in result.plan))
@@ -427,13 +438,23 @@ class SensePlanActAgent:
             raise _EpisodeEnd(ExitReason.NO_PLAN_FOUND, result.message or "planner found no plan")
         raise _EpisodeEnd(ExitReason.ERROR, f"planner error: {result.message}")
 
+    def _solve(self, planner: Any) -> Any:
+        t0 = time.monotonic()
+        try:
+            return planner.solve(
+                self.partition, self.belief, self.backend.arm_q(), self.goal_spec, self.deadline
+            )
+        finally:
+            self.report.planning_time_s += time.monotonic() - t0
+            self.report.planner_calls += 1
+
     # -- execution -----------------------------------------------------------------------------
     def _execute(self, plan: list) -> bool:
         """Execute ``plan``; True when it ran to the end, False when a contradiction cut it short.
 
-        A sense that contradicts the plan while an object is held does not
-        stop the arm mid-air: the plan's own moves carry on until it releases
-        the object, then the agent replans (from a free hand).
+        A contradiction while an object is held (a sense, a disturbed
+        neighbour) does not stop the arm mid-air: the plan's own moves carry on
+        until it releases the object, then the agent replans from a free hand.
         """
         deferred: str | None = None
         for i, action in enumerate(plan):
@@ -459,8 +480,12 @@ class SensePlanActAgent:
                 else:
                     raise AgentError(f"unknown action {action.name!r}", action.name)
             except _Contradiction as why:
-                self._log(f"abandoning the plan: {why}")
-                return False
+                if self.held is not None and _releases(plan[i + 1 :], self.held):
+                    deferred = f"{why} (while holding {self.held})"
+                    self._log(f"carrying on to release {self.held}: {why}")
+                else:
+                    self._log(f"abandoning the plan: {why}")
+                    return False
             self._step(str(action))
         return deferred is None
 
@@ -495,7 +520,7 @@ class SensePlanActAgent:
         failed; replan.
         """
         from boxels.geometry import AABB
-        from sim.perception import sense_region
+        from sim.perception import EMPTY, sense_region
 
         self.report.senses += 1
         sought = action.object
@@ -507,7 +532,10 @@ class SensePlanActAgent:
         revealed = sorted(self._revealed | {d.name for d in obs.revealed})
         self._revealed.clear()
         region = AABB(lo, hi)
-        visible = self._visible_part(region)
+        if obs.status == EMPTY:  # every sightline into the region reached it: seen empty
+            visible = [region]
+        else:  # only what no detected object hides now (revealed ones included)
+            visible = self._visible_part(region)
         gained = sum(b.volume for b in visible)
         self.belief.observed_boxes.extend((b.lo, b.hi) for b in visible)
         found = sought in self.known
@@ -522,15 +550,14 @@ class SensePlanActAgent:
             + (f"; blocked by {list(obs.blocked_by)}" if obs.blocked_by else "")
             + f"; camera sees {obs.visible_fraction:.0%}, {gained / region.volume:.0%} now observed"
         )
-        if gained <= OBSERVED_REMAINDER_TOL and not revealed and not found:
-            self._no_progress += 1
-            if self._no_progress >= 3:
-                raise _EpisodeEnd(
-                    ExitReason.NO_PLAN_FOUND,
-                    f"view of {action.boxel} stays blocked: 3 senses observed nothing new",
-                )
-        else:
-            self._no_progress = 0
+        key = (tuple(round(v, 3) for v in lo), tuple(round(v, 3) for v in hi))
+        self._sensed[key] = self._sensed.get(key, 0) + 1
+        if self._sensed[key] > MAX_SENSES_PER_REGION and not found:
+            raise _EpisodeEnd(
+                ExitReason.NO_PLAN_FOUND,
+                f"the view of region {action.boxel} {key} stays blocked after "
+                f"{MAX_SENSES_PER_REGION} senses; it stays unknown (never declared empty unseen)",
+            )
         return found and not any(sought in a.args for a in rest)
 
     def _hidden_now(self) -> list:
@@ -571,6 +598,7 @@ class SensePlanActAgent:
         res = execute_pick(self.backend, name, PickMotion(self.backend.arm_q()[None], down))
         if res.success:
             self.held = name
+            self.held_grasp = action.grasp
             self.belief.picked(name)
         self._after(action, res)
 

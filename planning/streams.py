@@ -343,7 +343,12 @@ class PlanningScene:
         for name, ob in self.belief.objects.items():
             if ob.pos is not None and name != self.belief.held:
                 poses.append((name, tuple(ob.pos), ob.yaw))
-        return PlanState(tuple(sorted(poses)), None, tuple(sorted(self.belief.on.items())))
+        held = None
+        if self.belief.held is not None:  # planning from a held object (a replan mid-carry)
+            name = self.belief.held
+            grasp = getattr(self.belief, "held_grasp", None) or next(sample_grasps(self.specs[name]), None)
+            held = None if grasp is None else (name, grasp)
+        return PlanState(tuple(sorted(poses)), held, tuple(sorted(self.belief.on.items())))
 
     def apply_state(self, state: PlanState) -> Attachment | None:
         """Move the collision world's boxes to ``state``; return the held object's attachment."""
@@ -585,10 +590,19 @@ class MotionSampler(ContextSampler):
         return (TrajectoryValue(res.trajectory, res.direct),)
 
 
-def thesis_streams(scene: PlanningScene, goal_pairs: set[tuple[str, str]]) -> tuple[Stream, ...]:
-    """The four thesis streams (Listing A.2) bound to the motion-stream implementations."""
+def thesis_streams(
+    scene: PlanningScene, goal_pairs: set[tuple[str, str]], protect_unknown_views: bool = True
+) -> tuple[Stream, ...]:
+    """The four thesis streams (Listing A.2) bound to the motion-stream implementations.
+
+    Args:
+        scene: the planning scene of the belief.
+        goal_pairs: the goal's (top, support) pairs (``compute-stack-kin`` is for these).
+        protect_unknown_views: leave out placements that block an unknown
+            shadow (as the domain's ``place`` does when it protects views).
+    """
     belief = scene.belief
-    place_boxels = _place_boxels(belief)
+    place_boxels = _place_boxels(belief, protect_unknown_views)
     return (
         Stream(
             "sample-grasp",
@@ -632,7 +646,7 @@ def thesis_streams(scene: PlanningScene, goal_pairs: set[tuple[str, str]]) -> tu
     )
 
 
-def _place_boxels(belief: Belief) -> dict[str, set[str]]:
+def _place_boxels(belief: Belief, protect_unknown_views: bool = True) -> dict[str, set[str]]:
     """Object -> free boxels on the table that fit it and keep unknown shadows visible.
 
     Only for objects whose pose is known: a hidden object is sought; once found
@@ -640,7 +654,7 @@ def _place_boxels(belief: Belief) -> dict[str, set[str]]:
     """
     view = belief.partition
     surface = view.surface_ids()
-    live = set(belief.unknown_shadows)
+    live = set(belief.unknown_shadows) if protect_unknown_views else set()
     blocking: dict[str, set[str]] = {}
     for o, b, r in view.blocks_view_at:
         if r in live:
