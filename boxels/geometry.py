@@ -57,6 +57,8 @@ Vec3 = tuple[float, float, float]
 
 
 def _vec3(v: Any, what: str) -> Vec3:
+    if type(v) is tuple and len(v) == 3 and all(type(x) is float and math.isfinite(x) for x in v):
+        return v  # fast path: the partition builds many boxes from float tuples
     try:
         arr = np.asarray(v, dtype=float).reshape(-1)
     except (TypeError, ValueError) as exc:

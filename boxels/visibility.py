@@ -44,10 +44,12 @@ _EYE = np.eye(3)
 
 def corridor_axes(camera: Sequence[float], region: AABB) -> np.ndarray:
     """The 27 candidate separating axes of the corridor hull(camera, region) vs boxes: (27, 3)."""
-    c = np.asarray(camera, float)
-    dirs = region.corners() - c  # (8, 3)
-    cross = np.cross(_EYE[:, None, :], dirs[None, :, :]).reshape(-1, 3)  # (24, 3)
-    return np.vstack([_EYE, cross])
+    d = region.corners() - np.asarray(camera, float)  # (8, 3)
+    zero = np.zeros(len(d))
+    ex = np.stack([zero, -d[:, 2], d[:, 1]], axis=1)  # e_x x d
+    ey = np.stack([d[:, 2], zero, -d[:, 0]], axis=1)  # e_y x d
+    ez = np.stack([-d[:, 1], d[:, 0], zero], axis=1)  # e_z x d
+    return np.vstack([_EYE, ex, ey, ez])
 
 
 def corridor_intersects(
@@ -117,29 +119,24 @@ def blocks_view_facts(
     obj_boxels = [b for b in boxels if b.kind is BoxelKind.OBJECT]
     free = [b for b in boxels if b.kind is BoxelKind.FREE_SPACE]
     movable = sorted(o.name for o in objects if o.movable)
-    o_lo = np.array([b.box.lo for b in obj_boxels]).reshape(-1, 3)
-    o_hi = np.array([b.box.hi for b in obj_boxels]).reshape(-1, 3)
-    f_lo = np.array([b.box.lo for b in free]).reshape(-1, 3)
-    f_hi = np.array([b.box.hi for b in free]).reshape(-1, 3)
+    cand = obj_boxels + free  # test both kinds with one call per (camera, shadow)
+    c_lo = np.array([b.box.lo for b in cand]).reshape(-1, 3)
+    c_hi = np.array([b.box.hi for b in cand]).reshape(-1, 3)
+    n_obj = len(obj_boxels)
     facts: set[tuple[str, str, str]] = set()
     for r in boxels:
         if r.kind is not BoxelKind.SHADOW:
             continue
         best = None
         for cam in cameras:
-            hit = corridor_intersects(cam, r.box, o_lo, o_hi)
-            if best is None or hit.sum() < best[0].sum():
-                best = (hit, cam)
-        obj_hit, cam = best
+            hit = corridor_intersects(cam, r.box, c_lo, c_hi)
+            if best is None or hit[:n_obj].sum() < best[:n_obj].sum():
+                best = hit
         blockers = set(r.occluders)
-        for b, h in zip(obj_boxels, obj_hit, strict=True):
-            if h:
-                blockers.add(b.object)
-        for b in obj_boxels:
-            if b.object in blockers:
-                facts.add((b.object, b.id, r.id))
-        if movable and free:
-            for b, h in zip(free, corridor_intersects(cam, r.box, f_lo, f_hi), strict=True):
+        blockers.update(b.object for b, h in zip(obj_boxels, best[:n_obj], strict=True) if h)
+        facts.update((b.object, b.id, r.id) for b in obj_boxels if b.object in blockers)
+        if movable:
+            for b, h in zip(free, best[n_obj:], strict=True):
                 if h:
                     facts.update((o, b.id, r.id) for o in movable)
     return sorted(facts)

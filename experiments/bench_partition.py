@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
@@ -37,13 +38,21 @@ TARGET_TOTAL = (22, 38)
 TARGET_RATIO = 8.0
 
 
-def _time_calls(scene: SceneSpec, strategy: str, reps: int, **kw) -> list[float]:
-    out = []
+def _time_calls(
+    scene: SceneSpec, strategy: str, reps: int, **kw
+) -> tuple[list[float], list[float]]:
+    """Wall-clock and process-CPU seconds of ``reps`` calls (CPU time is immune to other jobs' load)."""
+    wall, cpu = [], []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         build_partition(scene, strategy, **kw)
-        out.append(time.perf_counter() - t0)
-    return out
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return wall, cpu
+
+
+def _ms(values: list[float]) -> dict[str, float]:
+    return {k: v * 1000 if k != "n" else v for k, v in _summary(values).items()}
 
 
 def _summary(values: list[float]) -> dict[str, float]:
@@ -99,18 +108,30 @@ def _sim_scenes(n_occ: int, seeds: range) -> list[SceneSpec] | None:
 def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     seeds = range(4 if quick else 10)
     reps = 3 if quick else 15
-    result: dict[str, Any] = {"reps_per_scene": reps, "seeds": len(seeds), "by_occluders": {}}
+    result: dict[str, Any] = {
+        "reps_per_scene": reps,
+        "seeds": len(seeds),
+        "load_average_at_start": list(os.getloadavg()),
+        "cpu_count": os.cpu_count(),
+        "by_occluders": {},
+    }
     for n in (2, 3, 4):
         if progress:
             print(f"[bench partition] {n} occluders ...", file=sys.stderr, flush=True)
         scenes = [thesis_like_scene(n, s).visible_only() for s in seeds]
-        sem_t, uni_t = [], []
+        sem_w, sem_c, uni_w, uni_c = [], [], [], []
         for sc in scenes:
-            sem_t += _time_calls(sc, "semantic", reps)
-            uni_t += _time_calls(sc, "uniform", reps)
+            w, c = _time_calls(sc, "semantic", reps)
+            sem_w += w
+            sem_c += c
+            w, c = _time_calls(sc, "uniform", reps)
+            uni_w += w
+            uni_c += c
         block = {
-            "semantic_ms": {k: v * 1000 if k != "n" else v for k, v in _summary(sem_t).items()},
-            "uniform_ms": {k: v * 1000 if k != "n" else v for k, v in _summary(uni_t).items()},
+            "semantic_ms": _ms(sem_w),
+            "uniform_ms": _ms(uni_w),
+            "semantic_cpu_ms": _ms(sem_c),
+            "uniform_cpu_ms": _ms(uni_c),
             "thesis_like": _counts_block(scenes),
         }
         sim = _sim_scenes(n, seeds)
@@ -122,14 +143,16 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
     scene = thesis_like_scene(4, 0).visible_only()
     leaves = {}
     for leaf in (0.05, 0.01, 0.001):
-        times = []
+        times, cpu = [], []
         part = None
         for _ in range(1 if (quick and leaf < 0.01) else 3):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             part = build_partition(scene, "semantic", leaf=leaf)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
         leaves[f"{leaf:g}"] = {
             "seconds_median": statistics.median(times),
+            "cpu_seconds_median": statistics.median(cpu),
             "n": len(times),
             "counts": part.counts,
             "raw_octree_cells": part.stats["octree"]["raw_cells"],
@@ -139,6 +162,7 @@ def run(quick: bool = False, progress: bool = True) -> dict[str, Any]:
             },
         }
     result["leaf_cost_4occ_seed0"] = leaves
+    result["load_average_at_end"] = list(os.getloadavg())
     result["targets"] = _targets(result)
     return result
 
@@ -151,14 +175,14 @@ def _targets(r: dict[str, Any]) -> dict[str, Any]:
     ratios = [f["free_ratio"]["mean"] for f in fam]
     max_totals = [f["maximal_total"]["mean"] for f in fam]
     max_ratios = [f["maximal_free_ratio"]["mean"] for f in fam]
-    sem_ms, uni_ms = four["semantic_ms"]["median"], four["uniform_ms"]["median"]
+    sem_ms, uni_ms = four["semantic_cpu_ms"]["median"], four["uniform_cpu_ms"]["median"]
     return {
-        "semantic_4occ_median_ms": {
+        "semantic_4occ_median_cpu_ms": {
             "value": sem_ms,
             "target": f"<= {TARGET_SEMANTIC_MS}",
             "pass": sem_ms <= TARGET_SEMANTIC_MS,
         },
-        "uniform_4occ_median_ms": {
+        "uniform_4occ_median_cpu_ms": {
             "value": uni_ms,
             "target": f"<= {TARGET_UNIFORM_MS}",
             "pass": uni_ms <= TARGET_UNIFORM_MS,
@@ -183,8 +207,8 @@ def _targets(r: dict[str, Any]) -> dict[str, Any]:
             "target": f">= {TARGET_RATIO}",
             "pass": min(max_ratios) >= TARGET_RATIO,
         },
-        "one_mm_leaf_finishes_s": {
-            "value": r["leaf_cost_4occ_seed0"]["0.001"]["seconds_median"],
+        "one_mm_leaf_finishes_cpu_s": {
+            "value": r["leaf_cost_4occ_seed0"]["0.001"]["cpu_seconds_median"],
             "target": "finishes",
             "pass": True,
         },
@@ -195,14 +219,21 @@ def _print_human(r: dict[str, Any]) -> None:
     print(
         f"partition benchmark: {r['seeds']} seeded scenes per occluder count; timings over {r['reps_per_scene']} calls per scene"
     )
+    la0, la1 = r["load_average_at_start"], r["load_average_at_end"]
     print(
-        "time per build_partition call (shadows + free space + blocks_view_at), thesis-like scenes [ms]:"
+        "time per build_partition call (shadows + free space + blocks_view_at), thesis-like scenes [ms];"
+        f" load average {la0[0]:.1f} -> {la1[0]:.1f} on {r['cpu_count']} cores: wall time includes"
+        " waiting for the CPU, process CPU time is the cost of the work itself"
     )
-    print("  occ | semantic median / p90 (n) | uniform median / p90 (n)")
+    print(
+        "  occ | semantic CPU med / p90 | semantic wall med / p90 | uniform CPU med / p90 | uniform wall med / p90 |   n"
+    )
     for n, b in r["by_occluders"].items():
-        s, u = b["semantic_ms"], b["uniform_ms"]
+        sc, sw = b["semantic_cpu_ms"], b["semantic_ms"]
+        uc, uw = b["uniform_cpu_ms"], b["uniform_ms"]
         print(
-            f"   {n}  | {s['median']:7.2f} / {s['p90']:7.2f} ({s['n']:3d}) | {u['median']:7.2f} / {u['p90']:7.2f} ({u['n']:3d})"
+            f"   {n}  | {sc['median']:7.2f} / {sc['p90']:7.2f}     | {sw['median']:7.2f} / {sw['p90']:7.2f}      | "
+            f"{uc['median']:7.2f} / {uc['p90']:7.2f}    | {uw['median']:7.2f} / {uw['p90']:7.2f}     | {sc['n']:3d}"
         )
     print(
         "boxel counts (mean [min-max] over scenes); faces = default merge, maximal = --free-merge maximal:"
@@ -227,7 +258,7 @@ def _print_human(r: dict[str, Any]) -> None:
     for leaf, v in r["leaf_cost_4occ_seed0"].items():
         st = v["stage_seconds"]
         print(
-            f"  leaf {leaf} m: {v['seconds_median']:.3f} s (median of {v['n']}; shadows {st['time_shadows_s']:.3f}, "
+            f"  leaf {leaf} m: {v['seconds_median']:.3f} s wall, {v['cpu_seconds_median']:.3f} s CPU (median of {v['n']}; shadows {st['time_shadows_s']:.3f}, "
             f"free {st['time_free_s']:.3f}, facts {st['time_facts_s']:.3f}), counts {v['counts']}, "
             f"{v['raw_octree_cells']} raw octree cells, {v['blocks_view_at']} blocks_view_at facts"
         )
