@@ -1,0 +1,234 @@
+"""One-episode runs end to end (generated scenes, real MuJoCo/FD/mink/OMPL) and the CLI.
+
+Each test checks the episode record (DESIGN.md's fields plus goal_spec and
+final_state), not only the exit reason.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from experiments.episode import (  # noqa: E402
+    EpisodeConfig,
+    EpisodeConfigError,
+    code_version,
+    main,
+    run_episode,
+    variant_settings,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+RECORD_KEYS = {
+    "goal",
+    "variant",
+    "difficulty",
+    "seed",
+    "backend",
+    "success",
+    "exit_reason",
+    "planning_time_s",
+    "wall_time_s",
+    "replans",
+    "planner_calls",
+    "counts",
+    "init_facts",
+    "plan",
+    "version",
+    "goal_spec",
+    "final_state",
+}
+
+
+def objects_by_name(record: dict) -> dict:
+    return {o["name"]: o for o in record["final_state"]["objects"]}
+
+
+def check_common(record: dict, config: EpisodeConfig) -> None:
+    assert RECORD_KEYS <= set(record)
+    assert record["goal"] == config.goal and record["seed"] == config.seed
+    assert record["difficulty"] == config.difficulty and record["variant"] == config.variant
+    assert record["backend"] == "mujoco"
+    assert record["version"].startswith("0.1.0")
+    assert record["replans"] == max(0, record["planner_calls"] - 1)
+    assert 0.0 < record["planning_time_s"] < record["wall_time_s"]
+    assert set(record["counts"]) == {"object", "shadow", "free_space"}
+    assert record["init_facts"] > 0
+    json.dumps(record)  # JSON-ready
+
+
+def test_holding_episode_succeeds_and_holds_the_target():
+    config = EpisodeConfig("holding", 2, 0)
+    rec = run_episode(config).to_dict()
+    check_common(rec, config)
+    assert rec["success"] is True and rec["exit_reason"] == "success", rec["message"]
+    target = rec["goal_spec"]["target"]
+    assert rec["final_state"]["held"] == target
+    assert rec["plan"][-1].startswith(f"(pick {target}")
+    assert rec["senses"] >= 1 and any(a.startswith("(sense ") for a in rec["plan"])
+    assert rec["counts"]["shadow"] >= 2
+
+
+def test_stack_episode_builds_the_tower():
+    config = EpisodeConfig("stack", 2, 1)
+    rec = run_episode(config).to_dict()
+    check_common(rec, config)
+    assert rec["success"] is True, rec["message"]
+    objs = objects_by_name(rec)
+    for top, support in rec["goal_spec"]["on"]:
+        a, b = objs[top], objs[support]
+        assert abs((a["pos"][2] - a["size"][2] / 2) - (b["pos"][2] + b["size"][2] / 2)) < 0.01
+        assert np.hypot(a["pos"][0] - b["pos"][0], a["pos"][1] - b["pos"][1]) < 0.02
+    assert rec["senses"] == 0  # nothing hidden in a stack scene
+    assert sum(a.startswith("(stack ") for a in rec["plan"]) == len(rec["goal_spec"]["on"])
+
+
+@pytest.mark.slow
+def test_find_and_tray_stack_episode(tmp_path):
+    config = EpisodeConfig("find-and-tray-stack", 2, 0, export_pddl=tmp_path / "pddl")
+    rec = run_episode(config).to_dict()
+    check_common(rec, config)
+    assert rec["success"] is True, rec["message"]
+    objs = objects_by_name(rec)
+    spec = rec["goal_spec"]
+    assert (
+        objs[spec["target"]]["pos"][2] > objs[spec["base"]]["pos"][2] > objs[spec["tray"]]["pos"][2]
+    )
+    assert rec["senses"] >= 1
+    problems = sorted((tmp_path / "pddl").glob("problem_*.pddl"))
+    assert (tmp_path / "pddl" / "domain.pddl").exists() and len(problems) >= rec["planner_calls"]
+
+
+def test_false_success_when_a_placement_is_bad():
+    # After the tower's last stack, a "bad placement" slides the top cube off its
+    # support: the symbolic plan is done, the physics check must say no.
+    config = EpisodeConfig("stack", 2, 1)
+
+    def slide_top_cube_off(partition, label):
+        if label.startswith("(stack "):
+            top = label.split()[1]
+            backend = slide_top_cube_off.backend
+            pos, quat = backend.object_pose(top)
+            backend.set_object_pose(top, (pos[0], pos[1] + 0.09, 0.025), quat)
+
+    from sim import backend as sim_backend
+
+    made = sim_backend.make_backend
+
+    def make_and_remember(name, scene, **options):
+        b = made(name, scene, **options)
+        slide_top_cube_off.backend = b
+        return b
+
+    sim_backend.make_backend = make_and_remember
+    try:
+        rec = run_episode(config, on_step=slide_top_cube_off).to_dict()
+    finally:
+        sim_backend.make_backend = made
+    check_common(rec, config)
+    assert rec["success"] is False and rec["exit_reason"] == "false_success"
+    assert "physics check failed" in rec["message"]
+    top, support = rec["goal_spec"]["on"][0]
+    objs = objects_by_name(rec)
+    assert objs[top]["pos"][2] < 0.03  # on the table, not on its support
+
+
+def test_tiny_budget_times_out_with_a_record():
+    config = EpisodeConfig("holding", 3, 2, budget=0.05)
+    rec = run_episode(config).to_dict()
+    assert rec["exit_reason"] == "timed_out" and rec["success"] is False
+    assert rec["wall_time_s"] < 30.0
+    assert "budget spent" in rec["message"]
+    assert rec["final_state"]["held"] is None
+
+
+def test_errors_become_records_not_crashes():
+    from sim.scenes import generate_scene
+
+    scene = generate_scene("stack", 2, 0)
+    rec = run_episode(EpisodeConfig("holding", 2, 0), scene=scene).to_dict()
+    assert rec["exit_reason"] == "error" and rec["success"] is False
+    assert "its kind must be 'holding'" in rec["message"]
+
+
+def test_config_validation_names_the_field():
+    with pytest.raises(
+        EpisodeConfigError, match="variant='fancy' is not allowed; allowed: semantic"
+    ):
+        EpisodeConfig("holding", 2, 0, variant="fancy")
+    with pytest.raises(EpisodeConfigError, match="budget"):
+        EpisodeConfig("holding", 2, 0, budget=0)
+    with pytest.raises(EpisodeConfigError, match="goal"):
+        EpisodeConfig("juggle", 2, 0)
+
+
+def test_variant_settings():
+    assert variant_settings("semantic") == {
+        "strategy": "semantic",
+        "leaf": None,
+        "min_boxel_size": None,
+    }
+    assert variant_settings("semantic+mbs0.05")["min_boxel_size"] == 0.05
+    assert variant_settings("uniform", 0.08) == {
+        "strategy": "uniform",
+        "leaf": 0.08,
+        "min_boxel_size": None,
+    }
+
+
+def test_code_version_has_package_version():
+    v = code_version()
+    assert v.startswith("0.1.0")
+
+
+def test_cli_json_last_line_and_summary(capsys):
+    code = main(["--goal", "stack", "--difficulty", "2", "--seed", "1", "--json"])
+    out, err = capsys.readouterr()
+    rec = json.loads(out.strip().splitlines()[-1])
+    assert code == (0 if rec["success"] else 1)
+    assert rec["goal"] == "stack" and rec["exit_reason"] in {"success", "false_success"}
+    assert "stack d=2 seed=1 semantic [mujoco]" in err and "planning" in err
+
+
+def test_cli_rejects_bad_arguments():
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "experiments.episode",
+            "--goal",
+            "holding",
+            "--difficulty",
+            "2",
+            "--seed",
+            "0",
+            "--budget",
+            "-1",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and "budget" in proc.stderr
+
+
+@pytest.mark.slow
+def test_video_has_frames(tmp_path):
+    out = tmp_path / "ep.mp4"
+    rec = run_episode(EpisodeConfig("stack", 2, 1, video=out)).to_dict()
+    assert rec["success"] is True
+    written = list(tmp_path.glob("ep.*"))
+    assert len(written) == 1
+    import imageio.v3 as iio
+
+    frames = iio.imread(written[0], index=None)
+    assert frames.shape[0] >= 1 + len(rec["plan"]) and frames.shape[-1] == 3
