@@ -71,8 +71,8 @@ TRAY_SPEC = ObjectSpec(
 )
 # The hand's underside sits this far above the grasp point; its half thickness across the
 # grasp axis overhangs a small cube towards its occluder (sim/panda.xml: hand box, gripper site).
-HAND_ABOVE_GRASP = 0.042  # [m]
-HAND_HALF_THICKNESS = 0.031  # [m]
+HAND_ABOVE_GRASP = 0.039  # [m]
+HAND_HALF_THICKNESS = 0.0316  # [m]
 GRASP_BELOW_TOP = 0.012  # [m] grasp point depth below a cube's top (pads fully on the cube)
 _CORNER_INSET = 1e-3  # [m] aim rays just inside each corner so they surely reach the box
 _MAX_SCENE_ATTEMPTS = 400

@@ -182,3 +182,36 @@ def test_finger_pads_face_each_other_at_the_opening(model):
             "gripper"
         ).xmat.reshape(3, 3)[:, 2]
         assert abs(pad_z) < 0.011  # the grasp point lies within the pads' height
+
+
+@pytest.mark.parametrize(
+    "link", ["link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "left_finger"]
+)
+def test_collision_primitives_cover_the_reference_meshes(model, link):
+    """Surface samples of pybullet_data's collision mesh lie inside the link's primitives."""
+    import trimesh
+
+    mesh_name = "finger" if link.endswith("finger") else link
+    mesh = trimesh.load(
+        f"{pybullet_data.getDataPath()}/franka_panda/meshes/collision/{mesh_name}.obj", force="mesh"
+    )
+    pts = mesh.sample(2000, seed=0)
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    body = model.body(link).id
+    world = pts @ data.xmat[body].reshape(3, 3).T + data.xpos[body]
+    dist = np.full(len(world), np.inf)
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] != body or not model.geom_contype[g]:
+            continue
+        local = (world - data.geom_xpos[g]) @ data.geom_xmat[g].reshape(3, 3)
+        size = model.geom_size[g]
+        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX:
+            q = np.abs(local) - size
+            sd = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+        else:  # capsule along local z
+            axis_z = np.clip(local[:, 2], -size[1], size[1])
+            sd = np.linalg.norm(local - np.c_[np.zeros((len(local), 2)), axis_z], axis=1) - size[0]
+        dist = np.minimum(dist, sd)
+    assert np.mean(dist <= 0.002) >= 0.97, (link, float(np.mean(dist <= 0.002)))
+    assert dist.max() < 0.015, (link, float(dist.max()))
