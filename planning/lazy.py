@@ -139,6 +139,9 @@ class PlanResult:
         stream_calls: stream name -> evaluations.
         message: why it failed ('' when solved).
         facts: the final problem with the real facts the plan relies on (for validation).
+        views_protected: False when no plan kept every unknown shadow visible
+            and this plan may put an object where it blocks one (it stays
+            unknown: the agent must clear it again before sensing it).
     """
 
     status: PlanStatus
@@ -151,6 +154,7 @@ class PlanResult:
     stream_calls: dict[str, int] = field(default_factory=dict)
     message: str = ""
     facts: TaskFacts | None = None
+    views_protected: bool = True
 
     def to_dict(self) -> dict:
         return {
@@ -163,6 +167,7 @@ class PlanResult:
             "effort": self.effort,
             "stream_calls": dict(self.stream_calls),
             "message": self.message,
+            "views_protected": self.views_protected,
         }
 
 
@@ -174,11 +179,17 @@ class LazyConfig:
         eager: evaluate every relevant stream instance before searching.
         max_effort: highest effort level (asks per failed instance - 1).
         fd: Fast Downward settings.
+        call_timeout_factor: below the highest effort, a Fast Downward call
+            may take this many times the first call before the level is
+            raised instead (proving "no plan" can take far longer than finding one).
+        min_call_timeout_s: floor of that limit [s].
     """
 
     eager: bool = False
     max_effort: int = 2
     fd: FDConfig = FDConfig()
+    call_timeout_factor: float = 5.0
+    min_call_timeout_s: float = 2.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_effort, int) or self.max_effort < 0:
@@ -591,10 +602,20 @@ class LazySolver:
                 return self._finish(result, PlanStatus.TIMED_OUT, start, level, "deadline reached")
             tf, optimistic = self._problem(level)
             problem = to_up_problem(self.domain, tf)
-            fd = self.fd.solve(problem, timeout_s=remaining)
+            limit = remaining
+            if self.fd_results and level < self.config.max_effort:
+                first = self.fd_results[0].total_time_s
+                limit = min(
+                    remaining,
+                    max(self.config.min_call_timeout_s, self.config.call_timeout_factor * first),
+                )
+            fd = self.fd.solve(problem, timeout_s=limit)
             self.fd_results.append(fd)
-            if fd.status is FDStatus.TIMEOUT:
+            if fd.status is FDStatus.TIMEOUT and limit >= remaining:
                 return self._finish(result, PlanStatus.TIMED_OUT, start, level, fd.message)
+            if fd.status is FDStatus.TIMEOUT:  # stuck at this effort: ask the streams for more
+                level += 1
+                continue
             if fd.status is FDStatus.UNSOLVABLE:
                 if level >= self.config.max_effort or not self._more_at(level + 1):
                     msg = f"no plan with the samples available at effort {level}"
@@ -758,9 +779,19 @@ class TaskPlanner:
         self.fd = FastDownward(
             self.env, FDConfig(config.search, config.fd_timeout_s, config.export_pddl)
         )
+        self._relaxed: BoxelDomain | None = None
 
     def close(self) -> None:
         self.fd.close()
+
+    def _solve_once(self, domain, base, belief, goal, q, deadline) -> PlanResult:
+        scene = PlanningScene(belief, self.config.ik, self.config.motion)
+        streams = thesis_streams(scene, set(goal.on), domain.protect_unknown_views)
+        config = LazyConfig(self.config.eager, self.config.max_effort)
+        solver = LazySolver(
+            domain, base.copy(), streams, scene.initial_state(), q, self.fd, config, scene
+        )
+        return solver.solve(deadline)
 
     def __enter__(self) -> TaskPlanner:
         return self
@@ -800,18 +831,19 @@ class TaskPlanner:
         if q.shape != (7,) or not np.all(np.isfinite(q)):
             raise PlanningError(f"robot_q must be 7 finite joint angles [rad], got {robot_q!r}")
         base = task_facts(belief, goal)
-        scene = PlanningScene(belief, self.config.ik, self.config.motion)
-        streams = thesis_streams(scene, set(goal.on))
-        solver = LazySolver(
-            self.domain,
-            base,
-            streams,
-            scene.initial_state(),
-            q,
-            self.fd,
-            LazyConfig(self.config.eager, self.config.max_effort),
-            scene,
-        )
-        result = solver.solve(deadline)
+        result = self._solve_once(self.domain, base, belief, goal, q, deadline)
+        if result.status is PlanStatus.NO_PLAN and self.config.protect_unknown_views:
+            # Every cell an occluder could go to blocks some unknown shadow: allow it,
+            # the shadow stays unknown (never declared empty) and can be cleared later.
+            if self._relaxed is None:
+                self._relaxed = BoxelDomain.build(self.env, protect_unknown_views=False)
+            relaxed = self._solve_once(self._relaxed, base, belief, goal, q, deadline)
+            relaxed.planner_calls += result.planner_calls
+            relaxed.init_facts = result.init_facts + relaxed.init_facts
+            relaxed.fd_time_s += result.fd_time_s
+            relaxed.views_protected = False
+            if relaxed.status is PlanStatus.NO_PLAN:
+                relaxed.message = f"{result.message}; also with unknown shadows left unprotected"
+            result = relaxed
         result.planning_time_s = time.monotonic() - t0
         return result

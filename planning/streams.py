@@ -346,7 +346,9 @@ class PlanningScene:
         held = None
         if self.belief.held is not None:  # planning from a held object (a replan mid-carry)
             name = self.belief.held
-            grasp = getattr(self.belief, "held_grasp", None) or next(sample_grasps(self.specs[name]), None)
+            grasp = getattr(self.belief, "held_grasp", None) or next(
+                sample_grasps(self.specs[name]), None
+            )
             held = None if grasp is None else (name, grasp)
         return PlanState(tuple(sorted(poses)), held, tuple(sorted(self.belief.on.items())))
 

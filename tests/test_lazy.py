@@ -204,3 +204,18 @@ def test_eager_mode_agrees_and_evaluates_more(planner):
     assert lazy.status is eager.status is PlanStatus.SOLVED
     assert validate_plan(planner.domain, eager)
     assert sum(eager.stream_calls.values()) > sum(lazy.stream_calls.values())
+
+
+def test_when_every_free_cell_blocks_a_shadow_the_plan_says_so(planner):
+    """holding 2/1: each cell an occluder fits in blocks some unknown shadow."""
+    scene, part, belief = _setup("holding", 2, 1)
+    res = planner.solve(part, belief, HOME, scene.goal)
+    assert res.status is PlanStatus.SOLVED, res.message
+    assert res.views_protected is False
+    assert res.planner_calls >= 2  # the protected search was tried first
+    names = _names(res)
+    assert names[-1] == "pick" and names.index("sense") < len(names) - 1
+    from planning.domain import BoxelDomain
+
+    relaxed = BoxelDomain.build(planner.env, protect_unknown_views=False)
+    assert validate_plan(relaxed, res)
