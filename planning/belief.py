@@ -18,6 +18,7 @@ round-trip through JSON.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from dataclasses import dataclass, field, replace
@@ -158,6 +159,8 @@ class Belief:
         observed_boxes: world boxes [m] of every region ever observed.
         held: name of the object in the gripper, or None.
         on: stacking state, top object -> support object.
+        held_grasp: the ``planning.grasps.Grasp`` holding it, when known (plans
+            from a held object carry it on with this grasp).
     """
 
     partition: PartitionView
@@ -166,6 +169,7 @@ class Belief:
     observed_boxes: list[Box] = field(default_factory=list)
     held: str | None = None
     on: dict[str, str] = field(default_factory=dict)
+    held_grasp: Any = None
 
     # --- construction ---------------------------------------------------------
 
@@ -325,12 +329,13 @@ class Belief:
             self.objects[name], pos=tuple(float(v) for v in pos), yaw=float(yaw), boxel=None
         )
 
-    def picked(self, name: str) -> None:
-        """The gripper now holds ``name``; a support under it becomes clear."""
+    def picked(self, name: str, grasp: Any = None) -> None:
+        """The gripper now holds ``name`` (with ``grasp``, if known); a support under it becomes clear."""
         if self.held is not None:
             raise BeliefError(f"cannot pick {name!r}: already holding {self.held!r}", name)
         self.object(name)
         self.held = name
+        self.held_grasp = grasp
         self.on.pop(name, None)
         self.objects[name] = replace(self.objects[name], boxel=None)
 
@@ -342,6 +347,7 @@ class Belief:
             self.object(support)
             self.on[name] = support
         self.held = None
+        self.held_grasp = None
         self.objects[name] = replace(
             self.objects[name], pos=tuple(float(v) for v in pos), yaw=float(yaw), boxel=None
         )
@@ -377,6 +383,7 @@ class Belief:
             "observed_boxes": [[list(lo), list(hi)] for lo, hi in self.observed_boxes],
             "held": self.held,
             "on": dict(self.on),
+            "held_grasp": None if self.held_grasp is None else dataclasses.asdict(self.held_grasp),
         }
 
     @classmethod
@@ -392,5 +399,9 @@ class Belief:
             held=d.get("held"),
             on=dict(d.get("on", {})),
         )
+        if d.get("held_grasp"):
+            from planning.grasps import Grasp
+
+            belief.held_grasp = Grasp(**d["held_grasp"])
         belief._check_names()
         return belief

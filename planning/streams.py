@@ -395,6 +395,10 @@ class GraspSampler(ContextFreeSampler):
         ``plan-motion`` checks the fingers' clearance where the plan uses them.
         """
         (obj,) = inputs
+        belief = self.scene.belief
+        if obj == belief.held and belief.held_grasp is not None:
+            yield (belief.held_grasp,)  # carried on with the grasp it is held by
+            return
         spec = self.scene.specs[obj]
         if not self.scene.belief.objects[obj].pose_known:
             spec = spec.moved((0.5, 0.0, spec.size[2] / 2.0))  # grasps are object-relative

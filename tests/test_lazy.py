@@ -219,3 +219,16 @@ def test_when_every_free_cell_blocks_a_shadow_the_plan_says_so(planner):
 
     relaxed = BoxelDomain.build(planner.env, protect_unknown_views=False)
     assert validate_plan(relaxed, res)
+
+
+def test_replanning_while_holding_carries_on_with_the_held_grasp(planner):
+    scene, part, belief = _setup("holding", 3, 0)
+    first = planner.solve(part, belief, HOME, scene.goal)
+    pick = next(a for a in first.plan if a.name == "pick")
+    belief.picked(pick.object, pick.grasp)
+    res = planner.solve(part, belief, pick.q, scene.goal)
+    assert res.status is PlanStatus.SOLVED, res.message
+    assert validate_plan(planner.domain, res)
+    placed = [a for a in res.plan if a.name in ("place", "stack")]
+    assert placed[0].object == pick.object and placed[0].grasp == pick.grasp
+    assert res.plan[-1].name == "pick" and res.plan[-1].object == scene.goal["target"]
