@@ -227,6 +227,16 @@ class SensePlanActAgent:
             self.report.exit_reason = ExitReason.ERROR
             self.report.message = f"{type(exc).__name__}: {exc}"
             self._log(traceback.format_exc(limit=8))
+        finally:
+            for planner in (
+                getattr(self, "planner", None),
+                getattr(self, "planner_unprotected", None),
+            ):
+                if planner is not None:
+                    try:
+                        planner.close()
+                    except Exception:  # closing must not hide the episode's outcome
+                        pass
         self.report.final_state = self._final_state()
         return self.report
 
@@ -258,10 +268,9 @@ class SensePlanActAgent:
         self.ik = ArmIK()
         export = str(self.config.export_pddl) if self.config.export_pddl else None
         self.planner = TaskPlanner(PlannerConfig(export_pddl=export))
-        self.planner_unprotected = TaskPlanner(
-            PlannerConfig(
-                export_pddl=export and export + "/unprotected", protect_unknown_views=False
-            )
+        self.planner_unprotected = None  # built on first need (see _plan)
+        self._planner_config = PlannerConfig(
+            export_pddl=export and export + "/unprotected", protect_unknown_views=False
         )
         self.sought = self._sought_objects()
         self.held: str | None = None
@@ -423,6 +432,10 @@ class SensePlanActAgent:
         result = self._solve(self.planner)
         if result.status is PlanStatus.NO_PLAN and time.monotonic() < self.deadline:
             self._log(f"no plan with view-protecting places ({result.message}); retrying without")
+            if self.planner_unprotected is None:
+                from planning.lazy import TaskPlanner
+
+                self.planner_unprotected = TaskPlanner(self._planner_config)
             result = self._solve(self.planner_unprotected)
         if self.report.planner_calls <= 2 and result.init_facts and not self.report.init_facts:
             self.report.init_facts = int(result.init_facts[0])
@@ -532,7 +545,7 @@ class SensePlanActAgent:
         revealed = sorted(self._revealed | {d.name for d in obs.revealed})
         self._revealed.clear()
         region = AABB(lo, hi)
-        if obs.status == EMPTY:  # every sightline into the region reached it: seen empty
+        if obs.status == EMPTY and not revealed:  # every sightline into it arrived: seen empty
             visible = [region]
         else:  # only what no detected object hides now (revealed ones included)
             visible = self._visible_part(region)
