@@ -433,7 +433,7 @@ def build_partition(
     for box in arrays_to_boxes(flo, fhi):  # sorted by (lo, hi)
         boxels.append(Boxel("", BoxelKind.FREE_SPACE, box))
     boxels = [Boxel(f"b{i}", b.kind, b.box, b.object, b.occluders) for i, b in enumerate(boxels)]
-    facts = blocks_view_facts(boxels, scene.objects, cams)
+    facts = blocks_view_facts(boxels, scene.objects, cams, scene.table_height)
     t3 = time.perf_counter()
 
     stats: dict[str, Any] = {

@@ -88,6 +88,7 @@ def blocks_view_facts(
     boxels: Sequence[Boxel],
     objects: Sequence[ObjectSpec],
     cameras: Sequence[Sequence[float]],
+    table_height: float | None = None,
 ) -> list[tuple[str, str, str]]:
     """All ``(object, boxel_id, shadow_id)`` triples: o at b blocks the view of shadow r.
 
@@ -98,7 +99,11 @@ def blocks_view_facts(
     * ``(o, object boxel of o, r)`` for every object ``o`` that is one of
       ``r``'s occluders or whose object boxel meets the designated corridor;
     * ``(o, b, r)`` for every movable object ``o`` and every free-space boxel
-      ``b`` meeting the designated corridor.
+      ``b`` where ``o`` could meet the designated corridor. With
+      ``table_height`` given, an object set down in a free cell that rests on
+      the table occupies at most the cell's lower ``size[2]`` of height, so
+      only that part of the cell is tested (a low cube in a tall cell under
+      the sightlines does not block); other cells are tested whole.
 
     So "no fact holds" implies the designated camera sees ``r``: sound (never
     optimistic) for any number of cameras. With one camera this is exactly
@@ -108,8 +113,9 @@ def blocks_view_facts(
 
     Args:
         boxels: the partition's boxels.
-        objects: the detected objects (``movable`` is read).
+        objects: the detected objects (``movable`` and ``size`` are read).
         cameras: camera positions [m].
+        table_height: table top [m]; None tests free cells whole.
 
     Returns:
         Sorted, duplicate-free triples.
@@ -118,27 +124,41 @@ def blocks_view_facts(
 
     obj_boxels = [b for b in boxels if b.kind is BoxelKind.OBJECT]
     free = [b for b in boxels if b.kind is BoxelKind.FREE_SPACE]
-    movable = sorted(o.name for o in objects if o.movable)
-    cand = obj_boxels + free  # test both kinds with one call per (camera, shadow)
-    c_lo = np.array([b.box.lo for b in cand]).reshape(-1, 3)
-    c_hi = np.array([b.box.hi for b in cand]).reshape(-1, 3)
-    n_obj = len(obj_boxels)
+    o_lo = np.array([b.box.lo for b in obj_boxels]).reshape(-1, 3)
+    o_hi = np.array([b.box.hi for b in obj_boxels]).reshape(-1, 3)
+    f_lo = np.array([b.box.lo for b in free]).reshape(-1, 3)
+    f_hi = np.array([b.box.hi for b in free]).reshape(-1, 3)
+    # per movable height, the part of each free cell an object of that height can occupy
+    by_height: dict[float, list[str]] = {}
+    for o in objects:
+        if o.movable:
+            by_height.setdefault(
+                float(o.size[2]) if table_height is not None else np.inf, []
+            ).append(o.name)
+    reach = {}
+    for h in by_height:
+        top = f_hi.copy()
+        if np.isfinite(h) and len(free):
+            on_table = np.abs(f_lo[:, 2] - table_height) <= 1e-9
+            top[on_table, 2] = np.minimum(top[on_table, 2], table_height + h)
+        reach[h] = top
     facts: set[tuple[str, str, str]] = set()
     for r in boxels:
         if r.kind is not BoxelKind.SHADOW:
             continue
         best = None
         for cam in cameras:
-            hit = corridor_intersects(cam, r.box, c_lo, c_hi)
-            if best is None or hit[:n_obj].sum() < best[:n_obj].sum():
-                best = hit
+            hit = corridor_intersects(cam, r.box, o_lo, o_hi)
+            if best is None or hit.sum() < best[0].sum():
+                best = (hit, cam)
+        obj_hit, cam = best
         blockers = set(r.occluders)
-        blockers.update(b.object for b, h in zip(obj_boxels, best[:n_obj], strict=True) if h)
+        blockers.update(b.object for b, h in zip(obj_boxels, obj_hit, strict=True) if h)
         facts.update((b.object, b.id, r.id) for b in obj_boxels if b.object in blockers)
-        if movable:
-            for b, h in zip(free, best[n_obj:], strict=True):
-                if h:
-                    facts.update((o, b.id, r.id) for o in movable)
+        for h, names in by_height.items():
+            for b, meets in zip(free, corridor_intersects(cam, r.box, f_lo, reach[h]), strict=True):
+                if meets:
+                    facts.update((o, b.id, r.id) for o in names)
     return sorted(facts)
 
 

@@ -104,8 +104,11 @@ def test_blocks_view_facts_on_a_thesis_scene():
         for o in r.occluders:  # an occluder at its own boxel blocks the shadow it casts
             assert (o, p.object_boxel(o).id, r.id) in facts
         for b in p.free_cells:
-            meets = corridor_intersects(cam, r.box, np.array([b.lo]), np.array([b.hi]))[0]
             for o in scene.objects:
+                hi = list(b.hi)
+                if p.on_surface(b):  # a placed object fills at most its own height of the cell
+                    hi[2] = min(hi[2], p.table_height + o.size[2])
+                meets = corridor_intersects(cam, r.box, np.array([b.lo]), np.array([hi]))[0]
                 assert ((o.name, b.id, r.id) in facts) == bool(meets and o.movable)
     assert any(b.id not in {f[1] for f in facts} for b in p.free_cells)  # not everything blocks
 
@@ -126,7 +129,10 @@ def test_sampled_sightlines_are_listed():
         for k in set(np.flatnonzero(inside.any(axis=0))):
             b = p.boxels[k]
             if b.kind is BoxelKind.FREE_SPACE:
-                assert all((o.name, b.id, r.id) in facts for o in scene.objects if o.movable)
+                z = on_lines[inside[:, k], 2].min() - p.table_height
+                for o in scene.objects:
+                    if o.movable and (not p.on_surface(b) or o.size[2] > z):
+                        assert (o.name, b.id, r.id) in facts
             elif b.kind is BoxelKind.OBJECT:
                 assert (b.object, b.id, r.id) in facts
 
@@ -149,3 +155,34 @@ def test_partition_fact_methods():
     assert p.boxel_fits(cube, fits[0].id)
     with pytest.raises(KeyError):
         p.on_surface("nope")
+
+
+def test_placed_objects_that_block_are_listed():
+    """Put a movable object at random spots of each fitting cell; if it cuts a sightline, the fact exists."""
+    scene = thesis_like_scene(3, 5).visible_only()
+    p = build_partition(scene)
+    cam = np.asarray(scene.cameras[0].pos)
+    facts = set(p.blocks_view_at)
+    rng = np.random.default_rng(7)
+    mover = next(o for o in scene.objects if o.movable)
+    checked = 0
+    for b in p.free_cells:
+        if not p.boxel_fits(mover, b):
+            continue
+        for _ in range(5):
+            half = np.array(mover.size) / 2
+            lo = np.array(b.lo) + half
+            hi = np.array(b.hi) - half
+            if np.any(hi[:2] < lo[:2]):  # fits only turned by 90 degrees: skip
+                break
+            centre = lo + rng.random(3) * np.maximum(hi - lo, 0)
+            centre[2] = p.table_height + half[2]
+            placed = mover.moved(tuple(centre), yaw=0.0)
+            for r in p.shadows:
+                pts = np.asarray(r.lo) + rng.random((300, 3)) * r.box.size
+                line = pts + rng.random((300, 1)) * (cam - pts)
+                olo, ohi = placed.aabb()
+                if np.any(np.all((line > olo) & (line < ohi), axis=1)):
+                    assert (mover.name, b.id, r.id) in facts
+                    checked += 1
+    assert checked > 0
