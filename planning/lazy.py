@@ -40,7 +40,7 @@ from planning.domain import BoxelDomain
 from planning.errors import PlanningError
 from planning.fd import FastDownward, FDConfig, FDResult, FDStatus
 from planning.grasps import Grasp
-from planning.ik import IKConfig, KinSolution
+from planning.ik import ArmIK, IKConfig, KinSolution
 from planning.motion import MotionConfig
 from planning.partition_view import view_partition
 from planning.problem import GoalSpec, TaskFacts, task_facts, to_up_problem
@@ -780,12 +780,17 @@ class TaskPlanner:
             self.env, FDConfig(config.search, config.fd_timeout_s, config.export_pddl)
         )
         self._relaxed: BoxelDomain | None = None
+        self._ik: ArmIK | None = None
 
     def close(self) -> None:
         self.fd.close()
 
     def _solve_once(self, domain, base, belief, goal, q, deadline) -> PlanResult:
-        scene = PlanningScene(belief, self.config.ik, self.config.motion)
+        if self._ik is None:
+            self._ik = ArmIK(
+                config=self.config.ik
+            )  # stateless between solves; building it costs ~5 ms
+        scene = PlanningScene(belief, self.config.ik, self.config.motion, ik=self._ik)
         streams = thesis_streams(scene, set(goal.on), domain.protect_unknown_views)
         config = LazyConfig(self.config.eager, self.config.max_effort)
         solver = LazySolver(

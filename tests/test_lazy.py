@@ -207,14 +207,24 @@ def test_eager_mode_agrees_and_evaluates_more(planner):
 
 
 def test_when_every_free_cell_blocks_a_shadow_the_plan_says_so(planner):
-    """holding 2/1: each cell an occluder fits in blocks some unknown shadow."""
-    scene, part, belief = _setup("holding", 2, 1)
-    res = planner.solve(part, belief, HOME, scene.goal)
+    """A partition where each cell an occluder fits in blocks some unknown shadow."""
+    scene, part, _ = _setup("holding", 3, 0)
+    doc = part.to_dict()
+    shadows = [b["id"] for b in doc["boxels"] if b["kind"] == "shadow"]
+    free = [b["id"] for b in doc["boxels"] if b["kind"] == "free_space"]
+    occluders = [o.name for o in scene.visible_only().objects]
+    doc["blocks_view_at"] += [
+        [o, b, shadows[i % len(shadows)]] for o in occluders for i, b in enumerate(free)
+    ]
+    vis = scene.visible_only()
+    target = scene.goal["target"]
+    belief = Belief.from_partition(doc, vis, hidden={target: scene.object(target).size})
+    res = planner.solve(doc, belief, HOME, scene.goal)
     assert res.status is PlanStatus.SOLVED, res.message
     assert res.views_protected is False
     assert res.planner_calls >= 2  # the protected search was tried first
     names = _names(res)
-    assert names[-1] == "pick" and names.index("sense") < len(names) - 1
+    assert names[-1] == "pick" and "sense" in names
     from planning.domain import BoxelDomain
 
     relaxed = BoxelDomain.build(planner.env, protect_unknown_views=False)
