@@ -124,6 +124,10 @@ class PyBulletOptions:
         table_friction: lateral friction of the table [-].
         table_half_extents: half sizes of the table box [m] (as in scene.xml).
         table_center_xy: table centre in x, y [m]; its top is at table_height.
+        box_margin: Bullet collision margin of the table and object boxes [m].
+            Bullet rounds a box's edges by its margin in ray tests (default
+            1 mm), which lets sightlines that graze an occluder's edge slip
+            past it; at 1e-5 m ray hits are exact to 0.05 mm. (0 breaks rays.)
         floor_depth: a visual-only floor this far below the table top [m]
             (scene.xml has one; cameras see it past the table's edge).
         arm_position_gain: PyBullet POSITION_CONTROL position gain [-].
@@ -143,6 +147,7 @@ class PyBulletOptions:
     table_half_extents: tuple[float, float, float] = (0.7, 0.8, 0.025)
     table_center_xy: tuple[float, float] = (0.4, 0.0)
     floor_depth: float = 0.75
+    box_margin: float = 1e-5
     arm_position_gain: float = 0.3
     arm_velocity_gain: float = 1.0
     finger_force: float = 40.0
@@ -219,6 +224,7 @@ class PyBulletBackend(PhysicsBackend):
             deterministicOverlappingPairs=1,
         )
         self._closed = False
+        self._box_half_extents: dict[int, np.ndarray] = {}  # body -> half sizes [m]
         self._table = self._build_table()
         self._robot = self._load_robot()
         self._objects: dict[str, int] = {}
@@ -245,7 +251,10 @@ class PyBulletBackend(PhysicsBackend):
         )
         centre = [o.table_center_xy[0], o.table_center_xy[1], self.scene.table_height - half[2]]
         body = self._pb.createMultiBody(0.0, shape, visual, centre)
-        self._pb.changeDynamics(body, -1, lateralFriction=o.table_friction)
+        self._box_half_extents[body] = np.asarray(half, float)
+        self._pb.changeDynamics(
+            body, -1, lateralFriction=o.table_friction, collisionMargin=o.box_margin
+        )
         self._pb.setCollisionFilterGroupMask(body, -1, _GROUP_SCENE, _MASK_ALL)
         floor = self._pb.createVisualShape(
             pybullet.GEOM_BOX, halfExtents=[3, 3, 0.01], rgbaColor=[0.35, 0.35, 0.38, 1]
@@ -319,6 +328,7 @@ class PyBulletBackend(PhysicsBackend):
         visual = self._pb.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=colour)
         mass = self.options.object_density * float(np.prod(obj.size)) if obj.movable else 0.0
         body = self._pb.createMultiBody(mass, shape, visual, list(obj.pos), yaw_to_xyzw(obj.yaw))
+        self._box_half_extents[body] = np.asarray(half, float)
         self._pb.changeDynamics(
             body,
             -1,
@@ -326,6 +336,7 @@ class PyBulletBackend(PhysicsBackend):
             restitution=0.0,
             spinningFriction=1e-3,
             rollingFriction=0.0,
+            collisionMargin=self.options.box_margin,
         )
         self._pb.setCollisionFilterGroupMask(body, -1, _GROUP_SCENE, _MASK_ALL)
         return body
@@ -739,7 +750,13 @@ class PyBulletBackend(PhysicsBackend):
         self._pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0])
 
     def ray_cast(self, origins: np.ndarray, ends: np.ndarray) -> list[RayHit]:
-        """First object or table hit along each segment (rayTestBatch; the robot is ignored)."""
+        """First object or table hit along each segment; the robot is ignored.
+
+        rayTestBatch decides which body each segment hits first; the fraction
+        is then recomputed exactly against that body's box (a slab test at its
+        current pose), because Bullet's convex cast can report a rotated box's
+        surface up to ~2 mm early near its edges.
+        """
         self._check_open()
         o = np.asarray(origins, float).reshape(-1, 3)
         e = np.asarray(ends, float).reshape(-1, 3)
@@ -747,20 +764,48 @@ class PyBulletBackend(PhysicsBackend):
             raise PyBulletStateError(
                 f"origins and ends must both be (N, 3), got {o.shape} and {e.shape}", o.shape
             )
-        hits: list[RayHit] = []
-        batch = _RAY_BATCH
-        for i in range(0, len(o), batch):
+        bodies = np.full(len(o), -1, int)
+        fractions = np.ones(len(o))
+        for i in range(0, len(o), _RAY_BATCH):
             results = self._pb.rayTestBatch(
-                o[i : i + batch].tolist(),
-                e[i : i + batch].tolist(),
+                o[i : i + _RAY_BATCH].tolist(),
+                e[i : i + _RAY_BATCH].tolist(),
                 collisionFilterMask=_GROUP_SCENE,
             )
-            for body, _link, fraction, _pos, _normal in results:
-                if body < 0:
-                    hits.append(RayHit(None, 1.0))
-                else:
-                    hits.append(RayHit(self._body_names.get(body, f"body{body}"), float(fraction)))
-        return hits
+            for k, (body, _link, fraction, _pos, _normal) in enumerate(results):
+                bodies[i + k], fractions[i + k] = body, fraction
+        for body in np.unique(bodies[bodies >= 0]):
+            rows = np.flatnonzero(bodies == body)
+            exact = self._box_entry_fractions(int(body), o[rows], e[rows])
+            ok = np.isfinite(exact)
+            fractions[rows[ok]] = exact[ok]
+        return [
+            RayHit(None, 1.0)
+            if b < 0
+            else RayHit(self._body_names.get(int(b), f"body{b}"), float(f))
+            for b, f in zip(bodies, fractions, strict=True)
+        ]
+
+    def _box_entry_fractions(self, body: int, origins: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """Exact entry fraction of each segment into a box body (inf where it misses)."""
+        half = self._box_half_extents.get(body)
+        if half is None:
+            return np.full(len(origins), np.inf)
+        pos, quat = self._pb.getBasePositionAndOrientation(body)
+        rot = np.array(self._pb.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        local_o = (origins - np.asarray(pos)) @ rot  # (N, 3) in the box frame
+        local_d = (ends - origins) @ rot
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1 = (-half - local_o) / local_d
+            t2 = (half - local_o) / local_d
+        parallel = local_d == 0.0
+        inside = np.abs(local_o) <= half
+        t1 = np.where(parallel, np.where(inside, -np.inf, np.inf), t1)
+        t2 = np.where(parallel, np.where(inside, np.inf, -np.inf), t2)
+        near = np.max(np.minimum(t1, t2), axis=1)
+        far = np.min(np.maximum(t1, t2), axis=1)
+        hit = (near <= far) & (far >= 0.0) & (near <= 1.0)
+        return np.where(hit, np.maximum(near, 0.0), np.inf)
 
     def _camera(self, name: str) -> CameraSpec:
         for cam in self.scene.cameras:

@@ -191,3 +191,40 @@ def test_scripted_pick_and_place_has_the_same_outcome(stack_plan):
     assert np.linalg.norm(mj["a"] - pb["a"]) < 5e-3
     assert np.linalg.norm(mj["b"] - pb["b"]) < 3e-3
     np.testing.assert_allclose(pb["b"], CUBE_B.pos, atol=2e-3)  # the support did not move
+
+
+ORACLE_CASES = [(g, d) for g in ("holding", "stack", "find-and-tray-stack") for d in (2, 3, 4)]
+
+
+@pytest.mark.parametrize(("goal", "difficulty"), ORACLE_CASES)
+def test_ray_cast_oracle_agrees_on_every_corner_sightline(goal, difficulty):
+    """Every camera-to-corner ray of every object hits the same body on both engines
+    (generated hidden cubes sit a fraction of a millimetre behind occluder edges)."""
+    from sim.mujoco_backend import MujocoBackend
+    from sim.perception import corner_aims, detect
+    from sim.scenes import generate_scene
+
+    for seed in range(4):
+        scene = generate_scene(goal, difficulty, seed)
+        mj, pb = MujocoBackend(scene), PyBulletBackend(scene)
+        try:
+            aims = np.concatenate(
+                [
+                    corner_aims(np.asarray(o.size) / 2, *mj.object_pose(o.name))
+                    for o in scene.objects
+                ]
+            )
+            for cam in scene.cameras:
+                origins = np.repeat(np.asarray(cam.pos, float)[None], len(aims), axis=0)
+                mj_hits, pb_hits = mj.ray_cast(origins, aims), pb.ray_cast(origins, aims)
+                assert [h.body for h in mj_hits] == [h.body for h in pb_hits], (
+                    goal,
+                    difficulty,
+                    seed,
+                )
+                gaps = [abs(a.fraction - b.fraction) for a, b in zip(mj_hits, pb_hits, strict=True)]
+                assert max(gaps) < 1e-6  # PyBullet fractions are exact slab entries
+            assert [d.name for d in detect(mj)] == [d.name for d in detect(pb)]
+        finally:
+            mj.close()
+            pb.close()

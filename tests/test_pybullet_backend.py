@@ -422,3 +422,15 @@ def test_fingers_stay_symmetric_when_one_is_blocked():
     assert 0.02 < q1 < 0.03
     free = finger_positions_after_closing_beside_a_post(finger_sync_force=0.0)
     assert abs(free[0] - free[1]) > 0.015  # without the gear the other finger closes on
+
+
+def test_rays_grazing_a_box_edge_still_hit_it(world):
+    # Bullet rounds box edges by the collision margin; ours is 1e-5 m, so a sightline
+    # hitting the top face 0.2 mm inside its far edge is blocked, as the geometry says.
+    world.set_object_pose("t0", [0.45, 0.15, 0.025])
+    camera = np.array([1.35, 0.15, 0.45])
+    near_edge = np.array([0.45 - 0.025 + 2e-4, 0.15, 0.05])
+    end = camera + 1.1 * (near_edge - camera)
+    hit = world.ray_cast(camera[None], end[None])[0]
+    assert hit.body == "t0"
+    assert hit.fraction == pytest.approx(1 / 1.1, abs=1e-4)
