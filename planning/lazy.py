@@ -42,7 +42,6 @@ from planning.fd import FastDownward, FDConfig, FDResult, FDStatus
 from planning.grasps import Grasp
 from planning.ik import ArmIK, IKConfig, KinSolution
 from planning.motion import MotionConfig
-from planning.partition_view import view_partition
 from planning.problem import GoalSpec, TaskFacts, task_facts, to_up_problem
 from planning.streams import (
     ConfigValue,
@@ -64,6 +63,7 @@ __all__ = [
     "validate_plan",
 ]
 
+_MISSING = object()
 _PREFIX = {"Config": "q", "Grasp": "g", "Trajectory": "t"}
 
 
@@ -212,7 +212,9 @@ class _Instance:
         self.results: list[tuple[str, ...]] = []
         self.exhausted = False
         self.iterator: Iterator | None = None
-        self.cache: dict[tuple, tuple[str, ...] | None] = {}
+        self.cache: dict[
+            tuple, tuple[str, ...] | int
+        ] = {}  # context -> outputs, or the effort it failed at
         self.offers: dict[int, tuple[str, ...]] = {}  # offer round -> placeholder names
 
     def offering(self, level: int) -> bool:
@@ -448,26 +450,36 @@ class LazySolver:
         inst.results.append(names)
         return names
 
-    def _evaluate_in(self, inst: _Instance, state: PlanState) -> tuple[str, ...] | None:
-        """Evaluate a context-dependent instance in ``state`` (cached per context)."""
+    def _evaluate_in(
+        self, inst: _Instance, state: PlanState, level: int = 0
+    ) -> tuple[str, ...] | None:
+        """Evaluate a context-dependent instance in ``state`` (cached per context).
+
+        A failure is cached with the effort it was tried at; asked again in the
+        same context at a higher ``level``, the sampler gets another attempt
+        (e.g. a longer motion budget), otherwise the failure counts again.
+        """
         sampler = inst.stream.sampler
         values = tuple(self._input_value(n) for n in inst.inputs)
         key = sampler.context_key(values, state)
-        if key in inst.cache:
-            if inst.cache[key] is None:  # asked again where it failed: count it, so it ends
+        cached = inst.cache.get(key, _MISSING)
+        if cached is not _MISSING and not (isinstance(cached, int) and cached < level):
+            if isinstance(cached, int):  # failed here at this effort already: count it, so it ends
                 inst.failures += 1
                 inst.exhausted = inst.exhausted or inst.failures >= sampler.max_attempts
-            return inst.cache[key]
+                return None
+            return cached
         self.stream_calls[inst.stream.name] += 1
-        sample = sampler.sample(values, state, inst.failures)
+        attempt = max(inst.failures, level)
+        sample = sampler.sample(values, state, attempt)
         if sample is None:
             inst.failures += 1
             if inst.failures >= sampler.max_attempts:
                 inst.exhausted = True
-            inst.cache[key] = None
+            inst.cache[key] = level  # failed at this effort
             return None
         names = tuple(
-            self.values.new(t, v, optimistic=False)
+            self.values.new(t, v, optimistic=False, producer=inst)
             for (_, t), v in zip(inst.stream.outputs, sample, strict=True)
         )
         inst.cache[key] = names
@@ -524,7 +536,7 @@ class LazySolver:
                     subst.setdefault(placeholder, n)
         return subst if ok else None
 
-    def _bind(self, plan, optimistic) -> list[tuple[str, tuple[str, ...]]] | None:
+    def _bind(self, plan, optimistic, level: int = 0) -> list[tuple[str, tuple[str, ...]]] | None:
         """Bind every placeholder of ``plan`` or record why not (then None)."""
         subst = self._bind_context_free(plan, optimistic)
         if subst is None:
@@ -538,7 +550,7 @@ class LazySolver:
                     continue
                 inputs = tuple(subst.get(n, n) for n in inst.inputs)
                 real = self._instance(inst.stream, inputs)
-                outs = self._evaluate_in(real, state)
+                outs = self._evaluate_in(real, state, level)
                 if outs is None:
                     if real is not inst:
                         inst.failures = max(inst.failures, real.failures)
@@ -626,7 +638,7 @@ class LazySolver:
                 return self._finish(
                     result, PlanStatus.ERROR, start, level, f"{fd.status.value}: {fd.message}"
                 )
-            bound = self._bind(list(fd.actions), optimistic)
+            bound = self._bind(list(fd.actions), optimistic, level)
             if bound is not None:
                 result.plan = self._planned_actions(bound)
                 result.facts = self._final_facts(tf, bound)
@@ -828,7 +840,12 @@ class TaskPlanner:
         t0 = time.monotonic()
         deadline = t0 + self.config.budget_s if deadline is None else deadline
         goal = goal_spec if isinstance(goal_spec, GoalSpec) else GoalSpec.from_dict(goal_spec)
-        if partition is not None and view_partition(partition) is not belief.partition:
+        same = (
+            partition is None
+            or partition is belief.partition
+            or partition is belief.partition.source
+        )
+        if not same:
             belief = copy.copy(belief)
             belief.objects = dict(belief.objects)
             belief.rebind(partition)

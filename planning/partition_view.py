@@ -83,6 +83,7 @@ class PartitionView:
     leaf: float | None = None
     strategy: str | None = None
     counts: dict[str, int] = field(default_factory=dict)
+    source: Any = field(default=None, compare=False, repr=False)  # what it was read from
 
     def surface_ids(self) -> frozenset[str]:
         """Boxels resting on the table (given, or floors at its height)."""
@@ -189,4 +190,5 @@ def view_partition(partition: Any) -> PartitionView:
         leaf=_get(partition, "leaf"),
         strategy=_get(partition, "strategy"),
         counts=dict(counts),
+        source=partition,
     )
