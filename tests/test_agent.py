@@ -132,6 +132,11 @@ def test_missing_target_ends_search_exhausted_after_observing_every_shadow():
     assert r.senses >= 1
     assert agent.belief.hidden == ["ghost"] and agent.belief.unknown_shadows == []
     assert len(agent.belief.observed) == len(agent.belief.shadows)
+    # occA was moved: it casts a fresh shadow at its new pose, known empty because
+    # that volume had been seen before (free space), so the search ends
+    moved = agent.known["occA"].pos
+    assert np.linalg.norm(np.subtract(moved, s.object("occA").pos)) > 0.03
+    assert any("occA" in b.occluders for b in agent.partition.shadows)
     assert "ghost" in r.message
 
 

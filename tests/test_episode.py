@@ -103,7 +103,7 @@ def test_find_and_tray_stack_episode(tmp_path):
         objs[spec["target"]]["pos"][2] > objs[spec["base"]]["pos"][2] > objs[spec["tray"]]["pos"][2]
     )
     assert rec["senses"] >= 1
-    problems = sorted((tmp_path / "pddl").glob("problem_*.pddl"))
+    problems = sorted((tmp_path / "pddl").rglob("problem_*.pddl"))
     assert (tmp_path / "pddl" / "domain.pddl").exists() and len(problems) >= rec["planner_calls"]
 
 
