@@ -188,8 +188,8 @@ class LazyConfig:
     eager: bool = False
     max_effort: int = 2
     fd: FDConfig = FDConfig()
-    call_timeout_factor: float = 5.0
-    min_call_timeout_s: float = 2.0
+    call_timeout_factor: float = 2.0
+    min_call_timeout_s: float = 0.75
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_effort, int) or self.max_effort < 0:
@@ -216,12 +216,15 @@ class _Instance:
             tuple, tuple[str, ...] | int
         ] = {}  # context -> outputs, or the effort it failed at
         self.offers: dict[int, tuple[str, ...]] = {}  # offer round -> placeholder names
+        self.implicated = False  # one of its samples fed a stream that failed
 
     def offering(self, level: int) -> bool:
         if self.exhausted:
             return False
         if self.stream.context_dependent:
             return self.failures <= level
+        if self.results and not self.implicated:
+            return self.calls == 0  # its samples work: no need for more of them
         return self.calls <= level
 
     def offer_round(self) -> int:
@@ -236,6 +239,7 @@ class _Values:
         self.type: dict[str, str] = {}
         self.producer: dict[str, _Instance] = {}
         self.contextual: set[str] = set()  # made by context-dependent streams: never facts
+        self.made_by: dict[str, _Instance] = {}  # real value -> the instance that sampled it
         self.counter = {t: 0 for t in _PREFIX}
 
     def new(
@@ -250,8 +254,10 @@ class _Values:
         self.type[name] = type_name
         if optimistic and producer is not None:
             self.producer[name] = producer
-        if not optimistic and producer is not None and producer.stream.context_dependent:
-            self.contextual.add(name)
+        if not optimistic and producer is not None:
+            self.made_by[name] = producer
+            if producer.stream.context_dependent:
+                self.contextual.add(name)
         return name
 
     def optimistic(self, name: str) -> bool:
@@ -444,7 +450,7 @@ class LazySolver:
         if sample is None:
             return None
         names = tuple(
-            self.values.new(t, v, optimistic=False)
+            self.values.new(t, v, optimistic=False, producer=inst)
             for (_, t), v in zip(inst.stream.outputs, sample, strict=True)
         )
         inst.results.append(names)
@@ -552,6 +558,7 @@ class LazySolver:
                 real = self._instance(inst.stream, inputs)
                 outs = self._evaluate_in(real, state, level)
                 if outs is None:
+                    self._implicate(inputs)
                     if real is not inst:
                         inst.failures = max(inst.failures, real.failures)
                     return None
@@ -562,6 +569,14 @@ class LazySolver:
             bound.append((name, real_args))
             state = self._advance(state, name, real_args)
         return bound
+
+    def _implicate(self, names: tuple[str, ...]) -> None:
+        """Mark the samplers of these values (and of their inputs) as worth asking again."""
+        for n in names:
+            inst = self.values.made_by.get(n)
+            if inst is not None and not inst.stream.context_dependent and not inst.implicated:
+                inst.implicated = True
+                self._implicate(inst.inputs)
 
     def _advance(self, state: PlanState, name: str, args: tuple[str, ...]) -> PlanState:
         if name == "sense" and self.scene is not None and state.pose(args[0]) is None:
