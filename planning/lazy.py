@@ -12,12 +12,21 @@ Fast Downward plans again without that optimistic fact.
 
 Effort levels: at level ``k`` an instance offers a new optimistic sample if
 it has been asked at most ``k`` times (context-dependent streams: failed at
-most ``k`` times). When Fast Downward finds no plan, the level rises, so
-failed instances are asked again for new samples (another grasp, another IK
-seed, a longer motion budget); when no instance could offer anything more,
-the answer is "no plan at this effort". A wall-clock deadline bounds it all.
-Eager mode (for comparison) evaluates every relevant instance first, then
-runs the same loop.
+most ``k`` times); an instance whose samples work is asked again only once a
+stream fed by them failed ("implicated"), which keeps higher levels small.
+When Fast Downward finds no plan, or a call below the top level runs past a
+few times the first call's time (proving "no plan" can take far longer than
+finding one), the level rises, so failed instances are asked again for new
+samples (another grasp, another IK seed, a longer motion budget); when no
+instance could offer anything more, the answer is "no plan at this effort".
+A wall-clock deadline bounds it all. Eager mode (for comparison) evaluates
+every relevant instance first, then runs the same loop.
+
+Completeness: with respect to the samples the streams can give up to
+``max_effort``, with two prunings: motions only between configurations the
+task structure can chain (start or place/stack -> pick, pick -> place/stack of
+the same object) and no two moves in a row; a context-dependent failure
+excludes that instance until the level rises.
 
 :class:`TaskPlanner` is the entry point for the agent:
 ``TaskPlanner(config).solve(partition, belief, robot_q, goal_spec, deadline)``.
@@ -796,6 +805,21 @@ class TaskPlanner:
 
     Holds one unified-planning environment, the domain and one Fast Downward
     engine across calls (creating them costs more than a small problem).
+
+    If no plan keeps every unknown shadow visible (every cell an occluder
+    could go to blocks one), it plans again without that protection and says
+    so in ``PlanResult.views_protected``: a shadow blocked that way stays
+    unknown, never empty, and a later plan must clear it before sensing it.
+
+    A plan is optimistic after its first ``sense``: the actions after it use
+    the sought object's assumed pose (the shadow's floor centre). Replan after
+    every sense, once perception has told the truth.
+
+    Example:
+        >>> planner = TaskPlanner(PlannerConfig())            # doctest: +SKIP
+        >>> res = planner.solve(partition, belief, q, scene.goal, deadline)  # doctest: +SKIP
+        >>> [str(a) for a in res.plan]                        # doctest: +SKIP
+        ['(move q0 q3 b2 t0)', '(pick occ0 b2 g1 q3)', ...]
     """
 
     def __init__(self, config: PlannerConfig = PlannerConfig()):
