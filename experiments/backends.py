@@ -51,6 +51,8 @@ __all__ = [
     "pose_divergence",
     "first_plan_difference",
     "first_event_difference",
+    "parting_kind",
+    "PARTING_KINDS",
     "pair_records",
     "summarise",
     "write_table",
@@ -150,6 +152,40 @@ def first_event_difference(
     return None
 
 
+PARTING_KINDS = {
+    "initial partition": "the first partition differs while the detections agree",
+    "partition after motion": "a later partition differs (object poses differ by a fraction of a mm)",
+    "disturbance": "an action disturbed an object (> 1 cm) on one engine only",
+    "contacts": "the contacts reported during an action differ",
+    "sensing": "a sense result differs (visible fraction, blocked or empty)",
+    "replan": "one engine replanned where the other went on",
+    "plan": "a plan differs (sample numbering or choice)",
+    "other": "another log line differs",
+}
+
+
+def parting_kind(lines: tuple[str, str] | None) -> str | None:
+    """Classify the first differing pair of agent log lines (see :data:`PARTING_KINDS`)."""
+    if lines is None:
+        return None
+    both = " | ".join(lines)
+    if "partition (initial)" in both:
+        return "initial partition"
+    if "disturbed" in both:
+        return "disturbance"
+    if "partition (" in both:
+        return "partition after motion"
+    if "contacts during" in both:
+        return "contacts"
+    if "replanning" in both or "abandoning" in both:
+        return "replan"
+    if any(x.startswith("sense ") for x in lines):
+        return "sensing"
+    if any(x.startswith("plan ") for x in lines):
+        return "plan"
+    return "other"
+
+
 @dataclass
 class PairedEpisode:
     """One seed run on both backends.
@@ -189,9 +225,15 @@ class PairedEpisode:
         """Both backends reached the same success verdict."""
         return len(set(self.success.values())) == 1
 
+    @property
+    def parting(self) -> str | None:
+        """Why the two runs parted (a :data:`PARTING_KINDS` key), None when they did not."""
+        return parting_kind(self.first_event_difference)
+
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["agree"] = self.agree
+        out["parting"] = self.parting
         return out
 
 
@@ -373,6 +415,22 @@ def write_table(
             f"max divergence {_fmt(None if p.max_divergence_m is None else 1000 * p.max_divergence_m, 1)} mm"
             + _parting(p, a, b)
         )
+    lines += ["", "## Where the two runs of a seed part (first differing agent log line)", ""]
+    goals = [g for g in GOALS if any(p.goal == g for p in pairs)]
+    lines += [f"| cause | {' | '.join(goals)} | meaning |", "|---|" + "---|" * len(goals) + "---|"]
+    kinds = Counter((p.goal, p.parting) for p in pairs)
+    lines.append(
+        "| logs identical | "
+        + " | ".join(str(kinds[(g, None)]) for g in goals)
+        + " | the same course on both |"
+    )
+    for kind, meaning in PARTING_KINDS.items():
+        if any(kinds[(g, kind)] for g in goals):
+            lines.append(
+                f"| {kind} | "
+                + " | ".join(str(kinds[(g, kind)]) for g in goals)
+                + f" | {meaning} |"
+            )
     parted = [p for p in pairs if p.agree and p.first_event_difference is not None]
     lines += ["", "## Same verdict, different course (agent logs part)", ""]
     if not parted:

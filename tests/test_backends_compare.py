@@ -15,6 +15,7 @@ from experiments.backends import (
     main,
     object_poses,
     pair_records,
+    parting_kind,
     pose_divergence,
     quaternion_angle,
     summarise,
@@ -91,6 +92,24 @@ def test_first_event_difference_ignores_timestamps():
     assert first_event_difference(a, b) == ("disturbed ['hid0']", "sense hid1: empty")
     assert first_event_difference(a[:2], b[:2]) is None
     assert first_event_difference(a, a[:2]) == ("disturbed ['hid0']", "")
+
+
+def test_parting_kinds():
+    assert parting_kind(None) is None
+    assert (
+        parting_kind(("partition (initial): 2 object", "partition (initial): 3 object"))
+        == "initial partition"
+    )
+    assert (
+        parting_kind(("carrying on: (pick a) disturbed ['b']", "sense b in b4: empty"))
+        == "disturbance"
+    )
+    assert (
+        parting_kind(("partition (stale): 4 object", "partition (stale): 5 object"))
+        == "partition after motion"
+    )
+    assert parting_kind(("sense h in b4: empty", "sense h in b4: blocked")) == "sensing"
+    assert parting_kind(("plan 2: (move q0 q45)", "plan 2: (move q0 q46)")) == "plan"
 
 
 def test_first_plan_difference():
