@@ -627,10 +627,11 @@ class SensePlanActAgent:
         else:
             support = None
             res = execute_place(self.backend, motion)
-        if res.reason == "release_failed" or self.backend.held_object() is not None:
+        if self.backend.held_object() is not None:  # still attached: nothing sound to do next
             raise _EpisodeEnd(
                 ExitReason.RELEASE_FAILED, f"{name} still in the gripper after {action}"
             )
+        # released but resting against the fingers, or not where planned: _after replans
         self.held = None
         self._detect()
         spec = self.known.get(name)
