@@ -17,14 +17,22 @@ One :class:`SensePlanActAgent` drives one episode on a physics backend:
 
 Beyond the thesis:
 
-- Observed volume is remembered as geometry (a union of boxes), not as boxel
-  IDs, so it survives re-partitioning: a moved object casts a fresh shadow at
-  its new pose, and any part of that shadow already observed stays known
-  empty. Every sense either finds something or observes new volume, so the
-  search cannot loop forever.
+- Observed volume is remembered as geometry (a union of boxes in the
+  belief), not as boxel IDs, so it survives re-partitioning. It holds every
+  region a sense saw empty, the part of a sensed region no detected object
+  hides, and every partition's free space (seen by the camera, no detection
+  in it). A moved object casts a fresh shadow at its new pose; any part of it
+  already observed is known empty, so moving occluders around cannot create
+  unknown space out of seen space and the search cannot loop forever (a
+  region sensed three times without becoming known ends the episode as
+  ``no_plan_found``, still unknown).
 - A region is never declared empty without being observed; a region whose
   view is blocked stays unknown and the planner must clear the view first
   (``blocks_view_at`` facts re-derived from current poses by the partition).
+- A contradiction while an object is held lets the plan's own moves carry it
+  on to its release before replanning (no replanning mid-air).
+- If no plan exists with view-protecting places (coarse free cells can leave
+  none), the planner is asked once more with that protection off.
 - The wall-clock budget also bounds planner calls (the deadline is passed
   down).
 
@@ -56,9 +64,6 @@ __all__ = [
     "SensePlanActAgent",
 ]
 
-#: Unobserved remainder below which a shadow counts as fully observed [m^3]:
-#: 1 cm^3, far below the smallest hidden cube (4 cm side: 64 cm^3).
-OBSERVED_REMAINDER_TOL = 1e-6
 #: Largest distance [m] a detected object may poke out of the workspace and be nudged in.
 WORKSPACE_NUDGE = 0.01
 #: Largest gap [m] between an object's bottom and another's top for it to count as on it.
