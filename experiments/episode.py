@@ -344,7 +344,8 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
             result.final_state = _safe_final_state(backend)
         if recorder is not None:
             try:
-                recorder.close()
+                written = recorder.close()
+                result.events.append(f"video: {written} ({len(recorder.frames)} frames)")
             except Exception as exc:
                 result.events.append(f"video not written: {type(exc).__name__}: {exc}")
         if backend is not None:
