@@ -165,11 +165,12 @@ def run_stack_plan(backend, plan) -> dict:
     }
 
 
-def test_scripted_pick_and_place_has_the_same_outcome(stack_plan):
+@pytest.mark.parametrize("grasp", ["weld", "friction"])
+def test_scripted_pick_and_place_has_the_same_outcome(stack_plan, grasp):
     from sim.mujoco_backend import MujocoBackend
 
     outcomes = {}
-    for backend in (MujocoBackend(PNP_SCENE), PyBulletBackend(PNP_SCENE)):
+    for backend in (MujocoBackend(PNP_SCENE, grasp=grasp), PyBulletBackend(PNP_SCENE, grasp=grasp)):
         try:
             outcomes[backend.name] = run_stack_plan(backend, stack_plan)
         finally:
@@ -228,3 +229,40 @@ def test_ray_cast_oracle_agrees_on_every_corner_sightline(goal, difficulty):
         finally:
             mj.close()
             pb.close()
+
+
+def test_scripted_pick_and_place_on_the_table_lands_the_same():
+    from planning.grasps import sample_grasps
+    from planning.ik import ArmIK, compute_kin, descent
+    from sim import checks
+    from sim.execution import PickMotion, PlaceMotion, execute_pick, execute_place
+    from sim.mujoco_backend import MujocoBackend
+
+    ik = ArmIK()
+    grasp = next(sample_grasps(CUBE_B, [CUBE_A]))
+    pick = next(compute_kin(ik, CUBE_B, grasp))
+    spot = (np.array([0.60, -0.03, 0.0]), np.array([0.66, 0.03, 0.1]))  # a free table patch
+    place = next(compute_kin(ik, CUBE_B, grasp, spot))
+    assert place.kind == "place"
+    pick_down, place_down = descent(ik, pick).waypoints, descent(ik, place).waypoints
+    final = {}
+    for backend in (MujocoBackend(PNP_SCENE), PyBulletBackend(PNP_SCENE)):
+        try:
+            got = execute_pick(
+                backend, "b", PickMotion(approach=np.array([pick.q]), descend=pick_down)
+            )
+            assert got.success, (backend.name, got.to_dict())
+            put = execute_place(
+                backend, PlaceMotion(approach=np.array([place.q]), descend=place_down)
+            )
+            assert (put.success, put.reason) == (True, "ok"), (backend.name, put.to_dict())
+            assert checks.resting(backend, "b")
+            final[backend.name] = backend.object_pose("b")[0]
+            np.testing.assert_allclose(
+                backend.object_pose("a")[0], CUBE_A.pos, atol=2e-3
+            )  # untouched
+        finally:
+            backend.close()
+    np.testing.assert_allclose(final["pybullet"][:2], [0.63, 0.0], atol=0.01)
+    assert final["pybullet"][2] == pytest.approx(0.025, abs=2e-3)
+    assert np.linalg.norm(final["mujoco"] - final["pybullet"]) < 3e-3
