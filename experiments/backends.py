@@ -475,23 +475,32 @@ def write_figure(
     ax1.set_title("success on the same seeds")
     ax1.legend(loc="upper center", ncol=2, fontsize=8)
     for i, s in enumerate(summaries):
-        vals = [
-            1000 * p.max_divergence_m
-            for p in pairs
-            if p.goal == s.goal and p.max_divergence_m is not None
-        ]
-        colours = [
-            "tab:green" if p.agree else "tab:red"
-            for p in pairs
-            if p.goal == s.goal and p.max_divergence_m is not None
-        ]
-        jitter = np.linspace(-0.15, 0.15, len(vals)) if len(vals) > 1 else np.zeros(len(vals))
-        ax2.scatter(i + jitter, np.maximum(vals, 1e-3), c=colours, s=18)
+        sel = [p for p in pairs if p.goal == s.goal and p.max_divergence_m is not None]
+        vals = np.maximum([1000 * p.max_divergence_m for p in sel], 1e-3)
+        jitter = np.linspace(-0.15, 0.15, len(sel)) if len(sel) > 1 else np.zeros(len(sel))
+        for same_course in (True, False):
+            mask = np.array([(p.parting is None) == same_course for p in sel], bool)
+            if not mask.any():
+                continue
+            colours = [
+                "tab:green" if p.agree else "tab:red" for p, m in zip(sel, mask, strict=True) if m
+            ]
+            ax2.scatter(
+                (i + jitter)[mask],
+                vals[mask],
+                s=22,
+                marker="o" if same_course else "^",
+                facecolors=colours if same_course else "none",
+                edgecolors=colours,
+                label=("same course" if same_course else "courses part") if i == 0 else None,
+            )
     ax2.set_yscale("log")
     ax2.set_xticks(x, [s.goal for s in summaries])
     ax2.set_xlim(-0.5, max(len(summaries) - 0.5, 0.5))
     ax2.set_ylabel("max final object position difference [mm]")
     ax2.set_title("per-seed divergence (red: verdicts differ)")
+    if ax2.get_legend_handles_labels()[0]:
+        ax2.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
