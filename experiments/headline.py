@@ -6,9 +6,9 @@ its own worker process under a wall-clock budget, appends every record to
 ``OUT/figures/*.png`` (Table 5.1 beside the thesis's values, Figures
 5.4-5.12) and prints Table 5.1.
 
-The defaults (3 goals x 3 variants x difficulties 2, 3, 4 x 5 seeds = 135
-cells, 120 s budget) are sized for about 20 minutes on 2 cores (measured:
-27 cells in 167 s, about 6 s per cell with 2 workers). The thesis's
+The defaults (3 goals x 3 variants x difficulties 2, 3, 4 x 8 seeds = 216
+cells, 120 s budget) are sized for about 20 minutes on 2 cores (measured on
+the shared 2-core machine: 4.2 to 6.2 s per cell with 2 workers). The thesis's
 full protocol is ``--seeds 30 --budget 1800`` (810 cells); on a cluster add
 ``--ray auto``.
 
@@ -36,7 +36,7 @@ from experiments.results import Cell, ResultsError
 from experiments.runner import DEFAULT_GRACE_S, EPISODE_CELL, RunSummary, run_cells
 
 DEFAULT_DIFFICULTIES = (2, 3, 4)
-DEFAULT_SEEDS = 5
+DEFAULT_SEEDS = 8
 DEFAULT_BUDGET_S = 120.0
 DEFAULT_OUT = "out/headline"
 

@@ -313,6 +313,7 @@ def figure_planning_time_vs_difficulty(records, path: Path) -> Path:
     fig, axes = plt.subplots(1, len(goals), figsize=(4.2 * len(goals), 3.4), squeeze=False)
     for ax, goal in zip(axes[0], goals, strict=True):
         data = planning_time_by_difficulty(records, goal)
+        ax.set_xticks(sorted({d for per in data.values() for d in per}))
         for variant in ordered(data, VARIANT_ORDER):
             points = sorted((d, t) for d, t in data[variant].items() if t is not None)
             if points:

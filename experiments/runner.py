@@ -208,6 +208,9 @@ def _context(start_method: str, spec: str) -> multiprocessing.context.BaseContex
         # so heavy imports (MuJoCo, OMPL, planners) are not paid per cell.
         # Only the first call's list counts: the server starts once per process.
         modules = [spec.split(":")[0], *PRELOAD.get(spec, ())]
+        # Each child re-runs the main module by name; preloading it too makes runpy warn.
+        main_spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+        modules = [m for m in modules if main_spec is None or m != main_spec.name]
         ctx.set_forkserver_preload(modules)
         _PRELOADED.add((start_method, spec))
     return ctx

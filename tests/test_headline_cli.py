@@ -29,13 +29,13 @@ def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
     )
 
 
-def test_default_protocol_is_135_cells_over_every_goal_variant_difficulty():
+def test_default_protocol_is_216_cells_over_every_goal_variant_difficulty():
     done = _run("--dry-run")
     assert done.returncode == 0, done.stderr
     keys = done.stdout.split()
-    assert len(keys) == 135 and "135 cells" in done.stderr
+    assert len(keys) == 216 and "216 cells" in done.stderr
     assert keys[0] == "holding|semantic|d2|s0|mujoco"
-    assert "find-and-tray-stack|uniform|d4|s4|mujoco" in keys
+    assert "find-and-tray-stack|uniform|d4|s7|mujoco" in keys
     cells = headline_cells(["stack"], ["uniform"], [2], [0], 120.0)
     assert cells[0].budget == 120.0 and cells[0].backend == "mujoco"
 
