@@ -625,16 +625,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--goals", nargs="+", choices=GOALS, default=list(GOALS), help="goals (default: all three)"
     )
     p.add_argument(
-        "--seeds", type=int, default=5, metavar="N", help="seeds 0..N-1 per cell (default 5)"
+        "--seeds",
+        type=int,
+        default=8,
+        metavar="N",
+        help="seeds 0..N-1 per cell (default 8, as the headline)",
     )
     p.add_argument("--first-seed", type=int, default=0, metavar="S", help="first seed (default 0)")
     p.add_argument(
         "--difficulties",
         nargs="+",
         type=int,
-        default=[2],
+        default=[2, 3, 4],
         metavar="D",
-        help="difficulties (default: 2)",
+        help="difficulties (default: 2 3 4, as the headline)",
     )
     p.add_argument(
         "--budget",
