@@ -69,6 +69,7 @@ ROLE_COLOURS = {
     "tray": (0.35, 0.35, 0.4, 1.0),
     "cube": (0.3, 0.7, 0.35, 1.0),
 }
+_LIMIT_SLACK = 2e-3  # [rad] a waypoint this far past a joint limit is clipped to it, not refused
 _REST_SPEED = 2e-3  # [m/s] and [rad/s]: an object below this is at rest
 # Grasp point along the hand's z-axis [m]: the URDF's panda_grasptarget, which
 # the MJCF's ``gripper`` site copies (midway between the fingertip pads).
@@ -299,6 +300,8 @@ class PyBulletBackend(PhysicsBackend):
         for link in [-1, *range(self._pb.getNumJoints(robot))]:
             self._pb.setCollisionFilterGroupMask(robot, link, _GROUP_ROBOT, _MASK_ALL)
             self._pb.changeDynamics(robot, link, linearDamping=0.0, angularDamping=0.0)
+        for j, (lo, hi) in zip(arm, ARM_LIMITS, strict=True):  # the URDF's hard limits are wider
+            self._pb.changeDynamics(robot, j, jointLowerLimit=float(lo), jointUpperLimit=float(hi))
         # the base sits on the table top: pairs that should never register
         for link in (-1, 0):
             self._pb.setCollisionFilterPair(robot, self._table, link, -1, 0)
@@ -416,13 +419,14 @@ class PyBulletBackend(PhysicsBackend):
         self._check_open()
         return self._joint_positions(self._arm_joints)
 
-    def _check_q(self, q, what: str) -> np.ndarray:
+    def _check_q(self, q, what: str, slack: float = 1e-6) -> np.ndarray:
+        """``q`` as (7,) within the joint limits (``slack`` [rad] beyond them is clipped)."""
         q = np.asarray(q, float).reshape(-1)
         if q.shape != (7,) or not np.all(np.isfinite(q)):
             raise PyBulletStateError(
                 f"{what} must be 7 finite joint angles [rad], got {q.tolist()}", q
             )
-        bad = np.flatnonzero((q < ARM_LIMITS[:, 0] - 1e-6) | (q > ARM_LIMITS[:, 1] + 1e-6))
+        bad = np.flatnonzero((q < ARM_LIMITS[:, 0] - slack) | (q > ARM_LIMITS[:, 1] + slack))
         if len(bad):
             j = int(bad[0])
             raise PyBulletStateError(
@@ -430,7 +434,7 @@ class PyBulletBackend(PhysicsBackend):
                 f"[{ARM_LIMITS[j, 0]}, {ARM_LIMITS[j, 1]}]",
                 q,
             )
-        return q
+        return np.clip(q, ARM_LIMITS[:, 0], ARM_LIMITS[:, 1])
 
     def set_arm_q(self, q: np.ndarray) -> None:
         self._check_open()
@@ -543,8 +547,10 @@ class PyBulletBackend(PhysicsBackend):
             collision), and the simulated time [s].
 
         Raises:
-            PyBulletStateError: bad shape, non-finite values, a waypoint outside
-                the joint limits, or a non-positive speed.
+            PyBulletStateError: bad shape, non-finite values, a waypoint more
+                than 2 mrad outside the joint limits (closer ones are clipped to
+                them: a path often starts at the measured configuration), or a
+                non-positive speed.
         """
         self._check_open()
         wps = np.asarray(waypoints, float)
@@ -552,8 +558,11 @@ class PyBulletBackend(PhysicsBackend):
             raise PyBulletStateError(
                 f"waypoints must have shape (N, 7), got {wps.shape}", wps.shape
             )
-        for i, q in enumerate(wps):
-            self._check_q(q, f"waypoints[{i}]")
+        # a path usually starts at the measured configuration, which the limit
+        # constraints let sit a hair past a limit: clip within _LIMIT_SLACK
+        wps = np.array(
+            [self._check_q(q, f"waypoints[{i}]", _LIMIT_SLACK) for i, q in enumerate(wps)]
+        )
         if not max_joint_speed > 0:
             raise PyBulletStateError(
                 f"max_joint_speed must be > 0 rad/s, got {max_joint_speed!r}", max_joint_speed

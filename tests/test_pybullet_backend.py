@@ -434,3 +434,20 @@ def test_rays_grazing_a_box_edge_still_hit_it(world):
     hit = world.ray_cast(camera[None], end[None])[0]
     assert hit.body == "t0"
     assert hit.fraction == pytest.approx(1 / 1.1, abs=1e-4)
+
+
+def test_joint_limits_hold_and_a_hair_past_them_is_clipped(world):
+    at_limit = HOME_ARM_Q.copy()
+    at_limit[6] = ARM_LIMITS[6, 1]
+    world.follow_trajectory(np.array([at_limit]), max_joint_speed=2.5)
+    world.settle(0.2)
+    assert (
+        world.arm_q()[6] <= ARM_LIMITS[6, 1] + 5e-4
+    )  # the published limit, not the URDF's wider one
+    past = at_limit.copy()
+    past[6] += 1e-3  # e.g. a measured configuration that overshot
+    report = world.follow_trajectory(np.array([past]))
+    assert report.final_error < 2e-3
+    past[6] += 0.01
+    with pytest.raises(PyBulletStateError, match="joint7 = 2.9083 rad outside its limits"):
+        world.follow_trajectory(np.array([past]))
