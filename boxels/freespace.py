@@ -30,9 +30,11 @@ __all__ = [
     "octree_free_cells",
     "uniform_free_cells",
     "exact_remainder",
+    "leaf_remainder",
     "best_merge",
     "maximal_recover",
     "AXIS_ORDERS",
+    "REMAINDER_ORDERS",
 ]
 
 
@@ -152,6 +154,13 @@ def octree_free_cells(
     leaf size keeps its exact free remainder (box difference). Free cells are
     then merged across exactly shared full faces until a round merges nothing.
 
+    Greedy merging depends on how the remainders were sliced and in which
+    order the axes are swept, so the merge runs on the remainders sliced x,
+    y, z (all 6 sweep orders, :func:`best_merge`) and on those sliced in each
+    other order of :data:`REMAINDER_ORDERS` (swept in that same order); the
+    fewest cells win, the first on ties. Every candidate tiles the same free
+    space and is merged to a fixed point, so the result is too.
+
     Each cell carries the list of occupied boxes its parent overlapped (a
     child can only overlap those), so a level costs O(cells), not
     O(cells x boxes): a 1 mm leaf stays a matter of seconds.
@@ -175,6 +184,7 @@ def octree_free_cells(
     pc = np.zeros(k, np.int64)  # pairs (cell, box) still to test
     pb = np.arange(k, dtype=np.int64)
     free_lo, free_hi = [], []
+    leaf_lo, leaf_hi, leaf_boxes = [], [], []  # leaf cells keeping an exact remainder
     levels = 0
     while len(lo):
         levels += 1
@@ -196,9 +206,9 @@ def octree_free_cells(
         live = ~free & ~covered
         at_leaf = live & (np.max(hi - lo, axis=1) <= leaf)
         if at_leaf.any():
-            flo, fhi, _ = _remainder_pairs(lo, hi, np.flatnonzero(at_leaf), pc, pb, occ_lo, occ_hi)
-            free_lo.append(flo)
-            free_hi.append(fhi)
+            leaf_lo.append(lo[at_leaf])
+            leaf_hi.append(hi[at_leaf])
+            leaf_boxes.append(pb[at_leaf[pc]])
         split = live & ~at_leaf
         # renumber the cells that split; their children inherit their pairs
         new_id = np.full(n, -1, np.int64)
@@ -208,17 +218,55 @@ def octree_free_cells(
         lo, hi = _split_octants(lo[split], hi[split])
         pc = (pc[:, None] * 8 + np.arange(8)[None, :]).reshape(-1)
         pb = np.repeat(pb, 8)
-    flo = np.concatenate(free_lo) if free_lo else np.zeros((0, 3))
-    fhi = np.concatenate(free_hi) if free_hi else np.zeros((0, 3))
+    whole_lo = np.concatenate(free_lo) if free_lo else np.zeros((0, 3))
+    whole_hi = np.concatenate(free_hi) if free_hi else np.zeros((0, 3))
+
+    leaves = bool(leaf_lo)
+    if leaves:
+        leaf_lo, leaf_hi = np.concatenate(leaf_lo), np.concatenate(leaf_hi)
+        hit = np.unique(np.concatenate(leaf_boxes))  # every box a leaf cell overlaps
+
+    def cells_for(order):
+        if not leaves:
+            return whole_lo, whole_hi
+        rlo, rhi = leaf_remainder(leaf_lo, leaf_hi, occ_lo[hit], occ_hi[hit], order)
+        return np.concatenate([whole_lo, rlo]), np.concatenate([whole_hi, rhi])
+
+    flo, fhi = cells_for(REMAINDER_ORDERS[0])
     raw = len(flo)
     rounds = 0
     if merge and raw:
         flo, fhi, rounds = best_merge(flo, fhi)
+        for order in REMAINDER_ORDERS[1:] if leaves else ():
+            res = merge_shared_faces(*cells_for(order), axis_order=order)
+            if len(res[0]) < len(flo):
+                flo, fhi, rounds = res
         if maximal:
             flo, fhi = maximal_recover(flo, fhi)
             order = np.lexsort((fhi[:, 2], fhi[:, 1], fhi[:, 0], flo[:, 2], flo[:, 1], flo[:, 0]))
             flo, fhi = flo[order], fhi[order]
     return flo, fhi, FreeSpaceStats(levels=levels, raw_cells=raw, merge_rounds=rounds)
+
+
+def leaf_remainder(lo, hi, occ_lo, occ_hi, axis_order=(0, 1, 2)):
+    """Exact free remainder of cells minus boxes, slicing the axes in ``axis_order``.
+
+    Like :func:`exact_remainder`, but each subtraction cuts along
+    ``axis_order`` (a permutation of 0, 1, 2) instead of x, y, z: the union
+    of the pieces is the same for every order, their shapes are not.
+
+    Args:
+        lo, hi: cells, shape (n, 3) [m].
+        occ_lo, occ_hi: boxes to remove, shape (k, 3) [m].
+        axis_order: slicing order.
+
+    Returns:
+        ``(lo, hi)`` of the free pieces.
+    """
+    order = list(axis_order)
+    inv = np.argsort(order)
+    plo, phi = exact_remainder(lo[:, order], hi[:, order], occ_lo[:, order], occ_hi[:, order])
+    return plo[:, inv], phi[:, inv]
 
 
 def _remainder_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi):
@@ -255,6 +303,10 @@ def _covered_exactly_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi) -> np.ndarray:
 
 
 AXIS_ORDERS = tuple(itertools.permutations(range(3)))
+# Slicing orders tried for the leaves' exact remainders: every order that does
+# not cut the vertical axis first (a vertical-first cut leaves thin caps under
+# the octree's horizontal planes, which merge with nothing; measured: never fewer).
+REMAINDER_ORDERS = tuple(o for o in AXIS_ORDERS if o[0] != 2)
 
 
 def best_merge(lo: np.ndarray, hi: np.ndarray):

@@ -7,7 +7,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from boxels.examples import thesis_like_scene
-from boxels.geometry import AABB, boxes_to_arrays, overlap_matrix
+from boxels.freespace import AXIS_ORDERS, REMAINDER_ORDERS, exact_remainder, leaf_remainder
+from boxels.geometry import AABB, arrays_to_boxes, boxes_to_arrays, overlap_matrix
 from boxels.partition import (
     AUTO_MARGIN,
     BoxelKind,
@@ -243,3 +244,46 @@ def test_maximal_recover_is_fewer_and_leaf_independent():
     assert maximal.counts["shadow"] == faces.counts["shadow"]
     fine = build_partition(scene, leaf=0.02, free_merge="maximal")
     assert fine.counts == maximal.counts
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.floats(0.0, 0.9), st.floats(0.0, 0.9), st.floats(0.0, 0.9), st.floats(0.05, 0.6)
+        ),
+        min_size=1,
+        max_size=4,
+    ),
+    st.sampled_from(AXIS_ORDERS),
+)
+def test_leaf_remainder_in_any_order_is_the_exact_remainder(holes, order):
+    cells = [k for o in AABB((0, 0, 0), (1, 1, 1)).octants() for k in o.octants()]
+    lo, hi = boxes_to_arrays(cells)
+    boxes = [
+        AABB((x, y, z), (min(1.0, x + s), min(1.0, y + s), min(1.0, z + s))) for x, y, z, s in holes
+    ]
+    olo, ohi = boxes_to_arrays(boxes)
+    rlo, rhi = leaf_remainder(lo, hi, olo, ohi, order)
+    elo, ehi = exact_remainder(lo, hi, olo, ohi)
+    assert np.prod(rhi - rlo, axis=1).sum() == pytest.approx(np.prod(ehi - elo, axis=1).sum())
+    pieces = arrays_to_boxes(rlo, rhi)
+    assert not np.any(np.triu(overlap_matrix(rlo, rhi, rlo, rhi), 1))  # disjoint interiors
+    assert not np.any(overlap_matrix(rlo, rhi, olo, ohi))  # outside every box
+    assert all(any(c.contains(p) for c in cells) for p in pieces)  # inside the cells
+
+
+def test_remainder_order_search_is_never_worse_and_deterministic(monkeypatch):
+    import boxels.freespace as freespace
+
+    for seed in range(3):
+        scene = thesis_like_scene(4, seed).visible_only()
+        best = build_partition(scene)
+        check_true_partition(best, scene)
+        assert build_partition(scene).to_dict() == best.to_dict()
+        monkeypatch.setattr(freespace, "REMAINDER_ORDERS", REMAINDER_ORDERS[:1])
+        xyz_only = build_partition(scene)
+        monkeypatch.undo()
+        check_true_partition(xyz_only, scene)
+        assert best.counts["free_space"] <= xyz_only.counts["free_space"]
+        assert best.counts["shadow"] == xyz_only.counts["shadow"]
