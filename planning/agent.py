@@ -70,6 +70,10 @@ WORKSPACE_NUDGE = 0.01
 STACK_GAP_TOL = 0.01
 #: Senses of one same region box after which a still-blocked view ends the episode.
 MAX_SENSES_PER_REGION = 3
+#: Position tolerance [m] of the fallback IK used for execution descents.
+DESCENT_POS_TOL = 5e-3
+#: The same pick/place/stack failing this many times ends the episode (no_plan_found).
+MAX_SAME_FAILURES = 3
 #: Size assumed for a sought object no camera has seen [m]: the largest hidden cube.
 SOUGHT_SIZE = (0.056, 0.056, 0.056)
 
@@ -161,6 +165,15 @@ class _EpisodeEnd(Exception):
         super().__init__(message)
 
 
+def _overlap(boxel: Any, box: Any, share: float = 0.5) -> bool:
+    """True when ``box`` (lo, hi) covers at least ``share`` of ``boxel``'s volume."""
+    lo = np.maximum(np.asarray(boxel.lo), np.asarray(box[0]))
+    hi = np.minimum(np.asarray(boxel.hi), np.asarray(box[1]))
+    inter = float(np.prod(np.clip(hi - lo, 0.0, None)))
+    vol = float(np.prod(np.subtract(boxel.hi, boxel.lo)))
+    return vol > 0 and inter >= share * vol
+
+
 def _releases(actions: list, obj: str) -> bool:
     """True when ``actions`` put ``obj`` down (place or stack) before picking anything else."""
     for a in actions:
@@ -212,6 +225,8 @@ class SensePlanActAgent:
         self.partition: Any = None
         self._partition_key: Any = None
         self._sensed: dict[tuple, int] = {}
+        self._failures: dict[tuple, int] = {}
+        self._bad_places: list[tuple[str, Any]] = []
         self._revealed: set[str] = set()
         self._t0 = time.monotonic()
 
@@ -387,12 +402,29 @@ class SensePlanActAgent:
             self.held_grasp if self.held is not None else None
         )  # for the planner
         self.belief.rebind(self.partition)
+        self._exclude_bad_places()
         if why is not None:
             c = self.partition.counts
             self._log(
                 f"partition ({why}): {c['object']} object, {c['shadow']} shadow, {c['free_space']} free; "
                 f"{len(self.belief.unknown_shadows)} shadow(s) unknown"
             )
+
+    def _exclude_bad_places(self) -> None:
+        """Keep cells where placing an object failed out of its ``boxel_fits``."""
+        if not self._bad_places:
+            return
+        from dataclasses import replace
+
+        view = self.belief.partition
+        pairs = set()
+        surface = view.surface_ids()
+        for name, ob in self.belief.objects.items():
+            for b in view.boxels.values():
+                if b.kind == "free_space" and b.id in surface and view.fits(name, ob.size, b.id):
+                    if not any(n == name and _overlap(b, box) for n, box in self._bad_places):
+                        pairs.add((name, b.id))
+        self.belief.partition = replace(view, boxel_fits=frozenset(pairs))
 
     def _visible_free_cells(self, partition: Any) -> list:
         """Free cells of ``partition`` that no object hides now, the held one included."""
@@ -460,7 +492,7 @@ class SensePlanActAgent:
         t0 = time.monotonic()
         try:
             return planner.solve(
-                self.partition, self.belief, self.backend.arm_q(), self.goal_spec, self.deadline
+                None, self.belief, self.backend.arm_q(), self.goal_spec, self.deadline
             )
         finally:
             self.report.planning_time_s += time.monotonic() - t0
@@ -604,9 +636,41 @@ class SensePlanActAgent:
         from planning.ik import descent
 
         d = descent(self.ik, action.solution)
-        if not d.ok:
-            raise _Contradiction(f"no straight descent for {action}: {d.reason}")
+        if not d.ok:  # near the reach limit the 1 mm tolerance can fail a few mm from contact
+            first = d.reason
+            d = descent(self._tolerant_ik(), action.solution)
+            if not d.ok:
+                self._failed(action, f"no straight descent: {first}")
         return d.waypoints
+
+    def _tolerant_ik(self) -> Any:
+        from planning.ik import ArmIK, IKConfig
+
+        if getattr(self, "_ik_loose", None) is None:
+            self._ik_loose = ArmIK(
+                config=IKConfig(pos_tol=DESCENT_POS_TOL, rot_tol=0.03, max_iters=60)
+            )
+        return self._ik_loose
+
+    def _failed(self, action: Any, reason: str) -> None:
+        """A pick/place/stack cannot be executed: remember it (by geometry) and replan.
+
+        A place that failed is kept from the planner's ``boxel_fits`` for that
+        object and cell from then on; the same action failing the same way
+        ``MAX_SAME_FAILURES`` times ends the episode instead of looping.
+        """
+        sol = action.solution
+        where = tuple(np.round(np.asarray(sol.contact_pos, float), 2)) if sol is not None else ()
+        key = (action.name, action.object, where)
+        self._failures[key] = self._failures.get(key, 0) + 1
+        if action.name == "place" and action.box is not None:
+            self._bad_places.append((action.object, action.box))
+        if self._failures[key] >= MAX_SAME_FAILURES:
+            raise _EpisodeEnd(
+                ExitReason.NO_PLAN_FOUND,
+                f"{action.name} {action.object} at {list(where)} failed {MAX_SAME_FAILURES} times: {reason}",
+            )
+        raise _Contradiction(f"{action}: {reason}")
 
     def _pick(self, action: Any) -> None:
         from sim.execution import PickMotion, execute_pick
@@ -651,6 +715,8 @@ class SensePlanActAgent:
             self._log(f"contacts during {action}: {[list(c) for c in res.collisions]}")
         if not res.success:
             self._detect()
+            if action.name != "move":
+                self._failed(action, f"failed physically: {res.reason}")
             raise _Contradiction(f"{action} failed physically: {res.reason}")
         if res.disturbed:
             self._detect()
