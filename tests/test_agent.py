@@ -186,3 +186,37 @@ def test_agent_never_reads_hidden_objects_from_the_scene():
     agent._detect()
     assert set(agent.known) == {"occA"}
     assert np.allclose(agent.known["occA"].pos, s.object("occA").pos, atol=1e-3)
+
+
+def test_a_failed_place_keeps_its_cell_out_of_boxel_fits():
+    s = scene(
+        [cube("occA", 0.55, 0.05, 0.07, 0.09, "occluder"), cube("cubeB", 0.45, -0.15, 0.05)],
+        {"kind": "stack", "on": [["cubeB", "occA"]]},
+    )
+    agent = SensePlanActAgent(make_backend("mujoco", s), s)
+    agent.deadline = time.monotonic() + BUDGET
+    agent._start()
+    view = agent.belief.partition
+    cells = [
+        b
+        for b in view.boxels.values()
+        if b.kind == "free_space"
+        and b.id in view.surface_ids()
+        and view.fits("cubeB", (0.05,) * 3, b.id)
+    ]
+    assert len(cells) >= 2
+    bad = cells[0]
+    agent._bad_places.append(("cubeB", (bad.lo, bad.hi)))
+    agent._partition_key = None  # force a fresh partition: ids may change, geometry does not
+    agent._refresh_belief()
+    fits = agent.belief.partition.boxel_fits
+    same = [
+        b.id for b in agent.belief.partition.boxels.values() if (b.lo, b.hi) == (bad.lo, bad.hi)
+    ]
+    assert same and ("cubeB", same[0]) not in fits
+    other = [
+        b.id
+        for b in agent.belief.partition.boxels.values()
+        if (b.lo, b.hi) == (cells[1].lo, cells[1].hi)
+    ]
+    assert other and ("cubeB", other[0]) in fits  # the other cells stay usable
