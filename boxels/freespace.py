@@ -184,7 +184,9 @@ def octree_free_cells(
     pc = np.zeros(k, np.int64)  # pairs (cell, box) still to test
     pb = np.arange(k, dtype=np.int64)
     free_lo, free_hi = [], []
-    leaf_lo, leaf_hi, leaf_boxes = [], [], []  # leaf cells keeping an exact remainder
+    # leaf cells keeping an exact remainder, with their (cell, box) pairs
+    leaf_lo, leaf_hi, leaf_pc, leaf_pb = [], [], [], []
+    n_leaf = 0
     levels = 0
     while len(lo):
         levels += 1
@@ -208,7 +210,11 @@ def octree_free_cells(
         if at_leaf.any():
             leaf_lo.append(lo[at_leaf])
             leaf_hi.append(hi[at_leaf])
-            leaf_boxes.append(pb[at_leaf[pc]])
+            leaf_id = np.cumsum(at_leaf) - 1 + n_leaf
+            mine = at_leaf[pc]
+            leaf_pc.append(leaf_id[pc[mine]])
+            leaf_pb.append(pb[mine])
+            n_leaf += int(at_leaf.sum())
         split = live & ~at_leaf
         # renumber the cells that split; their children inherit their pairs
         new_id = np.full(n, -1, np.int64)
@@ -224,12 +230,17 @@ def octree_free_cells(
     leaves = bool(leaf_lo)
     if leaves:
         leaf_lo, leaf_hi = np.concatenate(leaf_lo), np.concatenate(leaf_hi)
-        hit = np.unique(np.concatenate(leaf_boxes))  # every box a leaf cell overlaps
+        leaf_pc, leaf_pb = np.concatenate(leaf_pc), np.concatenate(leaf_pb)
+        hit = np.unique(leaf_pb)  # every box a leaf cell overlaps
+        paired = n_leaf > _PAIRED_FROM  # same pieces either way; pairing pays on many cells
 
     def cells_for(order):
         if not leaves:
             return whole_lo, whole_hi
-        rlo, rhi = leaf_remainder(leaf_lo, leaf_hi, occ_lo[hit], occ_hi[hit], order)
+        if paired:
+            rlo, rhi = _paired_remainder(leaf_lo, leaf_hi, leaf_pc, leaf_pb, occ_lo, occ_hi, order)
+        else:
+            rlo, rhi = leaf_remainder(leaf_lo, leaf_hi, occ_lo[hit], occ_hi[hit], order)
         return np.concatenate([whole_lo, rlo]), np.concatenate([whole_hi, rhi])
 
     flo, fhi = cells_for(REMAINDER_ORDERS[0])
@@ -269,6 +280,37 @@ def leaf_remainder(lo, hi, occ_lo, occ_hi, axis_order=(0, 1, 2)):
     return plo[:, inv], phi[:, inv]
 
 
+def _paired_remainder(lo, hi, pc, pb, occ_lo, occ_hi, axis_order):
+    """:func:`leaf_remainder` of cells given every (cell ``pc[i]``, box ``pb[i]``) overlap.
+
+    A cell meeting one box is cut by that box alone, in one vectorised call
+    per box; cells meeting several are cut by their boxes in index order.
+    Either way each cell's pieces are those :func:`leaf_remainder` gives it
+    (a box that misses a cell cannot cut it), without re-copying every piece
+    once per box.
+    """
+    nbox = np.bincount(pc, minlength=len(lo))
+    one = nbox[pc] == 1
+    parts_lo, parts_hi = [], []
+    spc, spb = pc[one], pb[one]
+    for j in np.unique(spb):
+        cells = spc[spb == j]
+        rlo, rhi = leaf_remainder(
+            lo[cells], hi[cells], occ_lo[j : j + 1], occ_hi[j : j + 1], axis_order
+        )
+        parts_lo.append(rlo)
+        parts_hi.append(rhi)
+    multi = np.flatnonzero(nbox > 1)
+    if len(multi):
+        boxes = np.unique(pb[~one])
+        rlo, rhi = leaf_remainder(lo[multi], hi[multi], occ_lo[boxes], occ_hi[boxes], axis_order)
+        parts_lo.append(rlo)
+        parts_hi.append(rhi)
+    if not parts_lo:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return np.concatenate(parts_lo), np.concatenate(parts_hi)
+
+
 def _remainder_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi):
     """Exact free remainder of ``cells`` minus the boxes paired with them.
 
@@ -306,6 +348,7 @@ AXIS_ORDERS = tuple(itertools.permutations(range(3)))
 # Slicing orders tried for the leaves' exact remainders: every order that does
 # not cut the vertical axis first (a vertical-first cut leaves thin caps under
 # the octree's horizontal planes, which merge with nothing; measured: never fewer).
+_PAIRED_FROM = 1000  # leaf cells above which each box only cuts the cells it overlaps
 REMAINDER_ORDERS = tuple(o for o in AXIS_ORDERS if o[0] != 2)
 
 

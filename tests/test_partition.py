@@ -287,3 +287,16 @@ def test_remainder_order_search_is_never_worse_and_deterministic(monkeypatch):
         check_true_partition(xyz_only, scene)
         assert best.counts["free_space"] <= xyz_only.counts["free_space"]
         assert best.counts["shadow"] == xyz_only.counts["shadow"]
+
+
+@pytest.mark.parametrize("n_occ, seed, leaf", [(4, 0, None), (3, 1, 0.02), (2, 2, 0.01)])
+def test_paired_remainder_gives_the_same_partition(monkeypatch, n_occ, seed, leaf):
+    import boxels.freespace as freespace
+
+    scene = thesis_like_scene(n_occ, seed).visible_only()
+    monkeypatch.setattr(freespace, "_PAIRED_FROM", 0)  # every box cuts only the cells it meets
+    paired = build_partition(scene, leaf=leaf)
+    monkeypatch.setattr(freespace, "_PAIRED_FROM", 10**9)  # every box cuts every leaf cell
+    plain = build_partition(scene, leaf=leaf)
+    assert paired.to_dict() == plain.to_dict()
+    check_true_partition(paired, scene)
