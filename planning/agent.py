@@ -74,6 +74,8 @@ MAX_SENSES_PER_REGION = 3
 DESCENT_POS_TOL = 5e-3
 #: The same pick/place/stack failing this many times ends the episode (no_plan_found).
 MAX_SAME_FAILURES = 3
+#: Wall-clock cap [s] on a view-protecting planner call before the unprotected retry.
+PROTECTED_CALL_S = 5.0
 #: Size assumed for a sought object no camera has seen [m]: the largest hidden cube.
 SOUGHT_SIZE = (0.056, 0.056, 0.056)
 
@@ -461,19 +463,28 @@ class SensePlanActAgent:
 
         ``place`` refuses cells that block the view of a shadow still unknown;
         with coarse free cells that can leave no cell at all to put an
-        occluder, so a failed call is retried once with that protection off
-        (sound either way: a blocked view is only ever a reason to replan).
+        occluder (no plan), or make the lazy search grind through hundreds of
+        Fast Downward calls, so a call that finds no plan, or none within
+        ``PROTECTED_CALL_S``, is retried once with that protection off (sound
+        either way: a blocked view is only ever a reason to replan).
         """
         from planning.lazy import PlanStatus
 
-        result = self._solve(self.planner)
-        if result.status is PlanStatus.NO_PLAN and time.monotonic() < self.deadline:
-            self._log(f"no plan with view-protecting places ({result.message}); retrying without")
+        cap = min(self.deadline, time.monotonic() + PROTECTED_CALL_S)
+        result = self._solve(self.planner, cap)
+        retry = result.status is PlanStatus.NO_PLAN or (
+            result.status is PlanStatus.TIMED_OUT and cap < self.deadline
+        )
+        if retry and time.monotonic() < self.deadline:
+            self._log(
+                f"view-protecting planner: {result.status.value} ({result.message[:120]}); "
+                "retrying with unprotected places"
+            )
             if self.planner_unprotected is None:
                 from planning.lazy import TaskPlanner
 
                 self.planner_unprotected = TaskPlanner(self._planner_config)
-            result = self._solve(self.planner_unprotected)
+            result = self._solve(self.planner_unprotected, self.deadline)
         if self.report.planner_calls <= 2 and result.init_facts and not self.report.init_facts:
             self.report.init_facts = int(result.init_facts[0])
         if result.status is PlanStatus.SOLVED:
@@ -488,12 +499,10 @@ class SensePlanActAgent:
             raise _EpisodeEnd(ExitReason.NO_PLAN_FOUND, result.message or "planner found no plan")
         raise _EpisodeEnd(ExitReason.ERROR, f"planner error: {result.message}")
 
-    def _solve(self, planner: Any) -> Any:
+    def _solve(self, planner: Any, deadline: float) -> Any:
         t0 = time.monotonic()
         try:
-            return planner.solve(
-                None, self.belief, self.backend.arm_q(), self.goal_spec, self.deadline
-            )
+            return planner.solve(None, self.belief, self.backend.arm_q(), self.goal_spec, deadline)
         finally:
             self.report.planning_time_s += time.monotonic() - t0
             self.report.planner_calls += 1
