@@ -155,8 +155,11 @@ def _as_path(path, what: str) -> np.ndarray:
 def _run(
     backend: PhysicsBackend, path: np.ndarray, speed: float, reports: list, contacts: set
 ) -> TrackingReport:
-    start = backend.arm_q()[None]
-    report = backend.follow_trajectory(np.vstack([start, path]), max_joint_speed=speed)
+    start = backend.arm_q()
+    lo, hi = getattr(backend, "_arm_lo", None), getattr(backend, "_arm_hi", None)
+    if lo is not None and hi is not None:  # the measured state may overshoot a limit by ~1 mrad
+        start = np.clip(start, lo, hi)
+    report = backend.follow_trajectory(np.vstack([start[None], path]), max_joint_speed=speed)
     reports.append(report)
     contacts.update(report.contacts)
     return report
