@@ -46,7 +46,7 @@ from experiments.report import (
     ordered,
 )
 from experiments.results import Cell, ResultsError, load_results
-from experiments.runner import DEFAULT_GRACE_S, EPISODE_PRELOAD, PRELOAD, run_cells
+from experiments.runner import DEFAULT_GRACE_S, EPISODE_PRELOAD, PRELOAD, episode_cell, run_cells
 
 #: Arm label -> (fixed leaf [m] or None, multiple of the auto leaf or None). Order = leaf order.
 ARMS: dict[str, tuple[float | None, float | None]] = {
@@ -110,22 +110,11 @@ def scaled_auto_leaf(goal: str, difficulty: int, seed: int, scale: float) -> flo
 
 def sweep_cell(cell: dict[str, Any]) -> dict[str, Any]:
     """Cell function of the sweep: resolve the arm's leaf, run one episode, return its record."""
-    from experiments.episode import EpisodeConfig, run_episode
-
     c = Cell.from_dict(cell)
     leaf = c.leaf
     if c.leaf_scale is not None:
         leaf = scaled_auto_leaf(c.goal, c.difficulty, c.seed, c.leaf_scale)
-    config = EpisodeConfig(
-        goal=c.goal,
-        difficulty=c.difficulty,
-        seed=c.seed,
-        variant=c.variant,
-        leaf=leaf,
-        budget=c.budget,
-        backend=c.backend,
-    )
-    record = run_episode(config).to_dict()
+    record = episode_cell(dataclasses.replace(c, leaf=leaf).to_dict())
     record["arm"] = c.arm
     record["requested_leaf"] = leaf
     return record
