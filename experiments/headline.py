@@ -212,6 +212,32 @@ def _cells_from_args(args: argparse.Namespace) -> list[Cell]:
     return headline_cells(goals, variants, difficulties, seeds, args.budget, args.backend)
 
 
+def run_cells_from_args(cells: Sequence[Cell], args: argparse.Namespace, desc: str) -> RunSummary:
+    """Run ``cells`` with the runner flags a protocol CLI shares (headline, sweep).
+
+    Args:
+        cells: the cells to run.
+        args: parsed flags ``--out``, ``--cell-fn``, ``--workers``, ``--resume``,
+            ``--overwrite``, ``--grace``, ``--ray`` and ``--no-progress``.
+        desc: label of the progress bar.
+
+    Raises:
+        ResultsError: the output cannot be written or already holds records.
+    """
+    return run_cells(
+        cells,
+        args.out,
+        cell_fn=args.cell_fn,
+        workers=args.workers,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        grace_s=args.grace,
+        ray_address=args.ray,
+        progress=not args.no_progress,
+        desc=desc,
+    )
+
+
 def write_summary(out: Path, summary: RunSummary, args: argparse.Namespace) -> Path:
     """``OUT/summary.json``: the run's counts, wall time and Table 5.1 rows."""
     from experiments.report import table_5_1
@@ -263,18 +289,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     started = time.monotonic()
     try:
-        summary = run_cells(
-            cells,
-            out,
-            cell_fn=args.cell_fn,
-            workers=args.workers,
-            resume=args.resume,
-            overwrite=args.overwrite,
-            grace_s=args.grace,
-            ray_address=args.ray,
-            progress=not args.no_progress,
-            desc="headline",
-        )
+        summary = run_cells_from_args(cells, args, desc="headline")
     except ResultsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -35,7 +35,12 @@ from pathlib import Path
 from typing import Any
 
 from experiments.episode import BACKEND_NAMES, GOALS
-from experiments.headline import HeadlineArgumentError, parse_choices, parse_ints
+from experiments.headline import (
+    HeadlineArgumentError,
+    parse_choices,
+    parse_ints,
+    run_cells_from_args,
+)
 from experiments.report import (
     GOAL_ORDER,
     ReportError,
@@ -46,7 +51,7 @@ from experiments.report import (
     ordered,
 )
 from experiments.results import Cell, ResultsError, load_results
-from experiments.runner import DEFAULT_GRACE_S, EPISODE_PRELOAD, PRELOAD, episode_cell, run_cells
+from experiments.runner import DEFAULT_GRACE_S, EPISODE_PRELOAD, PRELOAD, episode_cell
 
 #: Arm label -> (fixed leaf [m] or None, multiple of the auto leaf or None). Order = leaf order.
 ARMS: dict[str, tuple[float | None, float | None]] = {
@@ -327,18 +332,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     started = time.monotonic()
     try:
-        summary = run_cells(
-            cells,
-            args.out,
-            cell_fn=args.cell_fn,
-            workers=args.workers,
-            resume=args.resume,
-            overwrite=args.overwrite,
-            grace_s=args.grace,
-            ray_address=args.ray,
-            progress=not args.no_progress,
-            desc="sweep",
-        )
+        summary = run_cells_from_args(cells, args, desc="sweep")
     except ResultsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
