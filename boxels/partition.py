@@ -85,9 +85,6 @@ class BoxelKind(StrEnum):
     FREE_SPACE = "free_space"
 
 
-_KIND_ORDER = {BoxelKind.OBJECT: 0, BoxelKind.SHADOW: 1, BoxelKind.FREE_SPACE: 2}
-
-
 @dataclass(frozen=True)
 class Boxel:
     """One cell of the partition.
