@@ -29,12 +29,15 @@ __all__ = [
     "SceneSpec",
     "ROLES",
     "GOAL_KINDS",
+    "CORNER_SIGNS",
     "load_scene",
     "save_scene",
 ]
 
 ROLES = ("occluder", "target", "hidden", "visible", "tray", "cube")
 GOAL_KINDS = ("holding", "stack", "find-and-tray-stack")
+#: Signs of a box's 8 corners from its centre, (8, 3), in the order of ``ObjectSpec.corners``.
+CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 
 
 class BoxelError(Exception):
@@ -221,8 +224,7 @@ class ObjectSpec:
     def corners(self) -> np.ndarray:
         """The 8 corners of the (rotated) box, shape (8, 3) [m]."""
         hx, hy, hz = self.half_extents
-        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-        local = signs * np.array([hx, hy, hz])
+        local = CORNER_SIGNS * np.array([hx, hy, hz])
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         return local @ rot.T + np.asarray(self.pos)

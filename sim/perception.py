@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
+from boxels.scene import CORNER_SIGNS, CameraSpec, ObjectSpec, SceneSpec
 from sim.backend import PhysicsBackend, SimError
 
 __all__ = [
@@ -41,7 +41,6 @@ __all__ = [
 
 FOUND, EMPTY, REVEALED, BLOCKED, OCCUPIED = "found", "empty", "revealed", "blocked", "occupied"
 _CORNER_INSET = 1e-3  # [m]
-_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 
 
 class PerceptionError(SimError, ValueError):
@@ -152,7 +151,7 @@ def quat_to_matrix(q) -> np.ndarray:
 
 
 def _corners(half: np.ndarray, pos: np.ndarray, quat: np.ndarray) -> np.ndarray:
-    return (_SIGNS * half) @ quat_to_matrix(quat).T + pos
+    return (CORNER_SIGNS * half) @ quat_to_matrix(quat).T + pos
 
 
 def corner_aims(
