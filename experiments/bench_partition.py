@@ -177,41 +177,30 @@ def _targets(r: dict[str, Any]) -> dict[str, Any]:
     max_ratios = [f["maximal_free_ratio"]["mean"] for f in fam]
     sem_ms, uni_ms = four["semantic_cpu_ms"]["median"], four["uniform_cpu_ms"]["median"]
     return {
-        "semantic_4occ_median_cpu_ms": {
-            "value": sem_ms,
-            "target": f"<= {TARGET_SEMANTIC_MS}",
-            "pass": sem_ms <= TARGET_SEMANTIC_MS,
-        },
-        "uniform_4occ_median_cpu_ms": {
-            "value": uni_ms,
-            "target": f"<= {TARGET_UNIFORM_MS}",
-            "pass": uni_ms <= TARGET_UNIFORM_MS,
-        },
-        "semantic_mean_total_by_occluders_2_3_4": {
-            "value": totals,
-            "target": f"<= {TARGET_TOTAL[1]} each",
-            "pass": all(t <= TARGET_TOTAL[1] for t in totals),
-        },
-        "uniform_to_semantic_free_ratio_mean_worst_occ": {
-            "value": min(ratios),
-            "target": f">= {TARGET_RATIO}",
-            "pass": min(ratios) >= TARGET_RATIO,
-        },
-        "maximal_mean_total_by_occluders_2_3_4": {
-            "value": max_totals,
-            "target": f"<= {TARGET_TOTAL[1]} each",
-            "pass": all(t <= TARGET_TOTAL[1] for t in max_totals),
-        },
-        "uniform_to_maximal_free_ratio_mean_worst_occ": {
-            "value": min(max_ratios),
-            "target": f">= {TARGET_RATIO}",
-            "pass": min(max_ratios) >= TARGET_RATIO,
-        },
+        "semantic_4occ_median_cpu_ms": _target(sem_ms, "<=", TARGET_SEMANTIC_MS),
+        "uniform_4occ_median_cpu_ms": _target(uni_ms, "<=", TARGET_UNIFORM_MS),
+        "semantic_mean_total_by_occluders_2_3_4": _target(totals, "<=", TARGET_TOTAL[1]),
+        "uniform_to_semantic_free_ratio_mean_worst_occ": _target(min(ratios), ">=", TARGET_RATIO),
+        "maximal_mean_total_by_occluders_2_3_4": _target(max_totals, "<=", TARGET_TOTAL[1]),
+        "uniform_to_maximal_free_ratio_mean_worst_occ": _target(
+            min(max_ratios), ">=", TARGET_RATIO
+        ),
         "one_mm_leaf_finishes_cpu_s": {
             "value": r["leaf_cost_4occ_seed0"]["0.001"]["cpu_seconds_median"],
             "target": "finishes",
             "pass": True,
         },
+    }
+
+
+def _target(value: float | list[float], op: str, bound: float) -> dict[str, Any]:
+    """A target entry: ``value`` (a list must hold for each item) ``op`` (``<=``/``>=``) ``bound``."""
+    values = value if isinstance(value, list) else [value]
+    ok = all(v <= bound for v in values) if op == "<=" else all(v >= bound for v in values)
+    return {
+        "value": value,
+        "target": f"{op} {bound}" + (" each" if values is value else ""),
+        "pass": ok,
     }
 
 
