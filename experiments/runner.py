@@ -386,7 +386,6 @@ class RunSummary:
         results_path: the results file.
         total: cells asked for.
         skipped: cells already in the file (resume).
-        finished: cells run to a record in this run.
         exit_reasons: counts of exit reasons over this run's records.
         interrupted: the run was stopped (Ctrl-C) before all cells finished.
         corrupt: rejected lines found in the file on resume.
@@ -396,11 +395,15 @@ class RunSummary:
     results_path: Path
     total: int = 0
     skipped: int = 0
-    finished: int = 0
     exit_reasons: Counter = field(default_factory=Counter)
     interrupted: bool = False
     corrupt: list[CorruptLine] = field(default_factory=list)
     wall_time_s: float = 0.0
+
+    @property
+    def finished(self) -> int:
+        """Cells run to a record in this run (one exit reason each)."""
+        return sum(self.exit_reasons.values())
 
 
 def prepare_output(
@@ -553,7 +556,6 @@ def run_cells(
             stream = _run_ray(pending, cell_fn, workers, grace_s, ray_address)
         for record in stream:
             writer.append(record)
-            summary.finished += 1
             summary.exit_reasons[record.get("exit_reason")] += 1
             bar.update(record)
     except KeyboardInterrupt:
