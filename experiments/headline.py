@@ -97,6 +97,13 @@ def parse_ints(option: str, text: str, *, count_means_range: bool = False) -> tu
     return tuple(dict.fromkeys(values))
 
 
+def check_budget(budget: float) -> float:
+    """``--budget`` as given, when it is a finite number of seconds > 0 (NaN is not)."""
+    if not (0 < budget < float("inf")):
+        raise HeadlineArgumentError("--budget", budget, "a finite number of seconds > 0")
+    return budget
+
+
 def headline_cells(
     goals: Sequence[str],
     variants: Sequence[str],
@@ -203,8 +210,7 @@ def _cells_from_args(args: argparse.Namespace) -> list[Cell]:
     if min(difficulties) < 1:
         raise HeadlineArgumentError("--difficulties", args.difficulties, "difficulties are >= 1")
     seeds = parse_ints("--seeds", args.seeds, count_means_range=True)
-    if not (args.budget > 0 and args.budget < float("inf")):
-        raise HeadlineArgumentError("--budget", args.budget, "a finite number of seconds > 0")
+    check_budget(args.budget)
     if args.workers is not None and args.workers < 1:
         raise HeadlineArgumentError("--workers", args.workers, "an integer >= 1")
     if args.resume and args.overwrite:

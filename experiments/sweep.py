@@ -37,6 +37,7 @@ from typing import Any
 from experiments.episode import BACKEND_NAMES, GOALS
 from experiments.headline import (
     HeadlineArgumentError,
+    check_budget,
     parse_choices,
     parse_ints,
     run_cells_from_args,
@@ -320,8 +321,7 @@ def main(argv: list[str] | None = None) -> int:
         goals = parse_choices("--goals", args.goals, GOALS)
         difficulties = parse_ints("--difficulties", args.difficulties)
         seeds = parse_ints("--seeds", args.seeds, count_means_range=True)
-        if not (0 < args.budget < float("inf")):
-            raise HeadlineArgumentError("--budget", args.budget, "a finite number of seconds > 0")
+        check_budget(args.budget)
     except HeadlineArgumentError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
