@@ -161,40 +161,17 @@ def test_segment_box_fractions_against_brute_force():
             assert not np.isfinite(frac[i]) or frac[i] <= 1.0
 
 
-def test_cli_prints_valid_scene_json():
-    out = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sim.scenes",
-            "generate",
-            "--goal",
-            "stack",
-            "--difficulty",
-            "3",
-            "--seed",
-            "5",
-        ],
-        capture_output=True,
-        text=True,
-        check=True,
+def _generate_cli(difficulty: int) -> subprocess.CompletedProcess:
+    cmd = ["generate", "--goal", "stack", "--difficulty", str(difficulty), "--seed", "5"]
+    return subprocess.run(
+        [sys.executable, "-m", "sim.scenes", *cmd], capture_output=True, text=True
     )
+
+
+def test_cli_prints_valid_scene_json():
+    out = _generate_cli(3)
+    out.check_returncode()
     scene = SceneSpec.from_dict(json.loads(out.stdout))
     assert scene.to_json() == scenes.generate_scene("stack", 3, 5).to_json()
-    bad = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "sim.scenes",
-            "generate",
-            "--goal",
-            "stack",
-            "--difficulty",
-            "9",
-            "--seed",
-            "5",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    bad = _generate_cli(9)
     assert bad.returncode == 2 and "difficulty for stack" in bad.stderr
