@@ -268,7 +268,7 @@ class ObjectSpec:
         )
 
 
-def _validate_goal(goal: Any, names: set[str]) -> dict:
+def _validate_goal(goal: Any) -> dict:
     if goal is None:
         return {}
     if not isinstance(goal, dict):
@@ -338,7 +338,7 @@ class SceneSpec:
                         f"camera lies inside object {o.name!r}; cameras must be outside every object",
                         list(cam.pos),
                     )
-        object.__setattr__(self, "goal", _validate_goal(self.goal, set(names)))
+        object.__setattr__(self, "goal", _validate_goal(self.goal))
 
     # -- access ----------------------------------------------------------------
     def object(self, name: str) -> ObjectSpec:
