@@ -125,7 +125,10 @@ class Workspace:
 
     @classmethod
     def from_dict(cls, d: Any, where: str = "workspace") -> Workspace:
-        return cls(_vec(_require(d, "lo", where), f"{where}.lo"), _vec(_require(d, "hi", where), f"{where}.hi"))
+        return cls(
+            _vec(_require(d, "lo", where), f"{where}.lo"),
+            _vec(_require(d, "hi", where), f"{where}.hi"),
+        )
 
 
 @dataclass(frozen=True)
@@ -144,7 +147,9 @@ class CameraSpec:
         pos = _vec(list(self.pos), f"{where}.pos")
         target = _vec(list(self.target), f"{where}.target")
         if np.allclose(pos, target):
-            raise SceneError(f"{where}.target", "camera target must differ from its position", target)
+            raise SceneError(
+                f"{where}.target", "camera target must differ from its position", target
+            )
         fovy = _num(self.fovy, f"{where}.fovy", positive=True)
         if fovy >= 180:
             raise SceneError(f"{where}.fovy", f"must be in (0, 180) degrees, got {fovy}", fovy)
@@ -204,7 +209,11 @@ class ObjectSpec:
         pos = _vec(list(self.pos), f"{where}.pos")
         yaw = _num(self.yaw, f"{where}.yaw")
         if self.role not in ROLES:
-            raise SceneError(f"{where}.role", f"unknown role {self.role!r}; allowed: {', '.join(ROLES)}", self.role)
+            raise SceneError(
+                f"{where}.role",
+                f"unknown role {self.role!r}; allowed: {', '.join(ROLES)}",
+                self.role,
+            )
         object.__setattr__(self, "size", size)
         object.__setattr__(self, "pos", pos)
         object.__setattr__(self, "yaw", yaw)
@@ -230,7 +239,9 @@ class ObjectSpec:
         return local @ rot.T + np.asarray(self.pos)
 
     def moved(self, pos: tuple[float, float, float], yaw: float | None = None) -> ObjectSpec:
-        return replace(self, pos=tuple(float(v) for v in pos), yaw=self.yaw if yaw is None else float(yaw))
+        return replace(
+            self, pos=tuple(float(v) for v in pos), yaw=self.yaw if yaw is None else float(yaw)
+        )
 
     def to_dict(self) -> dict:
         return {
@@ -277,7 +288,9 @@ def _validate_goal(goal: Any) -> dict:
         return {}
     kind = _require(goal, "kind", "goal")
     if kind not in GOAL_KINDS:
-        raise SceneError("goal.kind", f"unknown goal {kind!r}; allowed: {', '.join(GOAL_KINDS)}", kind)
+        raise SceneError(
+            "goal.kind", f"unknown goal {kind!r}; allowed: {', '.join(GOAL_KINDS)}", kind
+        )
     return dict(goal)
 
 
@@ -316,7 +329,9 @@ class SceneSpec:
         lo, hi = np.asarray(self.workspace.lo), np.asarray(self.workspace.hi)
         if not (lo[2] - 1e-9 <= th <= hi[2]):
             raise SceneError(
-                "table_height", f"must lie within the workspace's z range [{lo[2]}, {hi[2]}], got {th}", th
+                "table_height",
+                f"must lie within the workspace's z range [{lo[2]}, {hi[2]}], got {th}",
+                th,
             )
         tol = 1e-6
         for i, o in enumerate(self.objects):
