@@ -11,9 +11,24 @@ def _scene_dict():
         "workspace": {"lo": [0.25, -0.35, 0.0], "hi": [0.8, 0.35, 0.4]},
         "table_height": 0.0,
         "cameras": [
-            {"name": "front", "pos": [1.35, 0.0, 0.6], "target": [0.5, 0.0, 0.0], "fovy": 50, "width": 320, "height": 240}
+            {
+                "name": "front",
+                "pos": [1.35, 0.0, 0.6],
+                "target": [0.5, 0.0, 0.0],
+                "fovy": 50,
+                "width": 320,
+                "height": 240,
+            }
         ],
-        "objects": [{"name": "occ0", "size": [0.08, 0.08, 0.08], "pos": [0.5, 0.0, 0.04], "yaw": 0.3, "role": "occluder"}],
+        "objects": [
+            {
+                "name": "occ0",
+                "size": [0.08, 0.08, 0.08],
+                "pos": [0.5, 0.0, 0.04],
+                "yaw": 0.3,
+                "role": "occluder",
+            }
+        ],
         "goal": {"kind": "holding", "target": "occ0"},
         "seed": 1,
         "difficulty": 2,
