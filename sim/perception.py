@@ -184,6 +184,16 @@ def _yaw_of(quat: np.ndarray) -> float:
     return math.atan2(x_axis[1], x_axis[0])
 
 
+# Detections are reported at a nanometre / nanoradian resolution: engines differ
+# in round-off (PyBullet's quaternions sit ~1e-16 rad from MuJoCo's), and that
+# noise alone used to flip exact face tests in the partition.
+DETECTION_DECIMALS = 9
+
+
+def _quantize(value: float) -> float:
+    return round(float(value), DETECTION_DECIMALS) + 0.0  # + 0.0: no negative zero
+
+
 # --- detection -----------------------------------------------------------------------
 
 
@@ -224,9 +234,9 @@ def detect(backend: PhysicsBackend, cameras=None) -> list[Detection]:
             Detection(
                 name=name,
                 size=tuple(float(s) for s in backend.object_size(name)),
-                pos=tuple(float(v) for v in pos),
+                pos=tuple(_quantize(v) for v in pos),
                 quat=tuple(float(v) for v in quat),
-                yaw=_yaw_of(quat),
+                yaw=_quantize(_yaw_of(quat)),
                 visible_corners=int(seen[i]),
                 movable=backend.object_movable(name),
             )

@@ -146,3 +146,13 @@ def test_sense_region_rejects_degenerate_regions():
         perception.PerceptionError, match="unknown camera 'side'; cameras: \\['front'\\]"
     ):
         perception.detect(b, cameras=["side"])
+
+
+def test_detections_do_not_carry_engine_round_off():
+    """Two engines whose poses differ by round-off report identical detections."""
+    from sim.perception import _quantize
+
+    assert _quantize(1.4e-16) == 0.0
+    assert _quantize(0.5 - 1e-14) == 0.5
+    assert _quantize(-0.3) == -0.3
+    assert str(_quantize(-1e-17)) == "0.0"
