@@ -81,10 +81,8 @@ class Atom:
         return (self.predicate, *(binding.get(a, a) for a in self.args))
 
 
-class ContextFreeSampler:
-    """Base of samplers whose values depend only on the inputs."""
-
-    context_dependent = False
+class _SamplerBase:
+    """Instantiation hooks shared by both sampler kinds (defaults: no pruning)."""
 
     def relevant(self, inputs: tuple) -> bool:
         """Whether an instance with these input values can matter to a plan."""
@@ -102,15 +100,21 @@ class ContextFreeSampler:
         """Keys of the values input ``index`` may take given earlier inputs, or None for any."""
         return None
 
-    def samples(self, inputs: tuple) -> Iterator[tuple | None]:
-        raise NotImplementedError
-
     def describe(self, inputs: tuple) -> tuple:
         """Optimistic output values (placeholders' metadata), one per output."""
         raise NotImplementedError
 
 
-class ContextSampler:
+class ContextFreeSampler(_SamplerBase):
+    """Base of samplers whose values depend only on the inputs."""
+
+    context_dependent = False
+
+    def samples(self, inputs: tuple) -> Iterator[tuple | None]:
+        raise NotImplementedError
+
+
+class ContextSampler(_SamplerBase):
     """Base of samplers evaluated in the plan state where their values are used.
 
     Attributes:
@@ -120,26 +124,11 @@ class ContextSampler:
     context_dependent = True
     max_attempts = 3
 
-    def relevant(self, inputs: tuple) -> bool:
-        return True
-
-    def narrow(self, index: int, bound: tuple) -> list[str] | None:
-        return None
-
-    def index_key(self, index: int, value) -> tuple | None:
-        return None
-
-    def wanted_keys(self, index: int, bound: tuple) -> set[tuple] | None:
-        return None
-
     def context_key(self, inputs: tuple, state: PlanState) -> tuple:
         """What of ``state`` the value depends on (results are cached per key)."""
         return state.key()
 
     def sample(self, inputs: tuple, state: PlanState, attempt: int) -> tuple | None:
-        raise NotImplementedError
-
-    def describe(self, inputs: tuple) -> tuple:
         raise NotImplementedError
 
 
