@@ -19,7 +19,15 @@ import math
 import sys
 from pathlib import Path
 
-from boxels.partition import DEFAULT_FREE_MERGE, FREE_MERGES, STRATEGIES, Partition, build_partition
+from boxels.partition import (
+    DEFAULT_FREE_MERGE,
+    DEFAULT_LEAF_RULE,
+    FREE_MERGES,
+    LEAF_RULES,
+    STRATEGIES,
+    Partition,
+    build_partition,
+)
 from boxels.scene import BoxelError, SceneSpec, load_scene
 
 EXIT_BAD_INPUT = 2
@@ -93,6 +101,14 @@ def _add_partition_options(p: argparse.ArgumentParser) -> None:
         default=DEFAULT_FREE_MERGE,
         help="faces: merge free cells sharing a full face (thesis, default); maximal: then re-cover the free "
         "space with fewer, maximal boxes (leaf-independent)",
+    )
+    p.add_argument(
+        "--leaf-rule",
+        choices=LEAF_RULES,
+        default=DEFAULT_LEAF_RULE,
+        help="when an octree cell stops splitting: smallest (default; its smallest side is <= the leaf, so "
+        "the leaf is a minimum boxel size) or largest (its largest side is; more, thinner cells, as in "
+        "boxel-tamp 0.1.0)",
     )
     p.add_argument(
         "--include-hidden",
@@ -191,7 +207,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def _build(scene: SceneSpec, args: argparse.Namespace) -> Partition:
     detected = scene if args.include_hidden else scene.visible_only()
-    kwargs = {"free_merge": args.free_merge}
+    kwargs = {"free_merge": args.free_merge, "leaf_rule": args.leaf_rule}
     if args.slabs is not None:
         kwargs["n_slabs"] = args.slabs
     return build_partition(detected, args.strategy, args.leaf, args.min_boxel_size, **kwargs)

@@ -35,6 +35,7 @@ __all__ = [
     "maximal_recover",
     "AXIS_ORDERS",
     "REMAINDER_ORDERS",
+    "LEAF_RULES",
 ]
 
 
@@ -145,14 +146,22 @@ def octree_free_cells(
     leaf: float,
     merge: bool = True,
     maximal: bool = False,
+    leaf_rule: str = "smallest",
 ) -> tuple[np.ndarray, np.ndarray, FreeSpaceStats]:
     """Free cells of the workspace by an adaptive octree, then merged.
 
     From one cell spanning the workspace: a cell overlapping no occupied box
     is free; a cell covered by the occupied boxes is dropped; any other cell
-    whose largest side exceeds ``leaf`` splits into its 8 octants; a cell at
-    leaf size keeps its exact free remainder (box difference). Free cells are
-    then merged across exactly shared full faces until a round merges nothing.
+    larger than the leaf splits into its 8 octants; a cell at leaf size keeps
+    its exact free remainder (box difference). Free cells are then merged
+    across exactly shared full faces until a round merges nothing.
+
+    "Larger than the leaf" is read per ``leaf_rule``: ``"smallest"`` (the
+    default) splits a cell only while every side exceeds the leaf, so the
+    leaf is a true minimum boxel size (no octant is thinner than half the
+    leaf); ``"largest"`` splits while any side exceeds it, which on a flat
+    workspace keeps halving the already-thin side and leaves more, thinner
+    cells (the rule of boxel-tamp <= 0.1.0; kept for comparison).
 
     Greedy merging depends on how the remainders were sliced and in which
     order the axes are swept, so the merge runs on the remainders sliced x,
@@ -177,6 +186,11 @@ def octree_free_cells(
         ``(lo, hi, stats)`` with cells of shape (n, 3) [m].
     """
     leaf = _check_leaf(leaf)
+    if leaf_rule not in LEAF_RULES:
+        raise GeometryError(
+            f"unknown leaf rule {leaf_rule!r}; allowed: {', '.join(LEAF_RULES)}", leaf_rule
+        )
+    side = np.min if leaf_rule == "smallest" else np.max
     occ_lo, occ_hi = boxes_to_arrays(list(occupied))
     k = len(occ_lo)
     lo = np.array([workspace.lo], float)
@@ -206,7 +220,7 @@ def octree_free_cells(
             sel = np.isin(pc, multi)
             covered[multi] = _covered_exactly_pairs(lo, hi, multi, pc[sel], pb[sel], occ_lo, occ_hi)
         live = ~free & ~covered
-        at_leaf = live & (np.max(hi - lo, axis=1) <= leaf)
+        at_leaf = live & (side(hi - lo, axis=1) <= leaf)
         if at_leaf.any():
             leaf_lo.append(lo[at_leaf])
             leaf_hi.append(hi[at_leaf])
@@ -348,6 +362,7 @@ AXIS_ORDERS = tuple(itertools.permutations(range(3)))
 # Slicing orders tried for the leaves' exact remainders: every order that does
 # not cut the vertical axis first (a vertical-first cut leaves thin caps under
 # the octree's horizontal planes, which merge with nothing; measured: never fewer).
+LEAF_RULES = ("smallest", "largest")  # which cell side is compared with the leaf
 _PAIRED_FROM = 1000  # leaf cells above which each box only cuts the cells it overlaps
 REMAINDER_ORDERS = tuple(o for o in AXIS_ORDERS if o[0] != 2)
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from boxels.freespace import FreeSpaceStats, octree_free_cells, uniform_free_cells
+from boxels.freespace import LEAF_RULES, FreeSpaceStats, octree_free_cells, uniform_free_cells
 from boxels.geometry import AABB, GeometryError, arrays_to_boxes, subtract_all
 from boxels.scene import BoxelError, ObjectSpec, SceneSpec
 from boxels.shadows import (
@@ -45,6 +45,8 @@ __all__ = [
     "STRATEGIES",
     "FREE_MERGES",
     "DEFAULT_FREE_MERGE",
+    "LEAF_RULES",
+    "DEFAULT_LEAF_RULE",
     "AUTO_MARGIN",
     "DEFAULT_AUTO_LEAF",
     "MIN_LEAF",
@@ -58,6 +60,7 @@ log = logging.getLogger(__name__)
 STRATEGIES = ("semantic", "uniform")
 FREE_MERGES = ("faces", "maximal")
 DEFAULT_FREE_MERGE = "faces"  # thesis merge; "maximal" gives fewer, leaf-independent free cells
+DEFAULT_LEAF_RULE = "smallest"  # a cell is at leaf size once its smallest side is <= the leaf
 AUTO_MARGIN = 0.01  # [m] added to the largest footprint (thesis)
 DEFAULT_AUTO_LEAF = 0.10  # [m] auto leaf when nothing is detected
 MIN_LEAF = 1e-4  # [m] smallest accepted leaf (0.1 mm); 1 mm is supported
@@ -358,6 +361,7 @@ def build_partition(
     n_slabs: int = DEFAULT_SLABS,
     waste: float = DEFAULT_WASTE,
     free_merge: str = DEFAULT_FREE_MERGE,
+    leaf_rule: str = DEFAULT_LEAF_RULE,
     tightness_samples: int = 0,
 ) -> Partition:
     """Partition the workspace of ``scene`` (its objects = the detections) into boxels.
@@ -372,6 +376,9 @@ def build_partition(
         free_merge: ``"faces"`` (thesis: merge cells sharing a full face to a
             fixed point) or ``"maximal"`` (then re-cover the free space with
             greedy maximal boxes when fewer; semantic strategy only).
+        leaf_rule: when an octree cell is at leaf size: ``"smallest"`` (its
+            smallest side is <= the leaf, so the leaf is a minimum boxel
+            size) or ``"largest"`` (its largest side is; more, thinner cells).
         waste: extra shadow volume allowed when coalescing an object's
             shadow pieces, as a share of their volume (0: never coalesce).
         tightness_samples: if > 0, estimate the shadows' tightness with this
@@ -395,6 +402,12 @@ def build_partition(
             f"unknown free-space merge {free_merge!r}; allowed: {', '.join(FREE_MERGES)}",
             free_merge,
         )
+    if leaf_rule not in LEAF_RULES:
+        raise PartitionError(
+            "leaf_rule",
+            f"unknown leaf rule {leaf_rule!r}; allowed: {', '.join(LEAF_RULES)}",
+            leaf_rule,
+        )
     if isinstance(n_slabs, bool) or not isinstance(n_slabs, int) or n_slabs < 1:
         raise PartitionError("n_slabs", f"must be an integer >= 1, got {n_slabs!r}", n_slabs)
     if (
@@ -417,7 +430,9 @@ def build_partition(
     t1 = time.perf_counter()
     occupied = occupied_objects + [b for b, _ in shadow]
     if strategy == "semantic":
-        flo, fhi, fstats = octree_free_cells(ws, occupied, size, maximal=free_merge == "maximal")
+        flo, fhi, fstats = octree_free_cells(
+            ws, occupied, size, maximal=free_merge == "maximal", leaf_rule=leaf_rule
+        )
     else:
         flo, fhi, fstats = uniform_free_cells(ws, occupied, size)
     t2 = time.perf_counter()
@@ -438,7 +453,7 @@ def build_partition(
         "time_free_s": t2 - t1,
         "time_facts_s": t3 - t2,
         "time_total_s": t3 - t0,
-        "octree": _stats_dict(fstats),
+        "octree": {**_stats_dict(fstats), "leaf_rule": leaf_rule},
     }
     if tightness_samples > 0 or log.isEnabledFor(logging.DEBUG):
         tight = shadow_tightness(

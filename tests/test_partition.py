@@ -7,8 +7,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from boxels.examples import thesis_like_scene
-from boxels.freespace import AXIS_ORDERS, REMAINDER_ORDERS, exact_remainder, leaf_remainder
-from boxels.geometry import AABB, arrays_to_boxes, boxes_to_arrays, overlap_matrix
+from boxels.freespace import (
+    AXIS_ORDERS,
+    REMAINDER_ORDERS,
+    exact_remainder,
+    leaf_remainder,
+    octree_free_cells,
+)
+from boxels.geometry import AABB, GeometryError, arrays_to_boxes, boxes_to_arrays, overlap_matrix
 from boxels.partition import (
     AUTO_MARGIN,
     BoxelKind,
@@ -93,11 +99,12 @@ def check_conservative(p: Partition, scene: SceneSpec, n=4000, seed=0):
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(scenes(), st.sampled_from(["semantic", "uniform", "maximal"]))
+@given(scenes(), st.sampled_from(["semantic", "uniform", "maximal", "largest"]))
 def test_random_scenes_partition_properties(scene, strategy):
     free_merge = "maximal" if strategy == "maximal" else "faces"
-    strategy = "semantic" if strategy == "maximal" else strategy
-    p = build_partition(scene, strategy, free_merge=free_merge)
+    leaf_rule = "largest" if strategy == "largest" else "smallest"
+    strategy = "semantic" if strategy in ("maximal", "largest") else strategy
+    p = build_partition(scene, strategy, free_merge=free_merge, leaf_rule=leaf_rule)
     check_true_partition(p, scene)
     check_conservative(p, scene)
     # tight object boxels: the AABB of each (rotated) object whose AABB overlaps no other's
@@ -107,7 +114,8 @@ def test_random_scenes_partition_properties(scene, strategy):
             assert p.object_boxel(o.name).box == aabbs[o.name]
     # ids and determinism
     assert [b.id for b in p.boxels] == [f"b{i}" for i in range(len(p.boxels))]
-    assert build_partition(scene, strategy, free_merge=free_merge).to_dict() == p.to_dict()
+    again = build_partition(scene, strategy, free_merge=free_merge, leaf_rule=leaf_rule)
+    assert again.to_dict() == p.to_dict()
     free = p.free_cells
     if strategy == "semantic":  # merged to a fixed point
         for i, a in enumerate(free):
@@ -156,6 +164,7 @@ def test_auto_leaf_and_floor():
         ({"leaf": "fine"}, "leaf"),
         ({"min_boxel_size": 0.0}, "min_boxel_size"),
         ({"free_merge": "glue"}, "free_merge"),
+        ({"leaf_rule": "median"}, "leaf_rule"),
         ({"n_slabs": 0}, "n_slabs"),
         ({"waste": -1.0}, "waste"),
     ],
@@ -233,6 +242,36 @@ def test_one_millimetre_leaf_finishes():
     check_true_partition(p, scene)
     assert p.leaf == 0.001
     assert p.stats["octree"]["raw_cells"] > 1000
+
+
+def test_leaf_rule_smallest_stops_at_the_thin_side():
+    # a flat 1 x 1 x 0.1 m workspace, one box inside, leaf 0.2 m: the root's
+    # smallest side (0.1) is already <= the leaf, so "smallest" keeps the root
+    # as a leaf cell (its exact remainder: at most 6 boxes); "largest" halves
+    # the 0.1 m side until x and y reach 0.2 m (8 raw levels deep: 3 levels)
+    ws = AABB((0.0, 0.0, 0.0), (1.0, 1.0, 0.1))
+    hole = AABB((0.4, 0.45, 0.0), (0.5, 0.55, 0.05))
+    free_volume = ws.volume - hole.volume
+    lo, hi, st_small = octree_free_cells(ws, [hole], 0.2, merge=False, leaf_rule="smallest")
+    assert st_small.levels == 1 and st_small.raw_cells <= 6
+    assert np.prod(hi - lo, axis=1).sum() == pytest.approx(free_volume)
+    lo, hi, st_large = octree_free_cells(ws, [hole], 0.2, merge=False, leaf_rule="largest")
+    assert st_large.levels >= 3 and st_large.raw_cells > st_small.raw_cells
+    assert np.prod(hi - lo, axis=1).sum() == pytest.approx(free_volume)
+    assert np.min(hi - lo) < 0.2 / 8  # the thin side was halved below an eighth of the leaf
+    with pytest.raises(GeometryError, match="leaf rule"):
+        octree_free_cells(ws, [hole], 0.2, leaf_rule="median")
+
+
+def test_leaf_still_matters_below_auto():
+    # the sweep's premise: a 1 cm floor refines free space that auto leaves whole
+    scene = thesis_like_scene(3, 2).visible_only()
+    auto = build_partition(scene)
+    fine = build_partition(scene, leaf=0.01)
+    check_true_partition(fine, scene)
+    assert auto.stats["octree"]["leaf_rule"] == "smallest"
+    assert fine.counts["free_space"] > 1.5 * auto.counts["free_space"]
+    assert fine.counts["shadow"] == auto.counts["shadow"]
 
 
 def test_maximal_recover_is_fewer_and_leaf_independent():
