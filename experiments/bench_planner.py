@@ -10,9 +10,16 @@ Figures (medians over repetitions; this machine is shared, so medians, not means
   cells); ``call_semantic_stack`` / ``call_uniform_stack``: a 5-cube stack
   goal, semantic vs uniform at leaf 0.052 m (~1300-1400 cells, the thesis's
   stack scale).
+* ``call_semantic_subprocess``: ``call_semantic`` with up-fast-downward's
+  stock engine (``FDConfig(driver="subprocess")``: one ``fast-downward.py``
+  driver process, which starts the translator's own interpreter, per call),
+  for the speed-up of the default resident driver (``planning.fd_resident``).
 * ``full_lazy`` / ``full_eager``: a complete plan for a holding scene with a
   hidden target, streams included (grasps, mink IK, OMPL motions), through
   ``TaskPlanner.solve``; lazy (focused) and eager stream evaluation.
+
+Targets of issue 5 are printed with PASS/FAIL: one call at semantic scale
+<= 0.3 s (median, problem construction included), a full plan <= 2 s.
 
 Each figure prints with its sample size, median, p90 and the grounded
 initial facts per call (the thesis's representation-size metric).
@@ -22,12 +29,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
 import numpy as np
 
 HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+TARGET_CALL_S = 0.3
+TARGET_FULL_S = 2.0
 
 
 def _belief(goal: str, difficulty: int, seed: int, strategy: str, leaf=None):
@@ -107,11 +117,11 @@ def bench_calls(
     )
 
 
-def bench_full(eager: bool, seeds, reps: int, progress) -> dict:
+def bench_full(eager: bool, seeds, reps: int, progress, driver: str = "resident") -> dict:
     from planning.lazy import PlannerConfig, TaskPlanner
 
     times, calls, facts, solved, streams = [], [], [], 0, []
-    with TaskPlanner(PlannerConfig(eager=eager)) as planner:
+    with TaskPlanner(PlannerConfig(eager=eager, fd_driver=driver)) as planner:
         for seed in seeds:
             scene, part, belief = _belief("holding", 3, seed, "semantic")
             for _ in range(reps):
@@ -131,10 +141,28 @@ def bench_full(eager: bool, seeds, reps: int, progress) -> dict:
     )
 
 
+def _targets(out: dict) -> dict:
+    call = out["call_semantic"]["median_s"]
+    full = out["full_lazy"]["median_s"]
+    return {
+        "call_semantic_median_s": {
+            "value": call,
+            "target": f"<= {TARGET_CALL_S}",
+            "pass": call <= TARGET_CALL_S,
+        },
+        "full_lazy_median_s": {
+            "value": full,
+            "target": f"<= {TARGET_FULL_S}",
+            "pass": full <= TARGET_FULL_S,
+        },
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m experiments.bench planner",
-        description="Time the task planner: single Fast Downward calls (semantic vs uniform) and full plans (lazy vs eager).",
+        description="Time the task planner: single Fast Downward calls (semantic vs uniform, resident vs "
+        "subprocess driver) and full plans (lazy vs eager).",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--reps", type=int, default=5, help="repetitions per scene (default 5)")
@@ -142,49 +170,84 @@ def main(argv: list[str] | None = None) -> int:
         "--seeds", type=int, default=4, help="scenes (seeds 0..N-1) per figure (default 4)"
     )
     parser.add_argument("--quick", action="store_true", help="1 seed, 3 reps: a smoke run")
+    parser.add_argument(
+        "--driver",
+        choices=("resident", "subprocess"),
+        default="resident",
+        help="Fast Downward driver of every figure but call_semantic_subprocess (default resident)",
+    )
     args = parser.parse_args(argv)
+    if args.reps < 1 or args.seeds < 1:
+        parser.error(f"--reps and --seeds must be >= 1 (got {args.reps}, {args.seeds})")
     seeds = range(1 if args.quick else args.seeds)
     reps = 3 if args.quick else args.reps
+    few = max(1, reps // 2)
+
+    from tqdm import tqdm
 
     from planning.lazy import PlannerConfig, TaskPlanner
 
-    done = [0]
+    n = len(seeds)
+    bar = tqdm(
+        total=n * (reps + few * 4 + reps * 2), desc="bench planner", unit="run", file=sys.stderr
+    )
 
     def progress() -> None:
-        done[0] += 1
-        print(f"\r  {done[0]} runs", end="", file=sys.stderr, flush=True)
+        bar.update(1)
 
     out: dict = {}
-    with TaskPlanner(PlannerConfig()) as planner:
-        print("one planner call, semantic ...", file=sys.stderr)
+    with TaskPlanner(PlannerConfig(fd_driver=args.driver)) as planner:
+        bar.set_postfix_str("one call, semantic")
         out["call_semantic"] = bench_calls(
             planner, "holding", 4, "semantic", None, seeds, reps, progress
         )
-        print("\none planner call, uniform (auto leaf) ...", file=sys.stderr)
-        few = max(1, reps // 2)
+        bar.set_postfix_str("one call, uniform (auto leaf)")
         out["call_uniform"] = bench_calls(
             planner, "holding", 4, "uniform", None, seeds, few, progress
         )
-        print("\none planner call, semantic stack of 5 ...", file=sys.stderr)
+        bar.set_postfix_str("one call, semantic stack of 5")
         out["call_semantic_stack"] = bench_calls(
             planner, "stack", 5, "semantic", None, seeds, few, progress
         )
-        print("\none planner call, uniform stack of 5 (leaf 0.052 m) ...", file=sys.stderr)
+        bar.set_postfix_str("one call, uniform stack of 5 (leaf 0.052 m)")
         out["call_uniform_stack"] = bench_calls(
             planner, "stack", 5, "uniform", 0.052, seeds, few, progress
         )
-    print("\nfull plan, lazy ...", file=sys.stderr)
-    out["full_lazy"] = bench_full(False, seeds, reps, progress)
-    print("\nfull plan, eager ...", file=sys.stderr)
-    out["full_eager"] = bench_full(True, seeds, reps, progress)
-    print(file=sys.stderr)
+    other = "subprocess" if args.driver == "resident" else "resident"
+    with TaskPlanner(PlannerConfig(fd_driver=other)) as planner:
+        bar.set_postfix_str(f"one call, semantic, {other} driver")
+        out[f"call_semantic_{other}"] = bench_calls(
+            planner, "holding", 4, "semantic", None, seeds, few, progress
+        )
+    bar.set_postfix_str("full plan, lazy")
+    out["full_lazy"] = bench_full(False, seeds, reps, progress, args.driver)
+    bar.set_postfix_str("full plan, eager")
+    out["full_eager"] = bench_full(True, seeds, reps, progress, args.driver)
+    bar.close()
+    out["driver"] = args.driver
+    out["load_average_at_end"] = list(os.getloadavg())
+    out["targets"] = _targets(out)
     if args.json:
         print(json.dumps(out))
     else:
+        print(f"Fast Downward driver: {args.driver}; load average at end {os.getloadavg()[0]:.1f}")
         for name, fig in out.items():
+            if not isinstance(fig, dict) or "median_s" not in fig:
+                continue
             rest = {k: v for k, v in fig.items() if k not in ("n", "median_s", "p90_s", "min_s")}
             print(
-                f"{name:18s} n={fig['n']:3d} median {fig['median_s']:.3f} s  p90 {fig['p90_s']:.3f} s  {rest}"
+                f"{name:25s} n={fig['n']:3d} median {fig['median_s']:.3f} s  p90 {fig['p90_s']:.3f} s  {rest}"
+            )
+        sub = out.get("call_semantic_subprocess")
+        if sub:
+            ratio = sub["median_s"] / out["call_semantic"]["median_s"]
+            print(
+                f"resident driver speed-up at semantic scale: {ratio:.2f}x (subprocess / resident median)"
+            )
+        print("targets (issue 5):")
+        for name, t in out["targets"].items():
+            print(
+                f"  [{'PASS' if t['pass'] else 'FAIL'}] {name}: {t['value']:.3f} (target {t['target']})"
             )
     return 0
 

@@ -6,6 +6,11 @@ wall-clock timeout per call, the call's total time and the planner's own time
 (from Fast Downward's log), the count of initial facts, and every outcome as a
 typed :class:`FDResult` carrying the planner's message on failure.
 
+By default the calls go through :class:`planning.fd_resident.ResidentFastDownward`
+(same binaries and options; the translator stays resident instead of two
+Python interpreters starting per call); ``FDConfig(driver="subprocess")``
+uses up-fast-downward's stock engine, one ``fast-downward.py`` process per call.
+
 Optionally each call is exported as plain PDDL (domain, problem, plan) with
 UP's ``PDDLWriter`` into a directory (:class:`PddlExporter`), so a user can
 inspect and re-run it with any PDDL planner.
@@ -25,6 +30,7 @@ from unified_planning.io import PDDLWriter
 
 from planning.domain import ACTION_COSTS
 from planning.errors import PlanningError
+from planning.fd_resident import ResidentFastDownward, register
 
 __all__ = [
     "FDError",
@@ -34,6 +40,7 @@ __all__ = [
     "FastDownward",
     "PddlExporter",
     "SEARCH_PRESETS",
+    "DRIVERS",
 ]
 
 # Named searches; anything else is passed to FD as a --search string (no spaces: UP splits on them).
@@ -42,6 +49,11 @@ SEARCH_PRESETS = {
     "wastar-ff": "eager_wastar([ff()],w=5)",
     "lazy-greedy-ff": "lazy_greedy([ff()],preferred=[ff()])",
 }
+
+
+# How FD is run: "resident" (translator server + direct search binary) or
+# "subprocess" (up-fast-downward's stock engine: the fast-downward.py driver)
+DRIVERS = ("resident", "subprocess")
 
 
 class FDError(PlanningError, ValueError):
@@ -92,17 +104,26 @@ class FDConfig:
             or a raw FD ``--search`` string.
         timeout_s: wall-clock limit per call [s] (the process is killed).
         export_dir: directory for plain-PDDL exports, or None.
+        driver: ``"resident"`` (default: resident translator, search binary
+            run directly) or ``"subprocess"`` (up-fast-downward's stock
+            engine, one driver process per call).
     """
 
     search: str = "lama-first"
     timeout_s: float = 30.0
     export_dir: str | None = None
+    driver: str = "resident"
 
     def __post_init__(self) -> None:
         if not self.search or not isinstance(self.search, str):
             raise FDError(
                 f"search must be a preset {sorted(SEARCH_PRESETS)} or an FD search string",
                 self.search,
+            )
+        if self.driver not in DRIVERS:
+            raise FDError(
+                f"unknown Fast Downward driver {self.driver!r}; allowed: {', '.join(DRIVERS)}",
+                self.driver,
             )
         if not self.timeout_s > 0:
             raise FDError(f"timeout_s must be > 0, got {self.timeout_s!r}", self.timeout_s)
@@ -117,8 +138,10 @@ class FDResult:
         actions: the plan as (action name, argument names), empty unless solved.
         cost: plan cost (stack 2, others 1), or None.
         total_time_s: wall time of the call incl. writing the PDDL [s].
-        planner_time_s: Fast Downward's own reported time [s] (translate +
-            search), or None if it did not report.
+        planner_time_s: Fast Downward's time [s] (translate + search): the
+            driver's "Planner time" line, or with the resident driver the
+            wall time of the translation and the search processes; None if
+            it did not report.
         init_facts: number of true facts in the initial state.
         message: the planner's output tail on failure ('' on success).
     """
@@ -172,8 +195,12 @@ class FastDownward:
             params = {"fast_downward_alias": config.search}
         else:
             params = {"fast_downward_search_config": preset.replace(" ", "")}  # UP splits on spaces
-        self._engine = env.factory.OneshotPlanner(name="fast-downward", params=params)
-        _private_sas_file(self._engine)
+        if config.driver == "resident":
+            register(env)  # also reachable as OneshotPlanner(name="fast-downward-resident")
+            self._engine = ResidentFastDownward(**params)
+        else:
+            self._engine = env.factory.OneshotPlanner(name="fast-downward", params=params)
+            _private_sas_file(self._engine)
         self.exporter = PddlExporter(config.export_dir) if config.export_dir else None
         self.calls = 0
 

@@ -786,6 +786,8 @@ class PlannerConfig:
         max_effort: highest effort level of the lazy algorithm.
         protect_unknown_views: ``place`` refuses cells that block an unknown shadow.
         export_pddl: directory for plain-PDDL exports of every call, or None.
+        fd_driver: how Fast Downward runs: ``"resident"`` (default) or
+            ``"subprocess"`` (see ``planning.fd.DRIVERS``).
         ik: IK settings; motion: motion-planning settings.
     """
 
@@ -796,6 +798,7 @@ class PlannerConfig:
     max_effort: int = 2
     protect_unknown_views: bool = True
     export_pddl: str | None = None
+    fd_driver: str = "resident"
     ik: IKConfig = IKConfig()
     motion: MotionConfig = MotionConfig()
 
@@ -828,7 +831,8 @@ class TaskPlanner:
         self.env.credits_stream = None
         self.domain = BoxelDomain.build(self.env, config.protect_unknown_views)
         self.fd = FastDownward(
-            self.env, FDConfig(config.search, config.fd_timeout_s, config.export_pddl)
+            self.env,
+            FDConfig(config.search, config.fd_timeout_s, config.export_pddl, config.fd_driver),
         )
         self._relaxed: BoxelDomain | None = None
         self._ik: ArmIK | None = None

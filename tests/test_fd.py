@@ -6,7 +6,7 @@ import pytest
 from unified_planning.environment import Environment
 
 from planning.domain import BoxelDomain
-from planning.fd import FastDownward, FDConfig, FDError, FDStatus
+from planning.fd import DRIVERS, FastDownward, FDConfig, FDError, FDStatus
 from planning.problem import TaskFacts, to_up_problem
 
 
@@ -43,9 +43,10 @@ def _pick_problem(reachable: bool) -> TaskFacts:
     return tf
 
 
+@pytest.mark.parametrize("driver", DRIVERS)
 @pytest.mark.parametrize("search", ["lama-first", "wastar-ff"])
-def test_solves_and_reports_times_and_facts(domain, search):
-    with FastDownward(domain.env, FDConfig(search=search)) as fd:
+def test_solves_and_reports_times_and_facts(domain, search, driver):
+    with FastDownward(domain.env, FDConfig(search=search, driver=driver)) as fd:
         res = fd.solve(to_up_problem(domain, _pick_problem(True)))
     assert res.status is FDStatus.SOLVED
     assert res.actions == (("move", ("q0", "q1", "b0", "t0")), ("pick", ("c", "b0", "g0", "q1")))
@@ -59,22 +60,25 @@ def test_solves_and_reports_times_and_facts(domain, search):
     assert res.message == ""
 
 
-def test_unsolvable_is_a_status_with_the_planner_message(domain):
-    with FastDownward(domain.env) as fd:
+@pytest.mark.parametrize("driver", DRIVERS)
+def test_unsolvable_is_a_status_with_the_planner_message(domain, driver):
+    with FastDownward(domain.env, FDConfig(driver=driver)) as fd:
         res = fd.solve(to_up_problem(domain, _pick_problem(False)))
     assert res.status is FDStatus.UNSOLVABLE
     assert res.actions == () and res.cost is None
     assert res.message  # the planner's own words
 
 
-def test_timeout_is_enforced(domain):
-    with FastDownward(domain.env) as fd:
+@pytest.mark.parametrize("driver", DRIVERS)
+def test_timeout_is_enforced(domain, driver):
+    with FastDownward(domain.env, FDConfig(driver=driver)) as fd:
         res = fd.solve(to_up_problem(domain, _pick_problem(True)), timeout_s=0.001)
     assert res.status is FDStatus.TIMEOUT
 
 
-def test_bad_search_string_is_an_error_result(domain):
-    with FastDownward(domain.env, FDConfig(search="no_such_search()")) as fd:
+@pytest.mark.parametrize("driver", DRIVERS)
+def test_bad_search_string_is_an_error_result(domain, driver):
+    with FastDownward(domain.env, FDConfig(search="no_such_search()", driver=driver)) as fd:
         res = fd.solve(to_up_problem(domain, _pick_problem(True)))
     assert res.status is FDStatus.ERROR
     assert res.message
@@ -83,6 +87,8 @@ def test_bad_search_string_is_an_error_result(domain):
 def test_config_errors():
     with pytest.raises(FDError, match="timeout_s must be > 0"):
         FDConfig(timeout_s=0)
+    with pytest.raises(FDError, match="allowed: resident, subprocess"):
+        FDConfig(driver="docker")
 
 
 def test_export_writes_plain_pddl(domain, tmp_path):

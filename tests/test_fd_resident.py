@@ -1,0 +1,184 @@
+"""Tests of planning.fd_resident: the resident-translator Fast Downward engine.
+
+Real Fast Downward throughout (translator and search binary of
+up-fast-downward); the stock engine is the reference the resident one must
+agree with.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+
+import pytest
+from unified_planning.engines import PlanGenerationResultStatus as UPStatus
+from unified_planning.engines import SequentialPlanValidator
+from unified_planning.environment import Environment, get_environment
+
+from planning.domain import BoxelDomain
+from planning.fd import FastDownward, FDConfig, FDStatus
+from planning.fd_resident import (
+    ENGINE_NAME,
+    ResidentFastDownward,
+    TranslatorServer,
+    search_options_for_alias,
+    translator_server,
+)
+from planning.problem import TaskFacts, to_up_problem
+
+
+@pytest.fixture(scope="module")
+def domain():
+    env = Environment()
+    env.credits_stream = None
+    return BoxelDomain.build(env)
+
+
+def _chain_problem(n: int, reachable: bool = True, dense: bool = False) -> TaskFacts:
+    """Configurations q0..qn, motions qi -> qi+1 (all pairs if ``dense``); only qn reaches the cube.
+
+    ``move`` cannot follow ``move`` (``just_moved``), so a plan exists only
+    through a direct motion q0 -> qn: with ``dense`` it is ``move(q0, qn)``,
+    ``pick``; without, for n > 1, there is none.
+    """
+    tf = TaskFacts()
+    qs = [f"q{i}" for i in range(n + 1)]
+    ts = [f"t{i}" for i in range(n)]
+    tf.objects.update(Boxel=["b0", "b1"], Obj=["c"], Config=qs, Grasp=["g0"], Trajectory=ts)
+    tf.init |= {
+        ("is_object", "b0"),
+        ("is_free_space", "b1"),
+        ("obj_at_boxel", "c", "b0"),
+        ("obj_at_boxel_KIF", "c", "b0"),
+        ("obj_pose_known", "c"),
+        ("clear", "c"),
+        ("on_table", "c"),
+        ("handempty",),
+        ("at_config", "q0"),
+        ("valid_grasp", "c", "g0"),
+        ("config_for_boxel", qs[-1], "b0"),
+    }
+    if dense:
+        ts = [f"t{i}_{j}" for i in range(n + 1) for j in range(n + 1) if i != j]
+        tf.objects["Trajectory"] = ts
+        tf.init |= {("motion", f"q{t[1:].split('_')[0]}", f"q{t.split('_')[1]}", t) for t in ts}
+    else:
+        tf.init |= {("motion", qs[i], qs[i + 1], ts[i]) for i in range(n)}
+    if reachable:
+        tf.init.add(("kin_solution", "c", "b0", "g0", qs[-1]))
+    tf.goal = [("holding", "c")]
+    return tf
+
+
+def test_agrees_with_the_stock_engine_and_validates(domain):
+    problem = to_up_problem(domain, _chain_problem(4, dense=True))
+    with FastDownward(domain.env, FDConfig(driver="resident")) as res_fd:
+        resident = res_fd.solve(problem)
+    with FastDownward(domain.env, FDConfig(driver="subprocess")) as stock_fd:
+        stock = stock_fd.solve(problem)
+    assert resident.status is stock.status is FDStatus.SOLVED
+    assert resident.actions == stock.actions
+    assert resident.actions == (
+        ("move", ("q0", "q4", "b0", "t0_4")),
+        ("pick", ("c", "b0", "g0", "q4")),
+    )
+    # the UP plan itself is valid (UP 1.3's validator grounds in the global environment)
+    env = get_environment()
+    env.credits_stream = None
+    global_problem = to_up_problem(BoxelDomain.build(env), _chain_problem(4, dense=True))
+    up_res = ResidentFastDownward().solve(global_problem, timeout=30)
+    assert up_res.status is UPStatus.SOLVED_SATISFICING
+    with SequentialPlanValidator(environment=env) as validator:
+        assert validator.validate(global_problem, up_res.plan).status.name == "VALID"
+    log = up_res.log_messages[0].message
+    assert "Translate wall time:" in log and "Planner time:" in log and "Solution found" in log
+
+
+def test_unsolvable_and_search_errors_keep_fds_words(domain):
+    engine = ResidentFastDownward()
+    res = engine.solve(to_up_problem(domain, _chain_problem(2)), timeout=30)
+    assert res.status in (UPStatus.UNSOLVABLE_PROVEN, UPStatus.UNSOLVABLE_INCOMPLETELY)
+    bad = ResidentFastDownward(fast_downward_search_config="no_such_search()")
+    res = bad.solve(to_up_problem(domain, _chain_problem(2, dense=True)), timeout=30)
+    assert res.status is UPStatus.INTERNAL_ERROR
+    assert "no_such_search" in res.log_messages[0].message
+
+
+def test_bad_translator_option_is_an_error_with_the_translators_message(domain):
+    engine = ResidentFastDownward(fast_downward_translate_options=["--no-such-option"])
+    res = engine.solve(to_up_problem(domain, _chain_problem(2, dense=True)), timeout=30)
+    assert res.status is UPStatus.INTERNAL_ERROR
+    message = res.log_messages[0].message
+    assert "--no-such-option" in message and "translate exit code" in message
+
+
+def test_unknown_alias_names_the_allowed_ones():
+    with pytest.raises(ValueError, match="lama-first"):
+        search_options_for_alias("lama-fast")
+    assert search_options_for_alias("lama-first")[0] == "--search"
+
+
+def test_translation_timeout_kills_the_child_and_the_server_survives(domain):
+    server = TranslatorServer()
+    try:
+        big = to_up_problem(domain, _chain_problem(60, dense=True))
+        # translating 60 x 60 motions takes far longer than 1 ms
+        import tempfile
+
+        from unified_planning.io import PDDLWriter
+
+        with tempfile.TemporaryDirectory() as tmp:
+            writer = PDDLWriter(big)
+            writer.write_domain(os.path.join(tmp, "d.pddl"))
+            writer.write_problem(os.path.join(tmp, "p.pddl"))
+            import time
+
+            args = [os.path.join(tmp, "d.pddl"), os.path.join(tmp, "p.pddl")]
+            args += ["--sas-file", os.path.join(tmp, "o.sas")]
+            rc, timed_out = server.translate(
+                args, os.path.join(tmp, "log"), tmp, time.monotonic() + 0.001
+            )
+            assert timed_out and rc == -signal.SIGKILL
+            rc, timed_out = server.translate(args, os.path.join(tmp, "log"), tmp, None)
+            assert rc == 0 and not timed_out and os.path.getsize(os.path.join(tmp, "o.sas")) > 0
+        assert server.starts == 1
+    finally:
+        server.close()
+
+
+def test_a_killed_server_is_restarted(domain):
+    problem = to_up_problem(domain, _chain_problem(3, dense=True))
+    engine = ResidentFastDownward()
+    assert engine.solve(problem, timeout=30).status is UPStatus.SOLVED_SATISFICING
+    server = translator_server()
+    before = server.starts
+    os.kill(server._proc.pid, signal.SIGKILL)
+    server._proc.wait()
+    assert engine.solve(problem, timeout=30).status is UPStatus.SOLVED_SATISFICING
+    assert server.starts == before + 1
+
+
+def test_concurrent_calls_from_threads_are_serialised_correctly(domain):
+    problems = {n: to_up_problem(domain, _chain_problem(n, dense=True)) for n in (2, 3, 4, 5)}
+    results: dict[int, str] = {}
+
+    def run(n):
+        res = ResidentFastDownward().solve(problems[n], timeout=60)
+        results[n] = str(res.plan.actions[0].actual_parameters[1])
+
+    threads = [threading.Thread(target=run, args=(n,)) for n in problems]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert results == {n: f"q{n}" for n in problems}  # each thread got its own task's plan
+
+
+def test_registered_with_unified_plannings_factory(domain):
+    with FastDownward(domain.env):  # registers the engine in this environment
+        pass
+    problem = to_up_problem(domain, _chain_problem(2, dense=True))
+    with domain.env.factory.OneshotPlanner(name=ENGINE_NAME) as planner:
+        res = planner.solve(problem, timeout=30)
+    assert res.status is UPStatus.SOLVED_SATISFICING and len(res.plan.actions) == 2
