@@ -118,6 +118,7 @@ class TranslatorServer:
 
     def __init__(self) -> None:
         self._proc: subprocess.Popen | None = None
+        self._buf = b""
         self._lock = threading.Lock()
         self.starts = 0
 
@@ -127,10 +128,9 @@ class TranslatorServer:
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
-            text=True,
-            bufsize=1,
             start_new_session=True,  # a Ctrl-C to the user's process group does not hit it
         )
+        self._buf = b""
         self.starts += 1
         hello = self._readline(time.monotonic() + 30.0)
         if hello is None or not json.loads(hello).get("ready"):
@@ -141,14 +141,24 @@ class TranslatorServer:
             )
 
     def _readline(self, deadline: float | None) -> str | None:
-        """One line from the server, or None at end of output or at ``deadline``."""
-        out = self._proc.stdout
-        wait = None if deadline is None else max(0.0, deadline - time.monotonic())
-        ready, _, _ = select.select([out], [], [], wait)
-        if not ready:
-            return None
-        line = out.readline()
-        return line or None
+        """One line from the server, or None at end of output or at ``deadline``.
+
+        Reads the pipe's file descriptor directly into our own buffer: a
+        buffered file object could swallow the next reply while ``select``
+        waits on the (then empty) descriptor.
+        """
+        fd = self._proc.stdout.fileno()
+        while b"\n" not in self._buf:
+            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+            ready, _, _ = select.select([fd], [], [], wait)
+            if not ready:
+                return None
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                return None
+            self._buf += chunk
+        line, _, self._buf = self._buf.partition(b"\n")
+        return line.decode("utf-8", errors="replace")
 
     def alive(self) -> bool:
         return self._proc is not None and self._proc.poll() is None
@@ -166,7 +176,7 @@ class TranslatorServer:
                 self._start()
             request = json.dumps({"args": args, "log": log_path, "cwd": cwd})
             try:
-                self._proc.stdin.write(request + "\n")
+                self._proc.stdin.write(request.encode() + b"\n")
                 self._proc.stdin.flush()
             except (BrokenPipeError, OSError):
                 self.close()
@@ -179,6 +189,8 @@ class TranslatorServer:
             done = self._readline(deadline)
             timed_out = False
             if done is None and self.alive():  # overran: kill the child, collect its status
+                # (its pid cannot be reused yet unless the server reaped it in
+                # the microseconds since the deadline passed without a reply)
                 timed_out = True
                 try:
                     os.kill(pid, signal.SIGKILL)

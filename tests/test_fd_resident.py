@@ -182,3 +182,26 @@ def test_registered_with_unified_plannings_factory(domain):
     with domain.env.factory.OneshotPlanner(name=ENGINE_NAME) as planner:
         res = planner.solve(problem, timeout=30)
     assert res.status is UPStatus.SOLVED_SATISFICING and len(res.plan.actions) == 2
+
+
+def test_replies_already_in_the_pipe_are_not_lost(tmp_path):
+    # both replies of a quick request sit in the pipe before the client reads:
+    # the second must come from the client's buffer, not a wait on the fd
+    import json
+    import time
+
+    server = TranslatorServer()
+    try:
+        server.translate(["--help"], str(tmp_path / "warm.log"), str(tmp_path), None)  # starts it
+        request = {"args": ["--no-such-option"], "log": str(tmp_path / "log"), "cwd": str(tmp_path)}
+        server._proc.stdin.write(json.dumps(request).encode() + b"\n")
+        server._proc.stdin.flush()
+        time.sleep(1.0)  # the child has failed and both lines were written
+        first = json.loads(server._readline(time.monotonic() + 5.0))
+        t0 = time.monotonic()
+        second = json.loads(server._readline(time.monotonic() + 5.0))
+        assert time.monotonic() - t0 < 1.0
+        assert second == {"pid": first["pid"], "returncode": 2}  # argparse's exit code
+        assert "error:" in (tmp_path / "log").read_text()  # the translator said why
+    finally:
+        server.close()
