@@ -76,6 +76,8 @@ DESCENT_POS_TOL = 5e-3
 MAX_SAME_FAILURES = 3
 #: Wall-clock cap [s] on a view-protecting planner call before the unprotected retry.
 PROTECTED_CALL_S = 5.0
+#: Straight lifts allowed per episode to get the arm out of contact (see ``_escape_contact``).
+MAX_ESCAPES = 3
 #: Size assumed for a sought object no camera has seen [m]: the largest hidden cube.
 SOUGHT_SIZE = (0.056, 0.056, 0.056)
 
@@ -174,6 +176,12 @@ def _overlap(boxel: Any, box: Any, share: float = 0.5) -> bool:
     inter = float(np.prod(np.clip(hi - lo, 0.0, None)))
     vol = float(np.prod(np.subtract(boxel.hi, boxel.lo)))
     return vol > 0 and inter >= share * vol
+
+
+def _region_key(box: Any) -> tuple:
+    """A sensed region's box ``(lo, hi)`` rounded to 1 mm (the key of the per-region sense count)."""
+    lo, hi = box
+    return (tuple(round(v, 3) for v in lo), tuple(round(v, 3) for v in hi))
 
 
 def _releases(actions: list, obj: str) -> bool:
@@ -278,6 +286,8 @@ class SensePlanActAgent:
                     ExitReason.SEARCH_EXHAUSTED,
                     f"every shadow observed and {sorted(self.belief.hidden)} not found",
                 )
+            if self._escape_contact():
+                continue  # the arm moved: perceive and refresh the belief again
             plan = self._plan()
             if self._execute(plan):
                 self._final_check()
@@ -297,6 +307,7 @@ class SensePlanActAgent:
         self.sought = self._sought_objects()
         self.held: str | None = None
         self.held_grasp: Any = None
+        self._escapes = 0
         self.on: dict[str, str] = {}
         self._detect()
         self._refresh_belief()
@@ -507,6 +518,54 @@ class SensePlanActAgent:
             self.report.planning_time_s += time.monotonic() - t0
             self.report.planner_calls += 1
 
+    def _escape_contact(self) -> bool:
+        """Lift the hand clear when the arm's current configuration collides in the belief.
+
+        Every motion a plan can start with leaves from the current
+        configuration. When that configuration collides with the belief's
+        objects (a released object that leaned back onto the fingers overlaps
+        them), no motion stream can succeed and the lazy search would spend
+        the whole budget asking for other samples. So the agent first lifts
+        the hand straight up until the configuration is clear
+        (:func:`planning.ik.lift_path`), at most ``MAX_ESCAPES`` times per
+        episode, and perceives again.
+
+        Returns:
+            True when the arm moved (the caller refreshes the belief).
+        """
+        if self._escapes >= MAX_ESCAPES:
+            return False
+        from planning.ik import lift_path
+        from planning.streams import PlanningScene
+        from sim.execution import execute_move
+
+        scene = PlanningScene(self.belief, ik=self.ik)
+        attachment = scene.apply_state(scene.initial_state())
+        q = np.asarray(self.backend.arm_q(), dtype=float)
+        with scene.world.context(attachment=attachment):
+            if scene.world.check(q):
+                return False
+            pairs = scene.world.colliding_pairs(q)
+            path = lift_path(self.ik, q, scene.world)
+        self._escapes += 1
+        if path is None:
+            self._log(
+                f"the arm's configuration collides in the belief ({pairs}) and no straight "
+                "lift of up to 15 cm clears it; planning from it anyway"
+            )
+            return False
+        rise = float(self.ik.forward(path[-1])[0][2] - self.ik.forward(path[0])[0][2])
+        self._log(
+            f"escape: the arm's configuration collides in the belief ({pairs}); "
+            f"lifting the hand {rise * 100:.0f} cm before planning"
+        )
+        res = execute_move(self.backend, path)
+        if res.collisions:
+            self._log(f"contacts during the lift: {[list(c) for c in res.collisions]}")
+        self._detect()
+        self.held = self.backend.held_object()
+        return True
+
     # -- execution -----------------------------------------------------------------------------
     def _execute(self, plan: list) -> bool:
         """Execute ``plan``; True when it ran to the end, False when a contradiction cut it short.
@@ -609,7 +668,17 @@ class SensePlanActAgent:
             + (f"; blocked by {list(obs.blocked_by)}" if obs.blocked_by else "")
             + f"; camera sees {obs.visible_fraction:.0%}, {gained / region.volume:.0%} now observed"
         )
-        key = (tuple(round(v, 3) for v in lo), tuple(round(v, 3) for v in hi))
+        if (
+            not found
+            and self.held is not None
+            and obs.blocked_by
+            and set(obs.blocked_by) <= {self.held}
+        ):
+            # the camera looked past the object in the hand: no evidence about the
+            # region, so it does not count towards giving up on it
+            self._log(f"the held {self.held} blocked the view: not counted as a sense of {sought}")
+            return False
+        key = _region_key(action.box)
         self._sensed[key] = self._sensed.get(key, 0) + 1
         if self._sensed[key] > MAX_SENSES_PER_REGION and not found:
             raise _EpisodeEnd(

@@ -33,9 +33,16 @@ __all__ = [
     "ObjectBelief",
     "Belief",
     "box_covered",
+    "OBSERVED_SLACK",
 ]
 
 _COVER_TOL = 1e-9  # [m^3] slack when comparing covered volume
+# [m] A shadow counts as observed when the boxes observed so far cover it except
+# for a shell this thin at its faces. The same region re-partitioned after an
+# object moved by a fraction of a millimetre otherwise keeps a 10-100 um sliver
+# "unknown" and is sensed again and again. Sound for the sought objects (4 cm
+# and up): an object inside the shadow would reach into the observed core.
+OBSERVED_SLACK = 0.002
 
 
 class BeliefError(PlanningError, ValueError):
@@ -138,8 +145,18 @@ def _subtract(box: Box, cut: Box) -> list[Box]:
     return [p for p in pieces if _volume(*p) > 0.0]
 
 
-def box_covered(box: Box, covers: list[Box]) -> bool:
-    """Whether the union of ``covers`` contains ``box`` entirely (exact box arithmetic)."""
+def box_covered(box: Box, covers: list[Box], slack: float = 0.0) -> bool:
+    """Whether the union of ``covers`` contains ``box`` (exact box arithmetic).
+
+    With ``slack`` > 0 [m], only ``box`` shrunk by ``slack`` on every side must
+    be covered (a box thinner than ``2 * slack`` is covered trivially).
+    """
+    if slack > 0:
+        lo = tuple(v + slack for v in box[0])
+        hi = tuple(v - slack for v in box[1])
+        if any(h <= v for v, h in zip(lo, hi, strict=True)):
+            return True
+        box = (lo, hi)
     remaining = [box]
     for cut in covers:
         remaining = [piece for r in remaining for piece in _subtract(r, cut)]
@@ -356,10 +373,14 @@ class Belief:
         """Switch to a new partition (after re-partitioning), keeping what was observed.
 
         A new shadow counts as observed only if the boxes observed so far cover
-        it entirely. Objects get their new OBJECT boxels.
+        it entirely, up to a shell of ``OBSERVED_SLACK`` at its faces. Objects get their new OBJECT boxels.
         """
         self.partition = view_partition(partition)
-        self.observed = {s for s in self.shadows if box_covered(self._box(s), self.observed_boxes)}
+        self.observed = {
+            s
+            for s in self.shadows
+            if box_covered(self._box(s), self.observed_boxes, OBSERVED_SLACK)
+        }
         self._assign_boxels()
 
     def _shadow(self, region: str) -> BoxelRecord:

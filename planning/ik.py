@@ -65,6 +65,7 @@ __all__ = [
     "compute_kin",
     "compute_stack_kin",
     "descent",
+    "lift_path",
     "placement_on_boxel",
     "placement_on_support",
 ]
@@ -652,3 +653,54 @@ def descent(
                         False, None, path[: k + 1], f"collision at waypoint {k}/{n}", pair
                     )
     return Descent(True, q.copy(), path)
+
+
+def lift_path(
+    ik: ArmIK,
+    q: Sequence[float],
+    world: CollisionWorld | None = None,
+    *,
+    max_lift: float = 0.15,
+    step: float = 0.01,
+    max_joint_jump: float = 0.25,
+) -> np.ndarray | None:
+    """Waypoints lifting the gripper straight up from ``q`` until the arm is clear.
+
+    Each waypoint is ``step`` [m] above the previous one, at the same hand
+    orientation, solved by IK seeded from the previous waypoint. The path
+    ends at the first waypoint that ``world`` finds collision-free (with the
+    world's safety margin, as motion planning checks its start); without a
+    world, at ``max_lift``.
+
+    This is how the agent gets the arm out of contact it cannot plan from:
+    say a released object leaned on the fingers and now overlaps them in the
+    belief, so every motion from the current configuration starts in
+    collision.
+
+    Args:
+        ik: the solver.
+        q: the current arm configuration (7,) [rad] (the first waypoint).
+        world: collision world in the state to escape from, or None.
+        max_lift: highest lift tried [m].
+        step: spacing of the waypoints [m].
+        max_joint_jump: largest joint change between waypoints [rad] (a
+            bigger one is a branch switch: no path).
+
+    Returns:
+        ``(N, 7)`` waypoints from ``q``, or None when IK fails, the branch
+        switches, or no waypoint up to ``max_lift`` is clear.
+    """
+    q = np.asarray(q, dtype=float)
+    pos, rot = ik.forward(q)
+    waypoints = [q.copy()]
+    current = q
+    for i in range(1, max(1, math.ceil(max_lift / step - 1e-9)) + 1):
+        target = pos + np.array([0.0, 0.0, min(i * step, max_lift)])
+        res = ik.solve(target, rot, current)
+        if not res.success or np.max(np.abs(res.q - current)) > max_joint_jump:
+            return None
+        current = res.q
+        waypoints.append(current.copy())
+        if world is not None and world.check(current):
+            return np.array(waypoints)
+    return np.array(waypoints) if world is None else None

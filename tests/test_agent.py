@@ -73,6 +73,10 @@ def test_two_occluders_two_senses_one_replan():
     assert r.planner_calls >= 2 and r.repartitions >= 1
     sense_events = [e for e in r.events if "] sense tgt in" in e]
     assert "seen at" not in sense_events[0] and "tgt seen at" in sense_events[1], sense_events
+    # the first look is past occA in the hand: no evidence, not counted against the region
+    assert "blocked by ['occA']" in sense_events[0]
+    assert any("held occA blocked the view: not counted" in e for e in r.events), r.events
+    assert not agent._sensed or max(agent._sensed.values()) == 1
     assert r.plan[-1].startswith("(pick tgt")
     assert backend.held_object() == "tgt"
     assert r.final_state["held"] == "tgt"
@@ -220,3 +224,35 @@ def test_a_failed_place_keeps_its_cell_out_of_boxel_fits():
         if (b.lo, b.hi) == (cells[1].lo, cells[1].hi)
     ]
     assert other and ("cubeB", other[0]) in fits  # the other cells stay usable
+
+
+def test_an_arm_left_in_contact_is_lifted_clear_before_planning():
+    # a released object leaning on the fingers leaves the arm's configuration
+    # colliding in the belief: every motion would start in collision, so the
+    # agent first lifts the hand straight up until it is clear
+    from planning.grasps import gripper_rotation
+    from planning.streams import PlanningScene
+
+    s = scene(
+        [cube("cubeB", 0.5, 0.1, 0.05), cube("occA", 0.55, -0.15, 0.07, 0.09, "occluder")],
+        {"kind": "holding", "target": "cubeB"},
+    )
+    backend = make_backend("mujoco", s)
+    agent = SensePlanActAgent(backend, s)
+    agent.deadline = time.monotonic() + BUDGET
+    agent._start()
+    agent._refresh_belief()
+    assert agent._escape_contact() is False  # at home the arm is clear: nothing to do
+    rot = gripper_rotation(np.pi / 2)
+    res = agent.ik.solve((0.5, 0.14, 0.03), rot, backend.arm_q())
+    assert res.success
+    backend.set_arm_q(res.q)  # one finger now inside cubeB
+    scene_now = PlanningScene(agent.belief, ik=agent.ik)
+    assert not scene_now.world.check(backend.arm_q())
+    z0 = backend.gripper_pose()[0][2]
+    assert agent._escape_contact() is True
+    assert any("escape:" in e and "cubeB" in e for e in agent.report.events)
+    assert backend.gripper_pose()[0][2] > z0 + 0.005
+    agent._refresh_belief()
+    assert PlanningScene(agent.belief, ik=agent.ik).world.check(backend.arm_q())
+    assert agent._escape_contact() is False

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from boxels.partition import build_partition
-from planning.belief import Belief, BeliefError, KnowIf, box_covered
+from planning.belief import OBSERVED_SLACK, Belief, BeliefError, KnowIf, box_covered
 from sim.scenes import generate_scene
 
 
@@ -106,6 +106,22 @@ def test_box_covered_is_exact():
     assert box_covered(box, halves)
     assert not box_covered(box, halves[:1])
     assert not box_covered(box, [((0.0, 0.0, 0.0), (1.0, 1.0, 0.999))])
+
+
+def test_box_covered_with_slack_ignores_a_thin_shell_only():
+    # the same shadow re-partitioned after a sub-millimetre move: a 40 um sliver is left
+    shadow = ((0.553, -0.1585, 0.0), (0.6874, -0.1274, 0.0837))
+    seen = ((0.553, -0.15846, 0.0), (0.6874, -0.1274, 0.0837))
+    assert not box_covered(shadow, [seen])
+    assert box_covered(shadow, [seen], OBSERVED_SLACK)
+    # a gap a sought object (4 cm and up) could use is never ignored
+    half = ((0.553, -0.1585, 0.0), (0.62, -0.1274, 0.0837))
+    assert not box_covered(shadow, [half], OBSERVED_SLACK)
+    gap = [((0.553, -0.1585, 0.0), (0.60, -0.1274, 0.0837))]
+    gap += [((0.605, -0.1585, 0.0), (0.6874, -0.1274, 0.0837))]  # 5 mm slot in the middle
+    assert not box_covered(shadow, gap, OBSERVED_SLACK)
+    # a shadow thinner than twice the slack cannot hold a sought object
+    assert box_covered(((0.0, 0.0, 0.0), (0.1, 0.003, 0.1)), [], OBSERVED_SLACK)
 
 
 def test_bad_queries_name_what_is_allowed(belief):

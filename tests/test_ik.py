@@ -17,6 +17,7 @@ from planning.ik import (
     compute_kin,
     compute_stack_kin,
     descent,
+    lift_path,
     placement_on_boxel,
     placement_on_support,
 )
@@ -219,3 +220,46 @@ def test_grasp_preference_matches_the_arm(ik):
     for pos in ([0.5, 0.0, 0.1], [0.4, 0.3, 0.1], [0.6, -0.25, 0.05]):
         d = math.remainder(preferred_closing_yaw(pos) - ik.natural_closing_yaw(pos), 2 * math.pi)
         assert abs(d) < 1e-3
+
+
+def _finger_in_cube(ik, cube):
+    """An arm configuration with one finger inside ``cube`` (closing axis along world y)."""
+    rot = gripper_rotation(math.pi / 2)
+    for dy in (0.04, -0.04):
+        res = ik.solve((cube.pos[0], cube.pos[1] + dy, cube.pos[2] + 0.005), rot, HOME_Q)
+        if res.success:
+            return res.q
+    raise AssertionError("no IK solution next to the cube")
+
+
+HOME_Q = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+
+
+def test_lift_path_rises_straight_until_clear(ik):
+    cube = _cube("c", (0.5, 0.1, 0.025))
+    world = CollisionWorld([cube])
+    q = _finger_in_cube(ik, cube)
+    assert not world.check(q)  # the finger is inside the cube
+    path = lift_path(ik, q, world)
+    assert path is not None and len(path) >= 2
+    np.testing.assert_array_equal(path[0], q)
+    assert world.check(path[-1]) and not any(world.check(w) for w in path[1:-1])
+    start, _ = ik.forward(q)
+    heights = []
+    for w in path:
+        p, r = ik.forward(w)
+        assert np.linalg.norm(p[:2] - start[:2]) <= 1.5e-3  # straight up
+        heights.append(p[2])
+    assert np.all(np.diff(heights) > 0.005) and heights[-1] - heights[0] <= 0.15 + 1e-3
+    assert np.max(np.abs(np.diff(path, axis=0))) < 0.25
+
+
+def test_lift_path_without_a_world_reaches_the_full_lift_and_fails_when_buried(ik):
+    cube = _cube("c", (0.5, 0.1, 0.025))
+    q = _finger_in_cube(ik, cube)
+    path = lift_path(ik, q, None, max_lift=0.05, step=0.01)
+    assert len(path) == 6
+    rise = ik.forward(path[-1])[0][2] - ik.forward(q)[0][2]
+    assert rise == pytest.approx(0.05, abs=1.5e-3)
+    tall = ObjectSpec("tall", (0.05, 0.05, 0.6), (0.5, 0.14, 0.3))  # a pillar around the finger
+    assert lift_path(ik, q, CollisionWorld([tall]), max_lift=0.1) is None
