@@ -8,8 +8,8 @@ its own worker process under a wall-clock budget, appends every record to
 
 The defaults (3 goals x 3 variants x difficulties 2, 3, 4 x 8 seeds = 216
 cells, 120 s budget) take about 6-10 minutes on 2 cores (measured on the
-shared 2-core machine: 6 min 25 s at commit 5fde6ff, 9 min at 0.1.0's aa5db21,
-1.8 to 2.5 s of wall time per cell with 2 workers). The thesis's
+shared 2-core machine: 7 min 03 s at commit 767acf6, 9 min at 0.1.0's
+aa5db21; 1.8 to 2.5 s of wall time per cell with 2 workers). The thesis's
 full protocol is ``--seeds 30 --budget 1800`` (810 cells); on a cluster add
 ``--ray auto``.
 

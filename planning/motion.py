@@ -57,7 +57,12 @@ __all__ = [
     "interpolate_path",
     "path_is_free",
     "plan_motion",
+    "START_LIMIT_TOL",
 ]
+
+#: How far [rad] a start configuration (a measured state) may read past a joint
+#: limit before it is an error; within it the start is clipped to the limits.
+START_LIMIT_TOL = 1e-2
 
 
 class MotionError(PlanningError, ValueError):
@@ -223,13 +228,13 @@ class MotionPlanner:
         self._buf = np.zeros(self.dim)
 
     # -- validation -----------------------------------------------------------
-    def _as_config(self, q: Sequence[float], what: str) -> np.ndarray:
+    def _as_config(self, q: Sequence[float], what: str, tol: float = 1e-6) -> np.ndarray:
+        """``q`` checked (shape, finite, within the limits up to ``tol`` [rad]) and clipped to them."""
         arr = np.asarray(q, dtype=float)
         if arr.shape != (self.dim,):
             raise MotionError(f"{what} must have shape ({self.dim},), got {arr.shape}", q)
         if not np.all(np.isfinite(arr)):
             raise MotionError(f"{what} must be finite, got {arr.tolist()}", q)
-        tol = 1e-6
         if np.any(arr < self.lower - tol) or np.any(arr > self.upper + tol):
             bad = int(np.argmax((arr < self.lower - tol) | (arr > self.upper + tol)))
             raise MotionError(
@@ -259,7 +264,10 @@ class MotionPlanner:
                 violates the joint limits.
         """
         t0 = time.perf_counter()
-        qs, qg = self._as_config(start, "start"), self._as_config(goal, "goal")
+        # the start is a measured state: a joint may read a little past its limit
+        # (PyBullet lets joint 7 overshoot by ~1e-4 rad); it is clipped back
+        qs = self._as_config(start, "start", START_LIMIT_TOL)
+        qg = self._as_config(goal, "goal")
         for q, status in (
             (qs, MotionStatus.START_IN_COLLISION),
             (qg, MotionStatus.GOAL_IN_COLLISION),

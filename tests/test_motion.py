@@ -10,6 +10,7 @@ from planning.collision import Attachment, CollisionWorld
 from planning.grasps import sample_grasps
 from planning.ik import ArmIK, compute_kin
 from planning.motion import (
+    START_LIMIT_TOL,
     MotionConfig,
     MotionError,
     MotionPlanner,
@@ -173,6 +174,20 @@ def test_invalid_queries_raise():
         planner.plan(np.zeros(6), np.zeros(7))
     with pytest.raises(MotionError, match=r"goal\[2\] = 1.5000 rad lies outside"):
         planner.plan(np.zeros(7), np.r_[0, 0, 1.5, 0, 0, 0, 0])
+    with pytest.raises(MotionError, match=r"start\[6\] = 1.0200 rad lies outside"):
+        planner.plan(np.r_[0, 0, 0, 0, 0, 0, 1.02], np.zeros(7))
+    with pytest.raises(MotionError, match=r"goal\[6\] = 1.0001 rad lies outside"):
+        planner.plan(np.zeros(7), np.r_[0, 0, 0, 0, 0, 0, 1.0001])
+
+
+def test_a_measured_start_a_hair_past_a_limit_is_clipped():
+    # PyBullet lets joint 7 read ~1e-4 rad past its limit: the start is clipped, not refused
+    lo, hi = -np.ones(7), np.ones(7)
+    planner = MotionPlanner(lambda q: True, lo, hi)
+    start = np.r_[0, 0, 0, 0, 0, 0, 1.0 + 0.5 * START_LIMIT_TOL]
+    res = planner.plan(start, np.zeros(7))
+    assert res.status is MotionStatus.SUCCESS
+    assert res.trajectory[0][6] == 1.0 and np.all(np.abs(res.trajectory) <= 1.0)
     with pytest.raises(MotionError, match="finite"):
         planner.plan(np.full(7, np.nan), np.zeros(7))
     with pytest.raises(MotionError, match="resolution"):
