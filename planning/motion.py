@@ -265,7 +265,7 @@ class MotionPlanner:
         """
         t0 = time.perf_counter()
         # the start is a measured state: a joint may read a little past its limit
-        # (PyBullet lets joint 7 overshoot by ~1e-4 rad); it is clipped back
+        # (PyBullet let joint 7 overshoot by under 1e-4 rad); it is clipped back
         qs = self._as_config(start, "start", START_LIMIT_TOL)
         qg = self._as_config(goal, "goal")
         for q, status in (

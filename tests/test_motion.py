@@ -181,7 +181,7 @@ def test_invalid_queries_raise():
 
 
 def test_a_measured_start_a_hair_past_a_limit_is_clipped():
-    # PyBullet lets joint 7 read ~1e-4 rad past its limit: the start is clipped, not refused
+    # PyBullet let joint 7 read a hair (< 1e-4 rad) past its limit: the start is clipped, not refused
     lo, hi = -np.ones(7), np.ones(7)
     planner = MotionPlanner(lambda q: True, lo, hi)
     start = np.r_[0, 0, 0, 0, 0, 0, 1.0 + 0.5 * START_LIMIT_TOL]
