@@ -103,7 +103,6 @@ def serve(bin_dir: str) -> int:
     sys.path.insert(0, bin_dir)
     # import the translator and everything its main() imports lazily, once
     import fast_downward.translate.main  # noqa: F401
-    from fast_downward.translate import options  # noqa: F401
 
     _reply({"ready": True, "pid": os.getpid()})
     for line in sys.stdin:
@@ -111,9 +110,11 @@ def serve(bin_dir: str) -> int:
             continue
         try:
             request = json.loads(line)
-            request["args"], request["log"]  # noqa: B018 - both are required
-        except (ValueError, KeyError, TypeError) as e:
+        except ValueError as e:
             _reply({"error": f"bad request: {e!r}"})
+            continue
+        if not isinstance(request, dict) or not {"args", "log"} <= request.keys():
+            _reply({"error": f"bad request (needs 'args' and 'log'): {line.strip()[:200]}"})
             continue
         sys.stdout.flush()
         sys.stderr.flush()

@@ -78,6 +78,8 @@ MAX_SAME_FAILURES = 3
 PROTECTED_CALL_S = 5.0
 #: Straight lifts allowed per episode to get the arm out of contact (see ``_escape_contact``).
 MAX_ESCAPES = 3
+#: Highest straight lift [m] tried to get the arm out of contact.
+ESCAPE_LIFT = 0.15
 #: Size assumed for a sought object no camera has seen [m]: the largest hidden cube.
 SOUGHT_SIZE = (0.056, 0.056, 0.056)
 
@@ -176,12 +178,6 @@ def _overlap(boxel: Any, box: Any, share: float = 0.5) -> bool:
     inter = float(np.prod(np.clip(hi - lo, 0.0, None)))
     vol = float(np.prod(np.subtract(boxel.hi, boxel.lo)))
     return vol > 0 and inter >= share * vol
-
-
-def _region_key(box: Any) -> tuple:
-    """A sensed region's box ``(lo, hi)`` rounded to 1 mm (the key of the per-region sense count)."""
-    lo, hi = box
-    return (tuple(round(v, 3) for v in lo), tuple(round(v, 3) for v in hi))
 
 
 def _releases(actions: list, obj: str) -> bool:
@@ -546,12 +542,12 @@ class SensePlanActAgent:
             if scene.world.check(q):
                 return False
             pairs = scene.world.colliding_pairs(q)
-            path = lift_path(self.ik, q, scene.world)
+            path = lift_path(self.ik, q, scene.world, max_lift=ESCAPE_LIFT)
         self._escapes += 1
         if path is None:
             self._log(
                 f"the arm's configuration collides in the belief ({pairs}) and no straight "
-                "lift of up to 15 cm clears it; planning from it anyway"
+                f"lift of up to {ESCAPE_LIFT * 100:.0f} cm clears it; planning from it anyway"
             )
             return False
         rise = float(self.ik.forward(path[-1])[0][2] - self.ik.forward(path[0])[0][2])
@@ -678,7 +674,7 @@ class SensePlanActAgent:
             # region, so it does not count towards giving up on it
             self._log(f"the held {self.held} blocked the view: not counted as a sense of {sought}")
             return False
-        key = _region_key(action.box)
+        key = (tuple(round(v, 3) for v in lo), tuple(round(v, 3) for v in hi))
         self._sensed[key] = self._sensed.get(key, 0) + 1
         if self._sensed[key] > MAX_SENSES_PER_REGION and not found:
             raise _EpisodeEnd(

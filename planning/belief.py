@@ -373,7 +373,8 @@ class Belief:
         """Switch to a new partition (after re-partitioning), keeping what was observed.
 
         A new shadow counts as observed only if the boxes observed so far cover
-        it entirely, up to a shell of ``OBSERVED_SLACK`` at its faces. Objects get their new OBJECT boxels.
+        it entirely, up to a shell of ``OBSERVED_SLACK`` at its faces. Objects
+        get their new OBJECT boxels.
         """
         self.partition = view_partition(partition)
         self.observed = {

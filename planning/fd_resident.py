@@ -275,8 +275,7 @@ class ResidentFastDownward(FastDownwardPDDLPlanner):
 
     def _solve(self, problem, heuristic=None, timeout=None, output_stream=None):
         assert isinstance(problem, up.model.Problem)
-        start = time.monotonic()
-        deadline = None if timeout is None else start + float(timeout)
+        deadline = None if timeout is None else time.monotonic() + float(timeout)
         self._writer = PDDLWriter(problem, self._needs_requirements, self._rewrite_bool_assignments)
         with tempfile.TemporaryDirectory(prefix="fd-") as tmp:
             domain = os.path.join(tmp, "domain.pddl")
