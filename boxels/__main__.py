@@ -19,6 +19,7 @@ import math
 import sys
 from pathlib import Path
 
+from boxels.errors import BoxelError
 from boxels.partition import (
     DEFAULT_FREE_MERGE,
     DEFAULT_LEAF_RULE,
@@ -28,7 +29,7 @@ from boxels.partition import (
     Partition,
     build_partition,
 )
-from boxels.scene import BoxelError, SceneSpec, load_scene
+from boxels.scene import SceneSpec, load_scene
 
 EXIT_BAD_INPUT = 2
 

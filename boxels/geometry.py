@@ -25,7 +25,8 @@ from typing import Any
 
 import numpy as np
 
-from boxels.scene import BoxelError, ObjectSpec
+from boxels.errors import BoxelError
+from boxels.scene import ObjectSpec
 
 __all__ = [
     "GeometryError",
@@ -47,10 +48,6 @@ class GeometryError(BoxelError, ValueError):
     Attributes:
         value: the offending value.
     """
-
-    def __init__(self, message: str, value: Any = None):
-        self.value = value
-        super().__init__(message)
 
 
 Vec3 = tuple[float, float, float]

@@ -25,9 +25,10 @@ from typing import Any
 
 import numpy as np
 
+from boxels.errors import FieldError
 from boxels.freespace import LEAF_RULES, FreeSpaceStats, octree_free_cells, uniform_free_cells
 from boxels.geometry import AABB, GeometryError, arrays_to_boxes, subtract_all
-from boxels.scene import BoxelError, ObjectSpec, SceneSpec
+from boxels.scene import ObjectSpec, SceneSpec
 from boxels.shadows import (
     DEFAULT_SLABS,
     DEFAULT_WASTE,
@@ -66,18 +67,8 @@ DEFAULT_AUTO_LEAF = 0.10  # [m] auto leaf when nothing is detected
 MIN_LEAF = 1e-4  # [m] smallest accepted leaf (0.1 mm); 1 mm is supported
 
 
-class PartitionError(BoxelError, ValueError):
-    """A partition request or a partition document is invalid.
-
-    Attributes:
-        field: the offending parameter or key.
-        value: the offending value.
-    """
-
-    def __init__(self, field: str, message: str, value: Any = None):
-        self.field = field
-        self.value = value
-        super().__init__(f"{field}: {message}")
+class PartitionError(FieldError):
+    """A partition request or a partition document is invalid."""
 
 
 class BoxelKind(StrEnum):

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from boxels.errors import BoxelError, FieldError
+
 __all__ = [
     "BoxelError",
     "SceneError",
@@ -40,22 +42,8 @@ GOAL_KINDS = ("holding", "stack", "find-and-tray-stack")
 CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 
 
-class BoxelError(Exception):
-    """Root of every error raised by the ``boxels`` package."""
-
-
-class SceneError(BoxelError, ValueError):
-    """A scene specification is malformed.
-
-    Attributes:
-        field: dotted path of the offending field, e.g. ``objects[1].size``.
-        value: the offending value (as read).
-    """
-
-    def __init__(self, field: str, message: str, value: Any = None):
-        self.field = field
-        self.value = value
-        super().__init__(f"{field}: {message}")
+class SceneError(FieldError):
+    """A scene specification is malformed."""
 
 
 # --- validation helpers -------------------------------------------------------

@@ -521,8 +521,8 @@ def bench_backends(
     """
     import time
 
-    from sim.backend import make_backend
-    from sim.perception import detect
+    from sim.engines.registry import make_backend
+    from sim.perception.oracle import detect
     from sim.scenes import generate_scene
 
     scene = generate_scene(goal, difficulty, seed)

@@ -28,10 +28,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from boxels.scene import SceneSpec
-from planning.collision import Attachment, CollisionWorld
-from planning.grasps import sample_grasps
-from planning.ik import ArmIK, KinSolution, compute_kin, compute_stack_kin, descent
-from planning.motion import MotionConfig, MotionStatus, path_is_free, plan_motion
+from planning.motion.collision import Attachment, CollisionWorld
+from planning.motion.grasps import sample_grasps
+from planning.motion.ik import ArmIK, KinSolution, compute_kin, compute_stack_kin, descent
+from planning.motion.paths import MotionConfig, MotionStatus, path_is_free, plan_motion
 
 GOALS = (("holding", (1, 2, 3, 4)), ("find-and-tray-stack", (1, 2, 3)))
 

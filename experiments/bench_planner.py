@@ -13,7 +13,7 @@ Figures (medians over repetitions; this machine is shared, so medians, not means
 * ``call_semantic_subprocess``: ``call_semantic`` with up-fast-downward's
   stock engine (``FDConfig(driver="subprocess")``: one ``fast-downward.py``
   driver process, which starts the translator's own interpreter, per call),
-  for the speed-up of the default resident driver (``planning.fd_resident``).
+  for the speed-up of the default resident driver (``planning.task.fd_resident``).
 * ``full_lazy`` / ``full_eager``: a complete plan for a holding scene with a
   hidden target, streams included (grasps, mink IK, OMPL motions), through
   ``TaskPlanner.solve``; lazy (focused) and eager stream evaluation.
@@ -66,9 +66,9 @@ def _summary(samples: list[float], **extra) -> dict:
 
 def _one_call(planner, belief, goal) -> tuple[float, float, int, str]:
     """Problem construction + one Fast Downward call; (total [s], FD [s], init facts, status)."""
-    from planning.lazy import LazyConfig, LazySolver
-    from planning.problem import GoalSpec, task_facts, to_up_problem
-    from planning.streams import PlanningScene, thesis_streams
+    from planning.task.problem import GoalSpec, task_facts, to_up_problem
+    from planning.task.search import LazyConfig, LazySolver
+    from planning.task.streams import PlanningScene, thesis_streams
 
     t0 = time.perf_counter()
     g = GoalSpec.from_dict(goal)
@@ -118,7 +118,7 @@ def bench_calls(
 
 
 def bench_full(eager: bool, seeds, reps: int, progress, driver: str = "resident") -> dict:
-    from planning.lazy import PlannerConfig, TaskPlanner
+    from planning.task.search import PlannerConfig, TaskPlanner
 
     times, calls, facts, solved, streams = [], [], [], 0, []
     with TaskPlanner(PlannerConfig(eager=eager, fd_driver=driver)) as planner:
@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from tqdm import tqdm
 
-    from planning.lazy import PlannerConfig, TaskPlanner
+    from planning.task.search import PlannerConfig, TaskPlanner
 
     n = len(seeds)
     bar = tqdm(

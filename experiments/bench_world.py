@@ -26,8 +26,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from sim import perception, scenes  # noqa: E402
-from sim.mujoco_backend import MujocoBackend  # noqa: E402
+from sim import scenes  # noqa: E402
+from sim.engines.mujoco import MujocoBackend  # noqa: E402
+from sim.perception import oracle as perception  # noqa: E402
 
 
 def _stats(samples: list[float]) -> dict:

@@ -1,7 +1,7 @@
 """One episode, end to end: ``python -m experiments.episode --goal G --difficulty D --seed S``.
 
 Generates the seeded scene, builds the physics world, runs the sense-plan-act
-agent (:mod:`planning.agent`) under a wall-clock budget and prints a readable
+agent (:mod:`planning.agent.loop`) under a wall-clock budget and prints a readable
 summary on stderr; with ``--json`` the episode record (DESIGN.md's
 EpisodeResult plus ``goal_spec`` and ``final_state``) is the last line of
 stdout. An episode always ends in a record: failures of any layer become an
@@ -294,8 +294,8 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
     backend = None
     recorder = None
     try:
-        from planning.agent import AgentConfig, SensePlanActAgent
-        from sim.backend import make_backend
+        from planning.agent.loop import AgentConfig, SensePlanActAgent
+        from sim.engines.registry import make_backend
         from sim.scenes import generate_scene
 
         if scene is None:

@@ -69,10 +69,10 @@ EPISODE_PRELOAD: tuple[str, ...] = (
     "unified_planning.shortcuts",
     "up_fast_downward",
     "sim.scenes",
-    "sim.mujoco_backend",
-    "sim.perception",
-    "planning.agent",
-    "planning.lazy",
+    "sim.engines.mujoco",
+    "sim.perception.oracle",
+    "planning.agent.loop",
+    "planning.task.search",
 )
 
 #: Extra modules the fork server imports for a cell function (missing ones are skipped).

@@ -52,10 +52,6 @@ class BeliefError(PlanningError, ValueError):
         value: the offending value.
     """
 
-    def __init__(self, message: str, value: Any = None):
-        self.value = value
-        super().__init__(message)
-
 
 class KnowIf(enum.Enum):
     """Know-If value of ``obj_at_boxel(o, b)``."""
@@ -176,7 +172,7 @@ class Belief:
         observed_boxes: world boxes [m] of every region ever observed.
         held: name of the object in the gripper, or None.
         on: stacking state, top object -> support object.
-        held_grasp: the ``planning.grasps.Grasp`` holding it, when known (plans
+        held_grasp: the ``planning.motion.grasps.Grasp`` holding it, when known (plans
             from a held object carry it on with this grasp).
     """
 
@@ -422,7 +418,7 @@ class Belief:
             on=dict(d.get("on", {})),
         )
         if d.get("held_grasp"):
-            from planning.grasps import Grasp
+            from planning.motion.grasps import Grasp
 
             belief.held_grasp = Grasp(**d["held_grasp"])
         belief._check_names()

@@ -27,10 +27,6 @@ class PartitionError(PlanningError, ValueError):
         value: the offending value.
     """
 
-    def __init__(self, message: str, value: Any = None):
-        self.value = value
-        super().__init__(message)
-
 
 @dataclass(frozen=True)
 class BoxelRecord:

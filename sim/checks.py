@@ -13,8 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.backend import PhysicsBackend, SimError
-from sim.perception import quat_to_matrix
+from sim.engines.base import PhysicsBackend
+from sim.errors import SimError
+from sim.perception.oracle import quat_to_matrix
 
 __all__ = [
     "CheckError",
@@ -44,10 +45,6 @@ class CheckError(SimError, ValueError):
     Attributes:
         value: the offending value.
     """
-
-    def __init__(self, message: str, value=None):
-        self.value = value
-        super().__init__(message)
 
 
 @dataclass(frozen=True)

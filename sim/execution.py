@@ -33,8 +33,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim import checks
-from sim.backend import PhysicsBackend, SimError, TrackingReport
-from sim.perception import quat_to_matrix
+from sim.engines.base import PhysicsBackend, TrackingReport
+from sim.errors import SimError
+from sim.perception.oracle import quat_to_matrix
 
 __all__ = [
     "ExecutionError",
@@ -58,10 +59,6 @@ class ExecutionError(SimError, ValueError):
     Attributes:
         value: the offending value.
     """
-
-    def __init__(self, message: str, value=None):
-        self.value = value
-        super().__init__(message)
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ the MuJoCo scene from an oblique overview camera with the partition's boxels
 as wireframes (object red, shadow grey, free space cyan; hidden ground-truth
 objects outlined blue), and the fixed camera's RGB and depth as panels (the
 camera RGB also carries the wireframes). The partition is built from what the
-camera detects (``sim.perception``), as the planner would see it.
+camera detects (``sim.perception.oracle``), as the planner would see it.
 
 Without OpenGL the MuJoCo images fall back to the ray-cast depth camera: the
 overview then shows the software depth of the oblique camera and the RGB
@@ -25,8 +25,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 from boxels.scene import GOAL_KINDS, CameraSpec, SceneSpec  # noqa: E402
-from sim import perception  # noqa: E402
-from sim.mujoco_backend import MujocoBackend  # noqa: E402
+from sim.engines.mujoco import MujocoBackend  # noqa: E402
+from sim.perception import oracle as perception  # noqa: E402
 from sim.scenes import generate_scene  # noqa: E402
 
 __all__ = ["OBLIQUE_CAMERA", "render_scene_figure", "main"]

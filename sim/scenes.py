@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from boxels.scene import GOAL_KINDS, CameraSpec, ObjectSpec, SceneSpec, Workspace
-from sim.backend import SimError
+from sim.errors import SimError
 
 __all__ = [
     "DEFAULT_WORKSPACE",
@@ -85,10 +85,6 @@ class SceneGenerationError(SimError, ValueError):
     Attributes:
         value: the offending argument or the attempt count.
     """
-
-    def __init__(self, message: str, value=None):
-        self.value = value
-        super().__init__(message)
 
 
 # --- ray geometry (pure numpy; the backend's ray_cast is the independent check) -------

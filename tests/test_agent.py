@@ -17,8 +17,8 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from boxels.scene import ObjectSpec, SceneSpec  # noqa: E402
-from planning.agent import AgentConfig, AgentError, ExitReason, SensePlanActAgent  # noqa: E402
-from sim.backend import make_backend  # noqa: E402
+from planning.agent.loop import AgentConfig, AgentError, ExitReason, SensePlanActAgent  # noqa: E402
+from sim.engines.registry import make_backend  # noqa: E402
 from sim.scenes import DEFAULT_CAMERA, DEFAULT_WORKSPACE, TABLE_HEIGHT, is_hidden  # noqa: E402
 
 BUDGET = 90.0  # [s] generous: the machine is shared
@@ -230,8 +230,8 @@ def test_an_arm_left_in_contact_is_lifted_clear_before_planning():
     # a released object leaning on the fingers leaves the arm's configuration
     # colliding in the belief: every motion would start in collision, so the
     # agent first lifts the hand straight up until it is clear
-    from planning.grasps import gripper_rotation
-    from planning.streams import PlanningScene
+    from planning.motion.grasps import gripper_rotation
+    from planning.task.streams import PlanningScene
 
     s = scene(
         [cube("cubeB", 0.5, 0.1, 0.05), cube("occA", 0.55, -0.15, 0.07, 0.09, "occluder")],

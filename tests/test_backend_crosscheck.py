@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec, Workspace
-from sim.pybullet_backend import PyBulletBackend
+from sim.engines.pybullet import PyBulletBackend
 
 PANDA_XML = Path(__file__).resolve().parent.parent / "assets" / "panda_mjcf" / "panda.xml"
 ROBOT_BODIES = [f"link{k}" for k in range(1, 8)] + ["hand", "left_finger", "right_finger"]
@@ -83,8 +83,8 @@ def pixel_counts(images) -> dict[str, int]:
 
 @pytest.mark.parametrize(("goal", "seed"), CAMERA_CASES)
 def test_camera_sees_the_same_objects(goal, seed):
-    from sim.mujoco_backend import MujocoBackend
-    from sim.perception import detect
+    from sim.engines.mujoco import MujocoBackend
+    from sim.perception.oracle import detect
     from sim.scenes import generate_scene
 
     scene = generate_scene(goal, 3, seed)
@@ -131,8 +131,8 @@ PNP_SCENE = SceneSpec(
 @pytest.fixture(scope="module")
 def stack_plan():
     """Joint trajectories (from the planner's own IK) that put cube a on cube b."""
-    from planning.grasps import sample_grasps
-    from planning.ik import ArmIK, compute_kin, compute_stack_kin, descent
+    from planning.motion.grasps import sample_grasps
+    from planning.motion.ik import ArmIK, compute_kin, compute_stack_kin, descent
 
     ik = ArmIK()
     grasp = next(sample_grasps(CUBE_A, [CUBE_B]))
@@ -167,7 +167,7 @@ def run_stack_plan(backend, plan) -> dict:
 
 @pytest.mark.parametrize("grasp", ["weld", "friction"])
 def test_scripted_pick_and_place_has_the_same_outcome(stack_plan, grasp):
-    from sim.mujoco_backend import MujocoBackend
+    from sim.engines.mujoco import MujocoBackend
 
     outcomes = {}
     for backend in (MujocoBackend(PNP_SCENE, grasp=grasp), PyBulletBackend(PNP_SCENE, grasp=grasp)):
@@ -201,8 +201,8 @@ ORACLE_CASES = [(g, d) for g in ("holding", "stack", "find-and-tray-stack") for 
 def test_ray_cast_oracle_agrees_on_every_corner_sightline(goal, difficulty):
     """Every camera-to-corner ray of every object hits the same body on both engines
     (generated hidden cubes sit a fraction of a millimetre behind occluder edges)."""
-    from sim.mujoco_backend import MujocoBackend
-    from sim.perception import corner_aims, detect
+    from sim.engines.mujoco import MujocoBackend
+    from sim.perception.oracle import corner_aims, detect
     from sim.scenes import generate_scene
 
     for seed in range(4):
@@ -232,11 +232,11 @@ def test_ray_cast_oracle_agrees_on_every_corner_sightline(goal, difficulty):
 
 
 def test_scripted_pick_and_place_on_the_table_lands_the_same():
-    from planning.grasps import sample_grasps
-    from planning.ik import ArmIK, compute_kin, descent
+    from planning.motion.grasps import sample_grasps
+    from planning.motion.ik import ArmIK, compute_kin, descent
     from sim import checks
+    from sim.engines.mujoco import MujocoBackend
     from sim.execution import PickMotion, PlaceMotion, execute_pick, execute_place
-    from sim.mujoco_backend import MujocoBackend
 
     ik = ArmIK()
     grasp = next(sample_grasps(CUBE_B, [CUBE_A]))

@@ -10,7 +10,7 @@ import pytest
 
 from boxels.scene import ObjectSpec
 from sim import checks, scenes
-from sim.mujoco_backend import MujocoBackend
+from sim.engines.mujoco import MujocoBackend
 
 A = ObjectSpec("a", (0.05, 0.05, 0.05), (0.55, -0.12, 0.025))
 B = ObjectSpec("b", (0.05, 0.05, 0.05), (0.5, 0.15, 0.025))

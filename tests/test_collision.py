@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from boxels.scene import ObjectSpec
-from planning.collision import ROBOT_BIT, Attachment, CollisionError, CollisionWorld
-from planning.grasps import sample_grasps
+from planning.motion.collision import ROBOT_BIT, Attachment, CollisionError, CollisionWorld
+from planning.motion.grasps import sample_grasps
 
 
 def _box(name, pos, size=(0.05, 0.05, 0.05), yaw=0.0):

@@ -1,4 +1,4 @@
-"""Tests of planning.domain: names, costs, and the expanded visibility semantics.
+"""Tests of planning.task.domain: names, costs, and the expanded visibility semantics.
 
 UP 1.3 cannot read ``:derived`` predicates, so ``view_clear`` is a quantified
 negative precondition. These tests check, on states constructed over a real
@@ -18,9 +18,9 @@ from unified_planning.environment import get_environment
 
 from boxels.partition import build_partition
 from planning.belief import Belief
-from planning.domain import ACTION_COSTS, BoxelDomain, derived_view_clear
-from planning.fd import FastDownward, FDConfig, FDStatus
-from planning.problem import TaskFacts, to_up_problem
+from planning.task.domain import ACTION_COSTS, BoxelDomain, derived_view_clear
+from planning.task.fd import FastDownward, FDConfig, FDStatus
+from planning.task.problem import TaskFacts, to_up_problem
 from sim.scenes import generate_scene
 
 

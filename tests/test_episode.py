@@ -119,7 +119,7 @@ def test_false_success_when_a_placement_is_bad():
             pos, quat = backend.object_pose(top)
             backend.set_object_pose(top, (pos[0], pos[1] + 0.09, 0.025), quat)
 
-    from sim import backend as sim_backend
+    from sim.engines import registry as sim_backend
 
     made = sim_backend.make_backend
 

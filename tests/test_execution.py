@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from boxels.scene import ObjectSpec
-from sim import checks, execution, panda, scenes
-from sim.mujoco_backend import MujocoBackend
+from sim import checks, execution, scenes
+from sim.engines import panda
+from sim.engines.mujoco import MujocoBackend
 
 
 class TopDownIK:

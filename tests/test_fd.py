@@ -1,13 +1,13 @@
-"""Tests of planning.fd: Fast Downward through unified-planning, typed outcomes, export."""
+"""Tests of planning.task.fd: Fast Downward through unified-planning, typed outcomes, export."""
 
 from __future__ import annotations
 
 import pytest
 from unified_planning.environment import Environment
 
-from planning.domain import BoxelDomain
-from planning.fd import DRIVERS, FastDownward, FDConfig, FDError, FDStatus
-from planning.problem import TaskFacts, to_up_problem
+from planning.task.domain import BoxelDomain
+from planning.task.fd import DRIVERS, FastDownward, FDConfig, FDError, FDStatus
+from planning.task.problem import TaskFacts, to_up_problem
 
 
 @pytest.fixture(scope="module")

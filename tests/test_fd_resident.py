@@ -1,4 +1,4 @@
-"""Tests of planning.fd_resident: the resident-translator Fast Downward engine.
+"""Tests of planning.task.fd_resident: the resident-translator Fast Downward engine.
 
 Real Fast Downward throughout (translator and search binary of
 up-fast-downward); the stock engine is the reference the resident one must
@@ -16,16 +16,16 @@ from unified_planning.engines import PlanGenerationResultStatus as UPStatus
 from unified_planning.engines import SequentialPlanValidator
 from unified_planning.environment import Environment, get_environment
 
-from planning.domain import BoxelDomain
-from planning.fd import FastDownward, FDConfig, FDStatus
-from planning.fd_resident import (
+from planning.task.domain import BoxelDomain
+from planning.task.fd import FastDownward, FDConfig, FDStatus
+from planning.task.fd_resident import (
     ENGINE_NAME,
     ResidentFastDownward,
     TranslatorServer,
     search_options_for_alias,
     translator_server,
 )
-from planning.problem import TaskFacts, to_up_problem
+from planning.task.problem import TaskFacts, to_up_problem
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from boxels.scene import ObjectSpec
-from planning.grasps import (
+from planning.motion.grasps import (
     APPROACH_CLEARANCE,
     FINGER_OPENING,
     MAX_GRASP_DEPTH,

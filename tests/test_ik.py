@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from boxels.scene import ObjectSpec
-from planning.collision import CollisionWorld
-from planning.grasps import gripper_rotation, sample_grasps
-from planning.ik import (
+from planning.motion.collision import CollisionWorld
+from planning.motion.grasps import gripper_rotation, sample_grasps
+from planning.motion.ik import (
     ArmIK,
     IKConfig,
     IKError,
@@ -215,7 +215,7 @@ def test_seed_table_gives_a_near_solution_first(ik):
 
 def test_grasp_preference_matches_the_arm(ik):
     # The sampler's wrist-friendly yaw is the model's home closing yaw turned to the target.
-    from planning.grasps import preferred_closing_yaw
+    from planning.motion.grasps import preferred_closing_yaw
 
     for pos in ([0.5, 0.0, 0.1], [0.4, 0.3, 0.1], [0.6, -0.25, 0.05]):
         d = math.remainder(preferred_closing_yaw(pos) - ik.natural_closing_yaw(pos), 2 * math.pi)

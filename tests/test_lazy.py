@@ -1,4 +1,4 @@
-"""Tests of planning.lazy: the focused stream algorithm and the TaskPlanner entry point.
+"""Tests of planning.task.search: the focused stream algorithm and the TaskPlanner entry point.
 
 Every plan is checked with unified-planning's sequential plan validator over
 the real facts the streams certified. Real Fast Downward, mink IK and OMPL.
@@ -13,7 +13,8 @@ import pytest
 
 from boxels.partition import build_partition
 from planning.belief import Belief
-from planning.lazy import (
+from planning.task.problem import GoalSpec, task_facts
+from planning.task.search import (
     LazyConfig,
     LazySolver,
     PlannerConfig,
@@ -21,8 +22,13 @@ from planning.lazy import (
     TaskPlanner,
     validate_plan,
 )
-from planning.problem import GoalSpec, task_facts
-from planning.streams import ContextSampler, GraspSampler, PlanningScene, Stream, thesis_streams
+from planning.task.streams import (
+    ContextSampler,
+    GraspSampler,
+    PlanningScene,
+    Stream,
+    thesis_streams,
+)
 from sim.scenes import generate_scene
 
 HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
@@ -225,7 +231,7 @@ def test_when_every_free_cell_blocks_a_shadow_the_plan_says_so(planner):
     assert res.planner_calls >= 2  # the protected search was tried first
     names = _names(res)
     assert names[-1] == "pick" and "sense" in names
-    from planning.domain import BoxelDomain
+    from planning.task.domain import BoxelDomain
 
     relaxed = BoxelDomain.build(planner.env, protect_unknown_views=False)
     assert validate_plan(relaxed, res)

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from boxels.scene import ObjectSpec
-from planning.collision import Attachment, CollisionWorld
-from planning.grasps import sample_grasps
-from planning.ik import ArmIK, compute_kin
-from planning.motion import (
+from planning.motion.collision import Attachment, CollisionWorld
+from planning.motion.grasps import sample_grasps
+from planning.motion.ik import ArmIK, compute_kin
+from planning.motion.paths import (
     START_LIMIT_TOL,
     MotionConfig,
     MotionError,

@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 
 from boxels.scene import ObjectSpec
-from sim import panda, scenes
-from sim.backend import make_backend
-from sim.mujoco_backend import BackendStateError, MujocoBackend
+from sim import scenes
+from sim.engines import panda
+from sim.engines.mujoco import MujocoBackend
+from sim.engines.registry import make_backend
+from sim.errors import BackendStateError
 
 
 def _scene(*objects: ObjectSpec):

@@ -12,7 +12,7 @@ import pybullet
 import pybullet_data
 import pytest
 
-from sim import panda
+from sim.engines import panda
 
 PB_LINKS = {f"link{i}": f"panda_link{i}" for i in range(1, 8)} | {
     "hand": "panda_hand",

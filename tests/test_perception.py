@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from boxels.scene import ObjectSpec
-from sim import perception, scenes
-from sim.mujoco_backend import MujocoBackend
+from sim import scenes
+from sim.engines.mujoco import MujocoBackend
+from sim.perception import oracle as perception
 
 
 def _brute_force_visible(obj: ObjectSpec, others: list[ObjectSpec], cam_pos) -> bool:
@@ -150,7 +151,7 @@ def test_sense_region_rejects_degenerate_regions():
 
 def test_detections_do_not_carry_engine_round_off():
     """Two engines whose poses differ by round-off report identical detections."""
-    from sim.perception import _quantize
+    from sim.perception.oracle import _quantize
 
     assert _quantize(1.4e-16) == 0.0
     assert _quantize(0.5 - 1e-14) == 0.5

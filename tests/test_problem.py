@@ -1,4 +1,4 @@
-"""Tests of planning.problem: facts from partition + belief, goals, the explicit-facts problem."""
+"""Tests of planning.task.problem: facts from partition + belief, goals, the explicit-facts problem."""
 
 from __future__ import annotations
 
@@ -8,8 +8,14 @@ from unified_planning.io import PDDLWriter
 
 from boxels.partition import build_partition
 from planning.belief import Belief
-from planning.domain import BoxelDomain
-from planning.problem import ExplicitInitProblem, GoalError, GoalSpec, task_facts, to_up_problem
+from planning.task.domain import BoxelDomain
+from planning.task.problem import (
+    ExplicitInitProblem,
+    GoalError,
+    GoalSpec,
+    task_facts,
+    to_up_problem,
+)
 from sim.scenes import generate_scene
 
 

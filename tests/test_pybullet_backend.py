@@ -1,4 +1,4 @@
-"""Tests of sim.pybullet_backend.PyBulletBackend against hand-computed expectations."""
+"""Tests of sim.engines.pybullet.PyBulletBackend against hand-computed expectations."""
 
 from __future__ import annotations
 
@@ -9,14 +9,14 @@ import pybullet
 import pytest
 
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec, Workspace
-from sim.backend import SimError, make_backend
-from sim.pybullet_backend import (
+from sim.engines.pybullet import (
     ARM_LIMITS,
     GRIPPER_SITE_OFFSET,
     HOME_ARM_Q,
     PyBulletBackend,
-    PyBulletStateError,
 )
+from sim.engines.registry import make_backend
+from sim.errors import BackendStateError, SimError
 
 CAMERA = CameraSpec("front", (1.35, 0.0, 0.60), (0.50, 0.0, 0.0), 50.0, 160, 120)
 WORKSPACE = Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
@@ -111,17 +111,17 @@ def test_closed_backend_refuses_work(world):
 def test_unknown_options_and_names_are_explained(world):
     with pytest.raises(ValueError, match="allowed: .*timestep"):
         PyBulletBackend(two_cubes(), time_step=0.01)
-    with pytest.raises(PyBulletStateError, match=r"objects: \['occ0', 't0'\]"):
+    with pytest.raises(BackendStateError, match=r"objects: \['occ0', 't0'\]"):
         world.object_pose("nope")
-    with pytest.raises(PyBulletStateError, match=r"cameras: \['front'\]"):
+    with pytest.raises(BackendStateError, match=r"cameras: \['front'\]"):
         world.render("side")
-    with pytest.raises(PyBulletStateError, match="7 finite joint angles"):
+    with pytest.raises(BackendStateError, match="7 finite joint angles"):
         world.set_arm_q(np.zeros(6))
     with pytest.raises(
-        PyBulletStateError, match=r"joint4 = 0.5000 rad outside its limits \[-3.0718, -0.0698\]"
+        BackendStateError, match=r"joint4 = 0.5000 rad outside its limits \[-3.0718, -0.0698\]"
     ):
         world.follow_trajectory(np.array([[0, 0, 0, 0.5, 0, 1, 0]]))
-    with pytest.raises(PyBulletStateError, match=r"\(N, 7\)"):
+    with pytest.raises(BackendStateError, match=r"\(N, 7\)"):
         world.follow_trajectory(np.zeros((3, 6)))
 
 
@@ -222,7 +222,7 @@ def test_ray_cast_sees_objects_and_table_but_not_the_robot(world):
     assert hits[1].body == "table" and hits[1].fraction == pytest.approx(1.0 / 1.5, abs=1e-6)
     assert hits[2].body is None and hits[2].fraction == 1.0
     assert hits[3].body == "table"  # straight through the hand at home
-    with pytest.raises(PyBulletStateError, match=r"must both be \(N, 3\)"):
+    with pytest.raises(BackendStateError, match=r"must both be \(N, 3\)"):
         world.ray_cast(origins, ends[:2])
 
 
@@ -279,7 +279,7 @@ def test_fixed_tray_does_not_move_and_cannot_be_attached():
     with PyBulletBackend(scene) as backend:
         with pytest.raises(SimError, match="fixed"):
             backend.attach("tray")
-        with pytest.raises(PyBulletStateError, match=r"'tray' is fixed; movable: \[\]"):
+        with pytest.raises(BackendStateError, match=r"'tray' is fixed; movable: \[\]"):
             backend.set_object_pose("tray", [0.5, 0.0, 0.2])
         backend.settle(0.2)
         np.testing.assert_allclose(backend.object_pose("tray")[0], [0.5, 0.0, 0.01], atol=1e-12)
@@ -400,7 +400,7 @@ def test_friction_grasp_lifts_a_cube_without_a_weld():
         backend.open_gripper()
         backend.settle(1.0)
         assert backend.object_pose("t0")[0][2] == pytest.approx(0.025, abs=2e-3)
-    with pytest.raises(PyBulletStateError, match="grasp must be 'weld' or 'friction'"):
+    with pytest.raises(BackendStateError, match="grasp must be 'weld' or 'friction'"):
         PyBulletBackend(two_cubes(), grasp="glue")
 
 
@@ -449,5 +449,5 @@ def test_joint_limits_hold_and_a_hair_past_them_is_clipped(world):
     report = world.follow_trajectory(np.array([past]))
     assert report.final_error < 2e-3
     past[6] += 0.01
-    with pytest.raises(PyBulletStateError, match="joint7 = 2.9083 rad outside its limits"):
+    with pytest.raises(BackendStateError, match="joint7 = 2.9083 rad outside its limits"):
         world.follow_trajectory(np.array([past]))

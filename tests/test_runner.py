@@ -246,7 +246,7 @@ CONTRACT_FIELDS = {
 
 @pytest.mark.slow
 def test_the_default_cell_function_runs_a_real_episode(tmp_path):
-    pytest.importorskip("planning.agent")
+    pytest.importorskip("planning.agent.loop")
     cell = Cell("stack", 2, 0, "semantic", budget=60.0)
     summary = run_cells([cell], tmp_path, workers=1, progress=False)
     assert summary.finished == 1

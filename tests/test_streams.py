@@ -1,4 +1,4 @@
-"""Tests of planning.streams: declarations, relevance, and the bound thesis streams."""
+"""Tests of planning.task.streams: declarations, relevance, and the bound thesis streams."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 
 from boxels.partition import build_partition
 from planning.belief import Belief
-from planning.streams import (
+from planning.task.streams import (
     PARK_POS,
     Atom,
     ConfigValue,

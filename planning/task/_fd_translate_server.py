@@ -1,6 +1,6 @@
-"""A resident Fast Downward translator: ``python planning/_fd_translate_server.py BIN_DIR``.
+"""A resident Fast Downward translator: ``python planning/task/_fd_translate_server.py BIN_DIR``.
 
-Started once by :mod:`planning.fd_resident` and then fed requests on stdin,
+Started once by :mod:`planning.task.fd_resident` and then fed requests on stdin,
 one JSON object per line::
 
     {"args": [DOMAIN, PROBLEM, "--sas-file", SAS, ...], "log": LOG_PATH, "cwd": DIR}

@@ -1,4 +1,4 @@
-"""PyBullet implementation of :class:`sim.backend.PhysicsBackend`.
+"""PyBullet implementation of :class:`sim.engines.base.PhysicsBackend`.
 
 The same :class:`~boxels.scene.SceneSpec` that builds the MuJoCo world builds
 this one: a static table whose top is the plane ``z = table_height``, the
@@ -7,7 +7,7 @@ one box body per scene object (named after it). Each instance owns its own
 DIRECT physics client, so several worlds can live in one process and none
 touches PyBullet's global default client.
 
-Conventions follow ``sim.backend``: metres, radians, seconds; quaternions
+Conventions follow ``sim.engines.base``: metres, radians, seconds; quaternions
 (w, x, y, z) at the interface (PyBullet uses (x, y, z, w) inside); the
 gripper opening is the sum of the two finger joints (0 to 0.08 m); the grasp
 point ("gripper site") lies on the hand's z-axis midway between the
@@ -26,17 +26,16 @@ import pybullet_data
 from pybullet_utils.bullet_client import BulletClient
 
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
-from sim.backend import (
+from sim.engines.base import (
     CameraImages,
     PhysicsBackend,
     RayHit,
-    SimError,
     TrackingReport,
 )
+from sim.errors import BackendStateError, SimError  # noqa: E402, F401
 
 __all__ = [
     "PyBulletBackend",
-    "PyBulletStateError",
     "PyBulletOptions",
     "HOME_ARM_Q",
     "ARM_LIMITS",
@@ -97,18 +96,6 @@ _GROUP_ROBOT = 2
 _MASK_ALL = 0xFFFF
 # rayTestBatch silently drops rays beyond MAX_RAY_INTERSECTION_BATCH_SIZE - 1
 _RAY_BATCH = 8192
-
-
-class PyBulletStateError(SimError, ValueError):
-    """A PyBullet backend call with an invalid argument or in an invalid state.
-
-    Attributes:
-        value: the offending value.
-    """
-
-    def __init__(self, message: str, value=None):
-        self.value = value
-        super().__init__(message)
 
 
 @dataclass(frozen=True)
@@ -200,17 +187,15 @@ class PyBulletBackend(PhysicsBackend):
             allowed = sorted(PyBulletOptions.__dataclass_fields__)
             unknown = sorted(set(overrides) - set(allowed))
             if unknown:
-                raise PyBulletStateError(
+                raise BackendStateError(
                     f"unknown PyBulletBackend options {unknown}; allowed: {', '.join(allowed)}",
                     unknown,
                 )
             base = PyBulletOptions(**{**base.__dict__, **overrides})
         if not base.timestep > 0:
-            raise PyBulletStateError(
-                f"timestep must be > 0 s, got {base.timestep!r}", base.timestep
-            )
+            raise BackendStateError(f"timestep must be > 0 s, got {base.timestep!r}", base.timestep)
         if base.grasp not in ("weld", "friction"):
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"grasp must be 'weld' or 'friction', got {base.grasp!r}", base.grasp
             )
         self.scene = scene
@@ -409,7 +394,7 @@ class PyBulletBackend(PhysicsBackend):
 
     def _object_body(self, name: str) -> int:
         if name not in self._objects:
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"no object named {name!r}; objects: {list(self._objects)}", name
             )
         return self._objects[name]
@@ -423,13 +408,13 @@ class PyBulletBackend(PhysicsBackend):
         """``q`` as (7,) within the joint limits (``slack`` [rad] beyond them is clipped)."""
         q = np.asarray(q, float).reshape(-1)
         if q.shape != (7,) or not np.all(np.isfinite(q)):
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"{what} must be 7 finite joint angles [rad], got {q.tolist()}", q
             )
         bad = np.flatnonzero((q < ARM_LIMITS[:, 0] - slack) | (q > ARM_LIMITS[:, 1] + slack))
         if len(bad):
             j = int(bad[0])
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"{what}: joint{j + 1} = {q[j]:.4f} rad outside its limits "
                 f"[{ARM_LIMITS[j, 0]}, {ARM_LIMITS[j, 1]}]",
                 q,
@@ -455,7 +440,7 @@ class PyBulletBackend(PhysicsBackend):
         """Teleport the fingers to ``opening`` [m] (0 to 0.08) and hold them there."""
         self._check_open()
         if not 0.0 <= opening <= 2 * FINGER_MAX + 1e-9:
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"gripper opening must be in [0, {2 * FINGER_MAX}] m, got {opening}", opening
             )
         self._set_fingers(opening)
@@ -471,7 +456,7 @@ class PyBulletBackend(PhysicsBackend):
         ``left_finger``, ``right_finger``): position (3,) [m], quaternion (4,) wxyz."""
         self._check_open()
         if name not in self._link_index:
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"no robot link {name!r}; links: {sorted(self._link_index)}", name
             )
         pos, quat = self._link_frame(self._link_index[name])
@@ -547,7 +532,7 @@ class PyBulletBackend(PhysicsBackend):
             collision), and the simulated time [s].
 
         Raises:
-            PyBulletStateError: bad shape, non-finite values, a waypoint more
+            BackendStateError: bad shape, non-finite values, a waypoint more
                 than 2 mrad outside the joint limits (closer ones are clipped to
                 them: a path often starts at the measured configuration), or a
                 non-positive speed.
@@ -555,16 +540,14 @@ class PyBulletBackend(PhysicsBackend):
         self._check_open()
         wps = np.asarray(waypoints, float)
         if wps.ndim != 2 or wps.shape[1] != 7 or len(wps) == 0:
-            raise PyBulletStateError(
-                f"waypoints must have shape (N, 7), got {wps.shape}", wps.shape
-            )
+            raise BackendStateError(f"waypoints must have shape (N, 7), got {wps.shape}", wps.shape)
         # a path usually starts at the measured configuration, which the limit
         # constraints let sit a hair past a limit: clip within _LIMIT_SLACK
         wps = np.array(
             [self._check_q(q, f"waypoints[{i}]", _LIMIT_SLACK) for i, q in enumerate(wps)]
         )
         if not max_joint_speed > 0:
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"max_joint_speed must be > 0 rad/s, got {max_joint_speed!r}", max_joint_speed
             )
         dt = self.options.timestep
@@ -633,12 +616,12 @@ class PyBulletBackend(PhysicsBackend):
         if self._held == obj:
             self.detach()  # re-attach at the current relative pose, as the MuJoCo weld does
         if self._held is not None:
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"already holding {self._held!r}; detach it before attaching {obj!r}", obj
             )
         if obj not in self._movable:
             movable = sorted(o.name for o in self.scene.objects if o.movable)
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"object {obj!r} is fixed and cannot be attached; movable: {movable}", obj
             )
         hand_pos, hand_quat = self._hand_com()
@@ -700,7 +683,7 @@ class PyBulletBackend(PhysicsBackend):
         """
         self._check_open()
         if not seconds >= 0:
-            raise PyBulletStateError(f"settle time must be >= 0 s, got {seconds!r}", seconds)
+            raise BackendStateError(f"settle time must be >= 0 s, got {seconds!r}", seconds)
         self._command()
         dt = self.options.timestep
         need = max(1, round(0.05 / dt))
@@ -745,12 +728,12 @@ class PyBulletBackend(PhysicsBackend):
         self._check_open()
         body = self._object_body(name)
         if name not in self._movable:
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"object {name!r} is fixed; movable: {sorted(self._movable)}", name
             )
         q = np.asarray(quat, float)
         if q.shape != (4,) or not np.linalg.norm(q) > 0:
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"quat must be 4 numbers (w, x, y, z), not all zero; got {q.tolist()}", q
             )
         self._pb.resetBasePositionAndOrientation(
@@ -770,7 +753,7 @@ class PyBulletBackend(PhysicsBackend):
         o = np.asarray(origins, float).reshape(-1, 3)
         e = np.asarray(ends, float).reshape(-1, 3)
         if o.shape != e.shape:
-            raise PyBulletStateError(
+            raise BackendStateError(
                 f"origins and ends must both be (N, 3), got {o.shape} and {e.shape}", o.shape
             )
         bodies = np.full(len(o), -1, int)
@@ -820,7 +803,7 @@ class PyBulletBackend(PhysicsBackend):
         for cam in self.scene.cameras:
             if cam.name == name:
                 return cam
-        raise PyBulletStateError(
+        raise BackendStateError(
             f"unknown camera {name!r}; cameras: {[c.name for c in self.scene.cameras]}", name
         )
 

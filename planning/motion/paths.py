@@ -2,7 +2,7 @@
 
 :class:`MotionPlanner` plans for any validity test over 7-D joint vectors
 (a callable ``q -> bool``, True when ``q`` is collision-free); the stream
-function :func:`plan_motion` binds it to a :class:`planning.collision.CollisionWorld`
+function :func:`plan_motion` binds it to a :class:`planning.motion.collision.CollisionWorld`
 with the held object and excluded bodies of the query. A query:
 
 1. checks both endpoints (typed failure ``start_in_collision`` /
@@ -46,7 +46,7 @@ import ompl.util as ou
 from planning.errors import PlanningError
 
 if TYPE_CHECKING:
-    from planning.collision import Attachment, CollisionWorld
+    from planning.motion.collision import Attachment, CollisionWorld
 
 __all__ = [
     "MotionConfig",
@@ -67,10 +67,6 @@ START_LIMIT_TOL = 1e-2
 
 class MotionError(PlanningError, ValueError):
     """A motion query is malformed (wrong shape, non-finite, outside joint limits)."""
-
-    def __init__(self, message: str, value: object = None):
-        self.value = value
-        super().__init__(message)
 
 
 class MotionStatus(enum.Enum):

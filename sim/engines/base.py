@@ -1,8 +1,8 @@
 """The engine-neutral physics backend interface.
 
 Everything that executes a plan or observes the world talks to a
-:class:`PhysicsBackend`; MuJoCo (``sim.mujoco_backend``) and PyBullet
-(``sim.pybullet_backend``) implement it. The planner never touches a backend:
+:class:`PhysicsBackend`; MuJoCo (``sim.engines.mujoco``) and PyBullet
+(``sim.engines.pybullet``) implement it. The planner never touches a backend:
 it plans on its own MuJoCo model built from the belief, so the same plan runs
 on either engine.
 
@@ -19,25 +19,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from boxels.scene import SceneSpec
+from sim.errors import BackendUnavailable, SimError  # noqa: F401  (raised by engines)
 
 __all__ = [
-    "SimError",
-    "BackendUnavailable",
     "TrackingReport",
     "CameraImages",
     "RayHit",
     "PhysicsBackend",
-    "BACKENDS",
-    "make_backend",
 ]
-
-
-class SimError(Exception):
-    """Root of every error raised by the ``sim`` package."""
-
-
-class BackendUnavailable(SimError):
-    """A backend (or an optional asset such as the Menagerie Panda) is missing here."""
 
 
 @dataclass(frozen=True)
@@ -82,7 +71,7 @@ class PhysicsBackend(ABC):
     """A physics world built from a :class:`~boxels.scene.SceneSpec`.
 
     Implementations keep the scene they were built from in ``self.scene``
-    (the concrete helpers below and ``sim.perception`` read object sizes and
+    (the concrete helpers below and ``sim.perception.oracle`` read object sizes and
     cameras from it).
     """
 
@@ -194,19 +183,3 @@ class PhysicsBackend(ABC):
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-BACKENDS = ("mujoco", "pybullet")
-
-
-def make_backend(name: str, scene: SceneSpec, **options) -> PhysicsBackend:
-    """Build a backend by name; unknown names list the valid ones."""
-    if name == "mujoco":
-        from sim.mujoco_backend import MujocoBackend
-
-        return MujocoBackend(scene, **options)
-    if name == "pybullet":
-        from sim.pybullet_backend import PyBulletBackend
-
-        return PyBulletBackend(scene, **options)
-    raise ValueError(f"unknown backend {name!r}; allowed: {', '.join(BACKENDS)}")

@@ -3,7 +3,7 @@
 The project's own MJCF (``assets/panda_mjcf``) is always available: ``panda.xml``
 is the robot (primitive collision geometry), ``scene.xml`` includes it and adds
 the table, lights and the fixed camera ``front``. Task scenes are built on top
-of ``scene.xml`` by :mod:`sim.mujoco_backend`: robot, then scene, then task.
+of ``scene.xml`` by :mod:`sim.engines.mujoco`: robot, then scene, then task.
 
 The MuJoCo Menagerie Panda is an optional high-fidelity alternative, found only
 when its files are installed (``mujoco-menagerie`` package or the
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import mujoco
 
-from sim.backend import BackendUnavailable
+from sim.errors import BackendUnavailable
 
 __all__ = [
     "ASSETS_DIR",
@@ -38,7 +38,7 @@ __all__ = [
     "menagerie_panda_path",
 ]
 
-ASSETS_DIR = Path(__file__).resolve().parent.parent / "assets" / "panda_mjcf"
+ASSETS_DIR = Path(__file__).resolve().parents[2] / "assets" / "panda_mjcf"
 PANDA_XML = ASSETS_DIR / "panda.xml"
 SCENE_XML = ASSETS_DIR / "scene.xml"
 
@@ -84,7 +84,7 @@ def menagerie_panda_path() -> Path:
 
     Raises:
         BackendUnavailable: no Menagerie Panda files here; says where it looked
-            and that the project's own model (``sim.panda.SCENE_XML``) works
+            and that the project's own model (``sim.engines.panda.SCENE_XML``) works
             without it.
     """
     candidates: list[Path] = []

@@ -17,8 +17,8 @@ Two kinds of sampler:
   is evaluated at the plan step that uses it, with growing ``attempt``.
 
 :func:`thesis_streams` binds the four thesis streams to the motion-stream
-implementations (``planning.grasps``, ``planning.ik``, ``planning.motion``,
-``planning.collision``) through a :class:`PlanningScene` built from the belief.
+implementations (``planning.motion.grasps``, ``planning.motion.ik``, ``planning.motion.paths``,
+``planning.motion.collision``) through a :class:`PlanningScene` built from the belief.
 ``boxel_fits`` stays a static fact of the problem, as in the thesis.
 """
 
@@ -31,11 +31,11 @@ import numpy as np
 
 from boxels.scene import ObjectSpec
 from planning.belief import Belief
-from planning.collision import Attachment, CollisionWorld
 from planning.errors import PlanningError
-from planning.grasps import Grasp, sample_grasps
-from planning.ik import ArmIK, IKConfig, KinSolution, compute_kin, compute_stack_kin
-from planning.motion import MotionConfig, plan_motion
+from planning.motion.collision import Attachment, CollisionWorld
+from planning.motion.grasps import Grasp, sample_grasps
+from planning.motion.ik import ArmIK, IKConfig, KinSolution, compute_kin, compute_stack_kin
+from planning.motion.paths import MotionConfig, plan_motion
 
 __all__ = [
     "Atom",
@@ -64,10 +64,6 @@ class StreamError(PlanningError, ValueError):
     Attributes:
         value: the offending value.
     """
-
-    def __init__(self, message: str, value=None):
-        self.value = value
-        super().__init__(message)
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 One :class:`SensePlanActAgent` drives one episode on a physics backend:
 
-1. detect the visible objects (``sim.perception``), build the partition
+1. detect the visible objects (``sim.perception.oracle``), build the partition
    (``boxels.partition.build_partition``) and a belief in which every shadow
    is unknown;
 2. plan from the belief and the arm's configuration (``planning`` task
@@ -86,10 +86,6 @@ SOUGHT_SIZE = (0.056, 0.056, 0.056)
 
 class AgentError(PlanningError):
     """The agent met a state it cannot act on (carries the offending value)."""
-
-    def __init__(self, message: str, value: Any = None):
-        self.value = value
-        super().__init__(message)
 
 
 class ExitReason(StrEnum):
@@ -200,7 +196,7 @@ class SensePlanActAgent:
     """Runs the sense-plan-act loop on a backend until the goal holds physically.
 
     Args:
-        backend: the physics world (``sim.backend.PhysicsBackend``).
+        backend: the physics world (``sim.engines.base.PhysicsBackend``).
         scene: the scene spec; only its workspace, table height, cameras and
             goal are used (the objects come from perception).
         config: partition and planner settings.
@@ -290,8 +286,8 @@ class SensePlanActAgent:
                 return
 
     def _start(self) -> None:
-        from planning.ik import ArmIK
-        from planning.lazy import PlannerConfig, TaskPlanner
+        from planning.motion.ik import ArmIK
+        from planning.task.search import PlannerConfig, TaskPlanner
 
         self.ik = ArmIK()
         export = str(self.config.export_pddl) if self.config.export_pddl else None
@@ -475,7 +471,7 @@ class SensePlanActAgent:
         ``PROTECTED_CALL_S``, is retried once with that protection off (sound
         either way: a blocked view is only ever a reason to replan).
         """
-        from planning.lazy import PlanStatus
+        from planning.task.search import PlanStatus
 
         cap = min(self.deadline, time.monotonic() + PROTECTED_CALL_S)
         result = self._solve(self.planner, cap)
@@ -488,7 +484,7 @@ class SensePlanActAgent:
                 "retrying with unprotected places"
             )
             if self.planner_unprotected is None:
-                from planning.lazy import TaskPlanner
+                from planning.task.search import TaskPlanner
 
                 self.planner_unprotected = TaskPlanner(self._planner_config)
             result = self._solve(self.planner_unprotected, self.deadline)
@@ -523,7 +519,7 @@ class SensePlanActAgent:
         them), no motion stream can succeed and the lazy search would spend
         the whole budget asking for other samples. So the agent first lifts
         the hand straight up until the configuration is clear
-        (:func:`planning.ik.lift_path`), at most ``MAX_ESCAPES`` times per
+        (:func:`planning.motion.ik.lift_path`), at most ``MAX_ESCAPES`` times per
         episode, and perceives again.
 
         Returns:
@@ -531,8 +527,8 @@ class SensePlanActAgent:
         """
         if self._escapes >= MAX_ESCAPES:
             return False
-        from planning.ik import lift_path
-        from planning.streams import PlanningScene
+        from planning.motion.ik import lift_path
+        from planning.task.streams import PlanningScene
         from sim.execution import execute_move
 
         scene = PlanningScene(self.belief, ik=self.ik)
@@ -617,8 +613,8 @@ class SensePlanActAgent:
 
     # -- sensing -------------------------------------------------------------------------------
     def _perceive(self) -> list[ObjectSpec]:
-        """Objects some camera sees now, at their measured poses (sim.perception)."""
-        from sim.perception import detect
+        """Objects some camera sees now, at their measured poses (sim.perception.oracle)."""
+        from sim.perception.oracle import detect
 
         return [d.to_object_spec() for d in detect(self.backend, self.frame.cameras)]
 
@@ -634,7 +630,7 @@ class SensePlanActAgent:
         failed; replan.
         """
         from boxels.geometry import AABB
-        from sim.perception import EMPTY, sense_region
+        from sim.perception.oracle import EMPTY, sense_region
 
         self.report.senses += 1
         sought = action.object
@@ -707,7 +703,7 @@ class SensePlanActAgent:
 
     def _descent(self, action: Any) -> np.ndarray:
         """Waypoints (N, 7) [rad] from the action's approach configuration down to contact."""
-        from planning.ik import descent
+        from planning.motion.ik import descent
 
         d = descent(self.ik, action.solution)
         if not d.ok:  # near the reach limit the 1 mm tolerance can fail a few mm from contact
@@ -718,7 +714,7 @@ class SensePlanActAgent:
         return d.waypoints
 
     def _tolerant_ik(self) -> Any:
-        from planning.ik import ArmIK, IKConfig
+        from planning.motion.ik import ArmIK, IKConfig
 
         if getattr(self, "_ik_loose", None) is None:
             self._ik_loose = ArmIK(

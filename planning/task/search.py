@@ -45,14 +45,14 @@ import numpy as np
 from unified_planning.environment import Environment
 
 from planning.belief import Belief
-from planning.domain import BoxelDomain
 from planning.errors import PlanningError
-from planning.fd import FastDownward, FDConfig, FDResult, FDStatus
-from planning.grasps import Grasp
-from planning.ik import ArmIK, IKConfig, KinSolution
-from planning.motion import MotionConfig
-from planning.problem import GoalSpec, TaskFacts, task_facts, to_up_problem
-from planning.streams import (
+from planning.motion.grasps import Grasp
+from planning.motion.ik import ArmIK, IKConfig, KinSolution
+from planning.motion.paths import MotionConfig
+from planning.task.domain import BoxelDomain
+from planning.task.fd import FastDownward, FDConfig, FDResult, FDStatus
+from planning.task.problem import GoalSpec, TaskFacts, task_facts, to_up_problem
+from planning.task.streams import (
     ConfigValue,
     PlanningScene,
     PlanState,
@@ -779,7 +779,7 @@ class PlannerConfig:
     """Everything the task planner can be told.
 
     Attributes:
-        search: Fast Downward search preset or string (see ``planning.fd``).
+        search: Fast Downward search preset or string (see ``planning.task.fd``).
         fd_timeout_s: limit per Fast Downward call [s].
         budget_s: default wall-clock budget of one request [s] when no deadline is given.
         eager: eager stream evaluation instead of lazy.
@@ -787,7 +787,7 @@ class PlannerConfig:
         protect_unknown_views: ``place`` refuses cells that block an unknown shadow.
         export_pddl: directory for plain-PDDL exports of every call, or None.
         fd_driver: how Fast Downward runs: ``"resident"`` (default) or
-            ``"subprocess"`` (see ``planning.fd.DRIVERS``).
+            ``"subprocess"`` (see ``planning.task.fd.DRIVERS``).
         ik: IK settings; motion: motion-planning settings.
     """
 

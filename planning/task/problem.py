@@ -21,13 +21,12 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any
 
 import unified_planning.model as upm
 
 from planning.belief import Belief, KnowIf
-from planning.domain import BoxelDomain
 from planning.errors import PlanningError
+from planning.task.domain import BoxelDomain
 
 __all__ = [
     "GoalError",
@@ -48,10 +47,6 @@ class GoalError(PlanningError, ValueError):
     Attributes:
         value: the offending value.
     """
-
-    def __init__(self, message: str, value: Any = None):
-        self.value = value
-        super().__init__(message)
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ and the attachment the grasp produces.
 
 Example:
     >>> from boxels.scene import ObjectSpec
-    >>> from planning.grasps import sample_grasps
+    >>> from planning.motion.grasps import sample_grasps
     >>> ik = ArmIK()
     >>> cube = ObjectSpec("c", size=(0.05, 0.05, 0.05), pos=(0.5, 0.1, 0.025))
     >>> grasp = next(sample_grasps(cube))
@@ -51,9 +51,9 @@ import mujoco
 import numpy as np
 
 from boxels.scene import ObjectSpec
-from planning.collision import ARM_JOINTS, PANDA_XML, Attachment, CollisionWorld
 from planning.errors import PlanningError
-from planning.grasps import Grasp
+from planning.motion.collision import ARM_JOINTS, PANDA_XML, Attachment, CollisionWorld
+from planning.motion.grasps import Grasp
 
 __all__ = [
     "ArmIK",
@@ -90,10 +90,6 @@ computation, so building a second ArmIK for the same model costs ~1 ms."""
 
 class IKError(PlanningError, ValueError):
     """An IK request is malformed (non-finite target, bad rotation, bad boxel)."""
-
-    def __init__(self, message: str, value: object = None):
-        self.value = value
-        super().__init__(message)
 
 
 @dataclass(frozen=True)
@@ -329,7 +325,7 @@ class ArmIK:
             self._table = cached
             return
         table = np.full((len(self._table_r), len(self._table_z), 7), np.nan)
-        from planning.grasps import gripper_rotation
+        from planning.motion.grasps import gripper_rotation
 
         rot = gripper_rotation(self._yaw0)
         for i, r in enumerate(self._table_r):
@@ -453,7 +449,7 @@ class ArmIK:
             position: target grasp-point position [m], shape (3,).
             closing_yaw: world yaw of the finger closing axis [rad].
         """
-        from planning.grasps import gripper_rotation
+        from planning.motion.grasps import gripper_rotation
 
         pos = np.asarray(position, dtype=float)
         if pos.shape != (3,) or not np.all(np.isfinite(pos)) or not math.isfinite(closing_yaw):

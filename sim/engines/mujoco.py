@@ -24,16 +24,16 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import mujoco  # noqa: E402
 
 from boxels.scene import CameraSpec, SceneSpec  # noqa: E402
-from sim import panda  # noqa: E402
-from sim.backend import (  # noqa: E402
+from sim.engines import panda  # noqa: E402
+from sim.engines.base import (  # noqa: E402
     CameraImages,
     PhysicsBackend,
     RayHit,
-    SimError,
     TrackingReport,
 )
+from sim.errors import BackendStateError, SimError  # noqa: E402, F401
 
-__all__ = ["MujocoBackend", "BackendStateError", "camera_xyaxes", "ROLE_COLOURS", "OBJECT_DENSITY"]
+__all__ = ["MujocoBackend", "camera_xyaxes", "ROLE_COLOURS", "OBJECT_DENSITY"]
 
 OBJECT_DENSITY = 600.0  # [kg/m^3] painted wood: a 5 cm cube weighs 75 g
 ROLE_COLOURS = {
@@ -47,18 +47,6 @@ ROLE_COLOURS = {
 _WORLD_GROUPS = np.array([1, 0, 0, 0, 0, 0], np.uint8)  # ray casts: group 0 only
 SMOOTHING_WINDOW = 0.1  # [s] moving-average window of the joint reference
 _REST_SPEED = 2e-3  # [m/s] and [rad/s]: an object below this is at rest
-
-
-class BackendStateError(SimError, ValueError):
-    """A backend call with an invalid argument or in an invalid state.
-
-    Attributes:
-        value: the offending value.
-    """
-
-    def __init__(self, message: str, value=None):
-        self.value = value
-        super().__init__(message)
 
 
 def camera_xyaxes(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:

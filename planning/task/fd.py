@@ -6,7 +6,7 @@ wall-clock timeout per call, the call's total time and the planner's own time
 (from Fast Downward's log), the count of initial facts, and every outcome as a
 typed :class:`FDResult` carrying the planner's message on failure.
 
-By default the calls go through :class:`planning.fd_resident.ResidentFastDownward`
+By default the calls go through :class:`planning.task.fd_resident.ResidentFastDownward`
 (same binaries and options; the translator stays resident instead of two
 Python interpreters starting per call); ``FDConfig(driver="subprocess")``
 uses up-fast-downward's stock engine, one ``fast-downward.py`` process per call.
@@ -28,9 +28,9 @@ from pathlib import Path
 from unified_planning.engines import PlanGenerationResultStatus as UPStatus
 from unified_planning.io import PDDLWriter
 
-from planning.domain import ACTION_COSTS
 from planning.errors import PlanningError
-from planning.fd_resident import ResidentFastDownward, register
+from planning.task.domain import ACTION_COSTS
+from planning.task.fd_resident import ResidentFastDownward, register
 
 __all__ = [
     "FDError",
@@ -62,10 +62,6 @@ class FDError(PlanningError, ValueError):
     Attributes:
         value: the offending value.
     """
-
-    def __init__(self, message: str, value=None):
-        self.value = value
-        super().__init__(message)
 
 
 class FDStatus(enum.Enum):

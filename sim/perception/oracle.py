@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from boxels.scene import CORNER_SIGNS, CameraSpec, ObjectSpec, SceneSpec
-from sim.backend import PhysicsBackend, SimError
+from sim.engines.base import PhysicsBackend
+from sim.errors import SimError
 
 __all__ = [
     "PerceptionError",
@@ -49,10 +50,6 @@ class PerceptionError(SimError, ValueError):
     Attributes:
         value: the offending value.
     """
-
-    def __init__(self, message: str, value=None):
-        self.value = value
-        super().__init__(message)
 
 
 @dataclass(frozen=True)

@@ -71,10 +71,6 @@ HAND_HALF_WIDTH = 0.031
 class GraspError(PlanningError, ValueError):
     """A grasp request is malformed (e.g. a non-finite object pose)."""
 
-    def __init__(self, message: str, value: object = None):
-        self.value = value
-        super().__init__(message)
-
 
 def _wrap(angle: float) -> float:
     """Angle wrapped into [-pi, pi) [rad]."""

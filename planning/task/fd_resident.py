@@ -10,7 +10,7 @@ under 0.01 s.
 :class:`ResidentFastDownward` is the same planner with the same binaries,
 options and exit codes, minus that overhead:
 
-- the translator runs in a resident server (:mod:`planning._fd_translate_server`)
+- the translator runs in a resident server (:mod:`planning.task._fd_translate_server`)
   started once per process, which imports it once and forks a fresh child
   per call, so every call starts from untouched translator state and an
   overrunning translation is killed like any process;
@@ -22,7 +22,7 @@ It is a unified-planning ``PDDLPlanner``: UP's ``PDDLWriter`` writes the
 task, UP parses the plan back (names mapped through the writer), and the
 result is a ``PlanGenerationResult`` with FD's status codes mapped as
 up-fast-downward maps them. It registers with UP's factory as
-``fast-downward-resident``; :class:`planning.fd.FastDownward` uses it by
+``fast-downward-resident``; :class:`planning.task.fd.FastDownward` uses it by
 default (``FDConfig(driver="resident")``).
 
 Limits: single-plan searches (the plan is read from the plan file or, for
@@ -110,7 +110,7 @@ class TranslatorError(RuntimeError):
 
 
 class TranslatorServer:
-    """One resident translator process (see :mod:`planning._fd_translate_server`).
+    """One resident translator process (see :mod:`planning.task._fd_translate_server`).
 
     Thread-safe: calls are serialised. A server that died (killed, crashed)
     is restarted on the next call.

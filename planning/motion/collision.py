@@ -46,7 +46,7 @@ import numpy as np
 
 from boxels.scene import ObjectSpec, Workspace
 from planning.errors import PlanningError
-from planning.grasps import Grasp
+from planning.motion.grasps import Grasp
 
 __all__ = [
     "ARM_JOINTS",
@@ -58,7 +58,7 @@ __all__ = [
     "yaw_quat",
 ]
 
-PANDA_XML = Path(__file__).resolve().parents[1] / "assets" / "panda_mjcf" / "panda.xml"
+PANDA_XML = Path(__file__).resolve().parents[2] / "assets" / "panda_mjcf" / "panda.xml"
 """The project's Panda model (see docs/architecture.md, "Shared names")."""
 ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
 FINGER_JOINTS = ("finger_joint1", "finger_joint2")
@@ -77,10 +77,6 @@ above z = 0.12 m, so only links that really dip below the top touch it."""
 
 class CollisionError(PlanningError, ValueError):
     """A collision-world request is malformed (unknown object, bad shape, ...)."""
-
-    def __init__(self, message: str, value: object = None):
-        self.value = value
-        super().__init__(message)
 
 
 def yaw_quat(yaw: float) -> np.ndarray:

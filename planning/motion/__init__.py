@@ -1,0 +1,1 @@
+"""Motion: the belief's collision world, grasps, mink IK and OMPL RRT-Connect paths."""

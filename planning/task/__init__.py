@@ -1,0 +1,1 @@
+"""The task planner: PDDL domain and problems, streams, lazy search, Fast Downward."""
