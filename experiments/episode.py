@@ -297,6 +297,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
         from planning.agent.loop import AgentConfig, SensePlanActAgent
         from sim.engines.registry import make_backend
         from sim.scenes import generate_scene
+        from sim.world import SimWorld
 
         if scene is None:
             scene = generate_scene(config.goal, config.difficulty, config.seed)
@@ -309,7 +310,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
 
             recorder = VideoRecorder(backend, scene, Path(config.video))
         agent = SensePlanActAgent(
-            backend,
+            SimWorld(backend, scene.cameras),
             scene,
             AgentConfig(
                 strategy=settings["strategy"],

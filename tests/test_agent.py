@@ -1,4 +1,4 @@
-"""The sense-plan-act agent on constructed scenes: real MuJoCo, Fast Downward, mink, OMPL.
+"""The sense-plan-act agent in the simulated world: real MuJoCo, Fast Downward, mink, OMPL.
 
 Each scene is built so one behaviour of the loop must happen (two senses with a
 replan, a view blocked until a second cube moves, a revealed distractor, a
@@ -20,6 +20,7 @@ from boxels.scene import ObjectSpec, SceneSpec  # noqa: E402
 from planning.agent.loop import AgentConfig, AgentError, ExitReason, SensePlanActAgent  # noqa: E402
 from sim.engines.registry import make_backend  # noqa: E402
 from sim.scenes import DEFAULT_CAMERA, DEFAULT_WORKSPACE, TABLE_HEIGHT, is_hidden  # noqa: E402
+from sim.world import SimWorld  # noqa: E402
 
 BUDGET = 90.0  # [s] generous: the machine is shared
 
@@ -46,7 +47,9 @@ def scene(objects, goal) -> SceneSpec:
 
 def run(s: SceneSpec, on_step=None, budget: float = BUDGET, **config):
     backend = make_backend("mujoco", s)
-    agent = SensePlanActAgent(backend, s, AgentConfig(**config), on_step=on_step)
+    agent = SensePlanActAgent(
+        SimWorld(backend, s.cameras), s, AgentConfig(**config), on_step=on_step
+    )
     report = agent.run(time.monotonic() + budget)
     return agent, backend, report
 
@@ -76,7 +79,7 @@ def test_two_occluders_two_senses_one_replan():
     # the first look is past occA in the hand: no evidence, not counted against the region
     assert "blocked by ['occA']" in sense_events[0]
     assert any("held occA blocked the view: not counted" in e for e in r.events), r.events
-    assert not agent._sensed or max(agent._sensed.values()) == 1
+    assert not agent.senses_per_region or max(agent.senses_per_region.values()) == 1
     assert r.plan[-1].startswith("(pick tgt")
     assert backend.held_object() == "tgt"
     assert r.final_state["held"] == "tgt"
@@ -118,7 +121,7 @@ def test_revealed_distractor_is_added_and_partition_rebuilt():
     agent, backend, r = run(s)
     assert r.exit_reason is ExitReason.SUCCESS, (r.message, r.events)
     assert any("revealed ['dis']" in e for e in r.events), r.events
-    assert "dis" in agent.known  # added to what the robot knows
+    assert "dis" in agent.model.known  # added to what the robot knows
     assert any(b.object == "dis" for b in agent.partition.objects)  # and it got its own boxel
     assert r.repartitions >= 1
     assert backend.held_object() == "tgt"
@@ -138,7 +141,7 @@ def test_missing_target_ends_search_exhausted_after_observing_every_shadow():
     assert len(agent.belief.observed) == len(agent.belief.shadows)
     # occA was moved: it casts a fresh shadow at its new pose, known empty because
     # that volume had been seen before (free space), so the search ends
-    moved = agent.known["occA"].pos
+    moved = agent.model.known["occA"].pos
     assert np.linalg.norm(np.subtract(moved, s.object("occA").pos)) > 0.03
     assert any("occA" in b.occluders for b in agent.partition.shadows)
     assert "ghost" in r.message
@@ -159,7 +162,7 @@ def test_budget_spent_mid_plan_is_timed_out_with_partial_plan():
             holder["agent"].deadline = time.monotonic() - 1e-3  # the budget runs out here
 
     backend = make_backend("mujoco", s)
-    agent = SensePlanActAgent(backend, s, on_step=expire_after_first_action)
+    agent = SensePlanActAgent(SimWorld(backend, s.cameras), s, on_step=expire_after_first_action)
     holder["agent"] = agent
     r = agent.run(time.monotonic() + BUDGET)
     assert r.exit_reason is ExitReason.TIMED_OUT
@@ -172,7 +175,7 @@ def test_budget_spent_mid_plan_is_timed_out_with_partial_plan():
 def test_bad_goal_is_refused_with_the_value():
     s = scene([cube("occA", 0.55, 0.05, 0.07, 0.09, "occluder")], {})
     with pytest.raises(AgentError, match="holding, stack or find-and-tray-stack"):
-        SensePlanActAgent(make_backend("mujoco", s), s)
+        SensePlanActAgent(SimWorld(make_backend("mujoco", s), s.cameras), s)
 
 
 def test_agent_never_reads_hidden_objects_from_the_scene():
@@ -183,13 +186,12 @@ def test_agent_never_reads_hidden_objects_from_the_scene():
         ],
         {"kind": "holding", "target": "tgt"},
     )
-    agent = SensePlanActAgent(make_backend("mujoco", s), s)
-    assert agent.frame.objects == ()
-    agent.sought = agent._sought_objects()
-    agent.held, agent.on = None, {}
-    agent._detect()
-    assert set(agent.known) == {"occA"}
-    assert np.allclose(agent.known["occA"].pos, s.object("occA").pos, atol=1e-3)
+    agent = SensePlanActAgent(SimWorld(make_backend("mujoco", s), s.cameras), s)
+    assert agent.model.frame.objects == ()
+    assert set(agent.model.sought) == {"tgt"}
+    agent.model.update(agent.world.detect())
+    assert set(agent.model.known) == {"occA"}
+    assert np.allclose(agent.model.known["occA"].pos, s.object("occA").pos, atol=1e-3)
 
 
 def test_a_failed_place_keeps_its_cell_out_of_boxel_fits():
@@ -197,9 +199,9 @@ def test_a_failed_place_keeps_its_cell_out_of_boxel_fits():
         [cube("occA", 0.55, 0.05, 0.07, 0.09, "occluder"), cube("cubeB", 0.45, -0.15, 0.05)],
         {"kind": "stack", "on": [["cubeB", "occA"]]},
     )
-    agent = SensePlanActAgent(make_backend("mujoco", s), s)
+    agent = SensePlanActAgent(SimWorld(make_backend("mujoco", s), s.cameras), s)
     agent.deadline = time.monotonic() + BUDGET
-    agent._start()
+    agent.start()
     view = agent.belief.partition
     cells = [
         b
@@ -210,9 +212,9 @@ def test_a_failed_place_keeps_its_cell_out_of_boxel_fits():
     ]
     assert len(cells) >= 2
     bad = cells[0]
-    agent._bad_places.append(("cubeB", (bad.lo, bad.hi)))
-    agent._partition_key = None  # force a fresh partition: ids may change, geometry does not
-    agent._refresh_belief()
+    agent.model.bad_places.append(("cubeB", (bad.lo, bad.hi)))
+    agent.model.invalidate()  # a fresh partition: ids may change, geometry does not
+    agent.refresh()
     fits = agent.belief.partition.boxel_fits
     same = [
         b.id for b in agent.belief.partition.boxels.values() if (b.lo, b.hi) == (bad.lo, bad.hi)
@@ -238,11 +240,10 @@ def test_an_arm_left_in_contact_is_lifted_clear_before_planning():
         {"kind": "holding", "target": "cubeB"},
     )
     backend = make_backend("mujoco", s)
-    agent = SensePlanActAgent(backend, s)
+    agent = SensePlanActAgent(SimWorld(backend, s.cameras), s)
     agent.deadline = time.monotonic() + BUDGET
-    agent._start()
-    agent._refresh_belief()
-    assert agent._escape_contact() is False  # at home the arm is clear: nothing to do
+    agent.start()
+    assert agent.escape_contact() is False  # at home the arm is clear: nothing to do
     rot = gripper_rotation(np.pi / 2)
     res = agent.ik.solve((0.5, 0.14, 0.03), rot, backend.arm_q())
     assert res.success
@@ -250,9 +251,9 @@ def test_an_arm_left_in_contact_is_lifted_clear_before_planning():
     scene_now = PlanningScene(agent.belief, ik=agent.ik)
     assert not scene_now.world.check(backend.arm_q())
     z0 = backend.gripper_pose()[0][2]
-    assert agent._escape_contact() is True
+    assert agent.escape_contact() is True
     assert any("escape:" in e and "cubeB" in e for e in agent.report.events)
     assert backend.gripper_pose()[0][2] > z0 + 0.005
-    agent._refresh_belief()
+    agent.refresh()
     assert PlanningScene(agent.belief, ik=agent.ik).world.check(backend.arm_q())
-    assert agent._escape_contact() is False
+    assert agent.escape_contact() is False

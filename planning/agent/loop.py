@@ -1,19 +1,20 @@
 """The sense-plan-act loop (thesis Section 4.5, Algorithm 2), made sound.
 
-One :class:`SensePlanActAgent` drives one episode on a physics backend:
+One :class:`SensePlanActAgent` drives one episode in a world
+(:class:`planning.agent.world.World`: a simulator, a robot, a test fake):
 
-1. detect the visible objects (``sim.perception.oracle``), build the partition
+1. detect the visible objects (the world's perception), build the partition
    (``boxels.partition.build_partition``) and a belief in which every shadow
    is unknown;
 2. plan from the belief and the arm's configuration (``planning`` task
    planner, bounded by the episode's deadline);
-3. execute the plan action by action (``sim.execution``); after each
+3. execute the plan action by action (the world's executor); after each
    ``sense`` observe the region through perception and update what is known:
    target found, region empty, or a new object revealed; any contradiction
    with the optimistic assumption abandons the rest of the plan;
 4. re-partition when the partition is stale (an object moved, a new object
    was revealed) and replan, until the goal holds physically
-   (``sim.checks``) or the episode ends.
+   (the world's goal check) or the episode ends.
 
 Beyond the thesis:
 
@@ -36,9 +37,10 @@ Beyond the thesis:
 - The wall-clock budget also bounds planner calls (the deadline is passed
   down).
 
-The agent learns the world only through perception; it never reads the
-simulator's hidden state (the scene spec gives it the workspace, cameras and
-goal, not the hidden objects).
+The agent learns the world only through perception (what it knows lives in
+:class:`planning.agent.model.WorldModel`); it never reads a simulator's hidden
+state (the scene spec gives it the workspace, cameras and goal, not the
+hidden objects), and this package imports nothing from ``sim``.
 """
 
 from __future__ import annotations
@@ -53,8 +55,14 @@ from typing import Any
 
 import numpy as np
 
-from boxels.scene import ObjectSpec, SceneSpec
+from boxels.geometry import AABB
+from boxels.scene import SceneSpec
+from planning.agent.model import WorldModel
+from planning.agent.world import ActionOutcome, SenseStatus, World
 from planning.errors import PlanningError
+from planning.motion.ik import ArmIK, IKConfig, descent, lift_path
+from planning.task.search import PlannerConfig, PlanStatus, TaskPlanner
+from planning.task.streams import PlanningScene
 
 __all__ = [
     "ExitReason",
@@ -64,10 +72,6 @@ __all__ = [
     "SensePlanActAgent",
 ]
 
-#: Largest distance [m] a detected object may poke out of the workspace and be nudged in.
-WORKSPACE_NUDGE = 0.01
-#: Largest gap [m] between an object's bottom and another's top for it to count as on it.
-STACK_GAP_TOL = 0.01
 #: Senses of one same region box after which a still-blocked view ends the episode.
 MAX_SENSES_PER_REGION = 3
 #: Position tolerance [m] of the fallback IK used for execution descents.
@@ -76,12 +80,12 @@ DESCENT_POS_TOL = 5e-3
 MAX_SAME_FAILURES = 3
 #: Wall-clock cap [s] on a view-protecting planner call before the unprotected retry.
 PROTECTED_CALL_S = 5.0
-#: Straight lifts allowed per episode to get the arm out of contact (see ``_escape_contact``).
+#: Straight lifts allowed per episode to get the arm out of contact (see ``escape_contact``).
 MAX_ESCAPES = 3
 #: Highest straight lift [m] tried to get the arm out of contact.
 ESCAPE_LIFT = 0.15
-#: Size assumed for a sought object no camera has seen [m]: the largest hidden cube.
-SOUGHT_SIZE = (0.056, 0.056, 0.056)
+#: Goal kinds the agent can pursue.
+GOAL_KINDS = ("holding", "stack", "find-and-tray-stack")
 
 
 class AgentError(PlanningError):
@@ -89,7 +93,7 @@ class AgentError(PlanningError):
 
 
 class ExitReason(StrEnum):
-    """Why an episode ended."""
+    """Why an episode ended: the one list of exit reasons."""
 
     SUCCESS = "success"
     TIMED_OUT = "timed_out"
@@ -167,15 +171,6 @@ class _EpisodeEnd(Exception):
         super().__init__(message)
 
 
-def _overlap(boxel: Any, box: Any, share: float = 0.5) -> bool:
-    """True when ``box`` (lo, hi) covers at least ``share`` of ``boxel``'s volume."""
-    lo = np.maximum(np.asarray(boxel.lo), np.asarray(box[0]))
-    hi = np.minimum(np.asarray(boxel.hi), np.asarray(box[1]))
-    inter = float(np.prod(np.clip(hi - lo, 0.0, None)))
-    vol = float(np.prod(np.subtract(boxel.hi, boxel.lo)))
-    return vol > 0 and inter >= share * vol
-
-
 def _releases(actions: list, obj: str) -> bool:
     """True when ``actions`` put ``obj`` down (place or stack) before picking anything else."""
     for a in actions:
@@ -186,51 +181,62 @@ def _releases(actions: list, obj: str) -> bool:
     return False
 
 
-# --- the agent -------------------------------------------------------------------
-
-
 StepHook = Callable[[Any, str], None]
 
 
 class SensePlanActAgent:
-    """Runs the sense-plan-act loop on a backend until the goal holds physically.
+    """Runs the sense-plan-act loop in a world until the goal holds physically.
 
     Args:
-        backend: the physics world (``sim.engines.base.PhysicsBackend``).
+        world: perception, executor and goal check (:class:`planning.agent.world.World`).
         scene: the scene spec; only its workspace, table height, cameras and
             goal are used (the objects come from perception).
         config: partition and planner settings.
         on_step: optional ``hook(partition, label)`` called after the first
             partition and after every executed action (e.g. video frames).
+
+    Raises:
+        AgentError: the scene's goal is not one of :data:`GOAL_KINDS`.
     """
 
     def __init__(
         self,
-        backend: Any,
+        world: World,
         scene: SceneSpec,
         config: AgentConfig | None = None,
         *,
         on_step: StepHook | None = None,
     ):
-        self.backend = backend
-        self.frame = scene.with_objects([])  # workspace, cameras, goal: no ground truth
+        self.world = world
         self.goal_spec = dict(scene.goal)
-        if self.goal_spec.get("kind") not in ("holding", "stack", "find-and-tray-stack"):
+        if self.goal_spec.get("kind") not in GOAL_KINDS:
             raise AgentError(
                 f"scene goal must be holding, stack or find-and-tray-stack, got {self.goal_spec!r}",
                 self.goal_spec,
             )
         self.config = config or AgentConfig()
+        self.model = WorldModel(
+            scene, self.config.strategy, self.config.leaf, self.config.min_boxel_size
+        )
         self.on_step = on_step
         self.report = AgentReport()
-        self.known: dict[str, ObjectSpec] = {}
-        self.partition: Any = None
-        self._partition_key: Any = None
-        self._sensed: dict[tuple, int] = {}
+        #: counted senses per region box ((lo, hi) rounded to 1 mm)
+        self.senses_per_region: dict[tuple, int] = {}
         self._failures: dict[tuple, int] = {}
-        self._bad_places: list[tuple[str, Any]] = []
-        self._revealed: set[str] = set()
+        self._escapes = 0
+        self._ik_loose: ArmIK | None = None
+        self.planner: TaskPlanner | None = None
+        self.planner_unprotected: TaskPlanner | None = None  # built on first need (see _plan)
         self._t0 = time.monotonic()
+        self.deadline = float("inf")
+
+    @property
+    def belief(self) -> Any:
+        return self.model.belief
+
+    @property
+    def partition(self) -> Any:
+        return self.model.partition
 
     # -- public ------------------------------------------------------------------
     def run(self, deadline: float) -> AgentReport:
@@ -250,10 +256,7 @@ class SensePlanActAgent:
             self.report.message = f"{type(exc).__name__}: {exc}"
             self._log(traceback.format_exc(limit=8))
         finally:
-            for planner in (
-                getattr(self, "planner", None),
-                getattr(self, "planner_unprotected", None),
-            ):
+            for planner in (self.planner, self.planner_unprotected):
                 if planner is not None:
                     try:
                         planner.close()
@@ -264,7 +267,7 @@ class SensePlanActAgent:
 
     # -- the loop -------------------------------------------------------------------
     def _loop(self) -> None:
-        self._start()
+        self.start()
         while True:
             self._check_time("before planning")
             if self.report.planner_calls >= self.config.max_planner_calls:
@@ -272,193 +275,51 @@ class SensePlanActAgent:
                     ExitReason.NO_PLAN_FOUND,
                     f"gave up after {self.report.planner_calls} planner calls without reaching the goal",
                 )
-            self._refresh_belief()
-            if self._search_exhausted():
+            self.refresh()
+            if self.model.search_exhausted():
                 raise _EpisodeEnd(
                     ExitReason.SEARCH_EXHAUSTED,
                     f"every shadow observed and {sorted(self.belief.hidden)} not found",
                 )
-            if self._escape_contact():
+            if self.escape_contact():
                 continue  # the arm moved: perceive and refresh the belief again
             plan = self._plan()
             if self._execute(plan):
                 self._final_check()
                 return
 
-    def _start(self) -> None:
-        from planning.motion.ik import ArmIK
-        from planning.task.search import PlannerConfig, TaskPlanner
-
+    def start(self) -> None:
+        """Build the planners, perceive, partition and build the first belief."""
         self.ik = ArmIK()
         export = str(self.config.export_pddl) if self.config.export_pddl else None
         self.planner = TaskPlanner(PlannerConfig(export_pddl=export))
-        self.planner_unprotected = None  # built on first need (see _plan)
         self._planner_config = PlannerConfig(
             export_pddl=export and export + "/unprotected", protect_unknown_views=False
         )
-        self.sought = self._sought_objects()
-        self.held: str | None = None
-        self.held_grasp: Any = None
-        self._escapes = 0
-        self.on: dict[str, str] = {}
-        self._detect()
-        self._refresh_belief()
+        self._perceive()
+        self.refresh()
         self._step(None)
 
-    def _sought_objects(self) -> dict[str, tuple[float, float, float]]:
-        """Objects the goal names that no camera sees yet, with an assumed size [m]."""
-        names = set()
-        if self.goal_spec.get("target"):
-            names.add(self.goal_spec["target"])
-        for pair in self.goal_spec.get("on", ()):
-            names.update(pair)
-        return {n: SOUGHT_SIZE for n in sorted(names)}
+    def _perceive(self) -> None:
+        self.model.update(self.world.detect())
 
-    # -- perception and partition ------------------------------------------------------
-    def _detect(self) -> None:
-        """Refresh the known objects from perception (visible objects only)."""
-        for spec in self._perceive():
-            if spec.name not in self.known and self.partition is not None:
-                self._revealed.add(spec.name)
-            self.known[spec.name] = spec
-        for name in list(self.sought):
-            if name in self.known:
-                del self.sought[name]
-
-    def _detections_scene(self, include_held: bool = False) -> SceneSpec:
-        """The partition's input: the known objects at their current poses.
-
-        Resting objects that poke out of the workspace by settling noise
-        (a fraction of a millimetre into the table) are nudged inside; the
-        held object is left out unless asked for, and only when inside.
-        """
-        objs = []
-        for name, o in sorted(self.known.items()):
-            if name == self.held and not include_held:
-                continue
-            inside = self._nudged_inside(o)
-            if inside is not None:
-                objs.append(inside)
-        return self.frame.with_objects(objs)
-
-    def _nudged_inside(self, obj: ObjectSpec) -> ObjectSpec | None:
-        """``obj`` moved inside the workspace when it pokes out by <= 1 cm, else None if outside."""
-        lo, hi = obj.aabb()
-        ws_lo, ws_hi = np.asarray(self.frame.workspace.lo), np.asarray(self.frame.workspace.hi)
-        shift = np.maximum(0.0, ws_lo - lo) - np.maximum(0.0, hi - ws_hi)
-        if np.all(shift == 0.0):
-            return obj
-        if np.max(np.abs(shift)) > WORKSPACE_NUDGE:
-            return None
-        return obj.moved(tuple(np.asarray(obj.pos) + shift + np.sign(shift) * 1e-7))
-
-    def _pose_key(self) -> tuple:
-        return tuple(
-            (n, tuple(round(v, 3) for v in o.pos), round(o.yaw, 2))
-            for n, o in sorted(self.known.items())
-            if n != self.held
-        )
-
-    def _is_stale(self) -> bool:
-        return self._pose_key() != self._partition_key
-
-    def _refresh_belief(self) -> None:
-        """Re-partition if stale, then rebuild the belief from what is known now.
-
-        The partition is rebuilt when an object moved, appeared or was picked
-        since the last one (its shadows move with the objects). The belief is
-        rebuilt every time from the detections, the gripper and the stacking
-        seen now, keeping every box observed so far: a shadow is known empty
-        only when observed boxes cover it.
-        """
-        from boxels.partition import build_partition
-        from planning.belief import Belief
-
-        observed = [] if self.partition is None else list(self.belief.observed_boxes)
-        if self._is_stale():
-            why = "initial" if self.partition is None else "stale"
-            partition = build_partition(
-                self._detections_scene(),
-                self.config.strategy,
-                self.config.leaf,
-                self.config.min_boxel_size,
-            )
-            if self.partition is None:
-                self.report.counts = dict(partition.counts)
-                self.report.leaf = float(partition.leaf)
-            else:
-                self.report.repartitions += 1
-            self.partition = partition
-            self._partition_key = self._pose_key()
-            # Free space is seen by the camera and holds no detection: known empty.
-            observed.extend((b.lo, b.hi) for b in self._visible_free_cells(partition))
-        else:
-            why = None
-        self.on = self._stacking()
-        self.belief = Belief.from_partition(
-            self.partition,
-            [o for _, o in sorted(self.known.items())],
-            hidden=dict(self.sought),
-            held=self.held,
-            on=dict(self.on),
-        )
-        self.belief.observed_boxes = observed
-        self.belief.held_grasp = (
-            self.held_grasp if self.held is not None else None
-        )  # for the planner
-        self.belief.rebind(self.partition)
-        self._exclude_bad_places()
-        if why is not None:
-            c = self.partition.counts
-            self._log(
-                f"partition ({why}): {c['object']} object, {c['shadow']} shadow, {c['free_space']} free; "
-                f"{len(self.belief.unknown_shadows)} shadow(s) unknown"
-            )
-
-    def _exclude_bad_places(self) -> None:
-        """Keep cells where placing an object failed out of its ``boxel_fits``."""
-        if not self._bad_places:
+    def refresh(self) -> None:
+        """Re-partition if stale and rebuild the belief (see :meth:`WorldModel.refresh`)."""
+        first = self.model.partition is None
+        why = self.model.refresh()
+        if why is None:
             return
-        from dataclasses import replace
-
-        view = self.belief.partition
-        pairs = set()
-        surface = view.surface_ids()
-        for name, ob in self.belief.objects.items():
-            for b in view.boxels.values():
-                if b.kind == "free_space" and b.id in surface and view.fits(name, ob.size, b.id):
-                    if not any(n == name and _overlap(b, box) for n, box in self._bad_places):
-                        pairs.add((name, b.id))
-        self.belief.partition = replace(view, boxel_fits=frozenset(pairs))
-
-    def _visible_free_cells(self, partition: Any) -> list:
-        """Free cells of ``partition`` that no object hides now, the held one included."""
-        if self.held is None or self.held not in self.known:
-            return list(partition.free_cells)
-        hidden = self._hidden_now()
-        visible = []
-        for cell in partition.free_cells:
-            visible.extend(self._visible_part(cell.box, hidden))
-        return visible
-
-    def _stacking(self) -> dict[str, str]:
-        """Top -> support for the known objects resting on another one (measured poses)."""
-        on: dict[str, str] = {}
-        for a, oa in self.known.items():
-            if a == self.held:
-                continue
-            alo, ahi = oa.aabb()
-            for b, ob in self.known.items():
-                if b in (a, self.held):
-                    continue
-                blo, bhi = ob.aabb()
-                over = blo[0] <= oa.pos[0] <= bhi[0] and blo[1] <= oa.pos[1] <= bhi[1]
-                if over and abs(alo[2] - bhi[2]) <= STACK_GAP_TOL:
-                    on[a] = b
-        return on
-
-    def _search_exhausted(self) -> bool:
-        return bool(self.belief.hidden) and not self.belief.unknown_shadows and self.held is None
+        partition = self.model.partition
+        if first:
+            self.report.counts = dict(partition.counts)
+            self.report.leaf = float(partition.leaf)
+        else:
+            self.report.repartitions += 1
+        c = partition.counts
+        self._log(
+            f"partition ({why}): {c['object']} object, {c['shadow']} shadow, {c['free_space']} free; "
+            f"{len(self.belief.unknown_shadows)} shadow(s) unknown"
+        )
 
     # -- planning ---------------------------------------------------------------------------
     def _plan(self) -> list:
@@ -471,8 +332,6 @@ class SensePlanActAgent:
         ``PROTECTED_CALL_S``, is retried once with that protection off (sound
         either way: a blocked view is only ever a reason to replan).
         """
-        from planning.task.search import PlanStatus
-
         cap = min(self.deadline, time.monotonic() + PROTECTED_CALL_S)
         result = self._solve(self.planner, cap)
         retry = result.status is PlanStatus.NO_PLAN or (
@@ -484,8 +343,6 @@ class SensePlanActAgent:
                 "retrying with unprotected places"
             )
             if self.planner_unprotected is None:
-                from planning.task.search import TaskPlanner
-
                 self.planner_unprotected = TaskPlanner(self._planner_config)
             result = self._solve(self.planner_unprotected, self.deadline)
         if self.report.planner_calls <= 2 and result.init_facts and not self.report.init_facts:
@@ -502,15 +359,15 @@ class SensePlanActAgent:
             raise _EpisodeEnd(ExitReason.NO_PLAN_FOUND, result.message or "planner found no plan")
         raise _EpisodeEnd(ExitReason.ERROR, f"planner error: {result.message}")
 
-    def _solve(self, planner: Any, deadline: float) -> Any:
+    def _solve(self, planner: TaskPlanner, deadline: float) -> Any:
         t0 = time.monotonic()
         try:
-            return planner.solve(None, self.belief, self.backend.arm_q(), self.goal_spec, deadline)
+            return planner.solve(None, self.belief, self.world.arm_q(), self.goal_spec, deadline)
         finally:
             self.report.planning_time_s += time.monotonic() - t0
             self.report.planner_calls += 1
 
-    def _escape_contact(self) -> bool:
+    def escape_contact(self) -> bool:
         """Lift the hand clear when the arm's current configuration collides in the belief.
 
         Every motion a plan can start with leaves from the current
@@ -519,21 +376,17 @@ class SensePlanActAgent:
         them), no motion stream can succeed and the lazy search would spend
         the whole budget asking for other samples. So the agent first lifts
         the hand straight up until the configuration is clear
-        (:func:`planning.motion.ik.lift_path`), at most ``MAX_ESCAPES`` times per
-        episode, and perceives again.
+        (:func:`planning.motion.ik.lift_path`), at most ``MAX_ESCAPES`` times
+        per episode, and perceives again.
 
         Returns:
             True when the arm moved (the caller refreshes the belief).
         """
         if self._escapes >= MAX_ESCAPES:
             return False
-        from planning.motion.ik import lift_path
-        from planning.task.streams import PlanningScene
-        from sim.execution import execute_move
-
         scene = PlanningScene(self.belief, ik=self.ik)
         attachment = scene.apply_state(scene.initial_state())
-        q = np.asarray(self.backend.arm_q(), dtype=float)
+        q = np.asarray(self.world.arm_q(), dtype=float)
         with scene.world.context(attachment=attachment):
             if scene.world.check(q):
                 return False
@@ -551,11 +404,11 @@ class SensePlanActAgent:
             f"escape: the arm's configuration collides in the belief ({pairs}); "
             f"lifting the hand {rise * 100:.0f} cm before planning"
         )
-        res = execute_move(self.backend, path)
+        res = self.world.move(path)
         if res.collisions:
             self._log(f"contacts during the lift: {[list(c) for c in res.collisions]}")
-        self._detect()
-        self.held = self.backend.held_object()
+        self._perceive()
+        self.model.held = self.world.held_object()
         return True
 
     # -- execution -----------------------------------------------------------------------------
@@ -568,7 +421,7 @@ class SensePlanActAgent:
         """
         deferred: str | None = None
         for i, action in enumerate(plan):
-            if deferred is not None and self.held is None:
+            if deferred is not None and self.model.held is None:
                 self._log(f"object released; replanning: {deferred}")
                 return False
             self._check_time(f"before {action}")
@@ -576,13 +429,14 @@ class SensePlanActAgent:
             try:
                 if action.name == "sense":
                     if not self._sense(action, plan[i + 1 :]):
-                        if self.held is not None and _releases(plan[i + 1 :], self.held):
-                            deferred = f"{action} contradicted the plan while holding {self.held}"
+                        held = self.model.held
+                        if held is not None and _releases(plan[i + 1 :], held):
+                            deferred = f"{action} contradicted the plan while holding {held}"
                         else:
                             self._step(str(action))
                             return False
                 elif action.name == "move":
-                    self._move(action)
+                    self._after(action, self.world.move(np.asarray(action.trajectory, float)))
                 elif action.name == "pick":
                     self._pick(action)
                 elif action.name in ("place", "stack"):
@@ -590,9 +444,10 @@ class SensePlanActAgent:
                 else:
                     raise AgentError(f"unknown action {action.name!r}", action.name)
             except _Contradiction as why:
-                if self.held is not None and _releases(plan[i + 1 :], self.held):
-                    deferred = f"{why} (while holding {self.held})"
-                    self._log(f"carrying on to release {self.held}: {why}")
+                held = self.model.held
+                if held is not None and _releases(plan[i + 1 :], held):
+                    deferred = f"{why} (while holding {held})"
+                    self._log(f"carrying on to release {held}: {why}")
                 else:
                     self._log(f"abandoning the plan: {why}")
                     return False
@@ -612,12 +467,6 @@ class SensePlanActAgent:
                 self.on_step = None
 
     # -- sensing -------------------------------------------------------------------------------
-    def _perceive(self) -> list[ObjectSpec]:
-        """Objects some camera sees now, at their measured poses (sim.perception.oracle)."""
-        from sim.perception.oracle import detect
-
-        return [d.to_object_spec() for d in detect(self.backend, self.frame.cameras)]
-
     def _sense(self, action: Any, rest: list) -> bool:
         """Observe the sensed region; True when the plan may carry on.
 
@@ -629,30 +478,25 @@ class SensePlanActAgent:
         Empty, blocked, or another object revealed: the optimistic assumption
         failed; replan.
         """
-        from boxels.geometry import AABB
-        from sim.perception.oracle import EMPTY, sense_region
-
         self.report.senses += 1
+        model = self.model
         sought = action.object
         lo, hi = action.box
-        obs = sense_region(
-            self.backend, lo, hi, sought, known=set(self.known), cameras=self.frame.cameras
-        )
-        self._detect()
-        revealed = sorted(self._revealed | {d.name for d in obs.revealed})
-        self._revealed.clear()
+        obs = self.world.sense_region(lo, hi, sought, set(model.known))
+        self._perceive()
+        revealed = sorted(model.take_revealed() | set(obs.revealed))
         region = AABB(lo, hi)
-        if obs.status == EMPTY and not revealed:  # every sightline into it arrived: seen empty
+        if obs.status == SenseStatus.EMPTY and not revealed:  # every sightline arrived
             visible = [region]
         else:  # only what no detected object hides now (revealed ones included)
-            visible = self._visible_part(region)
+            visible = model.visible_part(region)
         gained = sum(b.volume for b in visible)
-        self.belief.observed_boxes.extend((b.lo, b.hi) for b in visible)
-        found = sought in self.known
+        model.observe(visible)
+        found = sought in model.known
         self._log(
             f"sense {sought} in {action.boxel}: {obs.status}"
             + (
-                f"; {sought} seen at {np.round(self.known[sought].pos, 3).tolist()}"
+                f"; {sought} seen at {np.round(model.known[sought].pos, 3).tolist()}"
                 if found
                 else ""
             )
@@ -660,19 +504,15 @@ class SensePlanActAgent:
             + (f"; blocked by {list(obs.blocked_by)}" if obs.blocked_by else "")
             + f"; camera sees {obs.visible_fraction:.0%}, {gained / region.volume:.0%} now observed"
         )
-        if (
-            not found
-            and self.held is not None
-            and obs.blocked_by
-            and set(obs.blocked_by) <= {self.held}
-        ):
+        held = model.held
+        if not found and held is not None and obs.blocked_by and set(obs.blocked_by) <= {held}:
             # the camera looked past the object in the hand: no evidence about the
             # region, so it does not count towards giving up on it
-            self._log(f"the held {self.held} blocked the view: not counted as a sense of {sought}")
+            self._log(f"the held {held} blocked the view: not counted as a sense of {sought}")
             return False
         key = (tuple(round(v, 3) for v in lo), tuple(round(v, 3) for v in hi))
-        self._sensed[key] = self._sensed.get(key, 0) + 1
-        if self._sensed[key] > MAX_SENSES_PER_REGION and not found:
+        self.senses_per_region[key] = self.senses_per_region.get(key, 0) + 1
+        if self.senses_per_region[key] > MAX_SENSES_PER_REGION and not found:
             raise _EpisodeEnd(
                 ExitReason.NO_PLAN_FOUND,
                 f"the view of region {action.boxel} {key} stays blocked after "
@@ -680,31 +520,9 @@ class SensePlanActAgent:
             )
         return found and not any(sought in a.args for a in rest)
 
-    def _hidden_now(self) -> list:
-        """Boxes [AABB] that detected objects occupy or hide now, the held one included."""
-        from boxels.partition import build_partition
-
-        scene = self._detections_scene(include_held=True)
-        fresh = build_partition(scene, "semantic", self.config.leaf, self.config.min_boxel_size)
-        return [b.box for b in fresh.boxels if b.kind.value != "free_space"]
-
-    def _visible_part(self, region: Any, hidden: list | None = None) -> list:
-        """Boxes of ``region`` [AABB] that no detected object occupies or hides now."""
-        from boxels.geometry import subtract_all
-
-        return subtract_all(region, self._hidden_now() if hidden is None else hidden)
-
-    # -- actions on the physics backend -------------------------------------------------------
-    def _move(self, action: Any) -> None:
-        from sim.execution import execute_move
-
-        res = execute_move(self.backend, np.asarray(action.trajectory, float))
-        self._after(action, res)
-
+    # -- acting -----------------------------------------------------------------------------
     def _descent(self, action: Any) -> np.ndarray:
         """Waypoints (N, 7) [rad] from the action's approach configuration down to contact."""
-        from planning.motion.ik import descent
-
         d = descent(self.ik, action.solution)
         if not d.ok:  # near the reach limit the 1 mm tolerance can fail a few mm from contact
             first = d.reason
@@ -713,10 +531,8 @@ class SensePlanActAgent:
                 self._failed(action, f"no straight descent: {first}")
         return d.waypoints
 
-    def _tolerant_ik(self) -> Any:
-        from planning.motion.ik import ArmIK, IKConfig
-
-        if getattr(self, "_ik_loose", None) is None:
+    def _tolerant_ik(self) -> ArmIK:
+        if self._ik_loose is None:
             self._ik_loose = ArmIK(
                 config=IKConfig(pos_tol=DESCENT_POS_TOL, rot_tol=0.03, max_iters=60)
             )
@@ -734,7 +550,7 @@ class SensePlanActAgent:
         key = (action.name, action.object, where)
         self._failures[key] = self._failures.get(key, 0) + 1
         if action.name == "place" and action.box is not None:
-            self._bad_places.append((action.object, action.box))
+            self.model.bad_places.append((action.object, action.box))
         if self._failures[key] >= MAX_SAME_FAILURES:
             raise _EpisodeEnd(
                 ExitReason.NO_PLAN_FOUND,
@@ -743,76 +559,66 @@ class SensePlanActAgent:
         raise _Contradiction(f"{action}: {reason}")
 
     def _pick(self, action: Any) -> None:
-        from sim.execution import PickMotion, execute_pick
-
         name = action.object
         down = self._descent(action)
-        res = execute_pick(self.backend, name, PickMotion(self.backend.arm_q()[None], down))
+        res = self.world.pick(name, self.world.arm_q()[None], down)
         if res.success:
-            self.held = name
-            self.held_grasp = action.grasp
+            self.model.held = name
+            self.model.held_grasp = action.grasp
             self.belief.picked(name)
         self._after(action, res)
 
     def _release(self, action: Any) -> None:
-        from sim.execution import PlaceMotion, execute_place, execute_stack
-
         name = action.object
         down = self._descent(action)
-        motion = PlaceMotion(self.backend.arm_q()[None], down)
+        approach = self.world.arm_q()[None]
         if action.name == "stack":
             support = action.args[1]
-            res = execute_stack(self.backend, support, motion)
+            res = self.world.stack(support, approach, down)
         else:
             support = None
-            res = execute_place(self.backend, motion)
-        if self.backend.held_object() is not None:  # still attached: nothing sound to do next
+            res = self.world.place(approach, down)
+        if self.world.held_object() is not None:  # still attached: nothing sound to do next
             raise _EpisodeEnd(
                 ExitReason.RELEASE_FAILED, f"{name} still in the gripper after {action}"
             )
         # released but resting against the fingers, or not where planned: _after replans
-        self.held = None
-        self._detect()
-        spec = self.known.get(name)
+        self.model.held = None
+        self._perceive()
+        spec = self.model.known.get(name)
         if res.success and spec is not None:
             self.belief.placed(name, spec.pos, spec.yaw, support)
         self._after(action, res)
 
-    def _after(self, action: Any, res: Any) -> None:
+    def _after(self, action: Any, res: ActionOutcome) -> None:
         """Check what an executed action did; a failure or a disturbed object means replanning."""
-        self.held = self.backend.held_object()  # proprioception: the gripper knows what it holds
+        self.model.held = self.world.held_object()  # proprioception: the gripper knows
         if res.collisions:
             self._log(f"contacts during {action}: {[list(c) for c in res.collisions]}")
         if not res.success:
-            self._detect()
+            self._perceive()
             if action.name != "move":
                 self._failed(action, f"failed physically: {res.reason}")
             raise _Contradiction(f"{action} failed physically: {res.reason}")
         if res.disturbed:
-            self._detect()
-            known = [n for n in res.disturbed if n in self.known]
+            self._perceive()
+            known = [n for n in res.disturbed if n in self.model.known]
             if known:
                 raise _Contradiction(f"{action} disturbed {known}")
 
-    def _goal_holds(self) -> tuple[bool, str]:
-        from sim.checks import goal_satisfied
-
-        verdict = goal_satisfied(self.backend, self.goal_spec)
-        return bool(verdict.ok), f"{verdict.reason} {verdict.details}"
-
+    # -- the end ------------------------------------------------------------------------
     def _final_check(self) -> None:
-        ok, why = self._goal_holds()
-        if ok:
+        verdict = self.world.goal_holds(self.goal_spec)
+        if verdict.ok:
             raise _EpisodeEnd(ExitReason.SUCCESS, "")
         raise _EpisodeEnd(
-            ExitReason.FALSE_SUCCESS, f"plan finished but the physics check failed: {why}"
+            ExitReason.FALSE_SUCCESS,
+            f"plan finished but the physics check failed: {verdict.reason}",
         )
 
     def _final_state(self) -> dict[str, Any]:
         try:
-            from sim.checks import final_state
-
-            return final_state(self.backend)
+            return self.world.final_state()
         except Exception as exc:
             return {"error": f"{type(exc).__name__}: {exc}"}
 

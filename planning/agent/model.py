@@ -1,0 +1,240 @@
+"""What the agent knows of its world: detections, the partition and the belief.
+
+A :class:`WorldModel` is fed only by perception (the detections a world
+reports) and proprioception (what the gripper holds). From them it keeps
+
+- the known objects at their measured poses, and the sought ones no camera
+  has seen yet (with an assumed size);
+- the partition of the workspace, rebuilt when it is stale (an object moved,
+  appeared or was picked: shadows move with the objects);
+- the Know-If belief over that partition, rebuilt every time, with every box
+  ever observed remembered as geometry so it survives re-partitioning (a
+  shadow is known empty only when observed boxes cover it).
+
+It never reads a simulator: the scene frame gives it the workspace, cameras
+and goal, not the hidden objects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from boxels.geometry import AABB, subtract_all
+from boxels.partition import Partition, build_partition
+from boxels.scene import ObjectSpec, SceneSpec
+from planning.belief import Belief
+
+__all__ = [
+    "WORKSPACE_NUDGE",
+    "STACK_GAP_TOL",
+    "SOUGHT_SIZE",
+    "WorldModel",
+    "sought_objects",
+]
+
+#: Largest distance [m] a detected object may poke out of the workspace and be nudged in.
+WORKSPACE_NUDGE = 0.01
+#: Largest gap [m] between an object's bottom and another's top for it to count as on it.
+STACK_GAP_TOL = 0.01
+#: Size assumed for a sought object no camera has seen [m]: the largest hidden cube.
+SOUGHT_SIZE = (0.056, 0.056, 0.056)
+
+
+def sought_objects(goal: dict[str, Any]) -> dict[str, tuple[float, float, float]]:
+    """Objects the goal names, each with the assumed size of an unseen object [m]."""
+    names = set()
+    if goal.get("target"):
+        names.add(goal["target"])
+    for pair in goal.get("on", ()):
+        names.update(pair)
+    return {n: SOUGHT_SIZE for n in sorted(names)}
+
+
+def _overlap(boxel: Any, box: Any, share: float = 0.5) -> bool:
+    """True when ``box`` (lo, hi) covers at least ``share`` of ``boxel``'s volume."""
+    lo = np.maximum(np.asarray(boxel.lo), np.asarray(box[0]))
+    hi = np.minimum(np.asarray(boxel.hi), np.asarray(box[1]))
+    inter = float(np.prod(np.clip(hi - lo, 0.0, None)))
+    vol = float(np.prod(np.subtract(boxel.hi, boxel.lo)))
+    return vol > 0 and inter >= share * vol
+
+
+class WorldModel:
+    """Known objects, partition and belief of one episode.
+
+    Args:
+        frame: the scene without its objects (workspace, table, cameras, goal).
+        strategy: partition strategy, ``semantic`` or ``uniform``.
+        leaf: free-space leaf size [m]; None = automatic.
+        min_boxel_size: floor on free-space boxel size [m]; None = none.
+    """
+
+    def __init__(
+        self,
+        frame: SceneSpec,
+        strategy: str = "semantic",
+        leaf: float | None = None,
+        min_boxel_size: float | None = None,
+    ):
+        self.frame = frame.with_objects([])
+        self.strategy = strategy
+        self.leaf = leaf
+        self.min_boxel_size = min_boxel_size
+        self.known: dict[str, ObjectSpec] = {}
+        self.sought = sought_objects(frame.goal)
+        self.held: str | None = None
+        self.held_grasp: Any = None
+        self.partition: Partition | None = None
+        self.belief: Belief | None = None
+        self.revealed: set[str] = set()
+        self.bad_places: list[tuple[str, Any]] = []
+        self._partition_key: Any = None
+
+    # -- detections ----------------------------------------------------------------
+    def update(self, detections: list[ObjectSpec]) -> None:
+        """Take in what perception reports now (visible objects only)."""
+        for spec in detections:
+            if spec.name not in self.known and self.partition is not None:
+                self.revealed.add(spec.name)
+            self.known[spec.name] = spec
+        for name in list(self.sought):
+            if name in self.known:
+                del self.sought[name]
+
+    def take_revealed(self) -> set[str]:
+        """Objects first seen since the last call (then forgotten as news)."""
+        out, self.revealed = self.revealed, set()
+        return out
+
+    def detections_scene(self, include_held: bool = False) -> SceneSpec:
+        """The partition's input: the known objects at their current poses.
+
+        Resting objects that poke out of the workspace by settling noise
+        (a fraction of a millimetre into the table) are nudged inside; the
+        held object is left out unless asked for, and only when inside.
+        """
+        objs = []
+        for name, o in sorted(self.known.items()):
+            if name == self.held and not include_held:
+                continue
+            inside = self._nudged_inside(o)
+            if inside is not None:
+                objs.append(inside)
+        return self.frame.with_objects(objs)
+
+    def _nudged_inside(self, obj: ObjectSpec) -> ObjectSpec | None:
+        """``obj`` moved inside the workspace when it pokes out by <= 1 cm, else None if outside."""
+        lo, hi = obj.aabb()
+        ws_lo, ws_hi = np.asarray(self.frame.workspace.lo), np.asarray(self.frame.workspace.hi)
+        shift = np.maximum(0.0, ws_lo - lo) - np.maximum(0.0, hi - ws_hi)
+        if np.all(shift == 0.0):
+            return obj
+        if np.max(np.abs(shift)) > WORKSPACE_NUDGE:
+            return None
+        return obj.moved(tuple(np.asarray(obj.pos) + shift + np.sign(shift) * 1e-7))
+
+    def _pose_key(self) -> tuple:
+        return tuple(
+            (n, tuple(round(v, 3) for v in o.pos), round(o.yaw, 2))
+            for n, o in sorted(self.known.items())
+            if n != self.held
+        )
+
+    # -- partition and belief --------------------------------------------------------
+    def invalidate(self) -> None:
+        """Forget the partition's freshness: the next :meth:`refresh` re-partitions."""
+        self._partition_key = None
+
+    def _partition(self, scene: SceneSpec, strategy: str) -> Partition:
+        return build_partition(scene, strategy, self.leaf, self.min_boxel_size)
+
+    def refresh(self) -> str | None:
+        """Re-partition if stale, then rebuild the belief from what is known now.
+
+        Returns:
+            ``"initial"`` or ``"stale"`` when a partition was built, else None.
+        """
+        observed = [] if self.partition is None else list(self.belief.observed_boxes)
+        why = None
+        if self._pose_key() != self._partition_key:
+            why = "initial" if self.partition is None else "stale"
+            partition = self._partition(self.detections_scene(), self.strategy)
+            self.partition = partition
+            self._partition_key = self._pose_key()
+            # Free space is seen by the camera and holds no detection: known empty.
+            observed.extend((b.lo, b.hi) for b in self._visible_free_cells(partition))
+        belief = Belief.from_partition(
+            self.partition,
+            [o for _, o in sorted(self.known.items())],
+            hidden=dict(self.sought),
+            held=self.held,
+            on=self.stacking(),
+        )
+        belief.observed_boxes = observed
+        belief.held_grasp = self.held_grasp if self.held is not None else None
+        belief.rebind(self.partition)
+        self.belief = belief
+        self._exclude_bad_places()
+        return why
+
+    def _exclude_bad_places(self) -> None:
+        """Keep cells where placing an object failed out of its ``boxel_fits``."""
+        if not self.bad_places:
+            return
+        view = self.belief.partition
+        pairs = set()
+        surface = view.surface_ids()
+        for name, ob in self.belief.objects.items():
+            for b in view.boxels.values():
+                if b.kind == "free_space" and b.id in surface and view.fits(name, ob.size, b.id):
+                    if not any(n == name and _overlap(b, box) for n, box in self.bad_places):
+                        pairs.add((name, b.id))
+        self.belief.partition = replace(view, boxel_fits=frozenset(pairs))
+
+    def _visible_free_cells(self, partition: Partition) -> list:
+        """Free cells of ``partition`` that no object hides now, the held one included."""
+        if self.held is None or self.held not in self.known:
+            return list(partition.free_cells)
+        hidden = self.hidden_now()
+        visible = []
+        for cell in partition.free_cells:
+            visible.extend(self.visible_part(cell.box, hidden))
+        return visible
+
+    def stacking(self) -> dict[str, str]:
+        """Top -> support for the known objects resting on another one (measured poses)."""
+        on: dict[str, str] = {}
+        for a, oa in self.known.items():
+            if a == self.held:
+                continue
+            alo, ahi = oa.aabb()
+            for b, ob in self.known.items():
+                if b in (a, self.held):
+                    continue
+                blo, bhi = ob.aabb()
+                over = blo[0] <= oa.pos[0] <= bhi[0] and blo[1] <= oa.pos[1] <= bhi[1]
+                if over and abs(alo[2] - bhi[2]) <= STACK_GAP_TOL:
+                    on[a] = b
+        return on
+
+    def search_exhausted(self) -> bool:
+        """Every shadow observed, a sought object still unseen, and the hand free."""
+        return bool(self.belief.hidden) and not self.belief.unknown_shadows and self.held is None
+
+    # -- observed geometry -------------------------------------------------------------
+    def hidden_now(self) -> list[AABB]:
+        """Boxes that detected objects occupy or hide now, the held one included."""
+        scene = self.detections_scene(include_held=True)
+        fresh = self._partition(scene, "semantic")
+        return [b.box for b in fresh.boxels if b.kind.value != "free_space"]
+
+    def visible_part(self, region: AABB, hidden: list[AABB] | None = None) -> list[AABB]:
+        """Boxes of ``region`` that no detected object occupies or hides now."""
+        return subtract_all(region, self.hidden_now() if hidden is None else hidden)
+
+    def observe(self, boxes: list[AABB]) -> None:
+        """Remember ``boxes`` as observed (they survive re-partitioning)."""
+        self.belief.observed_boxes.extend((b.lo, b.hi) for b in boxes)

@@ -1,0 +1,178 @@
+"""What the sense-plan-act loop needs from a world, as ``typing.Protocol``\\ s.
+
+The loop (:mod:`planning.agent.loop`) never imports a simulator. A world is
+anything that satisfies :class:`World` structurally: the simulated one
+(``sim.world.SimWorld`` over MuJoCo or PyBullet), a real robot with its
+cameras, or a ten-line fake in a test. It offers three things:
+
+- a :class:`Perception`: the objects some camera sees now, and what looking
+  into a box of space shows (:class:`RegionObservation`);
+- an :class:`Executor`: the arm's measured configuration, what the gripper
+  holds, and the four primitives a plan is made of (move, pick, place,
+  stack), each answering with an :class:`ActionOutcome`;
+- a :class:`GoalCheck`: whether the goal holds physically, and a snapshot of
+  the final state for the record.
+
+Joint values are radians, positions metres, in the world frame of the scene
+(robot base at the origin). Waypoint arrays have shape (N, 7).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from enum import StrEnum
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from boxels.scene import ObjectSpec
+
+__all__ = [
+    "SenseStatus",
+    "RegionObservation",
+    "ActionOutcome",
+    "GoalVerdict",
+    "Perception",
+    "Executor",
+    "GoalCheck",
+    "World",
+]
+
+
+class SenseStatus(StrEnum):
+    """What looking into a region showed.
+
+    ``found``: the sought object is there. ``revealed``: objects not known
+    before are there. ``empty``: every sightline into it arrived, nothing is
+    there. ``occupied``: the view is clear and only known objects other than
+    the sought one are there. ``blocked``: objects outside the region hide part
+    of it, so nothing can be concluded about that part.
+    """
+
+    FOUND = "found"
+    EMPTY = "empty"
+    REVEALED = "revealed"
+    BLOCKED = "blocked"
+    OCCUPIED = "occupied"
+
+
+class RegionObservation(Protocol):
+    """The answer of :meth:`Perception.sense_region`.
+
+    Attributes:
+        status: one of :class:`SenseStatus` (a plain string compares equal).
+        revealed: names of objects seen in the region that were not known.
+        blocked_by: names of objects outside the region that hide part of it.
+        visible_fraction: share of the region some camera sees, in [0, 1].
+    """
+
+    @property
+    def status(self) -> str: ...
+
+    @property
+    def revealed(self) -> Sequence[str]: ...
+
+    @property
+    def blocked_by(self) -> Sequence[str]: ...
+
+    @property
+    def visible_fraction(self) -> float: ...
+
+
+class ActionOutcome(Protocol):
+    """What executing one primitive did physically.
+
+    Attributes:
+        success: the physical outcome the primitive promised holds.
+        reason: ``ok`` or why not, in a word (``missed_grasp``, ``tracking``...).
+        collisions: unintended contacts seen, as sorted name pairs.
+        disturbed: names of other objects that moved noticeably.
+    """
+
+    @property
+    def success(self) -> bool: ...
+
+    @property
+    def reason(self) -> str: ...
+
+    @property
+    def collisions(self) -> Sequence[tuple[str, str]]: ...
+
+    @property
+    def disturbed(self) -> Sequence[str]: ...
+
+
+class GoalVerdict(Protocol):
+    """The answer of :meth:`GoalCheck.goal_holds`: ``ok`` and the reason in words."""
+
+    @property
+    def ok(self) -> bool: ...
+
+    @property
+    def reason(self) -> str: ...
+
+
+@runtime_checkable
+class Perception(Protocol):
+    """Detection and region sensing; never reports what no camera saw."""
+
+    def detect(self) -> list[ObjectSpec]:
+        """The objects some camera sees now, at their measured poses."""
+        ...
+
+    def sense_region(
+        self,
+        lo: Sequence[float],
+        hi: Sequence[float],
+        sought: str | None,
+        known: set[str],
+    ) -> RegionObservation:
+        """Look into the box ``[lo, hi]`` [m] for ``sought``; ``known`` names the objects known."""
+        ...
+
+
+@runtime_checkable
+class Executor(Protocol):
+    """The arm: proprioception and the four plan primitives."""
+
+    def arm_q(self) -> np.ndarray:
+        """The arm's measured joint configuration (7,) [rad]."""
+        ...
+
+    def held_object(self) -> str | None:
+        """The object the gripper holds now, or None."""
+        ...
+
+    def move(self, path: np.ndarray) -> ActionOutcome:
+        """Follow joint waypoints (N, 7) [rad] from about the current configuration."""
+        ...
+
+    def pick(self, obj: str, approach: np.ndarray, descend: np.ndarray) -> ActionOutcome:
+        """Open, follow ``approach``, descend to ``obj``, close, lift."""
+        ...
+
+    def place(self, approach: np.ndarray, descend: np.ndarray) -> ActionOutcome:
+        """Carry the held object along ``approach``, descend, release on the table."""
+        ...
+
+    def stack(self, support: str, approach: np.ndarray, descend: np.ndarray) -> ActionOutcome:
+        """As :meth:`place`, releasing the held object on top of ``support``."""
+        ...
+
+
+@runtime_checkable
+class GoalCheck(Protocol):
+    """The physical truth at the end of an episode."""
+
+    def goal_holds(self, goal: dict[str, Any]) -> GoalVerdict:
+        """Whether ``goal`` (the scene's goal dict) holds physically now."""
+        ...
+
+    def final_state(self) -> dict[str, Any]:
+        """A JSON-serialisable snapshot of the world for the episode record."""
+        ...
+
+
+@runtime_checkable
+class World(Perception, Executor, GoalCheck, Protocol):
+    """Everything the sense-plan-act loop asks of a world."""
