@@ -118,7 +118,7 @@ def bench_calls(
 
 
 def bench_full(eager: bool, seeds, reps: int, progress, driver: str = "resident") -> dict:
-    from planning.task.search import PlannerConfig, TaskPlanner
+    from planning.task.planner import PlannerConfig, TaskPlanner
 
     times, calls, facts, solved, streams = [], [], [], 0, []
     with TaskPlanner(PlannerConfig(eager=eager, fd_driver=driver)) as planner:
@@ -185,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from tqdm import tqdm
 
-    from planning.task.search import PlannerConfig, TaskPlanner
+    from planning.task.planner import PlannerConfig, TaskPlanner
 
     n = len(seeds)
     bar = tqdm(

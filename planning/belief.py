@@ -12,6 +12,11 @@ so they survive a re-partition: after :meth:`Belief.rebind` a new shadow is
 observed only if observed boxes cover it completely (never declared empty
 without being seen).
 
+The belief holds the ``boxels.Partition`` itself (or reads one from the
+partition JSON) and adds the planner's queries over it: boxels by id, the
+boxels resting on the table, and which objects fit which boxel (minus the
+cells where putting an object down failed, :attr:`Belief.excluded_fits`).
+
 The belief is plain data: :meth:`Belief.to_dict` / :meth:`Belief.from_dict`
 round-trip through JSON.
 """
@@ -24,8 +29,9 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from boxels.partition import Boxel, Partition
+from boxels.visibility import on_surface
 from planning.errors import PlanningError
-from planning.partition_view import BoxelRecord, PartitionView, view_partition
 
 __all__ = [
     "BeliefError",
@@ -33,10 +39,12 @@ __all__ = [
     "ObjectBelief",
     "Belief",
     "box_covered",
+    "as_partition",
     "OBSERVED_SLACK",
 ]
 
 _COVER_TOL = 1e-9  # [m^3] slack when comparing covered volume
+_FIT_TOL = 1e-9  # [m] slack when fitting an object's extents into a boxel
 # [m] A shadow counts as observed when the boxes observed so far cover it except
 # for a shell this thin at its faces. The same region re-partitioned after an
 # object moved by a fraction of a millimetre otherwise keeps a 10-100 um sliver
@@ -46,11 +54,7 @@ OBSERVED_SLACK = 0.002
 
 
 class BeliefError(PlanningError, ValueError):
-    """A belief query or update names something the belief does not hold.
-
-    Attributes:
-        value: the offending value.
-    """
+    """A belief query or update names something the belief does not hold."""
 
 
 class KnowIf(enum.Enum):
@@ -161,6 +165,23 @@ def box_covered(box: Box, covers: list[Box], slack: float = 0.0) -> bool:
     return sum(_volume(*r) for r in remaining) <= _COVER_TOL
 
 
+def as_partition(partition: Partition | dict) -> Partition:
+    """The partition itself, or one read from its JSON dict (``boxels.Partition.from_dict``).
+
+    Raises:
+        BeliefError: neither a Partition nor a dict.
+        boxels.PartitionError: a malformed partition document (names the key).
+    """
+    if isinstance(partition, Partition):
+        return partition
+    if isinstance(partition, dict):
+        return Partition.from_dict(partition)
+    raise BeliefError(
+        f"a partition must be a boxels.Partition or its JSON dict, got {type(partition).__name__}",
+        partition,
+    )
+
+
 @dataclass
 class Belief:
     """Know-If belief over the boxels of one partition.
@@ -168,6 +189,8 @@ class Belief:
     Attributes:
         partition: the partition the boxel ids refer to.
         objects: every object the robot knows of, detected or sought.
+        excluded_fits: (object, boxel) pairs kept out of :meth:`fits` (a place
+            there failed physically).
         observed: ids of SHADOW boxels whose contents have been observed.
         observed_boxes: world boxes [m] of every region ever observed.
         held: name of the object in the gripper, or None.
@@ -176,8 +199,9 @@ class Belief:
             from a held object carry it on with this grasp).
     """
 
-    partition: PartitionView
+    partition: Partition
     objects: dict[str, ObjectBelief]
+    excluded_fits: frozenset[tuple[str, str]] = frozenset()
     observed: set[str] = field(default_factory=set)
     observed_boxes: list[Box] = field(default_factory=list)
     held: str | None = None
@@ -198,7 +222,7 @@ class Belief:
         """Belief right after detection: every shadow unknown for every hidden object.
 
         Args:
-            partition: a ``boxels.partition.Partition`` or its JSON dict.
+            partition: a ``boxels.Partition`` or its JSON dict.
             detections: detected objects: a ``SceneSpec`` (its ``objects``) or
                 an iterable of ``ObjectSpec``.
             hidden: sought objects not yet seen, name -> full size [m].
@@ -208,7 +232,7 @@ class Belief:
         Raises:
             BeliefError: a hidden name is also detected, or held/on name unknown objects.
         """
-        view = view_partition(partition)
+        view = as_partition(partition)
         specs = list(getattr(detections, "objects", detections))
         objects: dict[str, ObjectBelief] = {}
         for spec in specs:
@@ -242,7 +266,7 @@ class Belief:
 
     def _assign_boxels(self) -> None:
         """Point each visible, free-standing object at its OBJECT boxel."""
-        by_object = {b.object: b.id for b in self.partition.boxels.values() if b.kind == "object"}
+        by_object = {b.object: b.id for b in self.partition.boxels if b.kind == "object"}
         for name, ob in list(self.objects.items()):
             boxel = None
             if ob.pose_known and name != self.held and name not in self.on:
@@ -266,8 +290,35 @@ class Belief:
         return sorted(n for n, o in self.objects.items() if not o.pose_known)
 
     @property
+    def boxels(self) -> dict[str, Boxel]:
+        """The partition's boxels by id, in the partition's order."""
+        cached = self.__dict__.get("_by_id")
+        if cached is None or cached[0] is not self.partition:
+            cached = (self.partition, {b.id: b for b in self.partition.boxels})
+            self.__dict__["_by_id"] = cached
+        return cached[1]
+
+    def surface_ids(self) -> frozenset[str]:
+        """Ids of the boxels whose floor is the table top."""
+        th = self.partition.table_height
+        return frozenset(b.id for b in self.partition.boxels if on_surface(b.box, th))
+
+    def fits(self, obj: str, boxel: str) -> bool:
+        """Whether ``obj`` (any yaw aligned to the axes) fits inside ``boxel``'s extents.
+
+        Pairs in :attr:`excluded_fits` never fit.
+        """
+        if (obj, boxel) in self.excluded_fits:
+            return False
+        b = self.boxels[boxel].box.size
+        sx, sy, sz = self.object(obj).size
+        t = _FIT_TOL
+        fits_xy = (sx <= b[0] + t and sy <= b[1] + t) or (sy <= b[0] + t and sx <= b[1] + t)
+        return fits_xy and sz <= b[2] + t
+
+    @property
     def shadows(self) -> list[str]:
-        return sorted(b.id for b in self.partition.boxels.values() if b.kind == "shadow")
+        return sorted(b.id for b in self.partition.boxels if b.kind == "shadow")
 
     @property
     def unknown_shadows(self) -> list[str]:
@@ -279,11 +330,11 @@ class Belief:
     def kif(self, obj: str, boxel: str) -> KnowIf:
         """Know-If value of ``obj_at_boxel(obj, boxel)``."""
         ob = self.object(obj)
-        if boxel not in self.partition.boxels and boxel not in self.objects:
+        if boxel not in self.boxels and boxel not in self.objects:
             raise BeliefError(f"unknown boxel {boxel!r}", boxel)
         if ob.pose_known:
             return KnowIf.KNOWN_AT if self.location(obj) == boxel else KnowIf.KNOWN_NOT_AT
-        record = self.partition.boxels.get(boxel)
+        record = self.boxels.get(boxel)
         if record is not None and record.kind == "shadow" and boxel not in self.observed:
             return KnowIf.UNKNOWN
         return KnowIf.KNOWN_NOT_AT
@@ -372,7 +423,7 @@ class Belief:
         it entirely, up to a shell of ``OBSERVED_SLACK`` at its faces. Objects
         get their new OBJECT boxels.
         """
-        self.partition = view_partition(partition)
+        self.partition = as_partition(partition)
         self.observed = {
             s
             for s in self.shadows
@@ -380,14 +431,14 @@ class Belief:
         }
         self._assign_boxels()
 
-    def _shadow(self, region: str) -> BoxelRecord:
-        record = self.partition.boxels.get(region)
+    def _shadow(self, region: str) -> Boxel:
+        record = self.boxels.get(region)
         if record is None or record.kind != "shadow":
             raise BeliefError(f"{region!r} is not a shadow boxel; shadows: {self.shadows}", region)
         return record
 
     def _box(self, boxel: str) -> Box:
-        r = self.partition.boxels[boxel]
+        r = self.boxels[boxel]
         return (r.lo, r.hi)
 
     # --- JSON -------------------------------------------------------------------
@@ -396,6 +447,7 @@ class Belief:
         """JSON-serialisable form (includes the partition view)."""
         return {
             "partition": self.partition.to_dict(),
+            "excluded_fits": sorted([list(p) for p in self.excluded_fits]),
             "objects": [o.to_dict() for o in self.objects.values()],
             "observed": sorted(self.observed),
             "observed_boxes": [[list(lo), list(hi)] for lo, hi in self.observed_boxes],
@@ -407,7 +459,8 @@ class Belief:
     @classmethod
     def from_dict(cls, d: dict) -> Belief:
         belief = cls(
-            partition=view_partition(d["partition"]),
+            partition=as_partition(d["partition"]),
+            excluded_fits=frozenset((str(o), str(b)) for o, b in d.get("excluded_fits", [])),
             objects={o["name"]: ObjectBelief.from_dict(o) for o in d["objects"]},
             observed=set(d.get("observed", [])),
             observed_boxes=[

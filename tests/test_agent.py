@@ -202,28 +202,22 @@ def test_a_failed_place_keeps_its_cell_out_of_boxel_fits():
     agent = SensePlanActAgent(SimWorld(make_backend("mujoco", s), s.cameras), s)
     agent.deadline = time.monotonic() + BUDGET
     agent.start()
-    view = agent.belief.partition
+    belief = agent.belief
     cells = [
         b
-        for b in view.boxels.values()
-        if b.kind == "free_space"
-        and b.id in view.surface_ids()
-        and view.fits("cubeB", (0.05,) * 3, b.id)
+        for b in belief.boxels.values()
+        if b.kind == "free_space" and b.id in belief.surface_ids() and belief.fits("cubeB", b.id)
     ]
     assert len(cells) >= 2
     bad = cells[0]
     agent.model.bad_places.append(("cubeB", (bad.lo, bad.hi)))
     agent.model.invalidate()  # a fresh partition: ids may change, geometry does not
     agent.refresh()
-    fits = agent.belief.partition.boxel_fits
-    same = [
-        b.id for b in agent.belief.partition.boxels.values() if (b.lo, b.hi) == (bad.lo, bad.hi)
-    ]
+    fits = {("cubeB", b) for b in agent.belief.boxels if agent.belief.fits("cubeB", b)}
+    same = [b.id for b in agent.belief.boxels.values() if (b.lo, b.hi) == (bad.lo, bad.hi)]
     assert same and ("cubeB", same[0]) not in fits
     other = [
-        b.id
-        for b in agent.belief.partition.boxels.values()
-        if (b.lo, b.hi) == (cells[1].lo, cells[1].hi)
+        b.id for b in agent.belief.boxels.values() if (b.lo, b.hi) == (cells[1].lo, cells[1].hi)
     ]
     assert other and ("cubeB", other[0]) in fits  # the other cells stay usable
 

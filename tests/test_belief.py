@@ -27,16 +27,16 @@ def belief(scene):
 def test_detected_objects_known_at_their_object_boxel(belief, scene):
     for ob in scene.visible_only().objects:
         where = belief.location(ob.name)
-        assert belief.partition.boxels[where].object == ob.name
+        assert belief.boxels[where].object == ob.name
         assert belief.kif(ob.name, where) is KnowIf.KNOWN_AT
-        other = next(b for b in belief.partition.boxels if b != where)
+        other = next(b for b in belief.boxels if b != where)
         assert belief.kif(ob.name, other) is KnowIf.KNOWN_NOT_AT
 
 
 def test_hidden_target_unknown_exactly_at_unobserved_shadows(belief, scene):
     target = scene.goal["target"]
     assert belief.hidden == [target]
-    for b in belief.partition.boxels.values():
+    for b in belief.boxels.values():
         expected = KnowIf.UNKNOWN if b.kind == "shadow" else KnowIf.KNOWN_NOT_AT
         assert belief.kif(target, b.id) is expected
     assert belief.unknown_shadows == belief.shadows
@@ -61,7 +61,7 @@ def test_finding_the_target_gives_it_a_pose(belief, scene):
 
 
 def test_pick_and_place_update_holding_and_stacking(belief):
-    name = belief.partition.boxels[next(iter(belief.partition.boxels))].object
+    name = belief.boxels[next(iter(belief.boxels))].object
     belief.picked(name)
     assert belief.held == name and belief.location(name) is None
     with pytest.raises(BeliefError, match="already holding"):
@@ -80,7 +80,7 @@ def test_json_round_trip(belief, scene):
     assert back.observed == belief.observed
     assert back.hidden == belief.hidden
     for n in belief.objects:
-        for b in list(belief.partition.boxels)[:10]:
+        for b in list(belief.boxels)[:10]:
             assert back.kif(n, b) is belief.kif(n, b)
 
 
@@ -127,7 +127,7 @@ def test_box_covered_with_slack_ignores_a_thin_shell_only():
 def test_bad_queries_name_what_is_allowed(belief):
     with pytest.raises(BeliefError, match="unknown object 'nope'; known"):
         belief.kif("nope", belief.shadows[0])
-    free = next(b.id for b in belief.partition.boxels.values() if b.kind == "free_space")
+    free = next(b.id for b in belief.boxels.values() if b.kind == "free_space")
     with pytest.raises(BeliefError, match="is not a shadow boxel"):
         belief.observe_region(free)
     with pytest.raises(BeliefError, match="also detected"):

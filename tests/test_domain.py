@@ -62,17 +62,17 @@ def _random_states(belief, rng, n):
     """Object placements drawn from boxels that appear in blocks_view_at facts (and elsewhere)."""
     movable = sorted({o for o, _, _ in belief.partition.blocks_view_at})
     cells = sorted({b for _, b, _ in belief.partition.blocks_view_at})
-    free = [b.id for b in belief.partition.boxels.values() if b.kind == "free_space"]
+    free = [b.id for b in belief.boxels.values() if b.kind == "free_space"]
     for _ in range(n):
         yield {o: rng.choice(cells + free) for o in movable if rng.random() < 0.8}
 
 
 def _facts(belief, target, at):
     tf = TaskFacts()
-    tf.objects["Boxel"] = list(belief.partition.boxels)
+    tf.objects["Boxel"] = list(belief.boxels)
     tf.objects["Obj"] = sorted(set(belief.objects))
     tf.objects["Config"] = ["q0"]
-    for b in belief.partition.boxels.values():
+    for b in belief.boxels.values():
         tf.init.add((f"is_{b.kind}", b.id))
     for o, b in at.items():
         tf.init.add(("obj_at_boxel", o, b))
@@ -97,7 +97,7 @@ def test_view_clear_matches_derived_semantics_in_the_simulator(domain, world):
         state = sim.get_initial_state()
         sense = problem.action("sense")
         h = problem.object(target)
-        for r in sorted(belief.partition.boxels)[:20]:
+        for r in sorted(belief.boxels)[:20]:
             expected = derived_view_clear(r, shadows, belief.objects, at.items(), blocks)
             applicable = sim.is_applicable(state, sense, (h, problem.object(r)))
             assert applicable == expected, (at, r)

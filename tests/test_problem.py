@@ -96,7 +96,7 @@ def test_goal_errors_say_what_is_allowed():
 def test_up_problem_holds_only_explicit_facts_and_writes_them(domain, tmp_path):
     scene, belief = _belief("holding", 3, 0, "uniform")
     tf = task_facts(belief, GoalSpec.from_dict(scene.goal))
-    assert len(belief.partition.boxels) > 250  # uniform scale
+    assert len(belief.boxels) > 250  # uniform scale
     problem = to_up_problem(domain, tf)
     assert isinstance(problem, ExplicitInitProblem)
     assert len(problem.initial_values) == len(tf.init)  # nothing grounded beyond the facts

@@ -105,7 +105,7 @@ def test_samplers_make_real_grasps_configs_and_paths(setup):
     cell = sorted(streams["compute-kin"].sampler.place_boxels[occ])[0]
     (place,) = next(s for s in streams["compute-kin"].sampler.samples((occ, cell, grasp)) if s)
     assert place.kind == "place"
-    box = belief.partition.boxels[cell]
+    box = belief.boxels[cell]
     assert np.all(place.solution.object_pos[:2] >= np.array(box.lo[:2])) and np.all(
         place.solution.object_pos[:2] <= np.array(box.hi[:2])
     )
@@ -123,7 +123,7 @@ def test_hidden_object_is_parked_until_assumed_in_a_shadow(setup):
     _, belief, ps, _ = setup
     target = belief.hidden[0]
     assert ps.specs[target].pos == PARK_POS
-    shadow = belief.partition.boxels[belief.shadows[0]]
+    shadow = belief.boxels[belief.shadows[0]]
     spec = ps.assumed_spec(target, shadow.id)
     assert shadow.lo[0] <= spec.pos[0] <= shadow.hi[0] and spec.pos[2] == pytest.approx(
         shadow.lo[2] + spec.size[2] / 2

@@ -61,7 +61,8 @@ from planning.agent.model import WorldModel
 from planning.agent.world import ActionOutcome, SenseStatus, World
 from planning.errors import PlanningError
 from planning.motion.ik import ArmIK, IKConfig, descent, lift_path
-from planning.task.search import PlannerConfig, PlanStatus, TaskPlanner
+from planning.task.plan import PlanStatus
+from planning.task.planner import PlannerConfig, TaskPlanner
 from planning.task.streams import PlanningScene
 
 __all__ = [

@@ -17,7 +17,6 @@ and goal, not the hidden objects.
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -184,15 +183,13 @@ class WorldModel:
         """Keep cells where placing an object failed out of its ``boxel_fits``."""
         if not self.bad_places:
             return
-        view = self.belief.partition
-        pairs = set()
-        surface = view.surface_ids()
-        for name, ob in self.belief.objects.items():
-            for b in view.boxels.values():
-                if b.kind == "free_space" and b.id in surface and view.fits(name, ob.size, b.id):
-                    if not any(n == name and _overlap(b, box) for n, box in self.bad_places):
-                        pairs.add((name, b.id))
-        self.belief.partition = replace(view, boxel_fits=frozenset(pairs))
+        belief = self.belief
+        excluded = set()
+        for name in belief.objects:
+            for b in belief.partition.boxels:
+                if any(n == name and _overlap(b, box) for n, box in self.bad_places):
+                    excluded.add((name, b.id))
+        belief.excluded_fits = frozenset(excluded)
 
     def _visible_free_cells(self, partition: Partition) -> list:
         """Free cells of ``partition`` that no object hides now, the held one included."""

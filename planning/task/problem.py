@@ -139,16 +139,15 @@ def task_facts(
             f"goal names unknown objects {sorted(unknown)}; known: {sorted(belief.objects)}",
             unknown,
         )
-    view = belief.partition
     tf = TaskFacts()
-    tf.objects["Boxel"] = list(view.boxels)
+    tf.objects["Boxel"] = list(belief.boxels)
     tf.objects["Obj"] = sorted(belief.objects)
     tf.objects["Config"] = [robot_config]
     init = tf.init
-    for b in view.boxels.values():
+    for b in belief.partition.boxels:
         init.add((f"is_{b.kind}", b.id))
-    surface = view.surface_ids()
-    for b in view.boxels.values():
+    surface = belief.surface_ids()
+    for b in belief.partition.boxels:
         if b.kind == "free_space" and b.id in surface:
             init.add(("on_surface", b.id))
     hidden = belief.hidden
@@ -172,17 +171,16 @@ def task_facts(
         elif name != belief.held:
             init.add(("on_table", name))
         if ob.movable and not ob.is_tray:
-            for b in view.boxels.values():
-                if ("on_surface", b.id) in init and view.fits(name, ob.size, b.id):
+            for b in belief.partition.boxels:
+                if ("on_surface", b.id) in init and belief.fits(name, b.id):
                     init.add(("boxel_fits", name, b.id))
     if hidden:
         for name in hidden:
-            ob = belief.objects[name]
-            for b in view.boxels.values():
-                if ("on_surface", b.id) in init and view.fits(name, ob.size, b.id):
+            for b in belief.partition.boxels:
+                if ("on_surface", b.id) in init and belief.fits(name, b.id):
                     init.add(("boxel_fits", name, b.id))
         live = set(belief.unknown_shadows)
-        for o, b, r in view.blocks_view_at:
+        for o, b, r in belief.partition.blocks_view_at:
             # o can only ever be where it is or in a cell `place` accepts for it
             if (
                 r in live

@@ -1,4 +1,4 @@
-"""A focused (lazy) stream algorithm in the spirit of PDDLStream, and the task planner.
+"""A focused (lazy) stream algorithm in the spirit of PDDLStream.
 
 :class:`LazySolver` plans over real facts plus *optimistic* facts: a stream
 instance not yet evaluated contributes placeholder outputs (shown as ``#q3``,
@@ -28,156 +28,36 @@ task structure can chain (start or place/stack -> pick, pick -> place/stack of
 the same object) and no two moves in a row; a context-dependent failure
 excludes that instance until the level rises.
 
-:class:`TaskPlanner` is the entry point for the agent:
-``TaskPlanner(config).solve(partition, belief, robot_q, goal_spec, deadline)``.
+The entry point for the agent is :class:`planning.task.planner.TaskPlanner`.
 """
 
 from __future__ import annotations
 
-import copy
-import enum
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from unified_planning.environment import Environment
 
-from planning.belief import Belief
 from planning.errors import PlanningError
-from planning.motion.grasps import Grasp
-from planning.motion.ik import ArmIK, IKConfig, KinSolution
-from planning.motion.paths import MotionConfig
+from planning.motion.ik import KinSolution
 from planning.task.domain import BoxelDomain
 from planning.task.fd import FastDownward, FDConfig, FDResult, FDStatus
-from planning.task.problem import GoalSpec, TaskFacts, task_facts, to_up_problem
+from planning.task.plan import PlannedAction, PlanResult, PlanStatus
+from planning.task.problem import TaskFacts, to_up_problem
 from planning.task.streams import (
     ConfigValue,
     PlanningScene,
     PlanState,
     Stream,
     TrajectoryValue,
-    thesis_streams,
 )
 
-__all__ = [
-    "PlanStatus",
-    "PlannedAction",
-    "PlanResult",
-    "LazyConfig",
-    "LazySolver",
-    "PlannerConfig",
-    "TaskPlanner",
-    "validate_plan",
-]
+__all__ = ["LazyConfig", "LazySolver", "validate_plan"]
 
 _MISSING = object()
 _PREFIX = {"Config": "q", "Grasp": "g", "Trajectory": "t"}
-
-
-class PlanStatus(enum.Enum):
-    """Outcome of a planner call."""
-
-    SOLVED = "solved"
-    NO_PLAN = "no_plan"  # no plan with the samples available at the highest effort
-    TIMED_OUT = "timed_out"
-    ERROR = "error"
-
-    @property
-    def is_positive(self) -> bool:
-        return self is PlanStatus.SOLVED
-
-
-@dataclass(frozen=True)
-class PlannedAction:
-    """One action of a bound plan, with its continuous values.
-
-    Attributes:
-        name: ``sense``, ``move``, ``pick``, ``place`` or ``stack``.
-        args: the PDDL arguments (real names).
-        object: the object sensed / picked / placed / stacked (None for move).
-        boxel: the boxel sensed, picked from or placed in; for stack the support.
-        box: that boxel's world box (lo (3,), hi (3,)) [m], or None for a support.
-        q: target arm configuration (7,) [rad] (the move's goal; the approach
-            configuration of pick/place/stack).
-        trajectory: (N, 7) [rad] waypoints of a move.
-        grasp: the grasp of a pick/place/stack.
-        solution: the IK record of a pick/place/stack (object pose, contact
-            point, exclusions, attachment).
-    """
-
-    name: str
-    args: tuple[str, ...]
-    object: str | None = None
-    boxel: str | None = None
-    box: tuple[tuple[float, ...], tuple[float, ...]] | None = None
-    q: np.ndarray | None = None
-    trajectory: np.ndarray | None = None
-    grasp: Grasp | None = None
-    solution: KinSolution | None = None
-
-    def to_dict(self) -> dict:
-        d: dict[str, Any] = {"name": self.name, "args": list(self.args)}
-        if self.object is not None:
-            d["object"] = self.object
-        if self.boxel is not None:
-            d["boxel"] = self.boxel
-        if self.q is not None:
-            d["q"] = [round(float(v), 6) for v in self.q]
-        if self.trajectory is not None:
-            d["waypoints"] = int(len(self.trajectory))
-        return d
-
-    def __str__(self) -> str:
-        return f"({self.name} {' '.join(self.args)})"
-
-
-@dataclass
-class PlanResult:
-    """Result of one planning request.
-
-    Attributes:
-        status: outcome.
-        plan: bound actions (empty unless solved).
-        planning_time_s: wall time of the request [s].
-        fd_time_s: wall time inside Fast Downward calls [s].
-        planner_calls: Fast Downward calls made.
-        init_facts: true initial facts of each Fast Downward call.
-        effort: the highest effort level reached.
-        stream_calls: stream name -> evaluations.
-        message: why it failed ('' when solved).
-        facts: the final problem with the real facts the plan relies on (for validation).
-        views_protected: False when no plan kept every unknown shadow visible
-            and this plan may put an object where it blocks one (it stays
-            unknown: the agent must clear it again before sensing it).
-    """
-
-    status: PlanStatus
-    plan: list[PlannedAction] = field(default_factory=list)
-    planning_time_s: float = 0.0
-    fd_time_s: float = 0.0
-    planner_calls: int = 0
-    init_facts: list[int] = field(default_factory=list)
-    effort: int = 0
-    stream_calls: dict[str, int] = field(default_factory=dict)
-    message: str = ""
-    facts: TaskFacts | None = None
-    views_protected: bool = True
-
-    def to_dict(self) -> dict:
-        return {
-            "status": self.status.value,
-            "plan": [a.to_dict() for a in self.plan],
-            "planning_time_s": self.planning_time_s,
-            "fd_time_s": self.fd_time_s,
-            "planner_calls": self.planner_calls,
-            "init_facts": list(self.init_facts),
-            "effort": self.effort,
-            "stream_calls": dict(self.stream_calls),
-            "message": self.message,
-            "views_protected": self.views_protected,
-        }
 
 
 @dataclass(frozen=True)
@@ -302,9 +182,7 @@ class LazySolver:
         self.domain = domain
         self.scene = scene
         self.boxes = (
-            {}
-            if scene is None
-            else {b.id: (b.lo, b.hi) for b in scene.belief.partition.boxels.values()}
+            {} if scene is None else {b.id: (b.lo, b.hi) for b in scene.belief.partition.boxels}
         )
         self.base = base
         self.streams = streams
@@ -769,146 +647,3 @@ def validate_plan(domain: BoxelDomain, result: PlanResult) -> bool:
     )
     with SequentialPlanValidator(environment=env) as validator:
         return validator.validate(problem, plan).status is ValidationResultStatus.VALID
-
-
-# --- the task planner (the agent's entry point) -------------------------------------------
-
-
-@dataclass(frozen=True)
-class PlannerConfig:
-    """Everything the task planner can be told.
-
-    Attributes:
-        search: Fast Downward search preset or string (see ``planning.task.fd``).
-        fd_timeout_s: limit per Fast Downward call [s].
-        budget_s: default wall-clock budget of one request [s] when no deadline is given.
-        eager: eager stream evaluation instead of lazy.
-        max_effort: highest effort level of the lazy algorithm.
-        protect_unknown_views: ``place`` refuses cells that block an unknown shadow.
-        export_pddl: directory for plain-PDDL exports of every call, or None.
-        fd_driver: how Fast Downward runs: ``"resident"`` (default) or
-            ``"subprocess"`` (see ``planning.task.fd.DRIVERS``).
-        ik: IK settings; motion: motion-planning settings.
-    """
-
-    search: str = "lama-first"
-    fd_timeout_s: float = 30.0
-    budget_s: float = 60.0
-    eager: bool = False
-    max_effort: int = 2
-    protect_unknown_views: bool = True
-    export_pddl: str | None = None
-    fd_driver: str = "resident"
-    ik: IKConfig = IKConfig()
-    motion: MotionConfig = MotionConfig()
-
-
-class TaskPlanner:
-    """Plans sensing and manipulation for a belief: partition + belief + robot + goal -> plan.
-
-    Holds one unified-planning environment, the domain and one Fast Downward
-    engine across calls (creating them costs more than a small problem).
-
-    If no plan keeps every unknown shadow visible (every cell an occluder
-    could go to blocks one), it plans again without that protection and says
-    so in ``PlanResult.views_protected``: a shadow blocked that way stays
-    unknown, never empty, and a later plan must clear it before sensing it.
-
-    A plan is optimistic after its first ``sense``: the actions after it use
-    the sought object's assumed pose (the shadow's floor centre). Replan after
-    every sense, once perception has told the truth.
-
-    Example:
-        >>> planner = TaskPlanner(PlannerConfig())            # doctest: +SKIP
-        >>> res = planner.solve(partition, belief, q, scene.goal, deadline)  # doctest: +SKIP
-        >>> [str(a) for a in res.plan]                        # doctest: +SKIP
-        ['(move q0 q3 b2 t0)', '(pick occ0 b2 g1 q3)', ...]
-    """
-
-    def __init__(self, config: PlannerConfig = PlannerConfig()):
-        self.config = config
-        self.env = Environment()
-        self.env.credits_stream = None
-        self.domain = BoxelDomain.build(self.env, config.protect_unknown_views)
-        self.fd = FastDownward(
-            self.env,
-            FDConfig(config.search, config.fd_timeout_s, config.export_pddl, config.fd_driver),
-        )
-        self._relaxed: BoxelDomain | None = None
-        self._ik: ArmIK | None = None
-
-    def close(self) -> None:
-        self.fd.close()
-
-    def _solve_once(self, domain, base, belief, goal, q, deadline) -> PlanResult:
-        if self._ik is None:
-            self._ik = ArmIK(
-                config=self.config.ik
-            )  # stateless between solves; building it costs ~5 ms
-        scene = PlanningScene(belief, self.config.ik, self.config.motion, ik=self._ik)
-        streams = thesis_streams(scene, set(goal.on), domain.protect_unknown_views)
-        config = LazyConfig(self.config.eager, self.config.max_effort)
-        solver = LazySolver(
-            domain, base.copy(), streams, scene.initial_state(), q, self.fd, config, scene
-        )
-        return solver.solve(deadline)
-
-    def __enter__(self) -> TaskPlanner:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def solve(
-        self,
-        partition: Any,
-        belief: Belief,
-        robot_q: Any,
-        goal_spec: GoalSpec | dict,
-        deadline: float | None = None,
-    ) -> PlanResult:
-        """Plan from ``belief`` (over ``partition``) and the robot at ``robot_q`` for ``goal_spec``.
-
-        Args:
-            partition: the current partition (Partition, its JSON dict, or None
-                for the belief's own); a different one is bound to a copy of the belief.
-            belief: the Know-If belief.
-            robot_q: arm configuration (7,) [rad].
-            goal_spec: :class:`GoalSpec` or the scene's goal dict.
-            deadline: absolute ``time.monotonic()`` [s]; default now + budget_s.
-
-        Returns:
-            :class:`PlanResult`; never raises for planning outcomes.
-        """
-        t0 = time.monotonic()
-        deadline = t0 + self.config.budget_s if deadline is None else deadline
-        goal = goal_spec if isinstance(goal_spec, GoalSpec) else GoalSpec.from_dict(goal_spec)
-        same = (
-            partition is None
-            or partition is belief.partition
-            or partition is belief.partition.source
-        )
-        if not same:
-            belief = copy.copy(belief)
-            belief.objects = dict(belief.objects)
-            belief.rebind(partition)
-        q = np.asarray(robot_q, dtype=float)
-        if q.shape != (7,) or not np.all(np.isfinite(q)):
-            raise PlanningError(f"robot_q must be 7 finite joint angles [rad], got {robot_q!r}")
-        base = task_facts(belief, goal)
-        result = self._solve_once(self.domain, base, belief, goal, q, deadline)
-        if result.status is PlanStatus.NO_PLAN and self.config.protect_unknown_views:
-            # Every cell an occluder could go to blocks some unknown shadow: allow it,
-            # the shadow stays unknown (never declared empty) and can be cleared later.
-            if self._relaxed is None:
-                self._relaxed = BoxelDomain.build(self.env, protect_unknown_views=False)
-            relaxed = self._solve_once(self._relaxed, base, belief, goal, q, deadline)
-            relaxed.planner_calls += result.planner_calls
-            relaxed.init_facts = result.init_facts + relaxed.init_facts
-            relaxed.fd_time_s += result.fd_time_s
-            relaxed.views_protected = False
-            if relaxed.status is PlanStatus.NO_PLAN:
-                relaxed.message = f"{result.message}; also with unknown shadows left unprotected"
-            result = relaxed
-        result.planning_time_s = time.monotonic() - t0
-        return result

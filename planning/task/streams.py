@@ -295,8 +295,9 @@ class PlanningScene:
                 role="tray" if ob.is_tray else "cube",
             )
         self.ik = ik or ArmIK(config=ik_config)
-        view = belief.partition
-        self.world = CollisionWorld(list(self.specs.values()), table_height=view.table_height)
+        self.world = CollisionWorld(
+            list(self.specs.values()), table_height=belief.partition.table_height
+        )
         self.motion_config = motion_config or MotionConfig()
         self.pickable = self._pickable_boxels()
 
@@ -304,7 +305,7 @@ class PlanningScene:
         """Object -> boxels it can be picked from now or after a sense (table-level shadows)."""
         out: dict[str, set[str]] = {}
         # A hidden cube rests on the table, so it meets a shadow whose floor is the table.
-        surface = self.belief.partition.surface_ids()
+        surface = self.belief.surface_ids()
         unknown = {s for s in self.belief.unknown_shadows if s in surface}
         for name, ob in self.belief.objects.items():
             where = self.belief.location(name)
@@ -319,7 +320,7 @@ class PlanningScene:
         spec = self.specs[name]
         if self.belief.objects[name].pose_known or boxel is None:
             return spec
-        r = self.belief.partition.boxels[boxel]
+        r = self.belief.boxels[boxel]
         pos = (0.5 * (r.lo[0] + r.hi[0]), 0.5 * (r.lo[1] + r.hi[1]), r.lo[2] + spec.size[2] / 2.0)
         return spec.moved(pos)
 
@@ -444,7 +445,7 @@ class KinSampler(ContextFreeSampler):
         obj, boxel, grasp = inputs
         kind = "pick" if boxel in self.scene.pickable.get(obj, ()) else "place"
         spec = self.scene.assumed_spec(obj, boxel if kind == "pick" else None)
-        r = self.scene.belief.partition.boxels.get(boxel)
+        r = self.scene.belief.boxels.get(boxel)
         box = None if r is None else (r.lo, r.hi)
         if kind == "pick":
             box = None  # the object where it is (or is assumed)
@@ -643,11 +644,10 @@ def _place_boxels(belief: Belief, protect_unknown_views: bool = True) -> dict[st
     Only for objects whose pose is known: a hidden object is sought; once found
     the agent replans with it detected.
     """
-    view = belief.partition
-    surface = view.surface_ids()
+    surface = belief.surface_ids()
     live = set(belief.unknown_shadows) if protect_unknown_views else set()
     blocking: dict[str, set[str]] = {}
-    for o, b, r in view.blocks_view_at:
+    for o, b, r in belief.partition.blocks_view_at:
         if r in live:
             blocking.setdefault(o, set()).add(b)
     out: dict[str, set[str]] = {}
@@ -656,10 +656,10 @@ def _place_boxels(belief: Belief, protect_unknown_views: bool = True) -> dict[st
             continue  # a hidden object is sought, not put aside: the plan ends after finding it
         out[name] = {
             b.id
-            for b in view.boxels.values()
+            for b in belief.partition.boxels
             if b.kind == "free_space"
             and b.id in surface
-            and view.fits(name, ob.size, b.id)
+            and belief.fits(name, b.id)
             and b.id not in blocking.get(name, ())
         }
     return out

@@ -13,15 +13,10 @@ import pytest
 
 from boxels.partition import build_partition
 from planning.belief import Belief
+from planning.task.plan import PlanStatus
+from planning.task.planner import PlannerConfig, TaskPlanner
 from planning.task.problem import GoalSpec, task_facts
-from planning.task.search import (
-    LazyConfig,
-    LazySolver,
-    PlannerConfig,
-    PlanStatus,
-    TaskPlanner,
-    validate_plan,
-)
+from planning.task.search import LazyConfig, LazySolver, validate_plan
 from planning.task.streams import (
     ContextSampler,
     GraspSampler,
@@ -225,7 +220,7 @@ def test_when_every_free_cell_blocks_a_shadow_the_plan_says_so(planner):
     vis = scene.visible_only()
     target = scene.goal["target"]
     belief = Belief.from_partition(doc, vis, hidden={target: scene.object(target).size})
-    res = planner.solve(doc, belief, HOME, scene.goal)
+    res = planner.solve(None, belief, HOME, scene.goal)  # the belief read doc already
     assert res.status is PlanStatus.SOLVED, res.message
     assert res.views_protected is False
     assert res.planner_calls >= 2  # the protected search was tried first
