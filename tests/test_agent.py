@@ -17,7 +17,8 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from boxels.scene import ObjectSpec, SceneSpec  # noqa: E402
-from planning.agent.loop import AgentConfig, AgentError, ExitReason, SensePlanActAgent  # noqa: E402
+from planning.agent.loop import AgentConfig, AgentError, SensePlanActAgent  # noqa: E402
+from planning.agent.report import ExitReason  # noqa: E402
 from sim.engines.registry import make_backend  # noqa: E402
 from sim.scenes import DEFAULT_CAMERA, DEFAULT_WORKSPACE, TABLE_HEIGHT, is_hidden  # noqa: E402
 from sim.world import SimWorld  # noqa: E402

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from boxels.scene import ObjectSpec, SceneSpec
-from planning.agent.loop import MAX_SAME_FAILURES, ExitReason, SensePlanActAgent
+from planning.agent.loop import MAX_SAME_FAILURES, SensePlanActAgent
+from planning.agent.report import ExitReason
 from planning.agent.world import World
 from planning.motion.ik import ArmIK
 from sim.scenes import DEFAULT_CAMERA, DEFAULT_WORKSPACE, TABLE_HEIGHT

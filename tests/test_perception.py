@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from boxels.scene import ObjectSpec
-from sim import scenes
 from sim.engines.mujoco import MujocoBackend
 from sim.perception import oracle as perception
+from sim.scenes import generator as scenes
 
 
 def _brute_force_visible(obj: ObjectSpec, others: list[ObjectSpec], cam_pos) -> bool:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from boxels.scene import ObjectSpec, SceneSpec
-from sim import scenes
+from sim.scenes import generator as scenes
 
 CASES = [
     (g, d, s) for g in ("holding", "find-and-tray-stack") for d in (2, 3, 4) for s in (0, 1, 2)

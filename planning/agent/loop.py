@@ -48,8 +48,7 @@ from __future__ import annotations
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from enum import StrEnum
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +57,7 @@ import numpy as np
 from boxels.geometry import AABB
 from boxels.scene import SceneSpec
 from planning.agent.model import WorldModel
+from planning.agent.report import AgentReport, ExitReason
 from planning.agent.world import ActionOutcome, SenseStatus, World
 from planning.errors import PlanningError
 from planning.motion.ik import ArmIK, IKConfig, descent, lift_path
@@ -65,13 +65,7 @@ from planning.task.plan import PlanStatus
 from planning.task.planner import PlannerConfig, TaskPlanner
 from planning.task.streams import PlanningScene
 
-__all__ = [
-    "ExitReason",
-    "AgentConfig",
-    "AgentReport",
-    "AgentError",
-    "SensePlanActAgent",
-]
+__all__ = ["AgentConfig", "AgentError", "SensePlanActAgent", "MAX_SAME_FAILURES"]
 
 #: Senses of one same region box after which a still-blocked view ends the episode.
 MAX_SENSES_PER_REGION = 3
@@ -93,18 +87,6 @@ class AgentError(PlanningError):
     """The agent met a state it cannot act on (carries the offending value)."""
 
 
-class ExitReason(StrEnum):
-    """Why an episode ended: the one list of exit reasons."""
-
-    SUCCESS = "success"
-    TIMED_OUT = "timed_out"
-    NO_PLAN_FOUND = "no_plan_found"
-    SEARCH_EXHAUSTED = "search_exhausted"
-    FALSE_SUCCESS = "false_success"
-    RELEASE_FAILED = "release_failed"
-    ERROR = "error"
-
-
 @dataclass(frozen=True)
 class AgentConfig:
     """How the agent partitions and plans.
@@ -122,41 +104,6 @@ class AgentConfig:
     min_boxel_size: float | None = None
     export_pddl: Path | None = None
     max_planner_calls: int = 60
-
-
-@dataclass
-class AgentReport:
-    """What the agent did in one episode.
-
-    Attributes:
-        exit_reason: why it ended.
-        message: the reason in words (the error text for ``error``).
-        planning_time_s: wall time inside planner calls [s].
-        planner_calls: planner calls made.
-        counts: boxel counts of the first partition.
-        init_facts: grounded initial facts of the first planner call.
-        plan: executed actions, in order.
-        leaf: leaf size of the first partition [m].
-        senses: sense actions executed.
-        repartitions: partitions built after the first.
-        events: observations, contradictions and replans, in order.
-        final_state: physical snapshot at the end.
-    """
-
-    exit_reason: ExitReason = ExitReason.ERROR
-    message: str = ""
-    planning_time_s: float = 0.0
-    planner_calls: int = 0
-    counts: dict[str, int] = field(
-        default_factory=lambda: {"object": 0, "shadow": 0, "free_space": 0}
-    )
-    init_facts: int = 0
-    plan: list[str] = field(default_factory=list)
-    leaf: float | None = None
-    senses: int = 0
-    repartitions: int = 0
-    events: list[str] = field(default_factory=list)
-    final_state: dict[str, Any] = field(default_factory=dict)
 
 
 class _Contradiction(Exception):

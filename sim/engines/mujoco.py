@@ -502,18 +502,6 @@ class MujocoBackend(PhysicsBackend):
             labels = dict(enumerate(self._names))
         return CameraImages(rgb=colour, depth=depth, segmentation=seg, labels=labels)
 
-    def render_for_view(
-        self, width: int, height: int, *, lookat, distance: float, azimuth: float, elevation: float
-    ) -> np.ndarray:
-        """RGB from a free (non-scene) viewpoint, e.g. an oblique overview [deg angles]."""
-        r = self._renderer(width, height)
-        free = mujoco.MjvCamera()
-        free.type = mujoco.mjtCamera.mjCAMERA_FREE
-        free.lookat[:] = lookat
-        free.distance, free.azimuth, free.elevation = distance, azimuth, elevation
-        r.update_scene(self.data, camera=free)
-        return r.render().copy()
-
     def camera_rays(self, camera: str) -> tuple[np.ndarray, np.ndarray]:
         """Per-pixel unit ray directions (H, W, 3) in the world and the optical axis (3,)."""
         cam = self._cameras[camera]

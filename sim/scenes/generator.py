@@ -22,15 +22,13 @@ free around it (room for the fingers), except a hidden cube's face towards its
 own occluder; then the gap is wide enough for the hand when the occluder is
 taller than the hand's underside at the grasp.
 
-CLI: ``python -m sim.scenes generate --goal G --difficulty D --seed S`` prints
-the scene JSON.
+CLI (:mod:`sim.scenes.__main__`): ``python -m sim.scenes generate --goal G
+--difficulty D --seed S`` prints the scene JSON.
 """
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +43,7 @@ __all__ = [
     "REACH_RADIUS",
     "GRASP_CLEARANCE",
     "TRAY_SPEC",
+    "DIFFICULTY_RANGE",
     "SceneGenerationError",
     "generate_scene",
     "generate_scene_counted",
@@ -52,7 +51,6 @@ __all__ = [
     "corner_visibility",
     "is_hidden",
     "in_plain_view",
-    "main",
 ]
 
 TABLE_HEIGHT = 0.0
@@ -389,7 +387,7 @@ def _stack_scene(rng: np.random.Generator, layout: _Layout, difficulty: int) -> 
     return {"on": on}
 
 
-_DIFFICULTY_RANGE = {"holding": (1, 6), "stack": (2, 5), "find-and-tray-stack": (1, 5)}
+DIFFICULTY_RANGE = {"holding": (1, 6), "stack": (2, 5), "find-and-tray-stack": (1, 5)}
 
 
 def generate_scene(
@@ -432,7 +430,7 @@ def generate_scene_counted(
     """
     if goal not in GOAL_KINDS:
         raise SceneGenerationError(f"unknown goal {goal!r}; allowed: {', '.join(GOAL_KINDS)}", goal)
-    lo, hi = _DIFFICULTY_RANGE[goal]
+    lo, hi = DIFFICULTY_RANGE[goal]
     if (
         isinstance(difficulty, bool)
         or not isinstance(difficulty, int)
@@ -484,42 +482,3 @@ def generate_scene_counted(
         f"no valid {goal} scene at difficulty {difficulty} for seed {seed} after {_MAX_SCENE_ATTEMPTS} re-rolls",
         _MAX_SCENE_ATTEMPTS,
     )
-
-
-# --- CLI -----------------------------------------------------------------------------
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m sim.scenes generate --goal G --difficulty D --seed S [--out FILE]``."""
-    parser = argparse.ArgumentParser(
-        prog="python -m sim.scenes",
-        description="Seeded ground-truth scenes (thesis 5.1). Prints the scene JSON on stdout.",
-    )
-    sub = parser.add_subparsers(dest="command", required=True)
-    gen = sub.add_parser("generate", help="generate one scene")
-    gen.add_argument("--goal", required=True, choices=GOAL_KINDS)
-    gen.add_argument(
-        "--difficulty",
-        required=True,
-        type=int,
-        help="occluders (search goals) or tower height (stack)",
-    )
-    gen.add_argument("--seed", required=True, type=int)
-    gen.add_argument("--out", help="also write the JSON to this file")
-    args = parser.parse_args(argv)
-    try:
-        scene = generate_scene(args.goal, args.difficulty, args.seed)
-    except SceneGenerationError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    text = scene.to_json()
-    if args.out:
-        from boxels.scene import save_scene
-
-        save_scene(scene, args.out)
-    print(text)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,56 @@
+"""What an episode of the agent ends with: its exit reason and its report."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+__all__ = ["ExitReason", "AgentReport"]
+
+
+class ExitReason(StrEnum):
+    """Why an episode ended: the one list of exit reasons."""
+
+    SUCCESS = "success"
+    TIMED_OUT = "timed_out"
+    NO_PLAN_FOUND = "no_plan_found"
+    SEARCH_EXHAUSTED = "search_exhausted"
+    FALSE_SUCCESS = "false_success"
+    RELEASE_FAILED = "release_failed"
+    ERROR = "error"
+
+
+@dataclass
+class AgentReport:
+    """What the agent did in one episode.
+
+    Attributes:
+        exit_reason: why it ended.
+        message: the reason in words (the error text for ``error``).
+        planning_time_s: wall time inside planner calls [s].
+        planner_calls: planner calls made.
+        counts: boxel counts of the first partition.
+        init_facts: grounded initial facts of the first planner call.
+        plan: executed actions, in order.
+        leaf: leaf size of the first partition [m].
+        senses: sense actions executed.
+        repartitions: partitions built after the first.
+        events: observations, contradictions and replans, in order.
+        final_state: physical snapshot at the end.
+    """
+
+    exit_reason: ExitReason = ExitReason.ERROR
+    message: str = ""
+    planning_time_s: float = 0.0
+    planner_calls: int = 0
+    counts: dict[str, int] = field(
+        default_factory=lambda: {"object": 0, "shadow": 0, "free_space": 0}
+    )
+    init_facts: int = 0
+    plan: list[str] = field(default_factory=list)
+    leaf: float | None = None
+    senses: int = 0
+    repartitions: int = 0
+    events: list[str] = field(default_factory=list)
+    final_state: dict[str, Any] = field(default_factory=dict)

@@ -1,0 +1,67 @@
+"""``python -m sim.scenes generate --goal G --difficulty D --seed S [--out FILE]``."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from boxels.scene import GOAL_KINDS, save_scene
+from sim.scenes.generator import DIFFICULTY_RANGE, SceneGenerationError, generate_scene
+
+
+def _ranges() -> str:
+    return "; ".join(f"{g} {lo}-{hi}" for g, (lo, hi) in DIFFICULTY_RANGE.items())
+
+
+def _writable(path: str) -> str | None:
+    """Why ``path`` cannot be written, or None (checked before any work)."""
+    p = Path(path)
+    if p.is_dir():
+        return f"{path} is a directory"
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        return f"its folder {parent} does not exist"
+    if not os.access(p if p.exists() else parent, os.W_OK):
+        return "permission denied"
+    return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Generate one scene and print its JSON; exit 2 with a one-line error on bad input."""
+    parser = argparse.ArgumentParser(
+        prog="python -m sim.scenes",
+        description="Seeded ground-truth scenes (thesis 5.1). Prints the scene JSON on stdout; "
+        "the same goal, difficulty and seed always give the same scene.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    gen = sub.add_parser("generate", help="generate one scene")
+    gen.add_argument("--goal", required=True, choices=GOAL_KINDS)
+    gen.add_argument(
+        "--difficulty",
+        required=True,
+        type=int,
+        help=f"occluders (search goals) or tower height (stack): {_ranges()}",
+    )
+    gen.add_argument("--seed", required=True, type=int, help="a non-negative integer")
+    gen.add_argument("--out", help="also write the JSON to this file")
+    args = parser.parse_args(argv)
+    if args.out is not None:
+        why = _writable(args.out)
+        if why is not None:
+            print(f"error: cannot write --out {args.out}: {why}", file=sys.stderr)
+            return 2
+    try:
+        scene = generate_scene(args.goal, args.difficulty, args.seed)
+    except SceneGenerationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.out:
+        save_scene(scene, args.out)
+    print(scene.to_json())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
