@@ -31,7 +31,7 @@ from sim.execution import (
 )
 from sim.perception.oracle import detect, sense_region
 
-__all__ = ["RegionReport", "GoalReport", "SimWorld"]
+__all__ = ["RegionReport", "GoalReport", "OraclePerception", "SimWorld"]
 
 
 @dataclass(frozen=True)
@@ -59,8 +59,8 @@ class GoalReport:
     reason: str
 
 
-class SimWorld:
-    """A physics backend seen through oracle perception and driven by the execution primitives.
+class OraclePerception:
+    """Detection and region sensing by the backend's ray casts (:mod:`sim.perception.oracle`).
 
     Args:
         backend: the physics world.
@@ -71,7 +71,6 @@ class SimWorld:
         self.backend = backend
         self.cameras = tuple(cameras)
 
-    # -- perception --------------------------------------------------------------
     def detect(self) -> list[ObjectSpec]:
         """Objects some camera sees now, at their measured poses."""
         return [d.to_object_spec() for d in detect(self.backend, self.cameras)]
@@ -87,6 +86,39 @@ class SimWorld:
             blocked_by=tuple(obs.blocked_by),
             visible_fraction=float(obs.visible_fraction),
         )
+
+
+class SimWorld:
+    """A physics backend seen through a perception and driven by the execution primitives.
+
+    Args:
+        backend: the physics world.
+        cameras: the cameras perception looks through (the scene's).
+        perception: what detects objects and senses regions (anything with
+            ``detect()`` and ``sense_region(lo, hi, sought, known)``); default
+            :class:`OraclePerception` over ``backend`` and ``cameras``.
+    """
+
+    def __init__(
+        self,
+        backend: PhysicsBackend,
+        cameras: Sequence[CameraSpec],
+        perception: Any = None,
+    ):
+        self.backend = backend
+        self.cameras = tuple(cameras)
+        self.perception = perception or OraclePerception(backend, self.cameras)
+
+    # -- perception --------------------------------------------------------------
+    def detect(self) -> list[ObjectSpec]:
+        """Objects some camera sees now, at their measured poses."""
+        return self.perception.detect()
+
+    def sense_region(
+        self, lo: Sequence[float], hi: Sequence[float], sought: str | None, known: set[str]
+    ) -> RegionReport:
+        """Look into ``[lo, hi]`` [m] for ``sought``; ``known`` names the objects known."""
+        return self.perception.sense_region(lo, hi, sought, known)
 
     # -- the arm -----------------------------------------------------------------
     def arm_q(self) -> np.ndarray:
