@@ -153,6 +153,9 @@ def test_a_target_behind_an_occluder_is_found_by_moving_it_and_looking():
     assert any("revealed" in e or "tgt seen at" in e for e in r.events), r.events
     assert world.held == "tgt" and "tgt" in agent.model.known
     assert r.repartitions >= 1  # occ moved, tgt appeared
+    # found, but the rest of the plan used its assumed pose: one replan, for that reason
+    assert r.replan_reasons == {"sense_found": 1} and r.planner_calls == 2
+    assert r.fd_calls >= r.planner_calls
 
 
 def test_a_pick_that_keeps_failing_ends_the_episode_without_looping():
@@ -161,6 +164,7 @@ def test_a_pick_that_keeps_failing_ends_the_episode_without_looping():
     assert r.exit_reason is ExitReason.NO_PLAN_FOUND
     assert f"failed {MAX_SAME_FAILURES} times" in r.message and "missed_grasp" in r.message
     assert world.calls == [("pick", "tgt")] * MAX_SAME_FAILURES
+    assert r.replan_reasons == {"execution_failed": MAX_SAME_FAILURES - 1}
 
 
 def test_a_plan_that_ends_but_fails_the_physical_check_is_a_false_success():
@@ -176,3 +180,5 @@ def test_a_target_that_is_nowhere_ends_search_exhausted_after_every_shadow_is_se
     assert r.exit_reason is ExitReason.SEARCH_EXHAUSTED, (r.message, r.events)
     assert ("sense", "ghost") in world.calls
     assert agent.belief.unknown_shadows == [] and agent.belief.hidden == ["ghost"]
+    assert sum(r.replan_reasons.values()) == r.planner_calls - 1
+    assert set(r.replan_reasons) <= {"sense_empty", "sense_blocked", "unprotected_retry"}

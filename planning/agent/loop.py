@@ -57,7 +57,7 @@ import numpy as np
 from boxels.geometry import AABB
 from boxels.scene import SceneSpec
 from planning.agent.model import WorldModel
-from planning.agent.report import AgentReport, ExitReason
+from planning.agent.report import AgentReport, ExitReason, ReplanReason
 from planning.agent.world import ActionOutcome, SenseStatus, World
 from planning.errors import PlanningError
 from planning.motion.ik import ArmIK, IKConfig, descent, lift_path
@@ -108,6 +108,19 @@ class AgentConfig:
 
 class _Contradiction(Exception):
     """Internal: execution disagrees with the plan; abandon the rest and replan."""
+
+    def __init__(self, message: str, reason: ReplanReason):
+        self.reason = reason
+        super().__init__(message)
+
+
+#: A look's status -> why it makes the agent replan.
+_SENSE_REASONS = {
+    SenseStatus.EMPTY: ReplanReason.SENSE_EMPTY,
+    SenseStatus.REVEALED: ReplanReason.SENSE_REVEALED,
+    SenseStatus.OCCUPIED: ReplanReason.SENSE_OCCUPIED,
+    SenseStatus.BLOCKED: ReplanReason.SENSE_BLOCKED,
+}
 
 
 class _EpisodeEnd(Exception):
@@ -173,10 +186,12 @@ class SensePlanActAgent:
         self._failures: dict[tuple, int] = {}
         self._escapes = 0
         self._ik_loose: ArmIK | None = None
+        self._sense_reason = ReplanReason.SENSE_BLOCKED  # what the last look means for a replan
         self.planner: TaskPlanner | None = None
         self.planner_unprotected: TaskPlanner | None = None  # built on first need (see _plan)
         self._t0 = time.monotonic()
         self.deadline = float("inf")
+        self._replan_reason: ReplanReason | None = None  # why the next planner call is made
 
     @property
     def belief(self) -> Any:
@@ -230,6 +245,7 @@ class SensePlanActAgent:
                     f"every shadow observed and {sorted(self.belief.hidden)} not found",
                 )
             if self.escape_contact():
+                self._replan_reason = self._replan_reason or ReplanReason.CONTACT_ESCAPE
                 continue  # the arm moved: perceive and refresh the belief again
             plan = self._plan()
             if self._execute(plan):
@@ -292,6 +308,7 @@ class SensePlanActAgent:
             )
             if self.planner_unprotected is None:
                 self.planner_unprotected = TaskPlanner(self._planner_config)
+            self._replan_reason = ReplanReason.UNPROTECTED_RETRY
             result = self._solve(self.planner_unprotected, self.deadline)
         if self.report.planner_calls <= 2 and result.init_facts and not self.report.init_facts:
             self.report.init_facts = int(result.init_facts[0])
@@ -308,12 +325,20 @@ class SensePlanActAgent:
         raise _EpisodeEnd(ExitReason.ERROR, f"planner error: {result.message}")
 
     def _solve(self, planner: TaskPlanner, deadline: float) -> Any:
+        report = self.report
+        if report.planner_calls:
+            why = (self._replan_reason or ReplanReason.EXECUTION_FAILED).value
+            report.replan_reasons[why] = report.replan_reasons.get(why, 0) + 1
+        self._replan_reason = None
         t0 = time.monotonic()
+        result = None
         try:
-            return planner.solve(None, self.belief, self.world.arm_q(), self.goal_spec, deadline)
+            result = planner.solve(None, self.belief, self.world.arm_q(), self.goal_spec, deadline)
+            return result
         finally:
-            self.report.planning_time_s += time.monotonic() - t0
-            self.report.planner_calls += 1
+            report.planning_time_s += time.monotonic() - t0
+            report.planner_calls += 1
+            report.fd_calls += int(getattr(result, "planner_calls", 0) or 0)
 
     def escape_contact(self) -> bool:
         """Lift the hand clear when the arm's current configuration collides in the belief.
@@ -377,6 +402,7 @@ class SensePlanActAgent:
             try:
                 if action.name == "sense":
                     if not self._sense(action, plan[i + 1 :]):
+                        self._replan_reason = self._replan_reason or self._sense_reason
                         held = self.model.held
                         if held is not None and _releases(plan[i + 1 :], held):
                             deferred = f"{action} contradicted the plan while holding {held}"
@@ -392,6 +418,7 @@ class SensePlanActAgent:
                 else:
                     raise AgentError(f"unknown action {action.name!r}", action.name)
             except _Contradiction as why:
+                self._replan_reason = self._replan_reason or why.reason
                 held = self.model.held
                 if held is not None and _releases(plan[i + 1 :], held):
                     deferred = f"{why} (while holding {held})"
@@ -427,6 +454,7 @@ class SensePlanActAgent:
         failed; replan.
         """
         self.report.senses += 1
+        self._sense_reason = ReplanReason.SENSE_BLOCKED
         model = self.model
         sought = action.object
         lo, hi = action.box
@@ -451,6 +479,11 @@ class SensePlanActAgent:
             + (f"; revealed {revealed}" if revealed else "")
             + (f"; blocked by {list(obs.blocked_by)}" if obs.blocked_by else "")
             + f"; camera sees {obs.visible_fraction:.0%}, {gained / region.volume:.0%} now observed"
+        )
+        self._sense_reason = (
+            ReplanReason.SENSE_FOUND
+            if found
+            else _SENSE_REASONS.get(obs.status, ReplanReason.SENSE_BLOCKED)
         )
         held = model.held
         if not found and held is not None and obs.blocked_by and set(obs.blocked_by) <= {held}:
@@ -504,7 +537,7 @@ class SensePlanActAgent:
                 ExitReason.NO_PLAN_FOUND,
                 f"{action.name} {action.object} at {list(where)} failed {MAX_SAME_FAILURES} times: {reason}",
             )
-        raise _Contradiction(f"{action}: {reason}")
+        raise _Contradiction(f"{action}: {reason}", ReplanReason.EXECUTION_FAILED)
 
     def _pick(self, action: Any) -> None:
         name = action.object
@@ -547,12 +580,14 @@ class SensePlanActAgent:
             self._perceive()
             if action.name != "move":
                 self._failed(action, f"failed physically: {res.reason}")
-            raise _Contradiction(f"{action} failed physically: {res.reason}")
+            raise _Contradiction(
+                f"{action} failed physically: {res.reason}", ReplanReason.EXECUTION_FAILED
+            )
         if res.disturbed:
             self._perceive()
             known = [n for n in res.disturbed if n in self.model.known]
             if known:
-                raise _Contradiction(f"{action} disturbed {known}")
+                raise _Contradiction(f"{action} disturbed {known}", ReplanReason.DISTURBED)
 
     # -- the end ------------------------------------------------------------------------
     def _final_check(self) -> None:

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
-__all__ = ["ExitReason", "AgentReport"]
+__all__ = ["ExitReason", "ReplanReason", "AgentReport"]
 
 
 class ExitReason(StrEnum):
@@ -21,6 +21,31 @@ class ExitReason(StrEnum):
     ERROR = "error"
 
 
+class ReplanReason(StrEnum):
+    """Why the agent asked the planner again (every planner call after the first has one).
+
+    ``sense_found``: the sought object was found, but later actions relied on
+    its assumed pose. ``sense_empty``, ``sense_revealed``, ``sense_occupied``,
+    ``sense_blocked``: a look contradicted the optimistic assumption (the
+    region was empty, held another object, held only known objects, or could
+    not be seen). ``execution_failed``: a primitive failed physically or had no
+    straight descent. ``disturbed``: an action moved another known object.
+    ``contact_escape``: the arm was lifted out of contact before planning.
+    ``unprotected_retry``: the view-protecting call found nothing in time and
+    was retried with unprotected places.
+    """
+
+    SENSE_FOUND = "sense_found"
+    SENSE_EMPTY = "sense_empty"
+    SENSE_REVEALED = "sense_revealed"
+    SENSE_OCCUPIED = "sense_occupied"
+    SENSE_BLOCKED = "sense_blocked"
+    EXECUTION_FAILED = "execution_failed"
+    DISTURBED = "disturbed"
+    CONTACT_ESCAPE = "contact_escape"
+    UNPROTECTED_RETRY = "unprotected_retry"
+
+
 @dataclass
 class AgentReport:
     """What the agent did in one episode.
@@ -30,6 +55,10 @@ class AgentReport:
         message: the reason in words (the error text for ``error``).
         planning_time_s: wall time inside planner calls [s].
         planner_calls: planner calls made.
+        replan_reasons: planner calls after the first, counted by
+            :class:`ReplanReason` value (they sum to ``planner_calls - 1``).
+        fd_calls: Fast Downward calls inside all planner calls (a failed stream
+            makes the lazy search call it again).
         counts: boxel counts of the first partition.
         init_facts: grounded initial facts of the first planner call.
         plan: executed actions, in order.
@@ -44,6 +73,8 @@ class AgentReport:
     message: str = ""
     planning_time_s: float = 0.0
     planner_calls: int = 0
+    replan_reasons: dict[str, int] = field(default_factory=dict)
+    fd_calls: int = 0
     counts: dict[str, int] = field(
         default_factory=lambda: {"object": 0, "shadow": 0, "free_space": 0}
     )
