@@ -171,6 +171,10 @@ class MujocoBackend(PhysicsBackend):
         self._hand = m.body("hand").id
         self._robot_bodies = {m.body(b).id for b in panda.LINK_BODIES}
         self._gripper_bodies = {m.body(b).id for b in ("hand", "left_finger", "right_finger")}
+        self._robot_mask = np.zeros(m.nbody, bool)
+        self._robot_mask[list(self._robot_bodies)] = True
+        self._gripper_mask = np.zeros(m.nbody, bool)
+        self._gripper_mask[list(self._gripper_bodies)] = True
         self._names = [o.name for o in self.scene.objects]
         self._obj_body = {n: m.body(n).id for n in self._names}
         self._obj_geom = {n: m.geom(n).id for n in self._names}
@@ -607,17 +611,21 @@ class MujocoBackend(PhysicsBackend):
         self.data.qvel[dof : dof + 6] = 0.0
 
     def _collect_contacts(self, out: set[tuple[str, str]]) -> None:
+        """Add the unintended contacts of this step to ``out`` (vectorised: called every step)."""
+        n = self.data.ncon
+        if n == 0:
+            return
+        geoms = self.data.contact.geom[:n]  # (n, 2)
+        bodies = self.model.geom_bodyid[geoms]  # (n, 2)
+        keep = self._robot_mask[bodies].any(axis=1)
         held_body = self._obj_body.get(self._held) if self._held else None
-        for c in self.data.contact[: self.data.ncon]:
-            b1 = int(self.model.geom_bodyid[c.geom1])
-            b2 = int(self.model.geom_bodyid[c.geom2])
-            robot1, robot2 = b1 in self._robot_bodies, b2 in self._robot_bodies
-            involves_held = held_body is not None and held_body in (b1, b2)
-            if not (robot1 or robot2 or involves_held):
-                continue  # objects resting on each other or the table
-            if held_body is not None and {b1, b2} & self._gripper_bodies and held_body in (b1, b2):
-                continue  # the intended grasp
-            out.add(tuple(sorted((self._geom_owner(c.geom1), self._geom_owner(c.geom2)))))
+        if held_body is not None:
+            held = (bodies == held_body).any(axis=1)
+            grasp = held & self._gripper_mask[bodies].any(axis=1)  # the intended grasp
+            keep = (keep | held) & ~grasp
+        # objects resting on each other or on the table are not reported
+        for g1, g2 in geoms[keep]:
+            out.add(tuple(sorted((self._geom_owner(int(g1)), self._geom_owner(int(g2))))))
 
     def _objects_at_rest(self) -> bool:
         for name, dof in self._obj_dof.items():
