@@ -30,7 +30,8 @@ import numpy as np
 from boxels.scene import SceneSpec
 from planning.motion.collision import Attachment, CollisionWorld
 from planning.motion.grasps import sample_grasps
-from planning.motion.ik import ArmIK, KinSolution, compute_kin, compute_stack_kin, descent
+from planning.motion.ik import ArmIK
+from planning.motion.kinematics import KinSolution, compute_kin, compute_stack_kin, descent
 from planning.motion.paths import MotionConfig, MotionStatus, path_is_free, plan_motion
 
 GOALS = (("holding", (1, 2, 3, 4)), ("find-and-tray-stack", (1, 2, 3)))

@@ -67,8 +67,9 @@ def _summary(samples: list[float], **extra) -> dict:
 def _one_call(planner, belief, goal) -> tuple[float, float, int, str]:
     """Problem construction + one Fast Downward call; (total [s], FD [s], init facts, status)."""
     from planning.task.problem import GoalSpec, task_facts, to_up_problem
+    from planning.task.scene import PlanningScene
     from planning.task.search import LazyConfig, LazySolver
-    from planning.task.streams import PlanningScene, thesis_streams
+    from planning.task.streams import thesis_streams
 
     t0 = time.perf_counter()
     g = GoalSpec.from_dict(goal)

@@ -228,7 +228,7 @@ def test_an_arm_left_in_contact_is_lifted_clear_before_planning():
     # colliding in the belief: every motion would start in collision, so the
     # agent first lifts the hand straight up until it is clear
     from planning.motion.grasps import gripper_rotation
-    from planning.task.streams import PlanningScene
+    from planning.task.scene import PlanningScene
 
     s = scene(
         [cube("cubeB", 0.5, 0.1, 0.05), cube("occA", 0.55, -0.15, 0.07, 0.09, "occluder")],

@@ -132,7 +132,8 @@ PNP_SCENE = SceneSpec(
 def stack_plan():
     """Joint trajectories (from the planner's own IK) that put cube a on cube b."""
     from planning.motion.grasps import sample_grasps
-    from planning.motion.ik import ArmIK, compute_kin, compute_stack_kin, descent
+    from planning.motion.ik import ArmIK
+    from planning.motion.kinematics import compute_kin, compute_stack_kin, descent
 
     ik = ArmIK()
     grasp = next(sample_grasps(CUBE_A, [CUBE_B]))
@@ -233,7 +234,8 @@ def test_ray_cast_oracle_agrees_on_every_corner_sightline(goal, difficulty):
 
 def test_scripted_pick_and_place_on_the_table_lands_the_same():
     from planning.motion.grasps import sample_grasps
-    from planning.motion.ik import ArmIK, compute_kin, descent
+    from planning.motion.ik import ArmIK
+    from planning.motion.kinematics import compute_kin, descent
     from sim import checks
     from sim.engines.mujoco import MujocoBackend
     from sim.execution import PickMotion, PlaceMotion, execute_pick, execute_place

@@ -10,10 +10,8 @@ import pytest
 from boxels.scene import ObjectSpec
 from planning.motion.collision import CollisionWorld
 from planning.motion.grasps import gripper_rotation, sample_grasps
-from planning.motion.ik import (
-    ArmIK,
-    IKConfig,
-    IKError,
+from planning.motion.ik import ArmIK, IKConfig, IKError
+from planning.motion.kinematics import (
     compute_kin,
     compute_stack_kin,
     descent,

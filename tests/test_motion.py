@@ -8,7 +8,8 @@ import pytest
 from boxels.scene import ObjectSpec
 from planning.motion.collision import Attachment, CollisionWorld
 from planning.motion.grasps import sample_grasps
-from planning.motion.ik import ArmIK, compute_kin
+from planning.motion.ik import ArmIK
+from planning.motion.kinematics import compute_kin
 from planning.motion.paths import (
     START_LIMIT_TOL,
     MotionConfig,

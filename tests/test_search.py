@@ -16,14 +16,9 @@ from planning.belief import Belief
 from planning.task.plan import PlanStatus
 from planning.task.planner import PlannerConfig, TaskPlanner
 from planning.task.problem import GoalSpec, task_facts
+from planning.task.scene import PlanningScene
 from planning.task.search import LazyConfig, LazySolver, validate_plan
-from planning.task.streams import (
-    ContextSampler,
-    GraspSampler,
-    PlanningScene,
-    Stream,
-    thesis_streams,
-)
+from planning.task.streams import ContextSampler, GraspSampler, Stream, thesis_streams
 from sim.scenes import generate_scene
 
 HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])

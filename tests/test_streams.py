@@ -7,12 +7,10 @@ import pytest
 
 from boxels.partition import build_partition
 from planning.belief import Belief
+from planning.task.scene import PARK_POS, ConfigValue, PlanningScene
 from planning.task.streams import (
-    PARK_POS,
     Atom,
-    ConfigValue,
     ContextFreeSampler,
-    PlanningScene,
     Stream,
     StreamError,
     grasp_clear,

@@ -60,10 +60,11 @@ from planning.agent.model import WorldModel
 from planning.agent.report import AgentReport, ExitReason, ReplanReason
 from planning.agent.world import ActionOutcome, SenseStatus, World
 from planning.errors import PlanningError
-from planning.motion.ik import ArmIK, IKConfig, descent, lift_path
+from planning.motion.ik import ArmIK, IKConfig
+from planning.motion.kinematics import descent, lift_path
 from planning.task.plan import PlanStatus
 from planning.task.planner import PlannerConfig, TaskPlanner
-from planning.task.streams import PlanningScene
+from planning.task.scene import PlanningScene
 
 __all__ = ["AgentConfig", "AgentError", "SensePlanActAgent", "MAX_SAME_FAILURES"]
 

@@ -1,4 +1,4 @@
-"""Inverse kinematics with mink: the ``compute-kin`` and ``compute-stack-kin`` streams.
+"""Inverse kinematics of the Panda's gripper site with mink.
 
 :class:`ArmIK` solves for an arm configuration that puts the Panda's
 ``gripper`` site at a pose: a mink ``FrameTask`` on the site, a light
@@ -11,64 +11,33 @@ of it, each steering the solver to another local solution. A solve converges to 
 solutions outside the joint limits are rejected; everything is
 deterministic. One ``mink.Configuration`` and one set of tasks are reused.
 
-The stream functions work on plain data (``ObjectSpec``, boxes as ``(lo, hi)``
-arrays, grasps) and yield :class:`KinSolution` records: the approach
-configuration plus what motion planning must exclude (the target at a pick)
-and the attachment the grasp produces.
-
-* :func:`compute_kin` (object ``o`` in boxel ``b`` with grasp ``g``): a pick
-  when ``o``'s centre lies in ``b`` (the object where it is), otherwise a
-  place: ``o`` centred on ``b``'s footprint, resting on ``b``'s bottom face.
-* :func:`compute_stack_kin` (``o`` on ``support`` with ``g``): ``o``'s bottom
-  on the support's current top face, centred on it.
-* :func:`descent` computes the contact configuration and the straight-line
-  descent from the approach, each waypoint seeded from the previous one so
-  the arm stays in the branch the planner validated.
+Where the arm must be to pick, place or stack an object, and the straight
+descents to contact, are in :mod:`planning.motion.kinematics`.
 
 Example:
-    >>> from boxels.scene import ObjectSpec
-    >>> from planning.motion.grasps import sample_grasps
+    >>> import numpy as np
+    >>> from planning.motion.grasps import gripper_rotation
     >>> ik = ArmIK()
-    >>> cube = ObjectSpec("c", size=(0.05, 0.05, 0.05), pos=(0.5, 0.1, 0.025))
-    >>> grasp = next(sample_grasps(cube))
-    >>> sol = next(compute_kin(ik, cube, grasp, cube.aabb()))
-    >>> sol.kind, sol.exclude
-    ('pick', frozenset({'c'}))
-    >>> d = descent(ik, sol)
-    >>> d.ok, d.waypoints.shape[1]
-    (True, 7)
+    >>> res = ik.solve((0.5, 0.1, 0.1), gripper_rotation(0.0), np.zeros(7))  # doctest: +SKIP
+    >>> res.success                                                          # doctest: +SKIP
+    True
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import mink
 import mujoco
 import numpy as np
 
-from boxels.scene import ObjectSpec
 from planning.errors import PlanningError
-from planning.motion.collision import ARM_JOINTS, PANDA_XML, Attachment, CollisionWorld
-from planning.motion.grasps import Grasp
+from planning.motion.collision import ARM_JOINTS, PANDA_XML
 
-__all__ = [
-    "ArmIK",
-    "Descent",
-    "IKConfig",
-    "IKError",
-    "IKResult",
-    "KinSolution",
-    "compute_kin",
-    "compute_stack_kin",
-    "descent",
-    "lift_path",
-    "placement_on_boxel",
-    "placement_on_support",
-]
+__all__ = ["ArmIK", "IKConfig", "IKError", "IKResult"]
 
 SEED_PERTURBATIONS = np.array(
     [
@@ -150,62 +119,6 @@ class IKResult:
     rot_error: float
     iterations: int
     seed_index: int
-
-
-@dataclass(frozen=True)
-class KinSolution:
-    """A configuration yielded by ``compute-kin`` / ``compute-stack-kin``.
-
-    Attributes:
-        q: arm configuration at the approach pose (7,) [rad]; motions are
-            planned to and from it.
-        kind: ``"pick"``, ``"place"`` or ``"stack"``.
-        object_name: the object grasped or carried.
-        grasp: the grasp used.
-        object_pos: object centre at the pick/placement [m], shape (3,).
-        object_yaw: object yaw at the pick/placement [rad].
-        approach_pos: grasp-point position at the approach pose [m], shape (3,).
-        contact_pos: grasp-point position at contact [m], shape (3,).
-        rotation: gripper rotation (3, 3) for both poses.
-        exclude: world objects motion planning must ignore at this
-            configuration (the target at a pick, where contact is intended).
-        attachment: the held object once this grasp is closed (carried to a
-            place/stack configuration; carried away from a pick after it).
-        support: the support object of a stack, else None.
-    """
-
-    q: np.ndarray
-    kind: str
-    object_name: str
-    grasp: Grasp
-    object_pos: np.ndarray
-    object_yaw: float
-    approach_pos: np.ndarray
-    contact_pos: np.ndarray
-    rotation: np.ndarray
-    exclude: frozenset[str]
-    attachment: Attachment
-    support: str | None = None
-
-
-@dataclass(frozen=True)
-class Descent:
-    """The straight-line approach-to-contact motion of a grasp.
-
-    Attributes:
-        ok: every waypoint solved (and was collision-free when checked).
-        contact_q: arm configuration at contact (7,) [rad], None when not ok.
-        waypoints: (N, 7) [rad] from the approach configuration to contact
-            (reverse it to lift); up to the failure point when not ok.
-        reason: why it failed ("" when ok).
-        colliding_pair: the colliding (geom, geom) pair when a collision stopped it.
-    """
-
-    ok: bool
-    contact_q: np.ndarray | None
-    waypoints: np.ndarray
-    reason: str = ""
-    colliding_pair: tuple[str, str] | None = field(default=None)
 
 
 def _rotation_error(r_target: np.ndarray, r: np.ndarray) -> float:
@@ -470,233 +383,3 @@ class ArmIK:
 
 
 # -- placements ---------------------------------------------------------------------
-
-
-def placement_on_boxel(
-    obj: ObjectSpec, boxel: tuple[Sequence[float], Sequence[float]]
-) -> np.ndarray:
-    """Centre [m] of ``obj`` centred on a boxel's footprint, resting on its bottom face."""
-    lo, hi = (np.asarray(v, dtype=float) for v in boxel)
-    if (
-        lo.shape != (3,)
-        or hi.shape != (3,)
-        or np.any(hi < lo)
-        or not np.all(np.isfinite(np.r_[lo, hi]))
-    ):
-        raise IKError(
-            f"a boxel is (lo, hi) with 3 finite numbers each and hi >= lo, got {boxel!r}", boxel
-        )
-    return np.array([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, lo[2] + obj.size[2] / 2.0])
-
-
-def placement_on_support(obj: ObjectSpec, support: ObjectSpec) -> tuple[np.ndarray, float]:
-    """Centre [m] and yaw [rad] of ``obj`` resting centred on ``support``'s current top face.
-
-    The yaw is the support's face direction (support yaw + k * pi/2) nearest
-    the object's current yaw, so the tower stays aligned and the wrist turns least.
-    """
-    top = support.pos[2] + support.size[2] / 2.0
-    k = round((obj.yaw - support.yaw) / (math.pi / 2))
-    yaw = math.remainder(support.yaw + k * math.pi / 2, 2 * math.pi)
-    return np.array([support.pos[0], support.pos[1], top + obj.size[2] / 2.0]), yaw
-
-
-def _kin_solutions(
-    ik: ArmIK,
-    obj: ObjectSpec,
-    grasp: Grasp,
-    pos: np.ndarray,
-    yaw: float,
-    kind: str,
-    support: str | None,
-) -> Iterator[KinSolution]:
-    if grasp.object_name != obj.name:
-        raise IKError(f"grasp is for {grasp.object_name!r}, not for object {obj.name!r}", grasp)
-    placed = obj.moved(tuple(pos), yaw)
-    approach = grasp.approach_position(placed)
-    contact = grasp.contact_position(placed)
-    closing = grasp.closing_yaw(placed)
-    rot = grasp.rotation(placed)
-    attachment = Attachment.from_grasp(obj, grasp)
-    exclude = frozenset({obj.name}) if kind == "pick" else frozenset()
-    for res in ik.solutions(approach, closing):
-        yield KinSolution(
-            res.q,
-            kind,
-            obj.name,
-            grasp,
-            pos,
-            yaw,
-            approach,
-            contact,
-            rot,
-            exclude,
-            attachment,
-            support,
-        )
-
-
-def compute_kin(
-    ik: ArmIK,
-    obj: ObjectSpec,
-    grasp: Grasp,
-    boxel: tuple[Sequence[float], Sequence[float]] | None = None,
-) -> Iterator[KinSolution]:
-    """The ``compute-kin`` stream: approach configurations for ``obj`` at ``boxel``.
-
-    Args:
-        ik: the solver.
-        obj: the object as believed (current pose).
-        grasp: a grasp of ``obj``.
-        boxel: ``(lo, hi)`` [m]. When it contains ``obj``'s centre (or is
-            None) this is a pick at the current pose; otherwise a place:
-            ``obj`` centred on the boxel's footprint, on its bottom face, with
-            its current yaw.
-
-    Yields:
-        distinct :class:`KinSolution` s, one per seed that converges.
-    """
-    centre = np.asarray(obj.pos, dtype=float)
-    if boxel is None:
-        kind, pos = "pick", centre
-    else:
-        lo, hi = (np.asarray(v, dtype=float) for v in boxel)
-        if (
-            lo.shape == (3,)
-            and hi.shape == (3,)
-            and np.all(centre >= lo - 1e-6)
-            and np.all(centre <= hi + 1e-6)
-        ):
-            kind, pos = "pick", centre
-        else:
-            kind, pos = "place", placement_on_boxel(obj, boxel)
-    yield from _kin_solutions(ik, obj, grasp, pos, obj.yaw, kind, None)
-
-
-def compute_stack_kin(
-    ik: ArmIK, obj: ObjectSpec, support: ObjectSpec, grasp: Grasp
-) -> Iterator[KinSolution]:
-    """The ``compute-stack-kin`` stream: approach configurations to put ``obj`` on ``support``.
-
-    The end-effector height comes from the support's current top face (as
-    believed), so towers of any height place exactly: ``obj``'s bottom rests
-    on it, centred, aligned with the support's faces.
-    """
-    if support.name == obj.name:
-        raise IKError(f"an object cannot be stacked on itself ({obj.name!r})", obj.name)
-    pos, yaw = placement_on_support(obj, support)
-    yield from _kin_solutions(ik, obj, grasp, pos, yaw, "stack", support.name)
-
-
-def descent(
-    ik: ArmIK,
-    solution: KinSolution,
-    world: CollisionWorld | None = None,
-    *,
-    step: float = 0.01,
-    max_joint_jump: float = 0.25,
-) -> Descent:
-    """Contact configuration and straight-line descent waypoints of a grasp.
-
-    Each waypoint is solved by IK seeded from the previous one (starting at
-    the approach configuration), so the arm stays in the branch the planner
-    validated; a joint jump larger than ``max_joint_jump`` [rad] between
-    waypoints counts as a branch switch and fails.
-
-    Args:
-        ik: the solver.
-        solution: the approach configuration to descend from.
-        world: when given, waypoints are collision-checked: at a pick the
-            target is excluded; at a place/stack the held object is attached
-            and the final waypoint (resting on the support) is not checked
-            against the world. Checked with zero safety margin.
-        step: spacing of the waypoints along the line [m].
-        max_joint_jump: largest allowed joint change between waypoints [rad].
-    """
-    a, c = solution.approach_pos, solution.contact_pos
-    n = max(1, math.ceil(float(np.linalg.norm(c - a)) / step))
-    waypoints = [solution.q.copy()]
-    q = solution.q
-    for i in range(1, n + 1):
-        target = a + (c - a) * (i / n)
-        res = ik.solve(target, solution.rotation, q)
-        if not res.success:
-            return Descent(
-                False,
-                None,
-                np.array(waypoints),
-                f"IK failed {i}/{n} of the way down (error {res.pos_error:.4f} m)",
-            )
-        if np.max(np.abs(res.q - q)) > max_joint_jump:
-            return Descent(
-                False, None, np.array(waypoints), f"branch switch {i}/{n} of the way down"
-            )
-        q = res.q
-        waypoints.append(q)
-    path = np.array(waypoints)
-    if world is not None:
-        if solution.kind == "pick":
-            ctx = world.context(exclude=solution.exclude)
-            checked = path
-        else:
-            ctx = world.context(attachment=solution.attachment, exclude=solution.exclude)
-            checked = path[:-1]
-        with ctx, world.margin(0.0):
-            for k, wq in enumerate(checked):
-                if not world.check(wq):
-                    pair = world.colliding_pair(wq)
-                    return Descent(
-                        False, None, path[: k + 1], f"collision at waypoint {k}/{n}", pair
-                    )
-    return Descent(True, q.copy(), path)
-
-
-def lift_path(
-    ik: ArmIK,
-    q: Sequence[float],
-    world: CollisionWorld | None = None,
-    *,
-    max_lift: float = 0.15,
-    step: float = 0.01,
-    max_joint_jump: float = 0.25,
-) -> np.ndarray | None:
-    """Waypoints lifting the gripper straight up from ``q`` until the arm is clear.
-
-    Each waypoint is ``step`` [m] above the previous one, at the same hand
-    orientation, solved by IK seeded from the previous waypoint. The path
-    ends at the first waypoint that ``world`` finds collision-free (with the
-    world's safety margin, as motion planning checks its start); without a
-    world, at ``max_lift``.
-
-    This is how the agent gets the arm out of contact it cannot plan from:
-    say a released object leaned on the fingers and now overlaps them in the
-    belief, so every motion from the current configuration starts in
-    collision.
-
-    Args:
-        ik: the solver.
-        q: the current arm configuration (7,) [rad] (the first waypoint).
-        world: collision world in the state to escape from, or None.
-        max_lift: highest lift tried [m].
-        step: spacing of the waypoints [m].
-        max_joint_jump: largest joint change between waypoints [rad] (a
-            bigger one is a branch switch: no path).
-
-    Returns:
-        ``(N, 7)`` waypoints from ``q``, or None when IK fails, the branch
-        switches, or no waypoint up to ``max_lift`` is clear.
-    """
-    q = np.asarray(q, dtype=float)
-    pos, rot = ik.forward(q)
-    waypoints = [q.copy()]
-    current = q
-    for i in range(1, max(1, math.ceil(max_lift / step - 1e-9)) + 1):
-        target = pos + np.array([0.0, 0.0, min(i * step, max_lift)])
-        res = ik.solve(target, rot, current)
-        if not res.success or np.max(np.abs(res.q - current)) > max_joint_jump:
-            return None
-        current = res.q
-        waypoints.append(current.copy())
-        if world is not None and world.check(current):
-            return np.array(waypoints)
-    return np.array(waypoints) if world is None else None

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from planning.motion.grasps import Grasp
-from planning.motion.ik import KinSolution
+from planning.motion.kinematics import KinSolution
 from planning.task.problem import TaskFacts
 
 __all__ = ["PlanStatus", "PlannedAction", "PlanResult"]

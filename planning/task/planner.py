@@ -24,8 +24,9 @@ from planning.task.domain import BoxelDomain
 from planning.task.fd import FastDownward, FDConfig
 from planning.task.plan import PlanResult, PlanStatus
 from planning.task.problem import GoalSpec, task_facts
+from planning.task.scene import PlanningScene
 from planning.task.search import LazyConfig, LazySolver
-from planning.task.streams import PlanningScene, thesis_streams
+from planning.task.streams import thesis_streams
 
 __all__ = ["PlannerConfig", "TaskPlanner"]
 

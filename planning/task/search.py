@@ -41,18 +41,13 @@ from typing import Any
 import numpy as np
 
 from planning.errors import PlanningError
-from planning.motion.ik import KinSolution
+from planning.motion.kinematics import KinSolution
 from planning.task.domain import BoxelDomain
 from planning.task.fd import FastDownward, FDConfig, FDResult, FDStatus
 from planning.task.plan import PlannedAction, PlanResult, PlanStatus
 from planning.task.problem import TaskFacts, to_up_problem
-from planning.task.streams import (
-    ConfigValue,
-    PlanningScene,
-    PlanState,
-    Stream,
-    TrajectoryValue,
-)
+from planning.task.scene import ConfigValue, PlanningScene, PlanState, TrajectoryValue
+from planning.task.streams import Stream
 
 __all__ = ["LazyConfig", "LazySolver", "validate_plan"]
 

@@ -25,17 +25,14 @@ implementations (``planning.motion.grasps``, ``planning.motion.ik``, ``planning.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
-import numpy as np
-
-from boxels.scene import ObjectSpec
 from planning.belief import Belief
 from planning.errors import PlanningError
-from planning.motion.collision import Attachment, CollisionWorld
 from planning.motion.grasps import Grasp, sample_grasps
-from planning.motion.ik import ArmIK, IKConfig, KinSolution, compute_kin, compute_stack_kin
-from planning.motion.paths import MotionConfig, plan_motion
+from planning.motion.kinematics import compute_kin, compute_stack_kin
+from planning.motion.paths import plan_motion
+from planning.task.scene import ConfigValue, PlanningScene, PlanState, TrajectoryValue
 
 __all__ = [
     "Atom",
@@ -43,10 +40,6 @@ __all__ = [
     "StreamError",
     "ContextFreeSampler",
     "ContextSampler",
-    "ConfigValue",
-    "TrajectoryValue",
-    "PlanState",
-    "PlanningScene",
     "GraspSampler",
     "KinSampler",
     "StackKinSampler",
@@ -54,8 +47,6 @@ __all__ = [
     "grasp_clear",
     "thesis_streams",
 ]
-
-PARK_POS = (0.0, 0.0, -5.0)  # [m] where a hidden object's collision box waits, out of reach
 
 
 class StreamError(PlanningError, ValueError):
@@ -181,180 +172,6 @@ class Stream:
 
 
 # --- values -----------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ConfigValue:
-    """A named arm configuration and what it is for.
-
-    Attributes:
-        kind: ``initial``, ``pick``, ``place`` or ``stack``.
-        object: the object grasped / carried (None for ``initial``).
-        boxel: the boxel (pick/place) or support object (stack) it serves.
-        q: arm configuration (7,) [rad], None while optimistic.
-        solution: the IK stream's record (grasp, object pose, exclusions), if any.
-    """
-
-    kind: str
-    object: str | None = None
-    boxel: str | None = None
-    q: np.ndarray | None = field(default=None, compare=False)
-    solution: KinSolution | None = field(default=None, compare=False)
-
-
-@dataclass(frozen=True)
-class TrajectoryValue:
-    """A collision-free arm path (N, 7) [rad] between two configurations."""
-
-    path: np.ndarray | None = field(default=None, compare=False)
-    direct: bool = False
-
-
-@dataclass(frozen=True)
-class PlanState:
-    """Where the plan has put things at one step.
-
-    Attributes:
-        poses: object -> (centre [m] (3,), yaw [rad]) of every object not held.
-        held: the held object and its grasp, or None.
-        on: top -> support.
-    """
-
-    poses: tuple[tuple[str, tuple[float, float, float], float], ...]
-    held: tuple[str, Grasp] | None = None
-    on: tuple[tuple[str, str], ...] = ()
-
-    def pose(self, name: str) -> tuple[tuple[float, float, float], float] | None:
-        for n, p, y in self.poses:
-            if n == name:
-                return p, y
-        return None
-
-    def key(self) -> tuple:
-        held = None if self.held is None else (self.held[0], self.held[1])
-        return (
-            tuple((n, tuple(round(v, 5) for v in p), round(y, 5)) for n, p, y in self.poses),
-            held,
-        )
-
-    def moved(self, name: str, pos, yaw: float) -> PlanState:
-        rest = [(n, p, y) for n, p, y in self.poses if n != name]
-        rest.append((name, tuple(float(v) for v in pos), float(yaw)))
-        return replace(self, poses=tuple(sorted(rest)))
-
-    def lifted(self, name: str, grasp: Grasp) -> PlanState:
-        return replace(
-            self,
-            poses=tuple((n, p, y) for n, p, y in self.poses if n != name),
-            held=(name, grasp),
-            on=tuple((a, b) for a, b in self.on if a != name),
-        )
-
-    def released(self, pos, yaw: float, support: str | None = None) -> PlanState:
-        name = self.held[0]
-        state = replace(self, held=None).moved(name, pos, yaw)
-        if support is not None:
-            state = replace(state, on=tuple(sorted((*state.on, (name, support)))))
-        return state
-
-
-# --- the planning scene the samplers work in --------------------------------------------
-
-
-class PlanningScene:
-    """The belief's objects as specs, the IK solver and the collision world.
-
-    Built once per planner call from the belief (never the simulator's truth).
-    A hidden object is assumed at a shadow's floor centre when a plan senses
-    it there; its collision box is parked out of reach until then.
-
-    Args:
-        belief: the robot's belief.
-        ik_config: IK settings.
-        motion_config: motion-planning settings (attempt k multiplies the
-            time budget by 2**k and changes the seed).
-    """
-
-    def __init__(
-        self,
-        belief: Belief,
-        ik_config: IKConfig | None = None,
-        motion_config: MotionConfig | None = None,
-        ik: ArmIK | None = None,
-    ):
-        self.belief = belief
-        self.specs: dict[str, ObjectSpec] = {}
-        for name, ob in belief.objects.items():
-            pos = ob.pos if ob.pos is not None else PARK_POS
-            self.specs[name] = ObjectSpec(
-                name,
-                ob.size,
-                pos,
-                ob.yaw,
-                movable=ob.movable,
-                role="tray" if ob.is_tray else "cube",
-            )
-        self.ik = ik or ArmIK(config=ik_config)
-        self.world = CollisionWorld(
-            list(self.specs.values()), table_height=belief.partition.table_height
-        )
-        self.motion_config = motion_config or MotionConfig()
-        self.pickable = self._pickable_boxels()
-
-    def _pickable_boxels(self) -> dict[str, set[str]]:
-        """Object -> boxels it can be picked from now or after a sense (table-level shadows)."""
-        out: dict[str, set[str]] = {}
-        # A hidden cube rests on the table, so it meets a shadow whose floor is the table.
-        surface = self.belief.surface_ids()
-        unknown = {s for s in self.belief.unknown_shadows if s in surface}
-        for name, ob in self.belief.objects.items():
-            where = self.belief.location(name)
-            boxels = {where} if where is not None else set()
-            if not ob.pose_known:
-                boxels |= unknown
-            out[name] = boxels
-        return out
-
-    def assumed_spec(self, name: str, boxel: str | None = None) -> ObjectSpec:
-        """The object's spec, placed at a shadow's floor centre if it is hidden there."""
-        spec = self.specs[name]
-        if self.belief.objects[name].pose_known or boxel is None:
-            return spec
-        r = self.belief.boxels[boxel]
-        pos = (0.5 * (r.lo[0] + r.hi[0]), 0.5 * (r.lo[1] + r.hi[1]), r.lo[2] + spec.size[2] / 2.0)
-        return spec.moved(pos)
-
-    def initial_state(self) -> PlanState:
-        poses = []
-        for name, ob in self.belief.objects.items():
-            if ob.pos is not None and name != self.belief.held:
-                poses.append((name, tuple(ob.pos), ob.yaw))
-        held = None
-        if self.belief.held is not None:  # planning from a held object (a replan mid-carry)
-            name = self.belief.held
-            grasp = getattr(self.belief, "held_grasp", None) or next(
-                sample_grasps(self.specs[name]), None
-            )
-            held = None if grasp is None else (name, grasp)
-        return PlanState(tuple(sorted(poses)), held, tuple(sorted(self.belief.on.items())))
-
-    def apply_state(self, state: PlanState) -> Attachment | None:
-        """Move the collision world's boxes to ``state``; return the held object's attachment."""
-        present = {n for n, _, _ in state.poses}
-        for n, p, y in state.poses:
-            self.world.set_object_pose(n, p, y)
-        for n in self.specs:
-            if n not in present and (state.held is None or state.held[0] != n):
-                self.world.set_object_pose(n, PARK_POS, 0.0)
-        if state.held is None:
-            return None
-        name, grasp = state.held
-        return Attachment.from_grasp(self.specs[name], grasp)
-
-    def spec_in(self, name: str, state: PlanState) -> ObjectSpec:
-        pose = state.pose(name)
-        spec = self.specs[name]
-        return spec if pose is None else spec.moved(pose[0], pose[1])
 
 
 # --- the four thesis streams ---------------------------------------------------------------
