@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from experiments import bench_world
+from experiments.bench import world as bench_world
 
 
 def test_bench_world_json(capsys):

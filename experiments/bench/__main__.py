@@ -1,6 +1,6 @@
 """Benchmarks that print their figures: ``python -m experiments.bench SUITE [--json]``.
 
-Suites live in their own modules (``experiments.bench_<suite>``), each with a
+Suites live in their own modules (``experiments.bench.<suite>``), each with a
 ``main(argv) -> int``; this entry point only dispatches, so suites can be run
 and extended independently.
 """
@@ -11,10 +11,10 @@ import importlib
 import sys
 
 SUITES = {
-    "partition": "experiments.bench_partition",
-    "world": "experiments.bench_world",
-    "components": "experiments.bench_components",
-    "planner": "experiments.bench_planner",
+    "partition": "experiments.bench.partition",
+    "world": "experiments.bench.world",
+    "components": "experiments.bench.components",
+    "planner": "experiments.bench.planner",
 }
 
 
