@@ -17,11 +17,11 @@ import pytest
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from experiments.episode import (  # noqa: E402
+from experiments.episode import main  # noqa: E402
+from experiments.episodes import (  # noqa: E402
     EpisodeConfig,
     EpisodeConfigError,
     code_version,
-    main,
     run_episode,
     variant_settings,
 )
@@ -161,7 +161,7 @@ def test_errors_become_records_not_crashes():
 
 def test_config_validation_names_the_field():
     with pytest.raises(
-        EpisodeConfigError, match="variant='fancy' is not allowed; allowed: semantic"
+        EpisodeConfigError, match="variant: 'fancy' is not allowed; allowed: semantic"
     ):
         EpisodeConfig("holding", 2, 0, variant="fancy")
     with pytest.raises(EpisodeConfigError, match="budget"):
