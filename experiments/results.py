@@ -1,6 +1,6 @@
 """Results store: one JSON record per line in ``OUT/results.jsonl``.
 
-A record is the episode result of DESIGN.md ("Episode result JSON": goal,
+A record is the episode record of ``docs/usage.md`` (goal,
 variant, difficulty, seed, backend, success, exit_reason, planning_time_s,
 wall_time_s, replans, planner_calls, counts, init_facts, plan, version, ...)
 plus two fields the runner adds: ``cell`` (the :class:`Cell` that produced
@@ -24,6 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from experiments.errors import ExperimentError
+from planning.agent.loop import ExitReason
+
 RESULTS_FILENAME = "results.jsonl"
 
 #: Fields every record must carry to be counted in a report.
@@ -36,32 +39,21 @@ REQUIRED_FIELDS: tuple[str, ...] = (
     "exit_reason",
 )
 
-#: Exit reasons of the episode contract (DESIGN.md); the order is the legend order.
-EXIT_REASONS: tuple[str, ...] = (
-    "success",
-    "timed_out",
-    "no_plan_found",
-    "search_exhausted",
-    "false_success",
-    "release_failed",
-    "error",
-)
+#: Exit reasons of the episode contract, as :class:`ExitReason` lists them (the legend order).
+EXIT_REASONS: tuple[str, ...] = tuple(reason.value for reason in ExitReason)
 
 
-class ResultsError(Exception):
-    """Root of the results-store errors."""
+class ResultsError(ExperimentError):
+    """Root of the results-store errors (``value``: the path concerned)."""
 
 
 class ResultsPathError(ResultsError):
-    """The results file or its directory cannot be written.
+    """The results file or its directory cannot be written (``value``: the path)."""
 
-    Attributes:
-        path: the offending path.
-    """
-
-    def __init__(self, path: Path, reason: str) -> None:
-        self.path = Path(path)
-        super().__init__(f"cannot write results at {str(path)!r}: {reason}")
+    @classmethod
+    def at(cls, path: str | os.PathLike[str], reason: str) -> ResultsPathError:
+        """The error for ``path``, with the reason it cannot be written."""
+        return cls(f"cannot write results at {os.fspath(path)!r}: {reason}", Path(path))
 
 
 @dataclass(frozen=True)
@@ -206,8 +198,35 @@ class LoadedResults:
         return list(by_key.values())
 
 
+#: Fields that must be text when present.
+TEXT_FIELDS: tuple[str, ...] = ("goal", "variant", "exit_reason", "backend", "key")
+
+#: Fields the reports compute with: a number or null when present.
+NUMBER_FIELDS: tuple[str, ...] = (
+    "planning_time_s",
+    "wall_time_s",
+    "budget_s",
+    "init_facts",
+    "replans",
+    "planner_calls",
+    "leaf",
+    "requested_leaf",
+)
+
+#: Fields that must be a JSON object (or null) when present.
+OBJECT_FIELDS: tuple[str, ...] = ("counts", "cell", "final_state", "goal_spec")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def validate_record(record: Any) -> str | None:
-    """Why ``record`` is not a usable record, or ``None`` when it is."""
+    """Why ``record`` is not a usable record, or ``None`` when it is.
+
+    Beyond the required fields, every field a report computes with is checked
+    for its type, so one wrong-typed value rejects its line, not the report.
+    """
     if not isinstance(record, dict):
         return f"expected a JSON object, got {type(record).__name__}"
     missing = [name for name in REQUIRED_FIELDS if name not in record]
@@ -215,8 +234,30 @@ def validate_record(record: Any) -> str | None:
         return f"missing fields {missing}; a record needs {list(REQUIRED_FIELDS)}"
     if not isinstance(record["success"], bool):
         return f"success must be true or false, got {record['success']!r}"
-    if not isinstance(record["difficulty"], int) or not isinstance(record["seed"], int):
+    if not all(
+        isinstance(record[f], int) and not isinstance(record[f], bool)
+        for f in ("difficulty", "seed")
+    ):
         return f"difficulty and seed must be integers, got {record['difficulty']!r}, {record['seed']!r}"
+    for name in TEXT_FIELDS:
+        if name in record and not isinstance(record[name], str):
+            return f"{name} must be a string, got {record[name]!r}"
+    for name in NUMBER_FIELDS:
+        if record.get(name) is not None and not _is_number(record[name]):
+            return f"{name} must be a number or null, got {record[name]!r}"
+    for name in OBJECT_FIELDS:
+        if record.get(name) is not None and not isinstance(record[name], dict):
+            return f"{name} must be an object or null, got {record[name]!r}"
+    counts = record.get("counts") or {}
+    bad = {k: v for k, v in counts.items() if not _is_number(v)}
+    if bad:
+        return f"counts must map kinds to numbers, got {bad!r}"
+    cell = record.get("cell") or {}
+    for name in ("budget", "leaf", "leaf_scale"):
+        if cell.get(name) is not None and not _is_number(cell[name]):
+            return f"cell.{name} must be a number or null, got {cell[name]!r}"
+    if record.get("plan") is not None and not isinstance(record["plan"], list):
+        return f"plan must be a list or null, got {record['plan']!r}"
     return None
 
 
@@ -308,7 +349,7 @@ class ResultsWriter:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
         except OSError as exc:
-            raise ResultsPathError(self.path, exc.strerror or str(exc)) from exc
+            raise ResultsPathError.at(self.path, exc.strerror or str(exc)) from exc
         self._repair_unterminated_tail()
 
     def _repair_unterminated_tail(self) -> None:
@@ -327,7 +368,7 @@ class ResultsWriter:
         line = encode_record(record)
         written = os.write(self._fd, line)
         if written != len(line):
-            raise ResultsPathError(self.path, f"short write: {written} of {len(line)} bytes")
+            raise ResultsPathError.at(self.path, f"short write: {written} of {len(line)} bytes")
         if self._fsync:
             os.fsync(self._fd)
 

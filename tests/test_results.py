@@ -124,9 +124,9 @@ def test_numpy_values_are_written_as_plain_json(tmp_path):
     np = pytest.importorskip("numpy")
     path = tmp_path / "results.jsonl"
     with ResultsWriter(path, fsync=False) as writer:
-        writer.append(_record(0, planning_time_s=np.float64(1.5), counts=np.array([1, 2])))
+        writer.append(_record(0, planning_time_s=np.float64(1.5), q=np.array([1, 2])))
     record = load_results(path).records[0]
-    assert record["planning_time_s"] == 1.5 and record["counts"] == [1, 2]
+    assert record["planning_time_s"] == 1.5 and record["q"] == [1, 2]
 
 
 def _append_many(path: str, worker: int) -> None:
