@@ -247,7 +247,7 @@ def run_cells_from_args(cells: Sequence[Cell], args: argparse.Namespace, desc: s
 
 def write_summary(out: Path, summary: RunSummary, args: argparse.Namespace) -> Path:
     """``OUT/summary.json``: the run's counts, wall time and Table 5.1 rows."""
-    from experiments.report import table_5_1
+    from experiments.aggregate import table_5_1
     from experiments.results import load_results
 
     records = load_results(out).latest()
@@ -302,12 +302,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     write_summary(out, summary, args)
     if not args.no_report and (summary.finished or summary.skipped):
-        from experiments.report import build_report, render_table_5_1, table_5_1
+        from experiments.aggregate import table_5_1
+        from experiments.report import build_report, render_table_5_1
         from experiments.results import load_results
 
-        report, figures = build_report(out)
+        files = build_report(out)
         print(render_table_5_1(table_5_1(load_results(out).latest())))
-        print(f"\nreport: {report} ({len(figures)} figures in {report.parent / 'figures'})")
+        print(f"\nreport: {files.report} ({len(files.figures)} figures in {out / 'figures'})")
     print(
         f"wall time {time.monotonic() - started:.0f} s: {summary.finished} cell(s) run, "
         f"{summary.skipped} skipped (already done); exit reasons {dict(summary.exit_reasons)}",

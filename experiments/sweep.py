@@ -34,7 +34,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from experiments.aggregate import GOAL_ORDER, mean_counts, mean_or_none, ordered
 from experiments.episode import BACKEND_NAMES, GOALS
+from experiments.figures import no_data_figure, pyplot, save_figure
 from experiments.headline import (
     HeadlineArgumentError,
     check_budget,
@@ -42,15 +44,7 @@ from experiments.headline import (
     parse_ints,
     run_cells_from_args,
 )
-from experiments.report import (
-    GOAL_ORDER,
-    ReportError,
-    fmt_num,
-    fmt_pct,
-    mean_counts,
-    mean_or_none,
-    ordered,
-)
+from experiments.report import ReportError, ReportFiles, fmt_num, fmt_pct
 from experiments.results import Cell, ResultsError, load_results
 from experiments.runner import DEFAULT_GRACE_S, EPISODE_PRELOAD, PRELOAD, episode_cell
 
@@ -166,9 +160,9 @@ def arm_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def figure_boxels_vs_leaf(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     """Figure 5.10: mean boxel count (total, free space) per arm, one panel per goal."""
-    from experiments.report import _pyplot, _save
-
-    plt = _pyplot()
+    if not rows:
+        return no_data_figure("Boxel count vs free-space leaf (cf. thesis Fig. 5.10)", path)
+    plt = pyplot()
     goals = ordered((r["goal"] for r in rows), GOAL_ORDER)
     fig, axes = plt.subplots(1, len(goals), figsize=(5.0 * len(goals), 3.8), squeeze=False)
     for ax, goal in zip(axes[0], goals, strict=True):
@@ -188,14 +182,14 @@ def figure_boxels_vs_leaf(rows: Sequence[dict[str, Any]], path: Path) -> Path:
         ax.grid(axis="y", alpha=0.3)
     axes[0][-1].legend(fontsize=8)
     fig.suptitle("Boxel count vs free-space leaf (cf. thesis Fig. 5.10)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def figure_success_time(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     """Success rate and mean success-only planning time per arm, one line per goal."""
-    from experiments.report import _pyplot, _save
-
-    plt = _pyplot()
+    if not rows:
+        return no_data_figure("Resolution sweep: success and planning time per arm", path)
+    plt = pyplot()
     arms = ordered((r["arm"] for r in rows), list(ARMS))
     fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(10.0, 3.6))
     for goal in ordered((r["goal"] for r in rows), GOAL_ORDER):
@@ -213,20 +207,21 @@ def figure_success_time(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     ax_s.set_ylim(0, 105)
     ax_s.legend(fontsize=8)
     fig.suptitle("Resolution sweep: success and planning time per arm")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
-def build_sweep_report(out_dir: str | os.PathLike[str]) -> tuple[Path, list[Path]]:
+def build_sweep_report(out_dir: str | os.PathLike[str]) -> ReportFiles:
     """Rebuild ``OUT/report.md`` and the sweep figures from ``OUT/results.jsonl``.
 
+    Always writes the report; invalid lines are skipped and listed, figures
+    without data say "no data".
+
     Raises:
-        ReportError: no valid record.
+        ReportError: ``report.md`` cannot be written.
     """
     out_dir = Path(out_dir)
     loaded = load_results(out_dir)
     records = loaded.latest()
-    if not records:
-        raise ReportError(loaded.path or out_dir, "no valid records to report")
     rows = arm_rows(records)
     figures = [
         figure_boxels_vs_leaf(rows, out_dir / "figures" / "fig5_10_boxel_count_vs_leaf.png"),
@@ -240,6 +235,8 @@ def build_sweep_report(out_dir: str | os.PathLike[str]) -> tuple[Path, list[Path
         "arm's floor (1.5x / 2x: multiples of each scene's auto leaf).",
         "",
     ]
+    if not records:
+        lines += ["**No valid record to report**; the table is empty.", ""]
     if loaded.corrupt:
         lines += [f"**{len(loaded.corrupt)} corrupt line(s) skipped:**", ""]
         lines += [f"- {c}" for c in loaded.corrupt] + [""]
@@ -262,8 +259,11 @@ def build_sweep_report(out_dir: str | os.PathLike[str]) -> tuple[Path, list[Path
     lines += ["", "## Figures", ""]
     lines += [f"![{f.stem}]({os.path.relpath(f, out_dir)})" for f in figures]
     report = out_dir / "report.md"
-    report.write_text("\n".join(lines) + "\n")
-    return report, figures
+    try:
+        report.write_text("\n".join(lines) + "\n")
+    except OSError as exc:
+        raise ReportError(f"cannot write {str(report)!r}: {exc.strerror or exc}", report) from exc
+    return ReportFiles(report, figures, len(records), len(loaded.corrupt))
 
 
 # ---------------------------------------------------------------------------
@@ -310,12 +310,12 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.report_only:
         try:
-            report, figures = build_sweep_report(args.report_only)
+            files = build_sweep_report(args.report_only)
         except ReportError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
-        print(f"wrote {report} and {len(figures)} figure(s)")
-        return 0
+        print(f"wrote {files.report} and {len(files.figures)} figure(s)")
+        return 0 if files.records else 1
     try:
         arms = parse_choices("--arms", args.arms, tuple(ARMS))
         goals = parse_choices("--goals", args.goals, GOALS)
@@ -337,8 +337,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if summary.finished or summary.skipped:
-        report, figures = build_sweep_report(args.out)
-        print(report.read_text())
+        files = build_sweep_report(args.out)
+        print(files.report.read_text())
     print(
         f"wall time {time.monotonic() - started:.0f} s: {summary.finished} cell(s) run, "
         f"{summary.skipped} skipped; exit reasons {dict(summary.exit_reasons)}",

@@ -8,15 +8,14 @@ import sys
 
 import pytest
 
-from experiments.report import (
+from experiments.aggregate import (
     THESIS_TABLE_5_1,
-    ReportError,
-    build_report,
     cumulative_solve_rate,
     mean_counts,
     success_by_difficulty,
     table_5_1,
 )
+from experiments.report import build_report
 from experiments.results import load_results
 
 
@@ -132,10 +131,14 @@ def test_report_cli_rebuilds_markdown_and_figures_from_the_records(tmp_path):
         assert f"(figures/{name})" in text
 
 
-def test_report_of_an_empty_file_is_an_error_naming_it(tmp_path):
+def test_a_file_without_valid_records_still_gets_a_report_saying_so(tmp_path):
     (tmp_path / "results.jsonl").write_text("garbage\n")
-    with pytest.raises(ReportError, match="no valid records to report; 1 corrupt line"):
-        build_report(tmp_path)
+    files = build_report(tmp_path)
+    assert (files.records, files.skipped_lines) == (0, 1)
+    text = files.report.read_text()
+    assert "**No valid record to report**" in text
+    assert "1 corrupt line(s)" in text and "line 1: invalid JSON" in text
+    assert all(f.exists() for f in files.figures) and len(files.figures) == 5
 
 
 def test_thesis_table_has_every_goal_and_variant():
@@ -147,7 +150,8 @@ def test_thesis_table_has_every_goal_and_variant():
 
 def test_figures_show_the_records(tmp_path):
     _write(tmp_path / "results.jsonl", RECORDS)
-    report, figures = build_report(tmp_path)
+    files = build_report(tmp_path)
+    report, figures = files.report, files.figures
     assert report == tmp_path / "report.md"
     assert len(load_results(tmp_path).records) == len(RECORDS)
     assert {p.parent for p in figures} == {tmp_path / "figures"}
