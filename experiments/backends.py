@@ -717,7 +717,7 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     if not args.report_only:
-        from experiments.results import ResultsError
+        from experiments.errors import ExperimentError
         from experiments.runner import run_cells
 
         seeds = range(args.first_seed, args.first_seed + args.seeds)
@@ -732,15 +732,15 @@ def main(argv: list[str] | None = None) -> int:
                 progress=not args.no_progress,
                 desc="backends",
             )
-        except ResultsError as exc:
-            print(f"error: {exc} (use --resume or --overwrite)", file=sys.stderr)
+        except ExperimentError as exc:
+            print(f"error: {exc}", file=sys.stderr)
             return 2
         print(
             f"{summary.finished} episode(s) run, {summary.skipped} skipped, in {summary.wall_time_s:.1f} s",
             file=sys.stderr,
         )
         if summary.interrupted:
-            return 130
+            return summary.exit_code
     report(out)
     return 0
 

@@ -32,77 +32,26 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
-from experiments.episode import BACKEND_NAMES, GOALS, VARIANTS
-from experiments.results import Cell, ResultsError
-from experiments.runner import DEFAULT_GRACE_S, EPISODE_CELL, RunSummary, run_cells
+from experiments.cli_args import (
+    FlagError,
+    add_runner_flags,
+    check_budget,
+    check_difficulties,
+    check_runner_flags,
+    parse_choices,
+    parse_ints,
+    parse_seeds,
+    run_cells_from_args,
+)
+from experiments.episodes import BACKEND_NAMES, GOALS, VARIANTS
+from experiments.errors import ExperimentError
+from experiments.results import Cell
+from experiments.runner import EPISODE, RunSummary
 
 DEFAULT_DIFFICULTIES = (2, 3, 4)
 DEFAULT_SEEDS = 8
 DEFAULT_BUDGET_S = 120.0
 DEFAULT_OUT = "out/headline"
-
-
-class HeadlineArgumentError(ValueError):
-    """A command-line value is not allowed.
-
-    Attributes:
-        option: the flag, for example ``--goals``.
-        value: the offending value.
-    """
-
-    def __init__(self, option: str, value: object, allowed: str) -> None:
-        self.option = option
-        self.value = value
-        super().__init__(f"{option}: {value!r} is not allowed; {allowed}")
-
-
-def parse_choices(option: str, text: str, allowed: Sequence[str]) -> tuple[str, ...]:
-    """A comma-separated list of names, each one of ``allowed`` (order kept, no repeats)."""
-    names = [t.strip() for t in text.split(",") if t.strip()]
-    if not names:
-        raise HeadlineArgumentError(option, text, f"give one or more of: {', '.join(allowed)}")
-    for name in names:
-        if name not in allowed:
-            raise HeadlineArgumentError(option, name, f"valid values: {', '.join(allowed)}")
-    return tuple(dict.fromkeys(names))
-
-
-def parse_ints(option: str, text: str, *, count_means_range: bool = False) -> tuple[int, ...]:
-    """Integers from ``"2,3,4"``, ranges ``"0-9"``, or (seeds) a count ``"30"`` = 0..29.
-
-    Args:
-        option: the flag, for messages.
-        text: the value.
-        count_means_range: a single integer N means ``0..N-1``.
-    """
-    text = text.strip()
-    if count_means_range and text.isdigit():
-        count = int(text)
-        if count < 1:
-            raise HeadlineArgumentError(option, text, "a seed count must be >= 1")
-        return tuple(range(count))
-    values: list[int] = []
-    for part in (p.strip() for p in text.split(",")):
-        try:
-            if "-" in part[1:]:
-                lo, hi = part.split("-", 1) if not part.startswith("-") else (part, "")
-                values.extend(range(int(lo), int(hi) + 1))
-            else:
-                values.append(int(part))
-        except ValueError:
-            raise HeadlineArgumentError(
-                option, text, "expected integers like 2,3,4 or a range like 0-9"
-            ) from None
-    if not values:
-        raise HeadlineArgumentError(option, text, "expected at least one integer")
-    return tuple(dict.fromkeys(values))
-
-
-def check_budget(budget: float) -> float:
-    """``--budget`` as given, when it is a finite number of seconds > 0 (NaN is not)."""
-    if not (0 < budget < float("inf")):
-        raise HeadlineArgumentError("--budget", budget, "a finite number of seconds > 0")
-    return budget
 
 
 def headline_cells(
@@ -154,8 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--difficulties",
         default=",".join(map(str, DEFAULT_DIFFICULTIES)),
-        help="comma list or range of difficulties: occluders (holding, find-and-tray-stack) or "
-        "tower height (stack); default 2,3,4",
+        help="comma list or range of difficulties: occluders (holding 1-6, find-and-tray-stack "
+        "1-5) or tower height (stack 2-5); default 2,3,4",
     )
     p.add_argument(
         "--seeds",
@@ -169,80 +118,27 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SECONDS",
         help=f"wall-clock budget per episode (default {DEFAULT_BUDGET_S:g}; thesis 1800)",
     )
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=None,
-        help="episodes in parallel (default: the cores; with --ray: the cluster's CPUs)",
-    )
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
-    p.add_argument("--resume", action="store_true", help="skip cells already in OUT/results.jsonl")
-    p.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="move an existing OUT/results.jsonl aside (kept as .bak) and start over",
-    )
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco", help="physics backend")
-    p.add_argument(
-        "--ray",
-        metavar="ADDRESS",
-        default=None,
-        help="run the cells as Ray tasks: 'auto' (the running cluster), 'local' (start Ray "
-        "here) or an address; needs the 'cluster' extra",
-    )
-    p.add_argument(
-        "--grace",
-        type=float,
-        default=DEFAULT_GRACE_S,
-        metavar="SECONDS",
-        help=f"hard-kill a cell this long past its budget (default {DEFAULT_GRACE_S:g})",
-    )
+    add_runner_flags(p, DEFAULT_OUT, EPISODE.spec)
     p.add_argument("--no-report", action="store_true", help="do not rebuild the report at the end")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
-    p.add_argument("--cell-fn", default=EPISODE_CELL, help=argparse.SUPPRESS)  # for tests
     return p
 
 
-def _cells_from_args(args: argparse.Namespace) -> list[Cell]:
+def cells_from_args(args: argparse.Namespace) -> list[Cell]:
+    """The cells the flags ask for, every flag checked first.
+
+    Raises:
+        FlagError: the first bad flag, with what is valid.
+    """
     goals = parse_choices("--goals", args.goals, GOALS)
     variants = parse_choices("--variants", args.variants, VARIANTS)
     difficulties = parse_ints("--difficulties", args.difficulties)
-    if min(difficulties) < 1:
-        raise HeadlineArgumentError("--difficulties", args.difficulties, "difficulties are >= 1")
-    seeds = parse_ints("--seeds", args.seeds, count_means_range=True)
+    check_difficulties("--difficulties", args.difficulties, difficulties, goals)
+    seeds = parse_seeds("--seeds", args.seeds)
     check_budget(args.budget)
-    if args.workers is not None and args.workers < 1:
-        raise HeadlineArgumentError("--workers", args.workers, "an integer >= 1")
-    if args.resume and args.overwrite:
-        raise HeadlineArgumentError("--overwrite", True, "use either --resume or --overwrite")
+    check_runner_flags(args)
     return headline_cells(goals, variants, difficulties, seeds, args.budget, args.backend)
-
-
-def run_cells_from_args(cells: Sequence[Cell], args: argparse.Namespace, desc: str) -> RunSummary:
-    """Run ``cells`` with the runner flags a protocol CLI shares (headline, sweep).
-
-    Args:
-        cells: the cells to run.
-        args: parsed flags ``--out``, ``--cell-fn``, ``--workers``, ``--resume``,
-            ``--overwrite``, ``--grace``, ``--ray`` and ``--no-progress``.
-        desc: label of the progress bar.
-
-    Raises:
-        ResultsError: the output cannot be written or already holds records.
-    """
-    return run_cells(
-        cells,
-        args.out,
-        cell_fn=args.cell_fn,
-        workers=args.workers,
-        resume=args.resume,
-        overwrite=args.overwrite,
-        grace_s=args.grace,
-        ray_address=args.ray,
-        progress=not args.no_progress,
-        desc=desc,
-    )
 
 
 def write_summary(out: Path, summary: RunSummary, args: argparse.Namespace) -> Path:
@@ -258,8 +154,10 @@ def write_summary(out: Path, summary: RunSummary, args: argparse.Namespace) -> P
         "ray": args.ray,
         "cells": summary.total,
         "skipped": summary.skipped,
+        "rerun": summary.rerun,
         "finished": summary.finished,
         "interrupted": summary.interrupted,
+        "stopped_by": summary.stopped_by,
         "exit_reasons_this_run": dict(summary.exit_reasons),
         "corrupt_lines": [str(c) for c in summary.corrupt],
         "table_5_1": [asdict(r) for r in table_5_1(records)] if records else [],
@@ -273,13 +171,14 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point.
 
     Returns:
-        0 when the run finished, 2 on bad arguments or an unwritable output,
-        130 after Ctrl-C (records so far are kept; rerun with ``--resume``).
+        0 when the run finished, 2 on bad arguments, an unwritable or busy
+        output, or an unusable Ray cluster; 130 after Ctrl-C and 143 after
+        SIGTERM (records so far are kept; rerun with ``--resume``).
     """
     args = build_parser().parse_args(argv)
     try:
-        cells = _cells_from_args(args)
-    except HeadlineArgumentError as exc:
+        cells = cells_from_args(args)
+    except FlagError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.dry_run:
@@ -296,8 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     started = time.monotonic()
     try:
-        summary = run_cells_from_args(cells, args, desc="headline")
-    except ResultsError as exc:
+        summary = run_cells_from_args(cells, args, EPISODE, desc="headline")
+    except ExperimentError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     write_summary(out, summary, args)
@@ -314,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{summary.skipped} skipped (already done); exit reasons {dict(summary.exit_reasons)}",
         file=sys.stderr,
     )
-    return 130 if summary.interrupted else 0
+    return summary.exit_code
 
 
 if __name__ == "__main__":

@@ -35,18 +35,23 @@ from pathlib import Path
 from typing import Any
 
 from experiments.aggregate import GOAL_ORDER, mean_counts, mean_or_none, ordered
-from experiments.episode import BACKEND_NAMES, GOALS
-from experiments.figures import no_data_figure, pyplot, save_figure
-from experiments.headline import (
-    HeadlineArgumentError,
+from experiments.cli_args import (
+    FlagError,
+    add_runner_flags,
     check_budget,
+    check_difficulties,
+    check_runner_flags,
     parse_choices,
     parse_ints,
+    parse_seeds,
     run_cells_from_args,
 )
+from experiments.episodes import BACKEND_NAMES, GOALS
+from experiments.errors import ExperimentError
+from experiments.figures import no_data_figure, pyplot, save_figure
 from experiments.report import ReportError, ReportFiles, fmt_num, fmt_pct
-from experiments.results import Cell, ResultsError, load_results
-from experiments.runner import DEFAULT_GRACE_S, EPISODE_PRELOAD, PRELOAD, episode_cell
+from experiments.results import Cell, load_results
+from experiments.runner import EPISODE_PRELOAD, CellFunction, episode_cell
 
 #: Arm label -> (fixed leaf [m] or None, multiple of the auto leaf or None). Order = leaf order.
 ARMS: dict[str, tuple[float | None, float | None]] = {
@@ -59,7 +64,8 @@ ARMS: dict[str, tuple[float | None, float | None]] = {
     "2x": (None, 2.0),
 }
 SWEEP_CELL = "experiments.sweep:sweep_cell"
-PRELOAD[SWEEP_CELL] = (*EPISODE_PRELOAD, "boxels.partition")
+#: The sweep's cell function: an episode's imports plus the partition's (for the scaled arms).
+SWEEP = CellFunction(SWEEP_CELL, (*EPISODE_PRELOAD, "boxels.partition"))
 DEFAULT_GOALS = ("holding", "find-and-tray-stack")
 DEFAULT_DIFFICULTIES = (2, 3)
 DEFAULT_SEEDS = 1
@@ -289,24 +295,29 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seeds", default=str(DEFAULT_SEEDS), help="a count N, a list or a range")
     p.add_argument("--budget", type=float, default=DEFAULT_BUDGET_S, metavar="SECONDS")
-    p.add_argument("--workers", type=int, default=None, help="default: the cores")
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
-    p.add_argument("--resume", action="store_true", help="skip cells already done")
-    p.add_argument("--overwrite", action="store_true", help="move old results aside, start over")
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco")
-    p.add_argument("--ray", metavar="ADDRESS", default=None, help="auto, local or a Ray address")
-    p.add_argument("--grace", type=float, default=DEFAULT_GRACE_S, metavar="SECONDS")
-    p.add_argument("--no-progress", action="store_true")
+    add_runner_flags(p, DEFAULT_OUT, SWEEP.spec)
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
     p.add_argument(
         "--report-only", metavar="OUT", default=None, help="only rebuild the report of OUT"
     )
-    p.add_argument("--cell-fn", default=SWEEP_CELL, help=argparse.SUPPRESS)  # for tests
     return p
 
 
+def cells_from_args(args: argparse.Namespace) -> list[Cell]:
+    """The sweep's cells, every flag checked first (raises :class:`FlagError`)."""
+    arms = parse_choices("--arms", args.arms, tuple(ARMS))
+    goals = parse_choices("--goals", args.goals, GOALS)
+    difficulties = parse_ints("--difficulties", args.difficulties)
+    check_difficulties("--difficulties", args.difficulties, difficulties, goals)
+    seeds = parse_seeds("--seeds", args.seeds)
+    check_budget(args.budget)
+    check_runner_flags(args)
+    return sweep_cells(arms, goals, difficulties, seeds, args.budget, args.backend)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """CLI entry point; 0 done, 1 no records to report, 2 bad input, 130 interrupted."""
+    """CLI entry point; 0 done, 1 no valid record to report, 2 bad input, 130/143 stopped."""
     args = build_parser().parse_args(argv)
     if args.report_only:
         try:
@@ -317,23 +328,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {files.report} and {len(files.figures)} figure(s)")
         return 0 if files.records else 1
     try:
-        arms = parse_choices("--arms", args.arms, tuple(ARMS))
-        goals = parse_choices("--goals", args.goals, GOALS)
-        difficulties = parse_ints("--difficulties", args.difficulties)
-        seeds = parse_ints("--seeds", args.seeds, count_means_range=True)
-        check_budget(args.budget)
-    except HeadlineArgumentError as exc:
+        cells = cells_from_args(args)
+    except FlagError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    cells = sweep_cells(arms, goals, difficulties, seeds, args.budget, args.backend)
     if args.dry_run:
         for cell in cells:
             print(cell.key())
         return 0
     started = time.monotonic()
     try:
-        summary = run_cells_from_args(cells, args, desc="sweep")
-    except ResultsError as exc:
+        summary = run_cells_from_args(cells, args, SWEEP, desc="sweep")
+    except ExperimentError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if summary.finished or summary.skipped:
@@ -344,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{summary.skipped} skipped; exit reasons {dict(summary.exit_reasons)}",
         file=sys.stderr,
     )
-    return 130 if summary.interrupted else 0
+    return summary.exit_code
 
 
 if __name__ == "__main__":

@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from experiments.headline import HeadlineArgumentError, headline_cells, parse_choices, parse_ints
+from experiments.cli_args import FlagError, parse_choices, parse_ints
+from experiments.headline import headline_cells
 from experiments.results import load_results
 
 TESTS_DIR = Path(__file__).resolve().parent
@@ -83,7 +84,7 @@ def test_unwritable_output_fails_before_any_episode(tmp_path):
         "runner_cells:record_cell",
     )
     assert done.returncode == 2
-    assert f"cannot write results at '{blocker / 'out' / 'results.jsonl'}'" in done.stderr
+    assert f"cannot write results at '{blocker / 'out'}'" in done.stderr
     assert "Not a directory" in done.stderr
     assert "headline:" in done.stderr and "wall time" not in done.stderr  # nothing ran
 
@@ -137,6 +138,6 @@ def test_argument_parsers():
         "stack",
         "holding",
     )
-    with pytest.raises(HeadlineArgumentError) as info:
+    with pytest.raises(FlagError) as info:
         parse_choices("--goals", "", ("holding",))
-    assert info.value.option == "--goals"
+    assert info.value.name == "--goals" and info.value.value == ""

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from experiments.output import ResultsExistError
 from experiments.results import Cell, load_results
 from experiments.runner import (
     CellFunctionError,
-    ResultsExistError,
     RunnerError,
     connect_ray,
     resolve_cell_function,
