@@ -18,11 +18,13 @@ from experiments.runner import DEFAULT_GRACE_S, CellFunction, RunSummary, run_ce
 
 __all__ = [
     "MAX_VALUES",
+    "MAX_CELLS",
     "FlagError",
     "parse_choices",
     "parse_ints",
     "parse_seeds",
     "check_difficulties",
+    "check_cell_count",
     "check_budget",
     "check_grace",
     "check_workers",
@@ -33,6 +35,9 @@ __all__ = [
 
 #: Most values one list flag may expand to (``--seeds 0-999999999`` is refused, not run).
 MAX_VALUES = 100_000
+
+#: Most cells one run may have (the thesis's full protocol is 810).
+MAX_CELLS = 100_000
 
 
 class FlagError(SettingError):
@@ -116,6 +121,15 @@ def check_difficulties(
     if any(not lo <= d <= hi for lo, hi in ranges.values() for d in difficulties):
         valid = ", ".join(f"{goal} {lo}-{hi}" for goal, (lo, hi) in ranges.items())
         raise FlagError(option, text, f"valid difficulties: {valid}")
+
+
+def check_cell_count(text: str, *axes: Sequence[object]) -> None:
+    """The product of the axes' lengths must be at most :data:`MAX_CELLS` (blamed on ``--seeds``)."""
+    count = math.prod(len(axis) for axis in axes)
+    if count > MAX_CELLS:
+        raise FlagError(
+            "--seeds", text, f"at most {MAX_CELLS} cells per run; these flags give {count}"
+        )
 
 
 def check_budget(budget: float) -> float:

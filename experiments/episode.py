@@ -100,8 +100,9 @@ def main(argv: list[str] | None = None) -> int:
             video=args.video,
         )
         check_outputs(config)
-    except EpisodeConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except EpisodeConfigError as exc:  # named as the flag that set the field
+        flag = "--" + exc.name.replace("_", "-")
+        print(f"error: {flag}: {exc.value!r} is not allowed; {exc.allowed}", file=sys.stderr)
         return 2
     result = run_episode(config)
     print(result.summary(), file=sys.stderr)

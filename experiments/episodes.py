@@ -147,6 +147,10 @@ def check_outputs(config: EpisodeConfig) -> None:
         if video.is_dir():
             raise EpisodeConfigError("video", str(config.video), "it is a directory; give a file")
     for name, given, directory in targets:
+        if directory.exists() and not directory.is_dir():
+            raise EpisodeConfigError(
+                name, str(given), f"cannot write in {str(directory)!r}: Not a directory"
+            )
         try:
             directory.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryFile(dir=directory):

@@ -25,8 +25,10 @@ class SettingError(ExperimentError, ValueError):
     Attributes:
         name: the setting, a flag such as ``--seeds`` or a field such as ``difficulty``.
         value: the offending value.
+        allowed: what is valid, in words.
     """
 
     def __init__(self, name: str, value: Any, allowed: str):
         self.name = name
+        self.allowed = allowed
         super().__init__(f"{name}: {value!r} is not allowed; {allowed}", value)

@@ -36,6 +36,7 @@ from experiments.cli_args import (
     FlagError,
     add_runner_flags,
     check_budget,
+    check_cell_count,
     check_difficulties,
     check_runner_flags,
     parse_choices,
@@ -136,6 +137,7 @@ def cells_from_args(args: argparse.Namespace) -> list[Cell]:
     difficulties = parse_ints("--difficulties", args.difficulties)
     check_difficulties("--difficulties", args.difficulties, difficulties, goals)
     seeds = parse_seeds("--seeds", args.seeds)
+    check_cell_count(args.seeds, goals, variants, difficulties, seeds)
     check_budget(args.budget)
     check_runner_flags(args)
     return headline_cells(goals, variants, difficulties, seeds, args.budget, args.backend)

@@ -39,6 +39,7 @@ from experiments.cli_args import (
     FlagError,
     add_runner_flags,
     check_budget,
+    check_cell_count,
     check_difficulties,
     check_runner_flags,
     parse_choices,
@@ -311,6 +312,7 @@ def cells_from_args(args: argparse.Namespace) -> list[Cell]:
     difficulties = parse_ints("--difficulties", args.difficulties)
     check_difficulties("--difficulties", args.difficulties, difficulties, goals)
     seeds = parse_seeds("--seeds", args.seeds)
+    check_cell_count(args.seeds, arms, goals, difficulties, seeds)
     check_budget(args.budget)
     check_runner_flags(args)
     return sweep_cells(arms, goals, difficulties, seeds, args.budget, args.backend)
