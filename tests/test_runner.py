@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import datetime
+import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -11,9 +14,17 @@ from pathlib import Path
 
 import pytest
 
-from experiments.output import ResultsExistError
+from experiments.episodes import package_version
+from experiments.output import (
+    LOCK_FILENAME,
+    OutputInUseError,
+    OutputLock,
+    ResultsExistError,
+    backup_path,
+)
 from experiments.results import Cell, load_results
 from experiments.runner import (
+    RAY_CONNECT_TIMEOUT_S,
     CellFunctionError,
     RunnerError,
     connect_ray,
@@ -263,3 +274,165 @@ def test_the_default_cell_function_runs_a_real_episode(tmp_path):
         "error",
     }
     assert record["wall_time_s"] <= record["runner"]["worker_wall_time_s"]
+
+
+# ---------------------------------------------------------------------------
+# Issue 13: resume, backups, one run per folder, SIGTERM, unreachable Ray.
+
+
+def _rewrite(path: Path, change) -> None:
+    records = load_results(path).records
+    path.write_text("".join(json.dumps(change(r)) + "\n" for r in records))
+
+
+def test_resume_runs_again_error_other_budget_and_other_version_records_and_says_so(
+    tmp_path, capsys
+):
+    run_cells(_cells(4), tmp_path, cell_fn="runner_cells:record_cell", workers=2, progress=False)
+
+    def spoil(record):
+        if record["seed"] == 0:
+            record.update(exit_reason="error", success=False)
+        if record["seed"] == 1:
+            record["cell"]["budget"] = 60.0
+        if record["seed"] == 2:
+            record["runner"]["version"] = "0.0.1"
+        return record
+
+    _rewrite(tmp_path / "results.jsonl", spoil)
+    capsys.readouterr()
+    summary = run_cells(
+        _cells(4),
+        tmp_path,
+        cell_fn="runner_cells:record_cell",
+        workers=2,
+        resume=True,
+        progress=False,
+    )
+    assert (summary.skipped, summary.finished) == (1, 3)
+    assert summary.rerun == {
+        "holding|semantic|d2|s0|mujoco": "ended in error",
+        "holding|semantic|d2|s1|mujoco": "made with budget 60 s (now 5 s)",
+        "holding|semantic|d2|s2|mujoco": f"made with version 0.0.1 (now {package_version()})",
+    }
+    err = capsys.readouterr().err
+    assert "resume: running 3 recorded cell(s) again: " in err and "1 ended in error" in err
+    latest = {r["seed"]: r for r in load_results(tmp_path).latest()}
+    assert latest[0]["exit_reason"] == "success" and latest[1]["cell"]["budget"] == 5.0
+
+
+def test_overwrites_in_the_same_second_keep_every_backup(tmp_path):
+    for n in range(1, 4):
+        run_cells(
+            _cells(n), tmp_path, cell_fn="runner_cells:record_cell", overwrite=True, progress=False
+        )
+    backups = sorted(tmp_path.glob("results.jsonl.*.bak"))
+    assert len(backups) == 2  # the first run had nothing to move aside
+    assert sorted(len(load_results(b).records) for b in backups) == [1, 2]
+    now = datetime.datetime(2026, 1, 2, 3, 4, 5, 678901)
+    first = backup_path(tmp_path / "results.jsonl", now)
+    assert first.name == "results.jsonl.20260102-030405.678901.bak"
+    first.write_text("taken")
+    assert backup_path(tmp_path / "results.jsonl", now).name == (
+        "results.jsonl.20260102-030405.678901-1.bak"
+    )
+
+
+HOLD_LOCK = """
+import sys, time
+sys.path[:0] = [{root!r}]
+from experiments.output import OutputLock
+with OutputLock({out!r}):
+    print("locked", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_a_second_run_into_a_folder_in_use_is_refused_with_the_owners_pid(tmp_path):
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK.format(root=str(ROOT), out=str(tmp_path))],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(OutputInUseError, match=f"in use by another run \\(pid {holder.pid} "):
+            run_cells(_cells(1), tmp_path, cell_fn="runner_cells:record_cell", progress=False)
+        assert not (tmp_path / "results.jsonl").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    # the holder died without cleaning up: its lock is stale and is taken over
+    assert (tmp_path / LOCK_FILENAME).exists()
+    lock = OutputLock(tmp_path).acquire()
+    try:
+        assert f"took over the stale lock {tmp_path / LOCK_FILENAME} of pid {holder.pid}" in (
+            lock.took_over
+        )
+        assert "no longer running" in lock.took_over
+    finally:
+        lock.release()
+    assert not (tmp_path / LOCK_FILENAME).exists()
+
+
+def test_a_stale_lock_is_taken_over_with_a_message(tmp_path, capsys):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (tmp_path / LOCK_FILENAME).write_text(f"pid={dead.pid} host=elsewhere started=yesterday\n")
+    summary = run_cells(_cells(2), tmp_path, cell_fn="runner_cells:record_cell", progress=False)
+    assert summary.finished == 2
+    err = capsys.readouterr().err
+    assert f"warning: took over the stale lock {tmp_path / LOCK_FILENAME} of pid {dead.pid}" in err
+    assert not (tmp_path / LOCK_FILENAME).exists()  # released at the end
+
+
+def test_sigterm_stops_like_ctrl_c_keeps_records_and_exits_143(tmp_path):
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(TESTS_DIR)]))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "experiments.headline", "--goals", "holding", "--variants",
+         "semantic", "--difficulties", "2", "--seeds", "8", "--budget", "30", "--workers", "2",
+         "--out", str(out), "--cell-fn", "runner_cells:slow_seed_cell", "--no-progress"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
+    )  # fmt: skip
+    results = out / "results.jsonl"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (
+        results.exists() and results.read_text().count("\n") >= 2
+    ):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    finished = len(load_results(out).records)
+    assert 2 <= finished < 8 and load_results(out).corrupt == []
+    assert f"SIGTERM: stopped; {finished} record(s) of this run are in {results}" in err
+    assert "rerun with --resume" in err
+    assert not (out / LOCK_FILENAME).exists()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stopped_by"] == "SIGTERM" and summary["finished"] == finished
+
+
+@pytest.mark.parametrize("address", ["127.0.0.1:1", "ray://127.0.0.1:1"])
+def test_an_unreachable_ray_address_fails_fast_before_the_output_is_touched(tmp_path, address):
+    started = time.monotonic()
+    with pytest.raises(RunnerError, match=f"--ray: cannot reach '{re.escape(address)}'"):
+        run_cells(
+            _cells(1),
+            tmp_path / "out",
+            cell_fn="runner_cells:record_cell",
+            ray_address=address,
+            progress=False,
+        )
+    assert time.monotonic() - started < RAY_CONNECT_TIMEOUT_S + 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_grace_must_be_a_finite_number_of_seconds(tmp_path):
+    for grace in (-100.0, float("nan"), float("inf")):
+        with pytest.raises(RunnerError, match="grace_s=.* is not allowed"):
+            run_cells(
+                _cells(1), tmp_path, cell_fn="runner_cells:record_cell", grace_s=grace,
+                progress=False,
+            )  # fmt: skip
+    assert not (tmp_path / "results.jsonl").exists()
