@@ -25,6 +25,7 @@ from experiments.episodes import (  # noqa: E402
     run_episode,
     variant_settings,
 )
+from planning.agent.loop import ExitReason  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORD_KEYS = {
@@ -232,3 +233,57 @@ def test_video_has_frames(tmp_path):
 
     frames = iio.imread(written[0], index=None)
     assert frames.shape[0] >= 1 + len(rec["plan"]) and frames.shape[-1] == 3
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["--difficulty", "99", "--seed", "0"], "--difficulty: 99 is not allowed; holding difficulties are 1-6"),
+        (["--difficulty", "2", "--seed", "-1"], "--seed: -1 is not allowed; seeds are integers >= 0"),
+        (["--difficulty", "2", "--seed", "0", "--leaf", "nan"], "--leaf: nan is not allowed"),
+    ],
+)  # fmt: skip
+def test_cli_out_of_range_values_exit_2_with_one_line(capsys, args, expected):
+    # issue 13, case 2: these used to print a traceback and exit 1
+    assert main(["--goal", "holding", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == f"error: {expected}" or err.startswith(f"error: {expected}")
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_difficulty_limits_are_the_scene_generators():
+    from experiments.episodes import difficulty_range
+    from sim.scenes import generate_scene
+
+    for goal in ("holding", "stack", "find-and-tray-stack"):
+        lo, hi = difficulty_range(goal)
+        EpisodeConfig(goal, lo, 0)
+        EpisodeConfig(goal, hi, 0)
+        with pytest.raises(EpisodeConfigError, match=f"{goal} difficulties are {lo}-{hi}"):
+            EpisodeConfig(goal, hi + 1, 0)
+        with pytest.raises(ValueError):
+            generate_scene(goal, hi + 1, 0)
+
+
+@pytest.mark.parametrize("flag", ["--video", "--export-pddl"])
+def test_cli_unwritable_outputs_are_refused_before_the_episode(tmp_path, capsys, flag):
+    # issue 13, case 6: found before the episode runs, not after it
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    target = blocker / ("ep.gif" if flag == "--video" else "pddl")
+    argv = ["--goal", "stack", "--difficulty", "2", "--seed", "1", flag, str(target)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {flag}: '{target}' is not allowed; cannot write in")
+    assert "Not a directory" in err and "planning" not in err  # no episode summary
+
+
+def test_run_episode_with_an_unwritable_video_fails_before_planning(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    result = run_episode(EpisodeConfig("stack", 2, 1, video=blocker / "ep.gif"))
+    assert result.exit_reason is ExitReason.ERROR and result.planner_calls == 0
+    assert "cannot write in" in result.message
+    record = result.to_dict()
+    assert type(record["exit_reason"]) is str and record["exit_reason"] == "error"
+    assert json.loads(json.dumps(record))["exit_reason"] == "error"

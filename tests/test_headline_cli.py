@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -60,14 +61,52 @@ def test_full_protocol_flags_give_810_cells():
             "--variants: 'octree' is not allowed; valid values: semantic, semantic+mbs0.05, uniform",
         ),
         ("--seeds", "a-b", "--seeds: 'a-b' is not allowed; expected integers"),
+        # issue 13, case 2: out-of-range values no longer start cells that all fail
+        (
+            "--difficulties",
+            "99",
+            "--difficulties: '99' is not allowed; valid difficulties: holding 1-6, stack 2-5, "
+            "find-and-tray-stack 1-5",
+        ),
+        ("--difficulties", "1", "valid difficulties: holding 1-6, stack 2-5"),
+        ("--seeds", "-3", "--seeds: '-3' is not allowed; seeds are integers >= 0"),
+        ("--grace", "-100", "--grace: -100.0 is not allowed; a finite number of seconds >= 0"),
+        ("--grace", "nan", "--grace: nan is not allowed; a finite number of seconds >= 0"),
+        ("--budget", "nan", "--budget: nan is not allowed; a finite number of seconds > 0"),
+        # issue 13, case 6: a huge seed range fails at once instead of hanging
+        (
+            "--seeds",
+            "0-999999999",
+            "--seeds: '0-999999999' is not allowed; at most 100000 values (this gives 1000000000)",
+        ),
+        ("--seeds", "50000", "at most 100000 cells per run; these flags give 1350000"),
     ],
 )
 def test_bad_values_list_what_is_valid_and_run_nothing(tmp_path, flag, value, expected):
     out = tmp_path / "out"
-    done = _run(flag, value, "--out", str(out), "--cell-fn", "runner_cells:record_cell")
+    started = time.monotonic()
+    done = _run(f"{flag}={value}", "--out", str(out), "--cell-fn", "runner_cells:record_cell")
     assert done.returncode == 2
     assert expected in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1  # one line naming the valid range
+    assert time.monotonic() - started < 30
     assert not out.exists()
+
+
+def test_a_run_whose_every_cell_errors_still_writes_the_report(tmp_path):
+    # issue 13, case 1: no record has init_facts > 0; the log-scaled figure used to crash
+    out = tmp_path / "run"
+    done = _run(
+        "--goals", "holding,stack", "--variants", "semantic", "--difficulties", "2",
+        "--seeds", "2", "--budget", "5", "--out", str(out),
+        "--cell-fn", "runner_cells:raising_cell", "--no-progress",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert [r["exit_reason"] for r in load_results(out).records] == ["error"] * 4
+    text = (out / "report.md").read_text()
+    assert "| holding | semantic | 2 | 0.0 % (0/2) |" in text
+    assert "4 episode(s) ended in `error`" in text
+    assert (out / "figures" / "init_facts.png").stat().st_size > 2000
 
 
 def test_unwritable_output_fails_before_any_episode(tmp_path):

@@ -156,3 +156,64 @@ def test_figures_show_the_records(tmp_path):
     assert len(load_results(tmp_path).records) == len(RECORDS)
     assert {p.parent for p in figures} == {tmp_path / "figures"}
     assert len(figures) == 7  # 5.4, 5.5, 5.6 (two goals present), 5.8, 5.9, 5.12, init facts
+
+
+def test_report_without_any_init_facts_is_written_with_no_data_figures(tmp_path):
+    # issue 13, case 1: every cell errored or was killed, so no record has init_facts > 0
+    failed = [
+        {**_rec("holding", "semantic", 2, s, False, None, 1.0, "error"), "init_facts": None}
+        for s in range(2)
+    ] + [_rec("stack", "uniform", 3, 0, False, None, 130.0, "timed_out", facts=0)]
+    _write(tmp_path / "results.jsonl", failed)
+    files = build_report(tmp_path)
+    assert files.records == 3 and files.skipped_lines == 0
+    assert (tmp_path / "figures" / "init_facts.png").stat().st_size > 2000
+    text = files.report.read_text()
+    assert "| holding | semantic | 2 | 0.0 % (0/2) |" in text
+    assert "2 episode(s) ended in `error`" in text
+
+
+def test_one_wrong_typed_field_skips_its_line_and_the_report_counts_it(tmp_path):
+    # issue 13, case 1: '"wall_time_s": "abc"' on one line used to kill the whole report
+    bad = {**_rec("holding", "semantic", 3, 5, True, 1.0, 2.0), "wall_time_s": "abc"}
+    _write(tmp_path / "results.jsonl", [*RECORDS, bad])
+    done = subprocess.run(
+        [sys.executable, "-m", "experiments.report", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "warning: skipped line 8: wall_time_s must be a number or null, got 'abc'" in (
+        done.stderr
+    )
+    assert "(7 record(s), 1 line(s) skipped)" in done.stdout
+    text = (tmp_path / "report.md").read_text()
+    assert "1 corrupt line(s)" in text and "wall_time_s must be a number or null" in text
+    assert "| holding | semantic | 4 | 75.0 % (3/4) |" in text  # the bad line is not counted
+
+
+def test_report_cli_without_records_writes_the_report_and_exits_1(tmp_path):
+    (tmp_path / "results.jsonl").write_text('{"cut": \n')
+    done = subprocess.run(
+        [sys.executable, "-m", "experiments.report", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 1
+    assert "no valid record" in done.stderr
+    assert "**No valid record to report**" in (tmp_path / "report.md").read_text()
+
+
+def test_a_figure_that_fails_becomes_a_panel_naming_the_error(tmp_path, capsys):
+    from experiments.figures import draw_or_explain
+
+    def broken(path):
+        raise ValueError("Data cannot be log-scaled")
+
+    path = draw_or_explain(tmp_path / "f.png", broken)
+    assert path.stat().st_size > 2000
+    assert "warning: figure f.png not drawn: ValueError: Data cannot be log-scaled" in (
+        capsys.readouterr().err
+    )

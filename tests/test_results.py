@@ -149,3 +149,33 @@ def test_concurrent_writers_never_interleave_lines(tmp_path):
     assert loaded.corrupt == []
     assert len(loaded.records) == 80
     assert os.path.getsize(path) > 80 * 100_000  # lines far beyond PIPE_BUF
+
+
+@pytest.mark.parametrize(
+    ("extra", "reason"),
+    [
+        ({"wall_time_s": "abc"}, "wall_time_s must be a number or null, got 'abc'"),
+        ({"planning_time_s": True}, "planning_time_s must be a number or null, got True"),
+        ({"init_facts": [1]}, "init_facts must be a number or null, got [1]"),
+        ({"goal": 3}, "goal must be a string, got 3"),
+        ({"counts": [1, 2]}, "counts must be an object or null, got [1, 2]"),
+        ({"counts": {"free_space": "x"}}, "counts must map kinds to numbers, got {'free_space': 'x'}"),
+        ({"cell": {"budget": "1"}}, "cell.budget must be a number or null, got '1'"),
+        ({"plan": "(pick a)"}, "plan must be a list or null, got '(pick a)'"),
+    ],
+)  # fmt: skip
+def test_wrong_typed_fields_reject_the_line_with_the_reason(tmp_path, extra, reason):
+    # issue 13, case 1: one wrong-typed field rejects its line, never the whole file
+    path = tmp_path / "results.jsonl"
+    path.write_text(json.dumps(_record(0)) + "\n" + json.dumps(_record(1, **extra)) + "\n")
+    loaded = load_results(path)
+    assert [r["seed"] for r in loaded.records] == [0]
+    assert [(c.line_number, c.reason) for c in loaded.corrupt] == [(2, reason)]
+
+
+def test_exit_reasons_are_the_agents_list():
+    from experiments.results import EXIT_REASONS
+    from planning.agent.loop import ExitReason
+
+    assert EXIT_REASONS == tuple(r.value for r in ExitReason)
+    assert EXIT_REASONS[0] == "success" and "error" in EXIT_REASONS

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from experiments.results import load_results
-from experiments.sweep import ARMS, arm_rows, sweep_cells
+from experiments.sweep import ARMS, arm_rows, build_sweep_report, sweep_cells
 
 TESTS_DIR = Path(__file__).resolve().parent
 ROOT = TESTS_DIR.parent
@@ -75,20 +75,45 @@ def test_sweep_cli_runs_arms_and_reports_counts_per_leaf(tmp_path):
     assert (out / "figures" / "sweep_success_time.png").exists()
 
 
-def test_unknown_arm_lists_the_valid_ones(tmp_path):
+@pytest.mark.parametrize(
+    ("flag", "value", "expected"),
+    [
+        ("--arms", "3cm", "--arms: '3cm' is not allowed; valid values: 1mm, 1cm, 5cm, auto, 10cm, 1.5x, 2x"),
+        # issue 13, case 2
+        ("--difficulties", "99", "--difficulties: '99' is not allowed; valid difficulties: holding 1-6, find-and-tray-stack 1-5"),
+        ("--seeds", "-3", "--seeds: '-3' is not allowed; seeds are integers >= 0"),
+        ("--grace", "-100", "--grace: -100.0 is not allowed; a finite number of seconds >= 0"),
+        ("--grace", "nan", "--grace: nan is not allowed"),
+        ("--seeds", "0-999999999", "at most 100000 values"),
+    ],
+)  # fmt: skip
+def test_bad_flags_say_what_is_valid_and_run_nothing(tmp_path, flag, value, expected):
     done = subprocess.run(
-        [sys.executable, "-m", "experiments.sweep", "--arms", "3cm", "--out", str(tmp_path / "x")],
+        [
+            sys.executable,
+            "-m",
+            "experiments.sweep",
+            f"{flag}={value}",
+            "--out",
+            str(tmp_path / "x"),
+        ],
         capture_output=True,
         text=True,
         timeout=60,
         cwd=ROOT,
     )
     assert done.returncode == 2
-    assert (
-        "--arms: '3cm' is not allowed; valid values: 1mm, 1cm, 5cm, auto, 10cm, 1.5x, 2x"
-        in done.stderr
-    )
+    assert expected in done.stderr and len(done.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists()
+
+
+def test_sweep_report_of_records_without_data_is_written(tmp_path):
+    # issue 13, case 1 for the sweep: a bad line and no usable record still give a report
+    (tmp_path / "results.jsonl").write_text('{"goal": "holding", oops\n')
+    files = build_sweep_report(tmp_path)
+    assert (files.records, files.skipped_lines) == (0, 1)
+    assert "**No valid record to report**" in files.report.read_text()
+    assert all(f.stat().st_size > 2000 for f in files.figures)
 
 
 def test_scaled_auto_leaf_multiplies_the_visible_auto_leaf():
