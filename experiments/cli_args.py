@@ -11,10 +11,11 @@ import argparse
 import math
 from collections.abc import Sequence
 
+from experiments.cell_process import DEFAULT_GRACE_S, CellFunction
 from experiments.episodes import difficulty_range
 from experiments.errors import SettingError
 from experiments.results import Cell
-from experiments.runner import DEFAULT_GRACE_S, CellFunction, RunSummary, run_cells
+from experiments.runner import RunSummary, run_cells
 
 __all__ = [
     "MAX_VALUES",

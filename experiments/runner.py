@@ -1,9 +1,11 @@
 """Parallel runner: every cell in its own worker process, records appended as they finish.
 
-The runner is generic over the *cell function*, named ``"module:function"``:
-it takes a cell as a plain dict (:meth:`experiments.results.Cell.to_dict`)
-and returns a record dict. The default, :func:`episode_cell`, runs one
-episode through :func:`experiments.episodes.run_episode`.
+The runner is generic over the *cell function*
+(:class:`experiments.cell_process.CellFunction`, ``"module:function"``): it
+takes a cell as a plain dict (:meth:`experiments.results.Cell.to_dict`) and
+returns a record dict. The default, :func:`episode_cell`, runs one episode
+through :func:`experiments.episodes.run_episode`. One cell in one process is
+:mod:`experiments.cell_process`; Ray tasks are :mod:`experiments.ray_cluster`.
 
 Guarantees:
 
@@ -30,25 +32,27 @@ Guarantees:
 from __future__ import annotations
 
 import contextlib
-import importlib
-import multiprocessing
-import multiprocessing.connection
 import os
 import signal
-import socket
 import sys
 import threading
 import time
-import traceback
 from collections import Counter, defaultdict
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from experiments.cell_process import (
+    DEFAULT_GRACE_S,
+    CellFunction,
+    RunnerError,
+    kill_running_cells,
+    resolve_cell_function,
+    run_cell_isolated,
+)
 from experiments.episodes import package_version
-from experiments.errors import ExperimentError
 from experiments.output import (
     OutputLock,
     ResultsExistError,
@@ -56,6 +60,7 @@ from experiments.output import (
     backup_path,
     plan_resume,
 )
+from experiments.ray_cluster import connect_ray, run_on_ray
 from experiments.results import (
     RESULTS_FILENAME,
     Cell,
@@ -63,15 +68,20 @@ from experiments.results import (
     ResultsWriter,
     load_results,
 )
-from planning.agent.loop import ExitReason
+
+__all__ = [
+    "EPISODE_CELL",
+    "EPISODE_PRELOAD",
+    "EPISODE",
+    "STOP_EXIT_CODES",
+    "episode_cell",
+    "RunSummary",
+    "prepare_output",
+    "run_cells",
+]
 
 #: The default cell function: one episode of :mod:`experiments.episodes`.
 EPISODE_CELL = "experiments.runner:episode_cell"
-
-#: Seconds past a cell's budget before its process group is killed.
-DEFAULT_GRACE_S = 15.0
-
-START_METHODS = ("forkserver", "spawn", "fork")
 
 #: Modules an episode imports (~2 s in all, half of it unified-planning):
 #: the fork server imports them once instead of every cell.
@@ -90,57 +100,8 @@ EPISODE_PRELOAD: tuple[str, ...] = (
 )
 
 
-@dataclass(frozen=True)
-class CellFunction:
-    """A cell function by name, with the modules its worker processes import ahead.
-
-    Attributes:
-        spec: ``"module:function"``; the function takes a cell dict and
-            returns a record dict.
-        preload: modules the fork server imports once, so each cell forked
-            from it does not pay for them (missing ones are skipped).
-    """
-
-    spec: str
-    preload: tuple[str, ...] = ()
-
-
 #: The headline's cell function, with the imports of an episode preloaded.
 EPISODE = CellFunction(EPISODE_CELL, EPISODE_PRELOAD)
-
-
-class RunnerError(ExperimentError):
-    """Root of the runner's errors (bad cells, workers, grace, Ray)."""
-
-
-class CellFunctionError(RunnerError):
-    """A cell function spec cannot be resolved (``value``: the spec)."""
-
-    @classmethod
-    def of(cls, spec: str, reason: str) -> CellFunctionError:
-        """The error for ``spec`` and why it does not resolve."""
-        return cls(f"cell function {spec!r}: {reason}; expected 'package.module:function'", spec)
-
-
-def resolve_cell_function(spec: str) -> Callable[[dict[str, Any]], dict[str, Any]]:
-    """Import the function named by ``"module:function"``.
-
-    Raises:
-        CellFunctionError: malformed spec, module not importable, or no such
-            callable in it (the message lists the module's public callables).
-    """
-    if not isinstance(spec, str) or spec.count(":") != 1:
-        raise CellFunctionError.of(str(spec), "not of the form module:function")
-    module_name, func_name = spec.split(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        raise CellFunctionError.of(spec, f"module not importable ({exc})") from exc
-    func = getattr(module, func_name, None)
-    if not callable(func):
-        public = sorted(n for n, v in vars(module).items() if callable(v) and not n.startswith("_"))
-        raise CellFunctionError.of(spec, f"no callable {func_name!r}; the module has {public}")
-    return func
 
 
 def episode_cell(cell: dict[str, Any]) -> dict[str, Any]:
@@ -165,230 +126,6 @@ def episode_cell(cell: dict[str, Any]) -> dict[str, Any]:
         backend=c.backend,
     )
     return run_episode(config).to_dict()
-
-
-# ---------------------------------------------------------------------------
-# One cell in one child process.
-
-# Process groups of running children, so Ctrl-C can kill them all.
-_LIVE_GROUPS: set[int] = set()
-_LIVE_LOCK = threading.Lock()
-_PRELOADED: set[tuple[str, str]] = set()
-
-
-def _cell_child(spec: str, cell: dict[str, Any], conn: Any) -> None:
-    # Own process group: the hard kill reaches what the cell started too,
-    # and the terminal's Ctrl-C goes to the runner only.
-    os.setpgrp()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        func = resolve_cell_function(spec)
-        record = func(dict(cell))
-        conn.send(("ok", record))
-    except BaseException as exc:  # the parent turns this into an error record
-        conn.send(("error", f"{type(exc).__name__}: {exc}", traceback.format_exc(limit=8)))
-    finally:
-        conn.close()
-
-
-def _kill_group(pgid: int) -> None:
-    # The child leads its own group (pgid == pid); a group exists only while
-    # a member lives, so this never hits a recycled pid.
-    try:
-        os.killpg(pgid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
-
-
-def kill_running_cells() -> int:
-    """SIGKILL the process groups of every running cell; returns how many."""
-    with _LIVE_LOCK:
-        groups = list(_LIVE_GROUPS)
-    for pgid in groups:
-        _kill_group(pgid)
-    return len(groups)
-
-
-def _context(
-    start_method: str, spec: str, preload: Sequence[str] = ()
-) -> multiprocessing.context.BaseContext:
-    if start_method not in START_METHODS:
-        raise RunnerError(
-            f"start method {start_method!r} unknown; allowed: {START_METHODS}", start_method
-        )
-    ctx = multiprocessing.get_context(start_method)
-    if start_method == "forkserver" and (start_method, spec) not in _PRELOADED:
-        # The server imports the cell's module once; each cell forks from it,
-        # so heavy imports (MuJoCo, OMPL, planners) are not paid per cell.
-        # Only the first call's list counts: the server starts once per process.
-        modules = [spec.split(":")[0], *preload]
-        # Each child re-runs the main module by name; preloading it too makes runpy warn.
-        main_spec = getattr(sys.modules.get("__main__"), "__spec__", None)
-        modules = [m for m in modules if main_spec is None or m != main_spec.name]
-        ctx.set_forkserver_preload(modules)
-        _PRELOADED.add((start_method, spec))
-    return ctx
-
-
-def run_cell_isolated(
-    cell: dict[str, Any],
-    spec: str = EPISODE_CELL,
-    grace_s: float = DEFAULT_GRACE_S,
-    start_method: str = "forkserver",
-    stop: threading.Event | None = None,
-    preload: Sequence[str] = (),
-) -> dict[str, Any]:
-    """Run one cell in a child process with a hard kill; always returns a record.
-
-    Args:
-        cell: the cell as a dict (needs ``budget`` in [s]).
-        spec: the cell function, ``"module:function"``.
-        grace_s: seconds allowed past the budget before the kill.
-        start_method: multiprocessing start method.
-        stop: when set (Ctrl-C, SIGTERM), the child is killed at once and the
-            record returned is not a result (the caller discards it).
-        preload: modules the fork server imports ahead (see :class:`CellFunction`).
-
-    Returns:
-        The finished record: the function's record, or a ``timed_out`` /
-        ``error`` record built from the cell.
-    """
-    c = Cell.from_dict(cell)
-    limit = float(c.budget) + float(grace_s)
-    ctx = _context(start_method, spec, preload)
-    receiver, sender = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_cell_child, args=(spec, c.to_dict(), sender), daemon=True)
-    t0 = time.monotonic()
-    proc.start()
-    sender.close()
-    with _LIVE_LOCK:
-        _LIVE_GROUPS.add(proc.pid)
-    message, timed_out = None, False
-    try:
-        message = _await_message(receiver, proc, t0 + limit, stop)
-        timed_out = message is None and proc.is_alive() and time.monotonic() >= t0 + limit
-        if message is not None:
-            proc.join(timeout=5)  # a finished child exits on its own
-    finally:
-        _kill_group(proc.pid)  # the hard kill, or what a finished cell left running
-        if proc.is_alive():
-            proc.kill()
-        proc.join(timeout=10)
-        with _LIVE_LOCK:
-            _LIVE_GROUPS.discard(proc.pid)
-        receiver.close()
-    elapsed = time.monotonic() - t0
-    if message is None:
-        if timed_out:
-            return failure_record(
-                c,
-                ExitReason.TIMED_OUT,
-                f"killed after {elapsed:.1f} s (budget {c.budget:g} s + grace {grace_s:g} s)",
-                elapsed,
-            )
-        return failure_record(
-            c,
-            ExitReason.ERROR,
-            f"worker exited without a record (exit code {proc.exitcode})",
-            elapsed,
-        )
-    if message[0] == "error":
-        return failure_record(c, ExitReason.ERROR, message[1], elapsed, traceback_text=message[2])
-    record = message[1]
-    if not isinstance(record, dict):
-        return failure_record(
-            c,
-            ExitReason.ERROR,
-            f"cell function returned {type(record).__name__}, expected a dict",
-            elapsed,
-        )
-    return finish_record(c, record, elapsed)
-
-
-def _await_message(
-    receiver: Any, proc: Any, deadline: float, stop: threading.Event | None
-) -> tuple | None:
-    while True:
-        remaining = deadline - time.monotonic()
-        if remaining <= 0 or (stop is not None and stop.is_set()):
-            return None
-        ready = multiprocessing.connection.wait(
-            [receiver, proc.sentinel], timeout=min(remaining, 0.5)
-        )
-        if receiver in ready or receiver.poll():
-            try:
-                return receiver.recv()
-            except (EOFError, OSError):
-                return None
-        if proc.sentinel in ready:
-            return None
-
-
-def _base_fields(cell: Cell) -> dict[str, Any]:
-    return {
-        "goal": cell.goal,
-        "variant": cell.variant,
-        "difficulty": cell.difficulty,
-        "seed": cell.seed,
-        "backend": cell.backend,
-    }
-
-
-def finish_record(cell: Cell, record: dict[str, Any], elapsed_s: float) -> dict[str, Any]:
-    """The cell function's record plus the cell, its key and the runner's timing.
-
-    Args:
-        cell: the cell that produced it.
-        record: what the cell function returned.
-        elapsed_s: wall time of the worker process [s], start to record.
-    """
-    out = _base_fields(cell)
-    out.update(record)
-    out["cell"] = cell.to_dict()
-    out["key"] = cell.key()
-    out["runner"] = {
-        "worker_wall_time_s": round(elapsed_s, 4),
-        "host": socket.gethostname(),
-        "version": package_version(),  # what resume compares (the git description is not)
-    }
-    return out
-
-
-def failure_record(
-    cell: Cell,
-    exit_reason: ExitReason,
-    message: str,
-    elapsed_s: float,
-    traceback_text: str | None = None,
-) -> dict[str, Any]:
-    """A record for a cell that produced none (killed, raised, crashed).
-
-    Args:
-        cell: the cell.
-        exit_reason: :attr:`ExitReason.TIMED_OUT` or :attr:`ExitReason.ERROR`.
-        message: what happened, in words.
-        elapsed_s: wall time until the runner gave up [s].
-        traceback_text: the worker's traceback, for ``error``.
-    """
-    record: dict[str, Any] = {
-        "success": False,
-        "exit_reason": exit_reason.value,
-        "message": message,
-        "error": message if exit_reason is ExitReason.ERROR else None,
-        "planning_time_s": None,
-        "wall_time_s": round(elapsed_s, 4),
-        "replans": None,
-        "planner_calls": None,
-        "counts": None,
-        "init_facts": None,
-        "plan": [],
-        "version": package_version(),
-        "budget_s": float(cell.budget),
-        "leaf": cell.leaf,
-    }
-    if traceback_text:
-        record["traceback"] = traceback_text
-    return finish_record(cell, record, elapsed_s)
 
 
 # ---------------------------------------------------------------------------
@@ -599,7 +336,7 @@ def run_cells(
                 n = workers or os.cpu_count() or 1
                 stream = _run_local(pending, function, n, grace_s, start_method)
             else:
-                stream = _run_ray(pending, function, workers, grace_s)
+                stream = run_on_ray(pending, function, workers, grace_s)
             _drain(stream, writer, summary, bar)
     finally:
         if started_ray:
@@ -708,121 +445,3 @@ def _run_local(
             stop.set()
             kill_running_cells()
         pool.shutdown(wait=True, cancel_futures=True)
-
-
-def require_ray() -> None:
-    """Raise :class:`RunnerError` with the install command when Ray is missing."""
-    try:
-        import ray  # noqa: F401
-    except ImportError as exc:
-        raise RunnerError(
-            "--ray needs the 'ray' package: pip install 'boxel-tamp[cluster]' (or pip install ray)"
-        ) from exc
-
-
-#: Seconds to wait for a Ray cluster's port before giving up.
-RAY_CONNECT_TIMEOUT_S = 5.0
-
-
-def check_ray_reachable(address: str, timeout_s: float = RAY_CONNECT_TIMEOUT_S) -> None:
-    """Fail fast when a Ray cluster address does not answer on its port.
-
-    ``"local"`` and ``"auto"`` are not probed (Ray itself answers at once for
-    those). ``ray://HOST[:PORT]`` is a Ray client address (port 10001 by
-    default); ``HOST[:PORT]`` a cluster's GCS (port 6379 by default).
-
-    Raises:
-        RunnerError: malformed address, or nothing accepts a connection
-            within ``timeout_s`` [s].
-    """
-    if address in ("local", "auto"):
-        return
-    rest, default_port = (address[6:], 10001) if address.startswith("ray://") else (address, 6379)
-    host, _, port_text = rest.rpartition(":") if ":" in rest else (rest, "", "")
-    try:
-        port = int(port_text) if port_text else default_port
-    except ValueError:
-        port = -1
-    if not host or not 0 < port < 65536:
-        raise RunnerError(
-            f"--ray: {address!r} is not allowed; use auto, local, HOST:PORT or ray://HOST:PORT",
-            address,
-        )
-    try:
-        with socket.create_connection((host, port), timeout=timeout_s):
-            pass
-    except OSError as exc:
-        raise RunnerError(
-            f"--ray: cannot reach {address!r} ({host}:{port}: {exc.strerror or exc}) within "
-            f"{timeout_s:g} s; is the cluster up? (--ray local starts one here)",
-            address,
-        ) from exc
-
-
-def connect_ray(address: str, workers: int | None = None) -> bool:
-    """Connect to Ray unless already connected; returns whether this call connected.
-
-    Args:
-        address: ``"local"`` starts a Ray instance on this machine (``workers``
-            CPUs, default all); ``"auto"`` joins the running cluster; anything
-            else is a cluster address such as ``"ray://head:10001"``.
-        workers: CPUs of a local instance.
-
-    Raises:
-        RunnerError: Ray is missing, the address does not answer, or Ray
-            refuses to connect.
-    """
-    check_ray_reachable(address)
-    require_ray()
-    import ray
-
-    if ray.is_initialized():
-        return False
-    kwargs: dict[str, Any] = {"ignore_reinit_error": True, "log_to_driver": False}
-    if address == "local":
-        kwargs["include_dashboard"] = False
-        if workers:
-            kwargs["num_cpus"] = workers
-    else:
-        kwargs["address"] = address
-    # Workers import this package (and any cell module beside it) from the
-    # driver's tree, as the driver does, even when it is not installed.
-    root = str(Path(__file__).resolve().parent.parent)
-    paths = [root] + [p for p in sys.path if p.startswith(root) and p != root]
-    if os.environ.get("PYTHONPATH"):
-        paths.append(os.environ["PYTHONPATH"])
-    kwargs["runtime_env"] = {"env_vars": {"PYTHONPATH": os.pathsep.join(paths)}}
-    try:
-        ray.init(**kwargs)
-    except (ConnectionError, RuntimeError, ValueError) as exc:
-        raise RunnerError(f"--ray {address}: cannot connect: {exc}", address) from exc
-    return True
-
-
-def _run_ray(
-    cells: Sequence[Cell], function: CellFunction, workers: int | None, grace_s: float
-) -> Iterator[dict[str, Any]]:
-    import ray
-
-    remote = ray.remote(num_cpus=1, max_retries=0)(run_cell_isolated)
-    in_flight = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-    queue = list(cells)
-    refs: dict[Any, Cell] = {}
-    try:
-        while queue or refs:
-            while queue and len(refs) < in_flight:
-                cell = queue.pop(0)
-                ref = remote.remote(
-                    cell.to_dict(), function.spec, grace_s, "forkserver", None, function.preload
-                )
-                refs[ref] = cell
-            ready, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
-            for ref in ready:
-                cell = refs.pop(ref)
-                try:
-                    yield ray.get(ref)
-                except ray.exceptions.RayError as exc:
-                    yield failure_record(cell, ExitReason.ERROR, f"ray task failed: {exc}", 0.0)
-    finally:
-        for ref in refs:
-            ray.cancel(ref, force=True)

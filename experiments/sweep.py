@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from experiments.aggregate import GOAL_ORDER, mean_counts, mean_or_none, ordered
+from experiments.cell_process import CellFunction
 from experiments.cli_args import (
     FlagError,
     add_runner_flags,
@@ -52,7 +53,7 @@ from experiments.errors import ExperimentError
 from experiments.figures import no_data_figure, pyplot, save_figure
 from experiments.report import ReportError, ReportFiles, fmt_num, fmt_pct
 from experiments.results import Cell, load_results
-from experiments.runner import EPISODE_PRELOAD, CellFunction, episode_cell
+from experiments.runner import EPISODE_PRELOAD, episode_cell
 
 #: Arm label -> (fixed leaf [m] or None, multiple of the auto leaf or None). Order = leaf order.
 ARMS: dict[str, tuple[float | None, float | None]] = {

@@ -14,6 +14,12 @@ from pathlib import Path
 
 import pytest
 
+from experiments.cell_process import (
+    CellFunctionError,
+    RunnerError,
+    resolve_cell_function,
+    run_cell_isolated,
+)
 from experiments.episodes import package_version
 from experiments.output import (
     LOCK_FILENAME,
@@ -22,16 +28,9 @@ from experiments.output import (
     ResultsExistError,
     backup_path,
 )
+from experiments.ray_cluster import RAY_CONNECT_TIMEOUT_S, connect_ray
 from experiments.results import Cell, load_results
-from experiments.runner import (
-    RAY_CONNECT_TIMEOUT_S,
-    CellFunctionError,
-    RunnerError,
-    connect_ray,
-    resolve_cell_function,
-    run_cell_isolated,
-    run_cells,
-)
+from experiments.runner import run_cells
 
 TESTS_DIR = Path(__file__).resolve().parent
 ROOT = TESTS_DIR.parent
