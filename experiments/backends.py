@@ -43,6 +43,16 @@ from typing import Any
 
 import numpy as np
 
+from experiments.cli_args import (
+    MAX_VALUES,
+    FlagError,
+    check_budget,
+    check_difficulties,
+    check_workers,
+)
+from experiments.episodes import GOALS as EPISODE_GOALS
+from experiments.episodes import VARIANTS
+
 __all__ = [
     "BACKEND_PAIR",
     "PairedEpisode",
@@ -63,7 +73,7 @@ __all__ = [
 ]
 
 BACKEND_PAIR = ("mujoco", "pybullet")
-GOALS = ("holding", "stack", "find-and-tray-stack")
+GOALS = EPISODE_GOALS  # the episode goals, in report order
 
 
 # --- pure comparison of records -------------------------------------------------
@@ -647,7 +657,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="wall budget per episode [s] (default 120)",
     )
-    p.add_argument("--variant", default="semantic", help="partition variant (default semantic)")
+    p.add_argument(
+        "--variant",
+        choices=VARIANTS,
+        default="semantic",
+        help="partition variant (default semantic)",
+    )
     p.add_argument(
         "--out",
         default="out/backends",
@@ -677,6 +692,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def check_flags(args: argparse.Namespace) -> None:
+    """Every flag checked before any episode runs (raises :class:`FlagError`)."""
+    if not 1 <= args.seeds <= MAX_VALUES:
+        raise FlagError("--seeds", args.seeds, f"a seed count from 1 to {MAX_VALUES}")
+    if args.first_seed < 0:
+        raise FlagError("--first-seed", args.first_seed, "seeds are integers >= 0")
+    text = " ".join(map(str, args.difficulties))
+    check_difficulties("--difficulties", text, args.difficulties, args.goals)
+    check_budget(args.budget)
+    check_workers(args.workers)
+    if args.resume and args.overwrite:
+        raise FlagError("--overwrite", True, "use either --resume or --overwrite")
+
+
 def report(out: Path) -> list[PairedEpisode]:
     """Pair the records of ``OUT/results.jsonl`` and write pairs.jsonl, backends.md, backends.png."""
     from experiments.results import RESULTS_FILENAME, load_results
@@ -701,11 +730,10 @@ def report(out: Path) -> list[PairedEpisode]:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.seeds < 1:
-        print(f"error: --seeds must be >= 1, got {args.seeds}", file=sys.stderr)
-        return 2
-    if any(d < 1 for d in args.difficulties):
-        print(f"error: --difficulties must be >= 1, got {args.difficulties}", file=sys.stderr)
+    try:
+        check_flags(args)
+    except FlagError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.bench:
         result = bench_backends()

@@ -167,4 +167,8 @@ def test_report_only_writes_pairs_table_and_figure(tmp_path, capsys):
 
 def test_bad_arguments_are_refused(tmp_path, capsys):
     assert main(["--out", str(tmp_path), "--seeds", "0"]) == 2
-    assert "--seeds must be >= 1" in capsys.readouterr().err
+    assert "--seeds: 0 is not allowed; a seed count from 1 to 100000" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path), "--difficulties", "9"]) == 2  # issue 13, case 2
+    assert "valid difficulties: holding 1-6, stack 2-5" in capsys.readouterr().err
+    assert main(["--out", str(tmp_path), "--first-seed", "-1"]) == 2
+    assert "--first-seed: -1 is not allowed; seeds are integers >= 0" in capsys.readouterr().err
