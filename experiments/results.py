@@ -284,6 +284,10 @@ def parse_lines(lines: Iterable[str], *, ends_with_newline: bool = True) -> Load
                 reason += "; unterminated last line (half-written record?)"
             loaded.corrupt.append(CorruptLine(number, reason, line[:200]))
             continue
+        except (ValueError, RecursionError) as exc:  # an integer of 5000 digits, deep nesting
+            reason = f"unreadable JSON ({type(exc).__name__}: {str(exc)[:80]})"
+            loaded.corrupt.append(CorruptLine(number, reason, line[:200]))
+            continue
         problem = validate_record(record)
         if problem is not None:
             loaded.corrupt.append(CorruptLine(number, problem, line[:200]))

@@ -203,8 +203,11 @@ def prepare_output(
         if overwrite:
             writer.close()
             backup = backup_path(path)
-            os.link(path, backup)  # never replaces a file: fails if the name exists
-            path.unlink()
+            try:
+                os.link(path, backup)  # never replaces a file: fails if the name exists
+                path.unlink()
+            except OSError:  # no hard links here; the lock keeps other runs out meanwhile
+                path.rename(backup)
             print(f"moved the old results to {backup}", file=sys.stderr)
             return ResultsWriter(path), ResumePlan(), []
         if not resume:
@@ -407,6 +410,7 @@ def _stop_on_sigterm() -> Iterator[None]:
         return
 
     def on_sigterm(signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not cut the cleanup
         raise _Stop("SIGTERM")
 
     previous = signal.signal(signal.SIGTERM, on_sigterm)

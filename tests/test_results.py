@@ -179,3 +179,20 @@ def test_exit_reasons_are_the_agents_list():
 
     assert EXIT_REASONS == tuple(r.value for r in ExitReason)
     assert EXIT_REASONS[0] == "success" and "error" in EXIT_REASONS
+
+
+def test_unreadable_lines_are_skipped_not_raised(tmp_path):
+    # issue 13, case 1: lines json cannot even decode (deep nesting, 5000-digit integers)
+    path = tmp_path / "results.jsonl"
+    lines = [
+        json.dumps(_record(0)),
+        "[" * 200_000 + "]" * 200_000,
+        json.dumps(_record(1)).replace('"difficulty": 2', '"difficulty": ' + "9" * 5000),
+        json.dumps(_record(2)).replace('"seed": 2', '"seed": 2, "wall_time_s": 1e400'),
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    loaded = load_results(path)
+    assert [r["seed"] for r in loaded.records] == [0, 2]
+    reasons = {c.line_number: c.reason for c in loaded.corrupt}
+    assert reasons[2].startswith("unreadable JSON (RecursionError")
+    assert reasons[3].startswith("unreadable JSON (ValueError: Exceeds the limit")
