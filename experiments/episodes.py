@@ -27,7 +27,7 @@ from boxels.scene import GOAL_KINDS
 from experiments.errors import SettingError
 from planning.agent.loop import ExitReason
 from sim.engines.registry import BACKENDS
-from sim.scenes import _DIFFICULTY_RANGE
+from sim.scenes import _DIFFICULTY_RANGE  # the generator's own limits (no public name yet)
 
 __all__ = [
     "VARIANTS",
