@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -180,3 +181,29 @@ def test_argument_parsers():
     with pytest.raises(FlagError) as info:
         parse_choices("--goals", "", ("holding",))
     assert info.value.name == "--goals" and info.value.value == ""
+
+
+def test_a_second_headline_into_a_busy_folder_is_refused(tmp_path):
+    # issue 13, case 3: two runs into one folder used to write every cell twice
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(TESTS_DIR)]))
+    args = ["--goals", "holding", "--variants", "semantic", "--difficulties", "2", "--seeds", "6",
+            "--budget", "30", "--workers", "1", "--out", str(out), "--no-progress", "--no-report",
+            "--cell-fn", "runner_cells:slow_seed_cell"]  # fmt: skip
+    first = subprocess.Popen(
+        [sys.executable, "-m", "experiments.headline", *args],
+        stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not (out / "results.jsonl").exists():
+            time.sleep(0.05)
+        second = _run(*args, "--resume")
+        assert second.returncode == 2
+        assert f"is in use by another run (pid {first.pid} on " in second.stderr
+        assert "wall time" not in second.stderr  # it ran nothing
+    finally:
+        first.send_signal(signal.SIGTERM)
+        first.communicate(timeout=60)
+    keys = [r["key"] for r in load_results(out).records]
+    assert len(keys) == len(set(keys))  # no cell written twice
