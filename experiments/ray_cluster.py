@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 import socket
 import sys
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -118,7 +118,7 @@ def connect_ray(address: str, workers: int | None = None) -> bool:
 
 def run_on_ray(
     cells: Sequence[Cell], function: CellFunction, workers: int | None, grace_s: float
-) -> Iterator[dict[str, Any]]:
+) -> Generator[dict[str, Any], None, None]:
     """Run ``cells`` as Ray tasks (``workers`` in flight, default the cluster's CPUs).
 
     Yields each record as its task finishes; a failed task gives an ``error``

@@ -38,7 +38,7 @@ import sys
 import threading
 import time
 from collections import Counter, defaultdict
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -369,17 +369,23 @@ def _check_run(
 
 
 def _drain(
-    stream: Iterator[dict[str, Any]], writer: ResultsWriter, summary: RunSummary, bar: _Progress
+    stream: Generator[dict[str, Any], None, None],
+    writer: ResultsWriter,
+    summary: RunSummary,
+    bar: _Progress,
 ) -> None:
     """Append every record of ``stream`` as it comes; a stop keeps what is written."""
+    signals = _StopSignals()
     try:
-        with _stop_on_sigterm():
+        with signals:
             for record in stream:
-                writer.append(record)
-                summary.exit_reasons[record.get("exit_reason")] += 1
+                with signals.deferred():  # written and counted, or neither
+                    writer.append(record)
+                    summary.exit_reasons[record.get("exit_reason")] += 1
                 bar.update(record)
     except _Stop as stop:
         summary.interrupted, summary.stopped_by = True, stop.signal_name
+        stream.close()  # the stream's own cleanup: no new cell starts, running ones are killed
         kill_running_cells()
         print(
             f"\n{stop.signal_name}: stopped; {summary.finished} record(s) of this run are in "
@@ -387,6 +393,7 @@ def _drain(
             file=sys.stderr,
         )
     finally:
+        stream.close()
         bar.close()
         writer.close()
 
@@ -399,32 +406,59 @@ class _Stop(KeyboardInterrupt):
         super().__init__(signal_name)
 
 
-@contextlib.contextmanager
-def _stop_on_sigterm() -> Iterator[None]:
-    """Turn SIGTERM (and Ctrl-C) into :class:`_Stop` while cells run (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
+class _StopSignals:
+    """While cells run, SIGINT and SIGTERM raise :class:`_Stop` (main thread only).
+
+    Inside :meth:`deferred` a signal waits until the block ends, so a record
+    is never written without being counted; a second signal during the
+    cleanup is ignored.
+    """
+
+    NAMES = ("SIGINT", "SIGTERM")
+
+    def __init__(self) -> None:
+        self._previous: dict[int, Any] = {}
+        self._deferring = False
+        self._pending: str | None = None
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        for sig in self._previous:  # one stop is enough; the cleanup must run through
+            signal.signal(sig, signal.SIG_IGN)
+        if self._deferring:
+            self._pending = name
+            return
+        raise _Stop(name)
+
+    def __enter__(self) -> _StopSignals:
+        if threading.current_thread() is threading.main_thread():
+            for name in self.NAMES:
+                sig = getattr(signal, name)
+                self._previous[sig] = signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+        if exc_type is KeyboardInterrupt:  # a Ctrl-C that came before our handler
+            raise _Stop("SIGINT") from None
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        """Hold a stop until the block is done."""
+        self._deferring = True
         try:
             yield
-        except KeyboardInterrupt as exc:
-            raise exc if isinstance(exc, _Stop) else _Stop("SIGINT") from None
-        return
-
-    def on_sigterm(signum: int, frame: Any) -> None:
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not cut the cleanup
-        raise _Stop("SIGTERM")
-
-    previous = signal.signal(signal.SIGTERM, on_sigterm)
-    try:
-        yield
-    except KeyboardInterrupt as exc:
-        raise exc if isinstance(exc, _Stop) else _Stop("SIGINT") from None
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+        finally:
+            self._deferring = False
+        if self._pending is not None:
+            raise _Stop(self._pending)
 
 
 def _run_local(
     cells: Sequence[Cell], function: CellFunction, workers: int, grace_s: float, start_method: str
-) -> Iterator[dict[str, Any]]:
+) -> Generator[dict[str, Any], None, None]:
     stop = threading.Event()
 
     def one(cell: Cell) -> dict[str, Any] | None:

@@ -435,3 +435,20 @@ def test_grace_must_be_a_finite_number_of_seconds(tmp_path):
                 progress=False,
             )  # fmt: skip
     assert not (tmp_path / "results.jsonl").exists()
+
+
+def test_a_stop_during_a_record_write_waits_until_the_record_is_counted():
+    from experiments.runner import _Stop, _StopSignals
+
+    before = signal.getsignal(signal.SIGTERM)
+    steps = []
+    signals = _StopSignals()
+    with pytest.raises(_Stop) as info:
+        with signals:
+            with signals.deferred():
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(0.05)  # the handler runs here and must not raise yet
+                steps.append("written and counted")
+            steps.append("never reached")
+    assert steps == ["written and counted"] and info.value.signal_name == "SIGTERM"
+    assert signal.getsignal(signal.SIGTERM) is before  # handlers restored
