@@ -295,6 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; 0 with records, 1 without a valid record (the report is written anyway)."""
     args = build_parser().parse_args(argv)
+    if not Path(args.out).is_dir():  # a typo must not create a folder with an empty report
+        print(f"error: {args.out!r} is not a directory holding results.jsonl", file=sys.stderr)
+        return 1
     try:
         files = build_report(args.out)
     except ReportError as exc:

@@ -323,6 +323,12 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point; 0 done, 1 no valid record to report, 2 bad input, 130/143 stopped."""
     args = build_parser().parse_args(argv)
     if args.report_only:
+        if not Path(args.report_only).is_dir():
+            print(
+                f"error: {args.report_only!r} is not a directory holding results.jsonl",
+                file=sys.stderr,
+            )
+            return 1
         try:
             files = build_sweep_report(args.report_only)
         except ReportError as exc:

@@ -217,3 +217,16 @@ def test_a_figure_that_fails_becomes_a_panel_naming_the_error(tmp_path, capsys):
     assert "warning: figure f.png not drawn: ValueError: Data cannot be log-scaled" in (
         capsys.readouterr().err
     )
+
+
+def test_report_of_a_missing_folder_creates_nothing(tmp_path):
+    missing = tmp_path / "typo"
+    done = subprocess.run(
+        [sys.executable, "-m", "experiments.report", str(missing)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 1
+    assert f"error: '{missing}' is not a directory holding results.jsonl" in done.stderr
+    assert not missing.exists()
