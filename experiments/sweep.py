@@ -34,25 +34,26 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from experiments.episode import BACKEND_NAMES, GOALS
-from experiments.headline import (
-    HeadlineArgumentError,
+from experiments.aggregate import GOAL_ORDER, mean_counts, mean_or_none, ordered
+from experiments.cell_process import CellFunction
+from experiments.cli_args import (
+    FlagError,
+    add_runner_flags,
     check_budget,
+    check_cell_count,
+    check_difficulties,
+    check_runner_flags,
     parse_choices,
     parse_ints,
+    parse_seeds,
     run_cells_from_args,
 )
-from experiments.report import (
-    GOAL_ORDER,
-    ReportError,
-    fmt_num,
-    fmt_pct,
-    mean_counts,
-    mean_or_none,
-    ordered,
-)
-from experiments.results import Cell, ResultsError, load_results
-from experiments.runner import DEFAULT_GRACE_S, EPISODE_PRELOAD, PRELOAD, episode_cell
+from experiments.episodes import BACKEND_NAMES, GOALS
+from experiments.errors import ExperimentError
+from experiments.figures import no_data_figure, pyplot, save_figure
+from experiments.report import ReportError, ReportFiles, fmt_num, fmt_pct
+from experiments.results import Cell, load_results
+from experiments.runner import EPISODE_PRELOAD, episode_cell
 
 #: Arm label -> (fixed leaf [m] or None, multiple of the auto leaf or None). Order = leaf order.
 ARMS: dict[str, tuple[float | None, float | None]] = {
@@ -65,7 +66,8 @@ ARMS: dict[str, tuple[float | None, float | None]] = {
     "2x": (None, 2.0),
 }
 SWEEP_CELL = "experiments.sweep:sweep_cell"
-PRELOAD[SWEEP_CELL] = (*EPISODE_PRELOAD, "boxels.partition")
+#: The sweep's cell function: an episode's imports plus the partition's (for the scaled arms).
+SWEEP = CellFunction(SWEEP_CELL, (*EPISODE_PRELOAD, "boxels.partition"))
 DEFAULT_GOALS = ("holding", "find-and-tray-stack")
 DEFAULT_DIFFICULTIES = (2, 3)
 DEFAULT_SEEDS = 1
@@ -166,9 +168,9 @@ def arm_rows(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def figure_boxels_vs_leaf(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     """Figure 5.10: mean boxel count (total, free space) per arm, one panel per goal."""
-    from experiments.report import _pyplot, _save
-
-    plt = _pyplot()
+    if not rows:
+        return no_data_figure("Boxel count vs free-space leaf (cf. thesis Fig. 5.10)", path)
+    plt = pyplot()
     goals = ordered((r["goal"] for r in rows), GOAL_ORDER)
     fig, axes = plt.subplots(1, len(goals), figsize=(5.0 * len(goals), 3.8), squeeze=False)
     for ax, goal in zip(axes[0], goals, strict=True):
@@ -188,14 +190,14 @@ def figure_boxels_vs_leaf(rows: Sequence[dict[str, Any]], path: Path) -> Path:
         ax.grid(axis="y", alpha=0.3)
     axes[0][-1].legend(fontsize=8)
     fig.suptitle("Boxel count vs free-space leaf (cf. thesis Fig. 5.10)")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def figure_success_time(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     """Success rate and mean success-only planning time per arm, one line per goal."""
-    from experiments.report import _pyplot, _save
-
-    plt = _pyplot()
+    if not rows:
+        return no_data_figure("Resolution sweep: success and planning time per arm", path)
+    plt = pyplot()
     arms = ordered((r["arm"] for r in rows), list(ARMS))
     fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(10.0, 3.6))
     for goal in ordered((r["goal"] for r in rows), GOAL_ORDER):
@@ -213,20 +215,21 @@ def figure_success_time(rows: Sequence[dict[str, Any]], path: Path) -> Path:
     ax_s.set_ylim(0, 105)
     ax_s.legend(fontsize=8)
     fig.suptitle("Resolution sweep: success and planning time per arm")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
-def build_sweep_report(out_dir: str | os.PathLike[str]) -> tuple[Path, list[Path]]:
+def build_sweep_report(out_dir: str | os.PathLike[str]) -> ReportFiles:
     """Rebuild ``OUT/report.md`` and the sweep figures from ``OUT/results.jsonl``.
 
+    Always writes the report; invalid lines are skipped and listed, figures
+    without data say "no data".
+
     Raises:
-        ReportError: no valid record.
+        ReportError: ``report.md`` cannot be written.
     """
     out_dir = Path(out_dir)
     loaded = load_results(out_dir)
     records = loaded.latest()
-    if not records:
-        raise ReportError(loaded.path or out_dir, "no valid records to report")
     rows = arm_rows(records)
     figures = [
         figure_boxels_vs_leaf(rows, out_dir / "figures" / "fig5_10_boxel_count_vs_leaf.png"),
@@ -240,6 +243,8 @@ def build_sweep_report(out_dir: str | os.PathLike[str]) -> tuple[Path, list[Path
         "arm's floor (1.5x / 2x: multiples of each scene's auto leaf).",
         "",
     ]
+    if not records:
+        lines += ["**No valid record to report**; the table is empty.", ""]
     if loaded.corrupt:
         lines += [f"**{len(loaded.corrupt)} corrupt line(s) skipped:**", ""]
         lines += [f"- {c}" for c in loaded.corrupt] + [""]
@@ -262,8 +267,11 @@ def build_sweep_report(out_dir: str | os.PathLike[str]) -> tuple[Path, list[Path
     lines += ["", "## Figures", ""]
     lines += [f"![{f.stem}]({os.path.relpath(f, out_dir)})" for f in figures]
     report = out_dir / "report.md"
-    report.write_text("\n".join(lines) + "\n")
-    return report, figures
+    try:
+        report.write_text("\n".join(lines) + "\n")
+    except OSError as exc:
+        raise ReportError(f"cannot write {str(report)!r}: {exc.strerror or exc}", report) from exc
+    return ReportFiles(report, figures, len(records), len(loaded.corrupt))
 
 
 # ---------------------------------------------------------------------------
@@ -289,62 +297,69 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seeds", default=str(DEFAULT_SEEDS), help="a count N, a list or a range")
     p.add_argument("--budget", type=float, default=DEFAULT_BUDGET_S, metavar="SECONDS")
-    p.add_argument("--workers", type=int, default=None, help="default: the cores")
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"output directory (default {DEFAULT_OUT})")
-    p.add_argument("--resume", action="store_true", help="skip cells already done")
-    p.add_argument("--overwrite", action="store_true", help="move old results aside, start over")
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco")
-    p.add_argument("--ray", metavar="ADDRESS", default=None, help="auto, local or a Ray address")
-    p.add_argument("--grace", type=float, default=DEFAULT_GRACE_S, metavar="SECONDS")
-    p.add_argument("--no-progress", action="store_true")
+    add_runner_flags(p, DEFAULT_OUT, SWEEP.spec)
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
     p.add_argument(
         "--report-only", metavar="OUT", default=None, help="only rebuild the report of OUT"
     )
-    p.add_argument("--cell-fn", default=SWEEP_CELL, help=argparse.SUPPRESS)  # for tests
     return p
 
 
+def cells_from_args(args: argparse.Namespace) -> list[Cell]:
+    """The sweep's cells, every flag checked first (raises :class:`FlagError`)."""
+    arms = parse_choices("--arms", args.arms, tuple(ARMS))
+    goals = parse_choices("--goals", args.goals, GOALS)
+    difficulties = parse_ints("--difficulties", args.difficulties)
+    check_difficulties("--difficulties", args.difficulties, difficulties, goals)
+    seeds = parse_seeds("--seeds", args.seeds)
+    check_cell_count(args.seeds, arms, goals, difficulties, seeds)
+    check_budget(args.budget)
+    check_runner_flags(args)
+    return sweep_cells(arms, goals, difficulties, seeds, args.budget, args.backend)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """CLI entry point; 0 done, 1 no records to report, 2 bad input, 130 interrupted."""
+    """CLI entry point; 0 done, 1 no valid record to report, 2 bad input, 130/143 stopped."""
     args = build_parser().parse_args(argv)
     if args.report_only:
+        if not Path(args.report_only).is_dir():
+            print(
+                f"error: {args.report_only!r} is not a directory holding results.jsonl",
+                file=sys.stderr,
+            )
+            return 1
         try:
-            report, figures = build_sweep_report(args.report_only)
+            files = build_sweep_report(args.report_only)
         except ReportError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
-        print(f"wrote {report} and {len(figures)} figure(s)")
-        return 0
+        print(f"wrote {files.report} and {len(files.figures)} figure(s)")
+        return 0 if files.records else 1
     try:
-        arms = parse_choices("--arms", args.arms, tuple(ARMS))
-        goals = parse_choices("--goals", args.goals, GOALS)
-        difficulties = parse_ints("--difficulties", args.difficulties)
-        seeds = parse_ints("--seeds", args.seeds, count_means_range=True)
-        check_budget(args.budget)
-    except HeadlineArgumentError as exc:
+        cells = cells_from_args(args)
+    except FlagError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    cells = sweep_cells(arms, goals, difficulties, seeds, args.budget, args.backend)
     if args.dry_run:
         for cell in cells:
             print(cell.key())
         return 0
     started = time.monotonic()
     try:
-        summary = run_cells_from_args(cells, args, desc="sweep")
-    except ResultsError as exc:
+        summary = run_cells_from_args(cells, args, SWEEP, desc="sweep")
+    except ExperimentError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if summary.finished or summary.skipped:
-        report, figures = build_sweep_report(args.out)
-        print(report.read_text())
+        files = build_sweep_report(args.out)
+        print(files.report.read_text())
     print(
         f"wall time {time.monotonic() - started:.0f} s: {summary.finished} cell(s) run, "
         f"{summary.skipped} skipped; exit reasons {dict(summary.exit_reasons)}",
         file=sys.stderr,
     )
-    return 130 if summary.interrupted else 0
+    return summary.exit_code
 
 
 if __name__ == "__main__":

@@ -124,9 +124,9 @@ def test_numpy_values_are_written_as_plain_json(tmp_path):
     np = pytest.importorskip("numpy")
     path = tmp_path / "results.jsonl"
     with ResultsWriter(path, fsync=False) as writer:
-        writer.append(_record(0, planning_time_s=np.float64(1.5), counts=np.array([1, 2])))
+        writer.append(_record(0, planning_time_s=np.float64(1.5), q=np.array([1, 2])))
     record = load_results(path).records[0]
-    assert record["planning_time_s"] == 1.5 and record["counts"] == [1, 2]
+    assert record["planning_time_s"] == 1.5 and record["q"] == [1, 2]
 
 
 def _append_many(path: str, worker: int) -> None:
@@ -149,3 +149,50 @@ def test_concurrent_writers_never_interleave_lines(tmp_path):
     assert loaded.corrupt == []
     assert len(loaded.records) == 80
     assert os.path.getsize(path) > 80 * 100_000  # lines far beyond PIPE_BUF
+
+
+@pytest.mark.parametrize(
+    ("extra", "reason"),
+    [
+        ({"wall_time_s": "abc"}, "wall_time_s must be a number or null, got 'abc'"),
+        ({"planning_time_s": True}, "planning_time_s must be a number or null, got True"),
+        ({"init_facts": [1]}, "init_facts must be a number or null, got [1]"),
+        ({"goal": 3}, "goal must be a string, got 3"),
+        ({"counts": [1, 2]}, "counts must be an object or null, got [1, 2]"),
+        ({"counts": {"free_space": "x"}}, "counts must map kinds to numbers, got {'free_space': 'x'}"),
+        ({"cell": {"budget": "1"}}, "cell.budget must be a number or null, got '1'"),
+        ({"plan": "(pick a)"}, "plan must be a list or null, got '(pick a)'"),
+    ],
+)  # fmt: skip
+def test_wrong_typed_fields_reject_the_line_with_the_reason(tmp_path, extra, reason):
+    # issue 13, case 1: one wrong-typed field rejects its line, never the whole file
+    path = tmp_path / "results.jsonl"
+    path.write_text(json.dumps(_record(0)) + "\n" + json.dumps(_record(1, **extra)) + "\n")
+    loaded = load_results(path)
+    assert [r["seed"] for r in loaded.records] == [0]
+    assert [(c.line_number, c.reason) for c in loaded.corrupt] == [(2, reason)]
+
+
+def test_exit_reasons_are_the_agents_list():
+    from experiments.results import EXIT_REASONS
+    from planning.agent.report import ExitReason
+
+    assert EXIT_REASONS == tuple(r.value for r in ExitReason)
+    assert EXIT_REASONS[0] == "success" and "error" in EXIT_REASONS
+
+
+def test_unreadable_lines_are_skipped_not_raised(tmp_path):
+    # issue 13, case 1: lines json cannot even decode (deep nesting, 5000-digit integers)
+    path = tmp_path / "results.jsonl"
+    lines = [
+        json.dumps(_record(0)),
+        "[" * 200_000 + "]" * 200_000,
+        json.dumps(_record(1)).replace('"difficulty": 2', '"difficulty": ' + "9" * 5000),
+        json.dumps(_record(2)).replace('"seed": 2', '"seed": 2, "wall_time_s": 1e400'),
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    loaded = load_results(path)
+    assert [r["seed"] for r in loaded.records] == [0, 2]
+    reasons = {c.line_number: c.reason for c in loaded.corrupt}
+    assert reasons[2].startswith("unreadable JSON (RecursionError")
+    assert reasons[3].startswith("unreadable JSON (ValueError: Exceeds the limit")
