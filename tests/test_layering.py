@@ -20,6 +20,8 @@ CLI_MODULES = {
     "experiments.sweep",
     "experiments.backends",
     "experiments.bench.__main__",
+    "experiments.report",
+    "sim.render",
 }
 #: package -> the project packages it may import.
 ALLOWED = {
