@@ -147,6 +147,20 @@ def mean_counts(records: Sequence[dict[str, Any]]) -> dict[str, float] | None:
     return {k: statistics.fmean(float(c.get(k, 0)) for c in with_counts) for k in COUNT_KINDS}
 
 
+def replan_reason_means(records: Sequence[dict[str, Any]]) -> dict[str, float] | None:
+    """Mean replans per episode by reason over records that carry ``replan_reasons``; None if none do.
+
+    Records from before the field existed (or with a malformed one) are left out.
+    """
+    rows = [r["replan_reasons"] for r in records if isinstance(r.get("replan_reasons"), dict)]
+    if not rows:
+        return None
+    total: Counter = Counter()
+    for row in rows:
+        total.update({str(k): float(v) for k, v in row.items() if isinstance(v, (int, float))})
+    return {k: v / len(rows) for k, v in sorted(total.items())}
+
+
 def exit_reason_counts(records: Sequence[dict[str, Any]]) -> Counter:
     """Exit reasons counted."""
     return Counter(str(r["exit_reason"]) for r in records)

@@ -44,6 +44,7 @@ from experiments.aggregate import (
     mean_counts,
     mean_or_none,
     ordered,
+    replan_reason_means,
     table_5_1,
 )
 from experiments.errors import ExperimentError
@@ -153,6 +154,34 @@ def _compactness_table(records) -> str:
     return "\n".join(lines)
 
 
+def _replan_table(records) -> str:
+    """Mean replans per episode by reason, per goal and variant (records that carry them)."""
+    groups = group_by(records, "goal", "variant")
+    means = {
+        key: replan_reason_means(group)
+        for key, group in groups.items()
+        if replan_reason_means(group)
+    }
+    if not means:
+        return "No record carries `replan_reasons` (made before they were recorded)."
+    reasons = sorted({k for m in means.values() for k in m})
+    lines = [
+        "| goal | variant | replans | " + " | ".join(reasons) + " |",
+        "|---|---|---:|" + "---:|" * len(reasons),
+    ]
+    for goal in _goals(records):
+        for variant in _variants([r for r in records if r["goal"] == goal]):
+            m = means.get((goal, variant))
+            if m is None:
+                continue
+            lines.append(
+                f"| {goal} | {variant} | {sum(m.values()):.2f} | "
+                + " | ".join(f"{m.get(k, 0.0):.2f}" for k in reasons)
+                + " |"
+            )
+    return "\n".join(lines)
+
+
 def _errors_section(records) -> str:
     errors = [r for r in records if r["exit_reason"] == "error"]
     if not errors:
@@ -217,6 +246,15 @@ def render_report(
         _exit_reason_table(records),
         "",
         _errors_section(records),
+        "",
+        "## Replans per episode, by reason (means)",
+        "",
+        "Every planner call after the first has one reason: what a sense showed "
+        "(`sense_*`), a primitive that failed physically (`execution_failed`), a "
+        "disturbed object, a lift out of contact, or the unprotected retry of a "
+        "view-protecting call that found nothing.",
+        "",
+        _replan_table(records),
         "",
         "## Representation compactness (means per episode, first partition)",
         "",

@@ -12,6 +12,7 @@ from experiments.aggregate import (
     THESIS_TABLE_5_1,
     cumulative_solve_rate,
     mean_counts,
+    replan_reason_means,
     success_by_difficulty,
     table_5_1,
 )
@@ -230,3 +231,16 @@ def test_report_of_a_missing_folder_creates_nothing(tmp_path):
     assert done.returncode == 1
     assert f"error: '{missing}' is not a directory holding results.jsonl" in done.stderr
     assert not missing.exists()
+
+
+def test_replans_are_reported_by_reason(tmp_path):
+    with_reasons = [dict(r) for r in RECORDS[:2]]
+    with_reasons[0]["replan_reasons"] = {"sense_empty": 2, "execution_failed": 1}
+    with_reasons[1]["replan_reasons"] = {"sense_empty": 1}
+    assert replan_reason_means(with_reasons) == {"execution_failed": 0.5, "sense_empty": 1.5}
+    assert replan_reason_means(RECORDS) is None  # older records carry no reasons
+    _write(tmp_path / "results.jsonl", with_reasons + RECORDS[2:])
+    text = build_report(tmp_path).report.read_text()
+    section = text.split("## Replans per episode, by reason (means)")[1].split("##")[0]
+    assert "| goal | variant | replans | execution_failed | sense_empty |" in section
+    assert "| holding | semantic | 2.00 | 0.50 | 1.50 |" in section
