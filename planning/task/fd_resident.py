@@ -16,7 +16,16 @@ options and exit codes, minus that overhead:
   overrunning translation is killed like any process;
 - the search binary (``downward``) is run directly on the translator's
   ``output.sas``, with the search options the driver would pass (aliases
-  come from Fast Downward's own alias table).
+  come from Fast Downward's own alias table); the server starts it too, so
+  every Fast Downward process is the server's child.
+
+Nothing outlives the caller: the server and its children stay in the
+caller's process group (a kill of the group reaches them), each child dies
+with the server (``PR_SET_PDEATHSIG``), and the server kills its child and
+exits when the caller dies. A call's files live in a per-process work
+directory (``$TMPDIR/fd-PID-START-*``) that is removed at exit, by the server
+when the caller is killed, and otherwise (the whole group killed at once) by
+:func:`sweep_stale_workdirs` at the next start of any process that plans.
 
 It is a unified-planning ``PDDLPlanner``: UP's ``PDDLWriter`` writes the
 task, UP parses the plan back (names mapped through the writer), and the
@@ -26,7 +35,9 @@ up-fast-downward maps them. It registers with UP's factory as
 default (``FDConfig(driver="resident")``).
 
 Limits: single-plan searches (the plan is read from the plan file or, for
-iterated searches, the last numbered one); no portfolios; POSIX only (fork).
+iterated searches, the last numbered one); no portfolios; POSIX only (fork);
+the parent-death signal is Linux only (elsewhere the server's own watch of
+its parent remains).
 """
 
 from __future__ import annotations
@@ -36,7 +47,9 @@ import importlib.resources
 import importlib.util
 import json
 import os
+import re
 import select
+import shutil
 import signal
 import subprocess
 import sys
@@ -55,6 +68,8 @@ __all__ = [
     "ResidentFastDownward",
     "TranslatorServer",
     "translator_server",
+    "work_root",
+    "sweep_stale_workdirs",
     "search_options_for_alias",
     "register",
     "ENGINE_NAME",
@@ -110,25 +125,39 @@ class TranslatorError(RuntimeError):
 
 
 class TranslatorServer:
-    """One resident translator process (see :mod:`planning.task._fd_translate_server`).
+    """One resident Fast Downward process host (see :mod:`planning.task._fd_translate_server`).
 
+    It translates, and runs the search binary, in children it forks per call.
     Thread-safe: calls are serialised. A server that died (killed, crashed)
     is restarted on the next call.
+
+    Args:
+        workdir: a directory the server removes if this process dies (where
+            the calls' files are), or None.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, workdir: str | None = None) -> None:
+        self.workdir = workdir
         self._proc: subprocess.Popen | None = None
         self._buf = b""
         self._lock = threading.Lock()
         self.starts = 0
 
+    @property
+    def pid(self) -> int | None:
+        """The server's process id while it runs."""
+        return self._proc.pid if self.alive() else None
+
     def _start(self) -> None:
+        # Same process group as the caller (no new session): a kill of the
+        # caller's group reaches the server and its children. The server
+        # exits when this process dies and ignores SIGINT itself.
+        cmd = [sys.executable, "-s", str(_SERVER), str(_BIN_DIR), str(os.getpid())]
         self._proc = subprocess.Popen(
-            [sys.executable, "-s", str(_SERVER), str(_BIN_DIR)],
+            cmd + ([self.workdir] if self.workdir else []),
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
-            start_new_session=True,  # a Ctrl-C to the user's process group does not hit it
         )
         self._buf = b""
         self.starts += 1
@@ -171,41 +200,65 @@ class TranslatorServer:
         Output goes to ``log_path``. At ``deadline`` (``time.monotonic()``)
         the translation is killed and ``timed_out`` is True.
         """
+        return self._call({"args": args, "log": log_path, "cwd": cwd}, deadline)
+
+    def search(
+        self, cmd: list[str], stdin_path: str, log_path: str, cwd: str, deadline: float | None
+    ) -> tuple[int, bool]:
+        """Run ``cmd`` (the search binary) reading ``stdin_path``; return ``(returncode, timed_out)``.
+
+        Output (stdout and stderr) goes to ``log_path``; at ``deadline`` the
+        process is killed and ``timed_out`` is True.
+        """
+        request = {"exec": cmd, "stdin": stdin_path, "log": log_path, "cwd": cwd}
+        return self._call(request, deadline)
+
+    def _call(self, request: dict, deadline: float | None) -> tuple[int, bool]:
         with self._lock:
             if not self.alive():
                 self._start()
-            request = json.dumps({"args": args, "log": log_path, "cwd": cwd})
             try:
-                self._proc.stdin.write(request.encode() + b"\n")
-                self._proc.stdin.flush()
-            except (BrokenPipeError, OSError):
-                self.close()
-                raise TranslatorError("the translator server died before the request") from None
-            started = self._readline(time.monotonic() + 30.0)
-            if started is None or "pid" not in json.loads(started):
-                self.close()
-                raise TranslatorError(f"the translator server did not start a child: {started!r}")
-            pid = json.loads(started)["pid"]
-            done = self._readline(deadline)
-            timed_out = False
-            if done is None and self.alive():  # overran: kill the child, collect its status
-                # (its pid cannot be reused yet unless the server reaped it in
-                # the microseconds since the deadline passed without a reply)
-                timed_out = True
-                try:
-                    os.kill(pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-                done = self._readline(time.monotonic() + 10.0)
-            if done is None:
-                self.close()
-                raise TranslatorError("the translator server stopped answering")
-            return int(json.loads(done)["returncode"]), timed_out
+                return self._exchange(request, deadline)
+            except BaseException:
+                # e.g. Ctrl-C mid-call: replies may be pending, so start afresh next time
+                self.close(kill=True)
+                raise
 
-    def close(self) -> None:
+    def _exchange(self, request: dict, deadline: float | None) -> tuple[int, bool]:
+        try:
+            self._proc.stdin.write(json.dumps(request).encode() + b"\n")
+            self._proc.stdin.flush()
+        except (BrokenPipeError, OSError):
+            self.close()
+            raise TranslatorError("the translator server died before the request") from None
+        started = self._readline(time.monotonic() + 30.0)
+        if started is None or "pid" not in json.loads(started):
+            self.close()
+            raise TranslatorError(f"the translator server did not start a child: {started!r}")
+        pid = json.loads(started)["pid"]
+        done = self._readline(deadline)
+        timed_out = False
+        if done is None and self.alive():  # overran: kill only this call's child
+            # (its pid cannot be reused yet: the server reaps it only after
+            # it died, and replies before waiting for the next request)
+            timed_out = True
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            done = self._readline(time.monotonic() + 10.0)
+        if done is None:
+            self.close()
+            raise TranslatorError("the translator server stopped answering")
+        return int(json.loads(done)["returncode"]), timed_out
+
+    def close(self, kill: bool = False) -> None:
+        """Stop the server: end its input (or SIGKILL it, and so its child, if ``kill``)."""
         proc, self._proc = self._proc, None
         if proc is None:
             return
+        if kill:
+            proc.kill()
         try:
             proc.stdin.close()
         except OSError:
@@ -218,9 +271,89 @@ class TranslatorServer:
         proc.stdout.close()
 
 
+# Work directories: $TMPDIR/fd-PID-START-XXXXXXXX, START the owner's start time
+# (so a recycled pid does not make a dead owner look alive)
+_WORKDIR_PREFIX = "fd-"
+_WORKDIR_NAME = re.compile(r"^fd-(\d+)-(\d+)-[^/]+$")
+
+
+def _start_token(pid: int) -> str | None:
+    """The start time of process ``pid`` as a string, or None if there is no such process."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            stat = f.read()
+    except FileNotFoundError:
+        return None
+    except OSError:  # no procfs here: existence is all we can tell
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return None
+        except PermissionError:
+            pass
+        return "0"
+    # field 22 (starttime); the command name in field 2 may hold spaces and ')'
+    return stat[stat.rindex(b")") + 2 :].split()[19].decode()
+
+
+def sweep_stale_workdirs(tmp: str | None = None) -> list[str]:
+    """Remove this user's Fast Downward work directories whose owner process is dead.
+
+    A process killed together with its server (SIGKILL to the whole process
+    group) cannot clean up after itself; whoever plans next does, here.
+
+    Args:
+        tmp: the directory to sweep (default: :func:`tempfile.gettempdir`).
+
+    Returns:
+        The directories removed.
+    """
+    tmp = tmp or tempfile.gettempdir()
+    removed = []
+    try:
+        entries = list(os.scandir(tmp))
+    except OSError:
+        return removed
+    for entry in entries:
+        match = _WORKDIR_NAME.match(entry.name)
+        if match is None:
+            continue
+        try:
+            if not entry.is_dir(follow_symlinks=False) or entry.stat().st_uid != os.getuid():
+                continue
+        except OSError:
+            continue
+        pid, token = int(match.group(1)), match.group(2)
+        if _start_token(pid) != token:
+            shutil.rmtree(entry.path, ignore_errors=True)
+            removed.append(entry.path)
+    return removed
+
+
 _SERVER_LOCK = threading.Lock()
 _SERVER_INSTANCE: TranslatorServer | None = None
 _SERVER_PID: int | None = None
+_WORK_ROOT: str | None = None
+_WORK_ROOT_PID: int | None = None
+
+
+def work_root() -> str:
+    """This process's work directory for Fast Downward calls (made, after a sweep, on first use)."""
+    with _SERVER_LOCK:
+        return _work_root_locked()
+
+
+def _work_root_locked() -> str:
+    global _WORK_ROOT, _WORK_ROOT_PID
+    pid = os.getpid()
+    if _WORK_ROOT is None or _WORK_ROOT_PID != pid:  # first use, or a forked child
+        sweep_stale_workdirs()
+        token = _start_token(pid) or "0"
+        _WORK_ROOT = tempfile.mkdtemp(prefix=f"{_WORKDIR_PREFIX}{pid}-{token}-")
+        _WORK_ROOT_PID = pid
+    elif not os.path.isdir(_WORK_ROOT):  # someone cleaned the temp dir under us
+        os.makedirs(_WORK_ROOT, mode=0o700, exist_ok=True)
+    return _WORK_ROOT
 
 
 def translator_server() -> TranslatorServer:
@@ -228,8 +361,8 @@ def translator_server() -> TranslatorServer:
     global _SERVER_INSTANCE, _SERVER_PID
     with _SERVER_LOCK:
         if _SERVER_INSTANCE is None or _SERVER_PID != os.getpid():
-            _SERVER_INSTANCE = TranslatorServer()
             _SERVER_PID = os.getpid()
+            _SERVER_INSTANCE = TranslatorServer(workdir=_work_root_locked())
         return _SERVER_INSTANCE
 
 
@@ -237,6 +370,8 @@ def translator_server() -> TranslatorServer:
 def _close_server() -> None:
     if _SERVER_INSTANCE is not None and _SERVER_PID == os.getpid():
         _SERVER_INSTANCE.close()
+    if _WORK_ROOT is not None and _WORK_ROOT_PID == os.getpid():
+        shutil.rmtree(_WORK_ROOT, ignore_errors=True)
 
 
 def _read(path: str) -> str:
@@ -277,7 +412,8 @@ class ResidentFastDownward(FastDownwardPDDLPlanner):
         assert isinstance(problem, up.model.Problem)
         deadline = None if timeout is None else time.monotonic() + float(timeout)
         self._writer = PDDLWriter(problem, self._needs_requirements, self._rewrite_bool_assignments)
-        with tempfile.TemporaryDirectory(prefix="fd-") as tmp:
+        server = translator_server()
+        with tempfile.TemporaryDirectory(prefix="call-", dir=work_root()) as tmp:
             domain = os.path.join(tmp, "domain.pddl")
             task = os.path.join(tmp, "problem.pddl")
             sas = os.path.join(tmp, "output.sas")
@@ -289,7 +425,7 @@ class ResidentFastDownward(FastDownwardPDDLPlanner):
             t0 = time.monotonic()
             args = [domain, task, "--sas-file", sas, *(self._fd_translate_options or [])]
             log_path = os.path.join(tmp, "translate.log")
-            rc, timed_out = translator_server().translate(args, log_path, tmp, deadline)
+            rc, timed_out = server.translate(args, log_path, tmp, deadline)
             t1 = time.monotonic()
             logs = [_read(log_path)]
             if timed_out or rc != 0:
@@ -310,24 +446,11 @@ class ResidentFastDownward(FastDownwardPDDLPlanner):
             if self._fd_search_time_limit is not None:  # the driver's --search-time-limit
                 limit = _seconds(self._fd_search_time_limit)
                 remaining = limit if remaining is None else min(remaining, limit)
-            with open(sas, "rb") as sas_in:
-                proc = subprocess.Popen(
-                    cmd,
-                    stdin=sas_in,
-                    stdout=subprocess.PIPE,
-                    stderr=subprocess.STDOUT,
-                    cwd=tmp,
-                    start_new_session=True,
-                )
-                try:
-                    out, _ = proc.communicate(timeout=remaining)
-                    timed_out = False
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
-                    out, _ = proc.communicate()
-                    timed_out = True
+            search_log = os.path.join(tmp, "search.log")
+            search_deadline = None if remaining is None else time.monotonic() + remaining
+            rc, timed_out = server.search(cmd, sas, search_log, tmp, search_deadline)
             t2 = time.monotonic()
-            logs.append(out.decode("utf-8", errors="replace"))
+            logs.append(_read(search_log))
             plan = None
             found = _plan_path(plan_file)
             if found is not None:
@@ -335,9 +458,9 @@ class ResidentFastDownward(FastDownwardPDDLPlanner):
             if timed_out:
                 logs.append("search killed at the timeout")
                 return self._result(UPStatus.TIMEOUT, plan, logs, t1 - t0, t2 - t1)
-            status = self._result_status(problem, plan, proc.returncode, None)
+            status = self._result_status(problem, plan, rc, None)
             if status is UPStatus.INTERNAL_ERROR:
-                logs.append(f"search exit code: {proc.returncode}")
+                logs.append(f"search exit code: {rc}")
             return self._result(status, plan, logs, t1 - t0, t2 - t1)
 
     def _result(self, status, plan, logs, translate_s, search_s) -> PlanGenerationResult:
