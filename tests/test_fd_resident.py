@@ -9,8 +9,13 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import threading
+import time
+from pathlib import Path
 
+import fd_slow_tasks  # tests/ is on sys.path under pytest, as for runner_cells
 import pytest
 from unified_planning.engines import PlanGenerationResultStatus as UPStatus
 from unified_planning.engines import SequentialPlanValidator
@@ -22,8 +27,11 @@ from planning.task.fd_resident import (
     ENGINE_NAME,
     ResidentFastDownward,
     TranslatorServer,
+    _start_token,
     search_options_for_alias,
+    sweep_stale_workdirs,
     translator_server,
+    work_root,
 )
 from planning.task.problem import TaskFacts, to_up_problem
 
@@ -205,3 +213,183 @@ def test_replies_already_in_the_pipe_are_not_lost(tmp_path):
         assert "error:" in (tmp_path / "log").read_text()  # the translator said why
     finally:
         server.close()
+
+
+# -- nothing outlives the caller ---------------------------------------------------------------
+
+_REPO = Path(__file__).resolve().parents[1]
+_TASKS = Path(__file__).with_name("fd_slow_tasks.py")
+needs_proc = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+
+
+def _stat(pid: int) -> tuple[str, int] | None:
+    """(state, ppid) of a live process, None if it is gone or a zombie."""
+    try:
+        raw = Path(f"/proc/{pid}/stat").read_bytes()
+    except OSError:
+        return None
+    state, ppid = raw[raw.rindex(b")") + 2 :].split()[:2]
+    return None if state in (b"Z", b"X") else (state.decode(), int(ppid))
+
+
+def _descendants(pid: int) -> list[int]:
+    parents: dict[int, list[int]] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit() and (st := _stat(int(entry.name))) is not None:
+            parents.setdefault(st[1], []).append(int(entry.name))
+    found, todo = [], [pid]
+    while todo:
+        kids = parents.get(todo.pop(), [])
+        found += kids
+        todo += kids
+    return found
+
+
+def _exe(pid: int) -> str:
+    try:
+        return os.path.basename(os.readlink(f"/proc/{pid}/exe"))
+    except OSError:
+        return ""
+
+
+def _processes_using(directory: Path) -> list[int]:
+    """Live processes whose working directory or command line mentions ``directory``."""
+    hits = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or _stat(int(entry.name)) is None:
+            continue
+        try:
+            cwd = os.readlink(entry / "cwd")
+            cmdline = (entry / "cmdline").read_bytes().decode(errors="replace")
+        except OSError:
+            continue
+        if cwd.startswith(str(directory)) or str(directory) in cmdline:
+            hits.append(int(entry.name))
+    return hits
+
+
+def _until(predicate, timeout_s: float) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
+
+
+def _start_caller(kind: str, tmp: Path) -> subprocess.Popen:
+    """A Python process planning ``kind`` with TMPDIR=tmp, leading its own group (as a runner cell)."""
+    env = {**os.environ, "TMPDIR": str(tmp), "PYTHONPATH": str(_REPO)}
+    return subprocess.Popen(
+        [sys.executable, str(_TASKS), kind],
+        cwd=_REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+
+
+def _busy_fd_processes(caller: subprocess.Popen, kind: str) -> list[int]:
+    """Wait until Fast Downward is at work in ``kind``'s phase; return the caller's descendants."""
+
+    def working() -> bool:
+        kids = _descendants(caller.pid)
+        if kind == "search":
+            return any(_exe(pid) == "downward" for pid in kids)
+        return len(kids) >= 2  # the server and its translate child
+
+    assert _until(working, 60.0), f"Fast Downward never reached the {kind} phase"
+    time.sleep(0.5)  # well inside the call (both tasks take far longer)
+    return _descendants(caller.pid)
+
+
+@needs_proc
+@pytest.mark.parametrize("kind", ["translate", "search"])
+@pytest.mark.parametrize("kill", ["group", "caller"])
+def test_a_killed_caller_leaves_no_fast_downward_process_and_no_files(tmp_path, kind, kill):
+    caller = _start_caller(kind, tmp_path)
+    try:
+        fd_pids = _busy_fd_processes(caller, kind)
+        assert len(fd_pids) >= 2 and list(tmp_path.glob("fd-*"))
+        if kill == "group":  # what the runner does to a cell past its budget
+            os.killpg(caller.pid, signal.SIGKILL)
+        else:  # only the caller: its helpers must notice and follow
+            os.kill(caller.pid, signal.SIGKILL)
+        caller.wait(timeout=10)
+        assert _until(lambda: all(_stat(pid) is None for pid in fd_pids), 5.0), [
+            (pid, _stat(pid), _exe(pid)) for pid in fd_pids if _stat(pid) is not None
+        ]
+        assert _processes_using(tmp_path) == []
+        if kill == "caller":  # the server removed the caller's files before it exited
+            assert _until(lambda: not list(tmp_path.iterdir()), 5.0), list(tmp_path.iterdir())
+        else:  # nobody of the group was left to clean: the next process that plans sweeps
+            assert (
+                [p.name for p in tmp_path.iterdir()]
+                == [p.name for p in tmp_path.glob("fd-*")]
+                != []
+            )
+            nxt = _start_caller("quick", tmp_path)
+            out, _ = nxt.communicate(timeout=120)
+            assert nxt.returncode == 0 and b"SOLVED_SATISFICING" in out
+            assert list(tmp_path.iterdir()) == []
+    finally:
+        if caller.poll() is None:
+            os.killpg(caller.pid, signal.SIGKILL)
+            caller.wait()
+        caller.stdout.close()
+
+
+@needs_proc
+def test_ctrl_c_to_the_group_ends_every_fast_downward_process(tmp_path):
+    caller = _start_caller("translate", tmp_path)
+    try:
+        fd_pids = _busy_fd_processes(caller, "translate")
+        os.killpg(caller.pid, signal.SIGINT)  # a terminal's Ctrl-C
+        caller.wait(timeout=20)
+        assert _until(lambda: all(_stat(pid) is None for pid in fd_pids), 5.0)
+        assert list(tmp_path.iterdir()) == []  # the interpreter's exit removed its files
+    finally:
+        if caller.poll() is None:
+            os.killpg(caller.pid, signal.SIGKILL)
+            caller.wait()
+        caller.stdout.close()
+
+
+@needs_proc
+def test_search_timeout_kills_only_that_calls_search(tmp_path):
+    server = translator_server()
+    engine = ResidentFastDownward(fast_downward_search_config=fd_slow_tasks.BLIND_SEARCH)
+    engine.solve(fd_slow_tasks.toggles(2), timeout=30)  # the server runs
+    pid, starts = server.pid, server.starts
+    t0 = time.monotonic()
+    res = engine.solve(fd_slow_tasks.toggles(30), timeout=1.5)
+    assert res.status is UPStatus.TIMEOUT and time.monotonic() - t0 < 5.0
+    assert "search killed at the timeout" in res.log_messages[0].message
+    assert server.pid == pid and server.starts == starts  # the server lives on
+    assert _descendants(pid) == []  # and its search child is gone
+    res = engine.solve(fd_slow_tasks.toggles(4), timeout=30)
+    assert res.status is UPStatus.SOLVED_SATISFICING and server.starts == starts
+
+
+def test_sweep_removes_work_dirs_of_dead_owners_only(tmp_path):
+    live = tmp_path / f"fd-{os.getpid()}-{_start_token(os.getpid())}-live"
+    recycled = tmp_path / f"fd-{os.getpid()}-1-old"  # our pid, another process's start time
+    dead_proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead_proc.wait()
+    dead = tmp_path / f"fd-{dead_proc.pid}-{_start_token(os.getpid())}-dead"
+    other = tmp_path / "fd-notours"
+    for d in (live, recycled, dead, other):
+        (d / "call-x").mkdir(parents=True)
+    removed = sweep_stale_workdirs(str(tmp_path))
+    assert sorted(removed) == sorted([str(recycled), str(dead)])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name])
+
+
+def test_calls_use_the_process_work_dir_and_clean_up(domain):
+    root = Path(work_root())
+    assert root.name.startswith(f"fd-{os.getpid()}-") and root.is_dir()
+    res = ResidentFastDownward().solve(to_up_problem(domain, _chain_problem(2, dense=True)))
+    assert res.status is UPStatus.SOLVED_SATISFICING
+    assert list(root.iterdir()) == []  # each call's directory is removed after it
+    assert translator_server().workdir == str(root)
