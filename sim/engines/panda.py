@@ -1,9 +1,10 @@
 """Where the Panda model lives and how to load it.
 
 The project's own MJCF (``assets/panda_mjcf``) is always available: ``panda.xml``
-is the robot (primitive collision geometry), ``scene.xml`` includes it and adds
-the table, lights and the fixed camera ``front``. Task scenes are built on top
-of ``scene.xml`` by :mod:`sim.engines.mujoco`: robot, then scene, then task.
+is the robot (Franka's visual meshes in geom group 2, primitive collision
+geometry in group 3), ``scene.xml`` includes it and adds the table, lights and
+the fixed camera ``front``. Task scenes are built on top of ``scene.xml`` by
+:mod:`sim.engines.mujoco`: robot, then scene, then task.
 
 The MuJoCo Menagerie Panda is an optional high-fidelity alternative, found only
 when its files are installed (``mujoco-menagerie`` package or the
@@ -32,6 +33,7 @@ __all__ = [
     "GRIPPER_SITE",
     "MAX_OPENING",
     "ROBOT_GEOM_GROUP",
+    "ROBOT_VISUAL_GROUP",
     "WORLD_GEOM_GROUP",
     "load_model",
     "load_spec",
@@ -50,7 +52,8 @@ LINK_BODIES = tuple(f"link{i}" for i in range(8)) + ("hand", "left_finger", "rig
 GRIPPER_SITE = "gripper"
 HOME_Q = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
 MAX_OPENING = 0.08  # [m], both fingers at 0.04
-ROBOT_GEOM_GROUP = 3  # robot collision primitives; visual copies are group 2
+ROBOT_GEOM_GROUP = 3  # robot collision primitives
+ROBOT_VISUAL_GROUP = 2  # robot visual meshes (no contacts)
 WORLD_GEOM_GROUP = 0  # table and scene objects: the only geoms ray casts see
 
 _MENAGERIE_ENV = "MUJOCO_MENAGERIE_PATH"
