@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -200,6 +202,13 @@ def test_collision_primitives_cover_the_reference_meshes(model, link):
     mujoco.mj_kinematics(model, data)
     body = model.body(link).id
     world = pts @ data.xmat[body].reshape(3, 3).T + data.xpos[body]
+    dist = _distance_to_primitives(model, data, body, world)
+    assert np.mean(dist <= 0.002) >= 0.97, (link, float(np.mean(dist <= 0.002)))
+    assert dist.max() < 0.015, (link, float(dist.max()))
+
+
+def _distance_to_primitives(model, data, body: int, world: np.ndarray) -> np.ndarray:
+    """Signed distance [m] of world points (N, 3) to the union of ``body``'s collision primitives."""
     dist = np.full(len(world), np.inf)
     for g in range(model.ngeom):
         if model.geom_bodyid[g] != body or not model.geom_contype[g]:
@@ -213,5 +222,91 @@ def test_collision_primitives_cover_the_reference_meshes(model, link):
             axis_z = np.clip(local[:, 2], -size[1], size[1])
             sd = np.linalg.norm(local - np.c_[np.zeros((len(local), 2)), axis_z], axis=1) - size[0]
         dist = np.minimum(dist, sd)
-    assert np.mean(dist <= 0.002) >= 0.97, (link, float(np.mean(dist <= 0.002)))
-    assert dist.max() < 0.015, (link, float(dist.max()))
+    return dist
+
+
+# -- visual meshes -------------------------------------------------------------------------------
+
+REFERENCE = json.loads((Path(__file__).parent / "data" / "panda_fk_reference.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def robot() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(panda.PANDA_XML))
+
+
+def test_fk_is_identical_to_the_primitive_only_model(robot):
+    """Body and gripper-site poses equal those computed before the meshes were added (71a6a7b)."""
+    data = mujoco.MjData(robot)
+    for q, expected in zip(REFERENCE["configs"], REFERENCE["poses"], strict=True):
+        data.qpos[:9] = q
+        mujoco.mj_kinematics(robot, data)
+        for body in panda.LINK_BODIES:
+            got = [*data.body(body).xpos, *data.body(body).xquat]
+            np.testing.assert_allclose(got, expected[body], rtol=0, atol=1e-11, err_msg=body)
+        site = data.site(panda.GRIPPER_SITE)
+        got = [*site.xpos, *site.xmat]
+        np.testing.assert_allclose(got, expected["site:gripper"], rtol=0, atol=1e-11)
+    np.testing.assert_allclose(robot.body_mass, REFERENCE["body_mass"], rtol=0, atol=1e-9)
+
+
+def test_collision_geoms_are_unchanged(robot):
+    """Every geom that can touch anything: same type, body, size, pose and contact bits."""
+    got = {}
+    for g in range(robot.ngeom):
+        if robot.geom_contype[g] or robot.geom_conaffinity[g]:
+            got[robot.geom(g).name] = [
+                int(robot.geom_type[g]),
+                robot.body(robot.geom_bodyid[g]).name,
+                *robot.geom_size[g],
+                *robot.geom_pos[g],
+                *robot.geom_quat[g],
+                int(robot.geom_contype[g]),
+                int(robot.geom_conaffinity[g]),
+            ]
+    assert got.keys() == REFERENCE["collision_geoms"].keys()
+    for name, row in REFERENCE["collision_geoms"].items():
+        assert got[name][:2] == row[:2], name
+        np.testing.assert_allclose(got[name][2:], row[2:], rtol=0, atol=1e-11, err_msg=name)
+
+
+def test_visual_geoms_are_contact_free_meshes_on_every_link(robot):
+    seen = set()
+    for g in range(robot.ngeom):
+        if robot.geom_group[g] != 2:
+            continue
+        assert robot.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH
+        assert robot.geom_contype[g] == 0 and robot.geom_conaffinity[g] == 0
+        assert robot.geom_matid[g] >= 0  # coloured by material, not rgba
+        seen.add(robot.body(robot.geom_bodyid[g]).name)
+    assert seen == set(panda.LINK_BODIES)
+
+
+@pytest.mark.parametrize("link", panda.LINK_BODIES)
+def test_visual_meshes_sit_on_their_links(robot, link):
+    """The mesh vertices of a link lie on its collision primitives (a mislaid or unrotated mesh fails)."""
+    data = mujoco.MjData(robot)
+    data.qpos[:7] = panda.HOME_Q
+    mujoco.mj_kinematics(robot, data)
+    body = robot.body(link).id
+    world = []
+    for g in range(robot.ngeom):
+        if robot.geom_bodyid[g] == body and robot.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+            mesh = robot.geom_dataid[g]
+            adr, n = robot.mesh_vertadr[mesh], robot.mesh_vertnum[mesh]
+            verts = robot.mesh_vert[adr : adr + n]
+            world.append(verts @ data.geom_xmat[g].reshape(3, 3).T + data.geom_xpos[g])
+    dist = _distance_to_primitives(robot, data, body, np.concatenate(world))
+    assert np.mean(dist <= 0.005) >= 0.95, (link, float(np.mean(dist <= 0.005)))
+    assert dist.max() < 0.03, (link, float(dist.max()))
+
+
+def test_meshes_are_self_contained_small_and_licensed():
+    meshes = panda.ASSETS_DIR / "meshes"
+    files = sorted(meshes.glob("*.obj"))
+    assert len(files) >= 10
+    assert sum(f.stat().st_size for f in files) < 5e6
+    assert "Apache License" in (meshes / "LICENSE").read_text()
+    assert "Franka" in (meshes / "NOTICE").read_text()
+    spec = mujoco.MjSpec.from_file(str(panda.PANDA_XML))
+    assert sorted(m.file for m in spec.meshes) == [f.name for f in files]  # each one used
