@@ -4,14 +4,21 @@ Used by ``python -m experiments.episode --video FILE``. Frames are the
 backend's RGB render of the scene camera; boxels are projected with the
 camera's pinhole model (``CameraSpec``: position, look-at target, vertical
 field of view) and drawn as wireframes: object red, shadow grey, free cyan,
-as in the thesis's figures. ``.mp4`` is written when imageio-ffmpeg is
-installed; otherwise the file gets a ``.gif`` suffix.
+as in the thesis's figures.
+
+The output file's extension chooses the format: ``.mp4`` (H.264 through
+imageio-ffmpeg, the ``[viz]`` extra, whose wheel carries its own ffmpeg) or
+``.gif`` (Pillow). When ``.mp4`` is asked for and imageio-ffmpeg is missing, a
+GIF is written beside it instead (``ep.mp4`` -> ``ep.gif``) and a
+:class:`VideoFallbackWarning` says so and how to get mp4. Any other extension
+is a :class:`VideoError` naming the allowed ones.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +26,36 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-__all__ = ["VideoRecorder", "project_points", "draw_partition", "video_path_for"]
+__all__ = [
+    "VideoRecorder",
+    "VideoError",
+    "VideoFallbackWarning",
+    "VIDEO_SUFFIXES",
+    "project_points",
+    "draw_partition",
+    "video_path_for",
+    "write_video",
+]
+
+#: Output extensions and what writes them.
+VIDEO_SUFFIXES = {".mp4": "H.264 through imageio-ffmpeg", ".gif": "animated GIF (Pillow)"}
+
+
+class VideoError(ValueError):
+    """A video file that cannot be written as asked.
+
+    Attributes:
+        value: the offending path.
+    """
+
+    def __init__(self, message: str, value: object = None):
+        super().__init__(message)
+        self.value = value
+
+
+class VideoFallbackWarning(UserWarning):
+    """An ``.mp4`` was asked for but imageio-ffmpeg is missing: a GIF is written instead."""
+
 
 KIND_COLOURS = {"object": (230, 40, 40), "shadow": (120, 120, 120), "free_space": (0, 200, 220)}
 _EDGES = [
@@ -46,13 +82,74 @@ def _ffmpeg_available() -> bool:
     return True
 
 
-def video_path_for(path: Path) -> Path:
-    """The file actually written: ``.mp4`` only with imageio-ffmpeg, else ``.gif``."""
-    if path.suffix.lower() == ".mp4" and _ffmpeg_available():
-        return path
-    if path.suffix.lower() == ".gif":
-        return path
-    return path.with_suffix(".gif")
+def video_path_for(path: Path, *, warn: bool = True) -> Path:
+    """The file that will be written for the requested ``path``.
+
+    ``.gif`` and ``.mp4`` stay as they are, except that without imageio-ffmpeg
+    an ``.mp4`` becomes the ``.gif`` beside it (with a
+    :class:`VideoFallbackWarning` when ``warn``).
+
+    Raises:
+        VideoError: any other extension (the message lists the allowed ones).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in VIDEO_SUFFIXES:
+        allowed = ", ".join(f"{k} ({v})" for k, v in VIDEO_SUFFIXES.items())
+        raise VideoError(
+            f"video file {str(path)!r}: unknown extension {path.suffix or '(none)'!r}; "
+            f"allowed: {allowed}",
+            str(path),
+        )
+    if suffix == ".mp4" and not _ffmpeg_available():
+        gif = path.with_suffix(".gif")
+        if warn:
+            warnings.warn(
+                f"imageio-ffmpeg is not installed, so {str(path)!r} cannot be written as mp4; "
+                f"writing a GIF to {str(gif)!r} instead (for mp4: pip install imageio-ffmpeg, "
+                f"or the project's [viz] extra)",
+                VideoFallbackWarning,
+                stacklevel=2,
+            )
+        return gif
+    return path
+
+
+def write_video(path: Path, frames: list[np.ndarray], fps: float) -> Path:
+    """Write RGB frames (H, W, 3) uint8 to ``path`` (its extension chooses the format).
+
+    Args:
+        path: an ``.mp4`` or ``.gif`` file (see :func:`video_path_for`, which
+            this applies, so an ``.mp4`` may become a ``.gif``).
+        frames: equally sized frames, at least one.
+        fps: frames per second.
+
+    Returns:
+        The file written.
+    """
+    if not frames:
+        raise VideoError(f"no frames to write to {str(path)!r}", str(path))
+    if not fps > 0:
+        raise VideoError(f"fps must be > 0, got {fps!r}", fps)
+    out = video_path_for(Path(path))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    stack = np.stack([np.ascontiguousarray(f[..., :3]).astype(np.uint8) for f in frames])
+    if out.suffix.lower() == ".mp4":
+        import imageio.v2 as iio2
+
+        # H.264 in yuv420p needs even sizes: pad by one pixel rather than let ffmpeg rescale
+        h, w = stack.shape[1:3]
+        stack = np.pad(stack, ((0, 0), (0, h % 2), (0, w % 2), (0, 0)), mode="edge")
+        with iio2.get_writer(
+            out, format="FFMPEG", fps=fps, codec="libx264", macro_block_size=1
+        ) as writer:
+            for frame in stack:
+                writer.append_data(frame)
+    else:
+        import imageio.v3 as iio
+
+        iio.imwrite(out, stack, duration=int(1000 / fps), loop=0)
+    return out
 
 
 def project_points(camera: Any, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -129,7 +226,8 @@ class VideoRecorder:
     Args:
         backend: the physics backend (its ``render(camera)`` gives the frames).
         scene: the scene spec (its first camera is used).
-        path: output file; see :func:`video_path_for`.
+        path: output file, ``.mp4`` or ``.gif`` (see :func:`video_path_for`:
+            checked here, before any frame, so a bad name fails early).
         fps: frames per second of the output.
     """
 
@@ -155,14 +253,7 @@ class VideoRecorder:
         """Write the collected frames; returns the file written (None if no frames)."""
         if not self.frames:
             return None
-        import imageio.v3 as iio
-
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.path.suffix.lower() == ".mp4":
-            iio.imwrite(self.path, np.stack(self.frames), fps=self.fps)
-        else:
-            iio.imwrite(self.path, np.stack(self.frames), duration=int(1000 / self.fps), loop=0)
-        return self.path
+        return write_video(self.path, self.frames, self.fps)
 
 
 def _kind_name(boxel: Any) -> str:
