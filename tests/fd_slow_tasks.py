@@ -84,6 +84,17 @@ def heavy_grounding(k: int) -> Problem:
     return problem
 
 
+def solve_quick_in(tmp: str) -> str:
+    """Plan a tiny task with ``tmp`` as the temp directory (for multiprocessing children)."""
+    import tempfile
+
+    from planning.task.fd_resident import ResidentFastDownward
+
+    tempfile.tempdir = tmp
+    get_environment().credits_stream = None
+    return ResidentFastDownward().solve(toggles(3), timeout=60).status.name
+
+
 def main(kind: str) -> int:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from planning.task.fd_resident import ResidentFastDownward

@@ -386,6 +386,36 @@ def test_sweep_removes_work_dirs_of_dead_owners_only(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([live.name, other.name])
 
 
+@needs_proc
+def test_a_zombie_owner_counts_as_dead(tmp_path):
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    try:
+        assert _until(lambda: _stat(child.pid) is None, 10.0)  # exited, not reaped: a zombie
+        raw = Path(f"/proc/{child.pid}/stat").read_bytes()
+        token = raw[raw.rindex(b")") + 2 :].split()[19].decode()
+        stale = tmp_path / f"fd-{child.pid}-{token}-zombie"
+        stale.mkdir()
+        assert sweep_stale_workdirs(str(tmp_path)) == [str(stale)]
+    finally:
+        child.wait()
+
+
+@needs_proc
+def test_a_multiprocessing_child_cleans_up_when_it_ends(tmp_path):
+    # the runner's cells are forkserver children: they end in os._exit, past atexit
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("forkserver")
+    with ctx.Pool(1) as pool:
+        assert pool.apply(fd_slow_tasks.solve_quick_in, (str(tmp_path),)) == "SOLVED_SATISFICING"
+        worker = pool._pool[0].pid
+        server = [p for p in _descendants(worker)]
+        assert server and list(tmp_path.glob("fd-*"))  # the worker keeps its server between tasks
+    # Pool.__exit__ terminates the worker (SIGTERM): its server follows, its files go
+    assert _until(lambda: all(_stat(p) is None for p in server), 5.0)
+    assert _until(lambda: not list(tmp_path.iterdir()), 5.0), list(tmp_path.iterdir())
+
+
 def test_calls_use_the_process_work_dir_and_clean_up(domain):
     root = Path(work_root())
     assert root.name.startswith(f"fd-{os.getpid()}-") and root.is_dir()

@@ -17,13 +17,15 @@ harming the server.
 
 Replies, one JSON line each: ``{"pid": N}`` when the child starts, then
 ``{"pid": N, "returncode": RC}`` when it ends (a negative RC is the signal
-that ended it, as in :mod:`subprocess`).
+that ended it, as in :mod:`subprocess`). ``{"quit": true}`` ends the server.
 
 Lifetime: nothing started here outlives the process that started the server
 (``PARENT_PID``). The server watches that process (a pidfd on Linux, else a
 poll of its parent pid) and, when it dies, kills the running child, removes
-``WORKDIR`` (where the parent keeps the calls' files) and exits; it also exits
-at end of input. Each child gets ``PR_SET_PDEATHSIG = SIGKILL`` on Linux, so it
+``WORKDIR`` (where the parent keeps the calls' files) and exits. End of
+input without ``quit`` means the parent is dying (its pipes close before the
+kernel reports its exit): the server waits up to a few seconds for that
+report, then does the same. Each child gets ``PR_SET_PDEATHSIG = SIGKILL`` on Linux, so it
 dies with the server even if the server is killed first. The server stays in
 its parent's process group, so a kill of that group reaches all of them at
 once. It ignores SIGINT (a terminal's Ctrl-C is its parent's to handle); its
@@ -41,6 +43,7 @@ import select
 import shutil
 import signal
 import sys
+import time
 import traceback
 
 # Fast Downward's translator exit codes (driver/returncodes.py)
@@ -52,6 +55,9 @@ EXEC_FAILED = 127  # as a shell reports a program it could not run
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 _POLL_S = 0.2  # parent check interval where there is no pidfd
+# A dying parent closes its pipes before the kernel reports its exit: how long
+# end of input waits for that report
+_DYING_S = 5.0
 
 
 def _run_translator(args: list[str]) -> int:
@@ -215,8 +221,8 @@ def serve(bin_dir: str, parent_pid: int, workdir: str | None = None) -> int:
             if 0 not in parent.wait([0]):
                 continue
             chunk = os.read(0, 65536)
-            if not chunk:  # end of input: the parent closed us
-                return _shutdown(workdir, parent)
+            if not chunk:  # end of input without "quit": the parent is dying
+                return _shutdown(workdir, parent, wait_s=_DYING_S)
             buf += chunk
             continue
         raw, _, buf = buf.partition(b"\n")
@@ -228,6 +234,8 @@ def serve(bin_dir: str, parent_pid: int, workdir: str | None = None) -> int:
         except ValueError as e:
             _reply({"error": f"bad request: {e!r}"})
             continue
+        if isinstance(request, dict) and request.get("quit"):  # the parent lives on
+            return 0
         problem = _bad_request(request)
         if problem is not None:
             _reply({"error": f"bad request ({problem}): {line[:200]}"})
@@ -244,8 +252,11 @@ def serve(bin_dir: str, parent_pid: int, workdir: str | None = None) -> int:
         _reply({"pid": pid, "returncode": rc})
 
 
-def _shutdown(workdir: str | None, parent: _Parent) -> int:
-    """Exit; if the parent is dead, its work directory is ours to remove."""
+def _shutdown(workdir: str | None, parent: _Parent, wait_s: float = 0.0) -> int:
+    """Exit; if the parent is dead (or dies within ``wait_s``), remove its work directory."""
+    deadline = time.monotonic() + wait_s
+    while not parent.gone() and time.monotonic() < deadline:
+        parent.wait([], poll=True)
     if workdir and parent.gone():
         shutil.rmtree(workdir, ignore_errors=True)
     return 0

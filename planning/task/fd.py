@@ -101,8 +101,12 @@ class FDConfig:
         timeout_s: wall-clock limit per call [s] (the process is killed).
         export_dir: directory for plain-PDDL exports, or None.
         driver: ``"resident"`` (default: resident translator, search binary
-            run directly) or ``"subprocess"`` (up-fast-downward's stock
-            engine, one driver process per call).
+            run directly; every FD process dies with the caller) or
+            ``"subprocess"`` (up-fast-downward's stock engine, one driver
+            process per call; unified-planning starts it in its own session,
+            so a kill of the caller's process group does not reach it and a
+            hard-killed caller leaves its ``/tmp/tmp*`` directory: a reference
+            for comparisons, not for runs that may be killed).
     """
 
     search: str = "lama-first"

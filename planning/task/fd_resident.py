@@ -46,6 +46,7 @@ import atexit
 import importlib.resources
 import importlib.util
 import json
+import multiprocessing.util
 import os
 import re
 import select
@@ -253,12 +254,17 @@ class TranslatorServer:
         return int(json.loads(done)["returncode"]), timed_out
 
     def close(self, kill: bool = False) -> None:
-        """Stop the server: end its input (or SIGKILL it, and so its child, if ``kill``)."""
+        """Stop the server: ask it to quit (or SIGKILL it, and so its child, if ``kill``)."""
         proc, self._proc = self._proc, None
         if proc is None:
             return
         if kill:
             proc.kill()
+        else:  # "quit": we live on, so the server must not remove our files
+            try:
+                proc.stdin.write(b'{"quit": true}\n')
+            except OSError:
+                pass
         try:
             proc.stdin.close()
         except OSError:
@@ -278,7 +284,7 @@ _WORKDIR_NAME = re.compile(r"^fd-(\d+)-(\d+)-[^/]+$")
 
 
 def _start_token(pid: int) -> str | None:
-    """The start time of process ``pid`` as a string, or None if there is no such process."""
+    """The start time of process ``pid`` as a string, or None if it is gone (or a zombie)."""
     try:
         with open(f"/proc/{pid}/stat", "rb") as f:
             stat = f.read()
@@ -292,8 +298,11 @@ def _start_token(pid: int) -> str | None:
         except PermissionError:
             pass
         return "0"
-    # field 22 (starttime); the command name in field 2 may hold spaces and ')'
-    return stat[stat.rindex(b")") + 2 :].split()[19].decode()
+    # the command name (field 2) may hold spaces and ')'; then state (3) ... starttime (22)
+    fields = stat[stat.rindex(b")") + 2 :].split()
+    if fields[0] in (b"Z", b"X"):  # exited, not yet reaped: it will never plan again
+        return None
+    return fields[19].decode()
 
 
 def sweep_stale_workdirs(tmp: str | None = None) -> list[str]:
@@ -351,6 +360,9 @@ def _work_root_locked() -> str:
         token = _start_token(pid) or "0"
         _WORK_ROOT = tempfile.mkdtemp(prefix=f"{_WORKDIR_PREFIX}{pid}-{token}-")
         _WORK_ROOT_PID = pid
+        # multiprocessing children end in os._exit, which skips atexit; their
+        # finalizers still run (the runner's cells are such children)
+        multiprocessing.util.Finalize(None, _close_server, exitpriority=10)
     elif not os.path.isdir(_WORK_ROOT):  # someone cleaned the temp dir under us
         os.makedirs(_WORK_ROOT, mode=0o700, exist_ok=True)
     return _WORK_ROOT
@@ -368,10 +380,15 @@ def translator_server() -> TranslatorServer:
 
 @atexit.register
 def _close_server() -> None:
-    if _SERVER_INSTANCE is not None and _SERVER_PID == os.getpid():
-        _SERVER_INSTANCE.close()
+    """Remove this process's work directory and stop its server (idempotent).
+
+    Files first: a kill between the two then leaves only a server, which
+    follows its dying parent anyway.
+    """
     if _WORK_ROOT is not None and _WORK_ROOT_PID == os.getpid():
         shutil.rmtree(_WORK_ROOT, ignore_errors=True)
+    if _SERVER_INSTANCE is not None and _SERVER_PID == os.getpid():
+        _SERVER_INSTANCE.close()
 
 
 def _read(path: str) -> str:
