@@ -95,6 +95,26 @@ def solve_quick_in(tmp: str) -> str:
     return ResidentFastDownward().solve(toggles(3), timeout=60).status.name
 
 
+def fd_cell(cell: dict) -> dict:
+    """A runner cell (``fd_slow_tasks:fd_cell``) that plans with ``cell["arm"]`` as temp dir.
+
+    ``goal`` "holding" plans a tiny task and returns a record; any other goal
+    runs a blind search for minutes (the runner must kill it).
+    """
+    import tempfile
+
+    from planning.task.fd_resident import ResidentFastDownward
+
+    tempfile.tempdir = cell["arm"]
+    get_environment().credits_stream = None
+    if cell["goal"] == "holding":
+        status = ResidentFastDownward().solve(toggles(3), timeout=60).status.name
+    else:
+        engine = ResidentFastDownward(fast_downward_search_config=BLIND_SEARCH)
+        status = engine.solve(toggles(30), timeout=300).status.name
+    return {**cell, "success": status == "SOLVED_SATISFICING", "exit_reason": "success"}
+
+
 def main(kind: str) -> int:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from planning.task.fd_resident import ResidentFastDownward

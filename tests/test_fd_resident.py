@@ -416,6 +416,25 @@ def test_a_multiprocessing_child_cleans_up_when_it_ends(tmp_path):
     assert _until(lambda: not list(tmp_path.iterdir()), 5.0), list(tmp_path.iterdir())
 
 
+@needs_proc
+@pytest.mark.parametrize("goal", ["holding", "stack"])
+def test_runner_cells_leave_no_fast_downward_behind(tmp_path, goal):
+    """The real runner: a finished cell, and one killed (its group) at budget + grace mid-search."""
+    from experiments.runner import run_cell_isolated
+
+    cell = {"goal": goal, "difficulty": 1, "seed": 0, "budget": 2.0, "arm": str(tmp_path)}
+    record = run_cell_isolated(cell, "fd_slow_tasks:fd_cell", grace_s=0.5)
+    if goal == "holding":
+        assert record["success"] is True
+        assert list(tmp_path.iterdir()) == []  # the cell cleaned up as it ended
+    else:
+        assert record["exit_reason"] == "timed_out"
+        assert sweep_stale_workdirs(str(tmp_path)) != []  # swept at the next start
+        assert list(tmp_path.iterdir()) == []
+    # the server's command line names its work dir; the search runs inside it
+    assert _until(lambda: _processes_using(tmp_path) == [], 5.0)
+
+
 def test_calls_use_the_process_work_dir_and_clean_up(domain):
     root = Path(work_root())
     assert root.name.startswith(f"fd-{os.getpid()}-") and root.is_dir()
