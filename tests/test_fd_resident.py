@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -20,6 +21,7 @@ import pytest
 from unified_planning.engines import PlanGenerationResultStatus as UPStatus
 from unified_planning.engines import SequentialPlanValidator
 from unified_planning.environment import Environment, get_environment
+from unified_planning.io import PDDLWriter
 
 from planning.task.domain import BoxelDomain
 from planning.task.fd import FastDownward, FDConfig, FDStatus
@@ -132,16 +134,10 @@ def test_translation_timeout_kills_the_child_and_the_server_survives(domain):
     try:
         big = to_up_problem(domain, _chain_problem(60, dense=True))
         # translating 60 x 60 motions takes far longer than 1 ms
-        import tempfile
-
-        from unified_planning.io import PDDLWriter
-
         with tempfile.TemporaryDirectory() as tmp:
             writer = PDDLWriter(big)
             writer.write_domain(os.path.join(tmp, "d.pddl"))
             writer.write_problem(os.path.join(tmp, "p.pddl"))
-            import time
-
             args = [os.path.join(tmp, "d.pddl"), os.path.join(tmp, "p.pddl")]
             args += ["--sas-file", os.path.join(tmp, "o.sas")]
             rc, timed_out = server.translate(
@@ -196,7 +192,6 @@ def test_replies_already_in_the_pipe_are_not_lost(tmp_path):
     # both replies of a quick request sit in the pipe before the client reads:
     # the second must come from the client's buffer, not a wait on the fd
     import json
-    import time
 
     server = TranslatorServer()
     try:
@@ -370,6 +365,59 @@ def test_search_timeout_kills_only_that_calls_search(tmp_path):
     assert _descendants(pid) == []  # and its search child is gone
     res = engine.solve(fd_slow_tasks.toggles(4), timeout=30)
     assert res.status is UPStatus.SOLVED_SATISFICING and server.starts == starts
+
+
+@needs_proc
+def test_killing_the_server_alone_kills_its_search(domain):
+    """The search is the server's child with PDEATHSIG: it must not run on as an orphan."""
+    from planning.task.fd_resident import TranslatorError
+
+    server = translator_server()
+    engine = ResidentFastDownward(fast_downward_search_config=fd_slow_tasks.BLIND_SEARCH)
+    engine.solve(fd_slow_tasks.toggles(2), timeout=30)
+    outcome: list = []
+
+    def run():
+        try:
+            outcome.append(engine.solve(fd_slow_tasks.toggles(30), timeout=120))
+        except TranslatorError as exc:
+            outcome.append(exc)
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    pid = server.pid
+    assert _until(lambda: any(_exe(k) == "downward" for k in _descendants(pid)), 30.0)
+    search = [k for k in _descendants(pid) if _exe(k) == "downward"]
+    os.kill(pid, signal.SIGKILL)
+    thread.join(timeout=30)
+    assert isinstance(outcome[0], TranslatorError)  # FastDownward.solve turns it into ERROR
+    assert _until(lambda: all(_stat(k) is None for k in search), 5.0)
+    res = engine.solve(fd_slow_tasks.toggles(3), timeout=30)  # a fresh server takes over
+    assert res.status is UPStatus.SOLVED_SATISFICING
+
+
+def test_a_server_started_from_a_finished_thread_lives_on(domain):
+    # (a parent-death signal on the server would fire when that thread ends)
+    server = TranslatorServer()
+    try:
+        problem = to_up_problem(domain, _chain_problem(2, dense=True))
+        with tempfile.TemporaryDirectory() as tmp:
+            writer = PDDLWriter(problem)
+            writer.write_domain(os.path.join(tmp, "d.pddl"))
+            writer.write_problem(os.path.join(tmp, "p.pddl"))
+            args = [os.path.join(tmp, "d.pddl"), os.path.join(tmp, "p.pddl")]
+            args += ["--sas-file", os.path.join(tmp, "o.sas")]
+            thread = threading.Thread(
+                target=server.translate, args=(args, os.path.join(tmp, "log"), tmp, None)
+            )
+            thread.start()
+            thread.join()
+            time.sleep(0.5)
+            assert server.alive() and server.starts == 1
+            assert server.translate(args, os.path.join(tmp, "log"), tmp, None) == (0, False)
+            assert server.starts == 1
+    finally:
+        server.close()
 
 
 def test_sweep_removes_work_dirs_of_dead_owners_only(tmp_path):
