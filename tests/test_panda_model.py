@@ -310,3 +310,108 @@ def test_meshes_are_self_contained_small_and_licensed():
     assert "Franka" in (meshes / "NOTICE").read_text()
     spec = mujoco.MjSpec.from_file(str(panda.PANDA_XML))
     assert sorted(m.file for m in spec.meshes) == [f.name for f in files]  # each one used
+
+
+# -- a local Menagerie checkout ------------------------------------------------------------------
+
+
+def _menagerie_like(root: Path) -> Path:
+    """A ``franka_emika_panda`` folder in Menagerie's conventions, made from our own model.
+
+    As Menagerie's Panda differs from ours: meshes in ``assets/``, no gripper
+    site, a ``link8`` body between link7 and the hand, the finger tendon at
+    coefficients 0.5, ``actuator8`` a general actuator with control 0..255, and
+    another ``home`` pose.
+    """
+    import re
+    import shutil
+
+    folder = root / "franka_emika_panda"
+    folder.mkdir(parents=True)
+    shutil.copytree(panda.ASSETS_DIR / "meshes", folder / "assets")
+    xml = panda.PANDA_XML.read_text().replace('meshdir="meshes"', 'meshdir="assets"')
+    xml = re.sub(r'\n *<site name="gripper"[^\n]*/>', "", xml)
+    xml = xml.replace(
+        '<body name="hand" pos="0 0 0.107" quat=',
+        '<body name="link8" pos="0 0 0.107"><body name="hand" quat=',
+    )
+    xml = xml.replace(
+        "</body>\n                  </body>\n                </body>",
+        "</body></body>\n                  </body>\n                </body>",
+        1,
+    )
+    xml = xml.replace('coef="1"/>', 'coef="0.5"/>')
+    xml = re.sub(
+        r'<position class="panda" name="actuator8"[^\n]*/>',
+        '<general class="panda" name="actuator8" tendon="split" forcerange="-100 100" '
+        'ctrlrange="0 255" gainprm="0.01568627451 0 0" biasprm="0 -100 -10" biastype="affine"/>',
+        xml,
+    )
+    xml = re.sub(
+        r'<key name="home"[^\n]*/>',
+        '<key name="home" qpos="0 0 0 -1.57079 0 1.57079 -0.7853 0.04 0.04" '
+        'ctrl="0 0 0 -1.57079 0 1.57079 -0.7853 255"/>',
+        xml,
+    )
+    (folder / "panda.xml").write_text(xml)
+    (folder / "scene.xml").write_text(
+        '<mujoco model="panda scene"><include file="panda.xml"/></mujoco>\n'
+    )
+    return folder / "scene.xml"
+
+
+@pytest.fixture(scope="module")
+def menagerie(tmp_path_factory) -> Path:
+    return _menagerie_like(tmp_path_factory.mktemp("menagerie"))
+
+
+def test_a_menagerie_checkout_is_found_and_loaded_with_our_names(menagerie, monkeypatch, model):
+    monkeypatch.setenv("MUJOCO_MENAGERIE_PATH", str(menagerie.parent.parent))
+    assert panda.menagerie_panda_path() == menagerie
+    m = panda.load_spec(menagerie).compile()  # load_spec knows a Menagerie file
+    assert m.nbody == model.nbody + 1  # link8
+    for body in panda.LINK_BODIES:
+        assert m.body(body).name == body
+    for act in panda.ARM_ACTUATORS + (panda.GRIPPER_ACTUATOR,):
+        assert m.actuator(act).name == act
+    assert m.camera("front").name == "front" and m.geom("table").name == "table"
+    data, ours = mujoco.MjData(m), mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(m, data, m.key("home").id)
+    mujoco.mj_resetDataKeyframe(model, ours, model.key("home").id)
+    np.testing.assert_allclose(data.qpos[:9], ours.qpos[:9])
+    mujoco.mj_kinematics(m, data)
+    mujoco.mj_kinematics(model, ours)
+    np.testing.assert_allclose(data.site("gripper").xpos, ours.site("gripper").xpos, atol=1e-9)
+
+
+def test_the_menagerie_gripper_takes_the_opening_in_metres(menagerie):
+    m = panda.load_menagerie_spec(menagerie).compile()
+    data = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, data, m.key("home").id)
+    grip = m.actuator(panda.GRIPPER_ACTUATOR).id
+    np.testing.assert_allclose(m.actuator_ctrlrange[grip], [0.0, panda.MAX_OPENING])
+    for target in (0.02, 0.0, 0.06):
+        data.ctrl[grip] = target
+        for _ in range(1500):
+            mujoco.mj_step(m, data)
+        assert abs(data.qpos[7] + data.qpos[8] - target) < 1e-3, target
+
+
+def test_the_mujoco_backend_runs_on_the_menagerie_panda(menagerie):
+    from sim import scenes
+    from sim.engines.mujoco import MujocoBackend
+
+    backend = MujocoBackend(scenes.generate_scene("holding", 1, 0), model_path=menagerie)
+    try:
+        np.testing.assert_allclose(backend.arm_q(), panda.HOME_Q, atol=1e-6)
+        assert backend.model.nmesh >= 10
+    finally:
+        backend.close()
+
+
+def test_a_menagerie_model_without_our_names_is_refused(tmp_path):
+    scene = _menagerie_like(tmp_path)
+    xml = scene.with_name("panda.xml")
+    xml.write_text(xml.read_text().replace('name="actuator8"', 'name="gripper"'))
+    with pytest.raises(panda.BackendUnavailable, match="actuator8"):
+        panda.load_menagerie_spec(scene)
