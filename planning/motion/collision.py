@@ -49,6 +49,7 @@ from planning.errors import PlanningError
 from planning.motion.grasps import Grasp
 
 __all__ = [
+    "stub_visual_meshes",
     "ARM_JOINTS",
     "PANDA_XML",
     "ROBOT_BIT",
@@ -77,6 +78,23 @@ above z = 0.12 m, so only links that really dip below the top touch it."""
 
 class CollisionError(PlanningError, ValueError):
     """A collision-world request is malformed (unknown object, bad shape, ...)."""
+
+
+#: A tetrahedron standing in for a visual mesh (its vertices [m]).
+_STUB_MESH = [0.0, 0.0, 0.0, 1e-3, 0.0, 0.0, 0.0, 1e-3, 0.0, 0.0, 0.0, 1e-3]
+
+
+def stub_visual_meshes(spec: mujoco.MjSpec) -> None:
+    """Replace every mesh of ``spec`` by a tiny tetrahedron, before compiling.
+
+    The robot file's meshes are visual only (class ``visual``: contype and
+    conaffinity 0, no mass), so planning models never need them; reading and
+    compiling 58k faces cost ~100 ms per model. Kinematics and collision
+    results are unchanged (the collision geoms are primitives).
+    """
+    for mesh in spec.meshes:
+        mesh.file = ""
+        mesh.uservert = _STUB_MESH
 
 
 def yaw_quat(yaw: float) -> np.ndarray:
@@ -179,6 +197,7 @@ class CollisionWorld:
     # -- model construction ----------------------------------------------------
     def _build(self) -> None:
         spec = mujoco.MjSpec.from_file(str(self.robot_xml))
+        stub_visual_meshes(spec)
         base_names = {"link0"}
         for body in spec.bodies:
             for geom in body.geoms:

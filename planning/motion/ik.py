@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 
 from planning.errors import PlanningError
-from planning.motion.collision import ARM_JOINTS, PANDA_XML
+from planning.motion.collision import ARM_JOINTS, PANDA_XML, stub_visual_meshes
 
 __all__ = ["ArmIK", "IKConfig", "IKError", "IKResult"]
 
@@ -129,6 +129,7 @@ def _rotation_error(r_target: np.ndarray, r: np.ndarray) -> float:
 def _ik_model(robot_xml: Path) -> mujoco.MjModel:
     """The arm alone: actuators, tendons, equalities and finger joints removed."""
     spec = mujoco.MjSpec.from_file(str(robot_xml))
+    stub_visual_meshes(spec)
     for group in (spec.actuators, spec.tendons, spec.equalities, spec.sensors, spec.excludes):
         for el in list(group):
             spec.delete(el)
