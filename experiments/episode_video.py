@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from experiments.errors import ExperimentError
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 __all__ = [
@@ -41,16 +43,8 @@ __all__ = [
 VIDEO_SUFFIXES = {".mp4": "H.264 through imageio-ffmpeg", ".gif": "animated GIF (Pillow)"}
 
 
-class VideoError(ValueError):
-    """A video file that cannot be written as asked.
-
-    Attributes:
-        value: the offending path.
-    """
-
-    def __init__(self, message: str, value: object = None):
-        super().__init__(message)
-        self.value = value
+class VideoError(ExperimentError, ValueError):
+    """A video file that cannot be written as asked (``value``: the offending path)."""
 
 
 class VideoFallbackWarning(UserWarning):

@@ -140,9 +140,12 @@ def check_outputs(config: EpisodeConfig) -> None:
     if config.export_pddl is not None:
         targets.append(("export_pddl", Path(config.export_pddl), Path(config.export_pddl)))
     if config.video is not None:
-        from experiments.episode_video import video_path_for
+        from experiments.episode_video import VideoError, video_path_for
 
-        video = video_path_for(Path(config.video))
+        try:
+            video = video_path_for(Path(config.video))
+        except VideoError as exc:
+            raise EpisodeConfigError("video", str(config.video), str(exc)) from exc
         targets.append(("video", Path(config.video), video.parent))
         if video.is_dir():
             raise EpisodeConfigError("video", str(config.video), "it is a directory; give a file")

@@ -278,6 +278,23 @@ def test_cli_unwritable_outputs_are_refused_before_the_episode(tmp_path, capsys,
     assert "Not a directory" in err and "planning" not in err  # no episode summary
 
 
+def test_cli_unknown_video_format_is_refused_with_the_allowed_ones(tmp_path, capsys):
+    argv = [
+        "--goal",
+        "stack",
+        "--difficulty",
+        "2",
+        "--seed",
+        "1",
+        "--video",
+        str(tmp_path / "e.avi"),
+    ]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "unknown extension '.avi'; allowed: .mp4" in err and ".gif" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "e.avi").exists()
+
+
 def test_run_episode_with_an_unwritable_video_fails_before_planning(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
