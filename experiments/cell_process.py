@@ -131,6 +131,16 @@ def _kill_group(pgid: int) -> None:
         pass
 
 
+def _sweep_planner_files() -> None:
+    """Remove the Fast Downward work files of a cell killed with its planner (owner dead)."""
+    try:
+        from planning.task.fd_resident import sweep_stale_workdirs
+
+        sweep_stale_workdirs()
+    except Exception:  # cleaning up must never cost the cell's record
+        pass
+
+
 def kill_running_cells() -> int:
     """SIGKILL the process groups of every running cell; returns how many."""
     with _LIVE_LOCK:
@@ -208,6 +218,8 @@ def run_cell_isolated(
         with _LIVE_LOCK:
             _LIVE_GROUPS.discard(proc.pid)
         receiver.close()
+        if message is None:
+            _sweep_planner_files()
     elapsed = time.monotonic() - t0
     if message is None:
         if timed_out:
