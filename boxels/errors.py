@@ -1,14 +1,16 @@
-"""Error root of the ``boxels`` package.
+"""Error root of the ``boxels`` package, and every error class it raises.
 
 Every error carries the offending value; errors about one named field of a
 document or request (a scene key, a partition parameter) also carry the field.
+Only the two bases define ``__init__``: the specific classes say what went
+wrong by their name and docstring, nothing else.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["BoxelError", "FieldError"]
+__all__ = ["BoxelError", "FieldError", "GeometryError", "SceneError", "PartitionError"]
 
 
 class BoxelError(Exception):
@@ -34,3 +36,15 @@ class FieldError(BoxelError, ValueError):
     def __init__(self, field: str, message: str, value: Any = None):
         self.field = field
         super().__init__(f"{field}: {message}", value)
+
+
+class GeometryError(BoxelError, ValueError):
+    """A box or a geometric argument is invalid."""
+
+
+class SceneError(FieldError):
+    """A scene specification is malformed (the field is a dotted path into the scene)."""
+
+
+class PartitionError(FieldError):
+    """A partition request (settings) or a partition document is invalid."""

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from boxels.errors import GeometryError
 from boxels.geometry import (
     AABB,
-    GeometryError,
     boxes_to_arrays,
     merge_shared_faces,
     subtract_box_from_cells,

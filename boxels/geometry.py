@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from boxels.errors import BoxelError
+from boxels.errors import GeometryError
 from boxels.scene import ObjectSpec
 
 __all__ = [
@@ -40,14 +40,6 @@ __all__ = [
     "merge_shared_faces",
     "box_distance",
 ]
-
-
-class GeometryError(BoxelError, ValueError):
-    """A box or a geometric argument is invalid.
-
-    Attributes:
-        value: the offending value.
-    """
 
 
 Vec3 = tuple[float, float, float]

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from boxels.errors import BoxelError, FieldError
+from boxels.errors import BoxelError, SceneError
 
 __all__ = [
     "BoxelError",
@@ -40,10 +40,6 @@ ROLES = ("occluder", "target", "hidden", "visible", "tray", "cube")
 GOAL_KINDS = ("holding", "stack", "find-and-tray-stack")
 #: Signs of a box's 8 corners from its centre, (8, 3), in the order of ``ObjectSpec.corners``.
 CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-
-
-class SceneError(FieldError):
-    """A scene specification is malformed."""
 
 
 # --- validation helpers -------------------------------------------------------

@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from boxels.geometry import AABB, GeometryError, box_distance, overlay, subtract_all
+from boxels.errors import GeometryError
+from boxels.geometry import AABB, box_distance, overlay, subtract_all
 from boxels.scene import ObjectSpec
 
 __all__ = [
