@@ -1,19 +1,12 @@
 """Boxels: semantic partitions of a robot's workspace (pure geometry)."""
 
-from boxels.geometry import AABB, GeometryError
-from boxels.partition import (
-    Boxel,
-    BoxelKind,
-    Partition,
-    PartitionError,
-    auto_leaf,
-    build_partition,
-)
+from boxels.boxel import Boxel, BoxelKind
+from boxels.errors import BoxelError, FieldError, GeometryError, PartitionError, SceneError
+from boxels.geometry import AABB
+from boxels.partition import Partition, auto_leaf, build_partition
 from boxels.scene import (
-    BoxelError,
     CameraSpec,
     ObjectSpec,
-    SceneError,
     SceneSpec,
     Workspace,
     load_scene,
@@ -28,6 +21,7 @@ __all__ = [
     "BoxelError",
     "BoxelKind",
     "CameraSpec",
+    "FieldError",
     "GeometryError",
     "ObjectSpec",
     "Occluder",

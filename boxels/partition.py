@@ -20,14 +20,14 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from enum import StrEnum
 from typing import Any
 
 import numpy as np
 
-from boxels.errors import FieldError
+from boxels.boxel import Boxel, BoxelKind
+from boxels.errors import PartitionError
 from boxels.freespace import LEAF_RULES, FreeSpaceStats, octree_free_cells, uniform_free_cells
-from boxels.geometry import AABB, GeometryError, arrays_to_boxes, subtract_all
+from boxels.geometry import AABB, arrays_to_boxes, subtract_all
 from boxels.scene import ObjectSpec, SceneSpec
 from boxels.shadows import (
     DEFAULT_SLABS,
@@ -65,85 +65,6 @@ DEFAULT_LEAF_RULE = "smallest"  # a cell is at leaf size once its smallest side 
 AUTO_MARGIN = 0.01  # [m] added to the largest footprint (thesis)
 DEFAULT_AUTO_LEAF = 0.10  # [m] auto leaf when nothing is detected
 MIN_LEAF = 1e-4  # [m] smallest accepted leaf (0.1 mm); 1 mm is supported
-
-
-class PartitionError(FieldError):
-    """A partition request or a partition document is invalid."""
-
-
-class BoxelKind(StrEnum):
-    """What a boxel stands for."""
-
-    OBJECT = "object"
-    SHADOW = "shadow"
-    FREE_SPACE = "free_space"
-
-
-@dataclass(frozen=True)
-class Boxel:
-    """One cell of the partition.
-
-    Attributes:
-        id: stable identifier ``b<k>``.
-        kind: object, shadow or free space.
-        box: the axis-aligned box [m].
-        object: the object's name for OBJECT boxels, else None.
-        occluders: for SHADOW boxels, every object hiding it from some camera
-            (sorted); empty otherwise.
-    """
-
-    id: str
-    kind: BoxelKind
-    box: AABB
-    object: str | None = None
-    occluders: tuple[str, ...] = ()
-
-    @property
-    def lo(self) -> tuple[float, float, float]:
-        return self.box.lo
-
-    @property
-    def hi(self) -> tuple[float, float, float]:
-        return self.box.hi
-
-    def to_dict(self) -> dict:
-        return {
-            "id": self.id,
-            "kind": self.kind.value,
-            "lo": list(self.box.lo),
-            "hi": list(self.box.hi),
-            "object": self.object,
-            "occluders": list(self.occluders),
-        }
-
-    @classmethod
-    def from_dict(cls, d: Any, where: str = "boxels[?]") -> Boxel:
-        if not isinstance(d, dict):
-            raise PartitionError(where, f"expected a JSON object, got {d!r}", d)
-        for key in ("id", "kind", "lo", "hi"):
-            if key not in d:
-                raise PartitionError(
-                    f"{where}.{key}", f"missing required key (present: {sorted(d)})"
-                )
-        try:
-            kind = BoxelKind(d["kind"])
-        except ValueError as exc:
-            allowed = ", ".join(k.value for k in BoxelKind)
-            raise PartitionError(
-                f"{where}.kind", f"unknown kind {d['kind']!r}; allowed: {allowed}", d["kind"]
-            ) from exc
-        try:
-            box = AABB(d["lo"], d["hi"])
-        except GeometryError as exc:
-            raise PartitionError(f"{where}.lo/hi", str(exc), (d["lo"], d["hi"])) from exc
-        occ = d.get("occluders") or []
-        if not isinstance(occ, list) or not all(isinstance(o, str) for o in occ):
-            raise PartitionError(
-                f"{where}.occluders", f"expected a list of names, got {occ!r}", occ
-            )
-        return cls(
-            id=str(d["id"]), kind=kind, box=box, object=d.get("object"), occluders=tuple(occ)
-        )
 
 
 @dataclass(frozen=True)

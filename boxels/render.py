@@ -13,8 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
+from boxels.boxel import BoxelKind
 from boxels.geometry import AABB
-from boxels.partition import BoxelKind, Partition
+from boxels.partition import Partition
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
 
 __all__ = ["COLOURS", "project_points", "box_edges", "render_partition"]

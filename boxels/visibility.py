@@ -19,15 +19,12 @@ not count.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from boxels.boxel import Boxel, BoxelKind
 from boxels.geometry import AABB
 from boxels.scene import ObjectSpec
-
-if TYPE_CHECKING:
-    from boxels.partition import Boxel
 
 __all__ = [
     "SEPARATION_TOL",
@@ -120,8 +117,6 @@ def blocks_view_facts(
     Returns:
         Sorted, duplicate-free triples.
     """
-    from boxels.partition import BoxelKind
-
     obj_boxels = [b for b in boxels if b.kind is BoxelKind.OBJECT]
     free = [b for b in boxels if b.kind is BoxelKind.FREE_SPACE]
     o_lo = np.array([b.box.lo for b in obj_boxels]).reshape(-1, 3)
