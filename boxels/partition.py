@@ -140,10 +140,6 @@ class Partition:
     def counts(self) -> dict[str, int]:
         return {k.value: sum(1 for b in self.boxels if b.kind is k) for k in BoxelKind}
 
-    def blockers_of(self, shadow_id: str) -> list[tuple[str, str]]:
-        """``(object, boxel_id)`` pairs blocking the view of one shadow."""
-        return [(o, b) for o, b, r in self.blocks_view_at if r == shadow_id]
-
     # -- planner facts ---------------------------------------------------------
     def on_surface(self, b: Boxel | str) -> bool:
         """True when the boxel's bottom lies at table height."""
