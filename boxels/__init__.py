@@ -12,6 +12,7 @@ from boxels.scene import (
     load_scene,
     save_scene,
 )
+from boxels.settings import PartitionSettings
 from boxels.shadows import Occluder, points_hidden
 from boxels.visibility import corridor_intersects
 
@@ -27,6 +28,7 @@ __all__ = [
     "Occluder",
     "Partition",
     "PartitionError",
+    "PartitionSettings",
     "SceneError",
     "SceneSpec",
     "Workspace",

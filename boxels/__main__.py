@@ -30,6 +30,7 @@ from boxels.partition import (
     build_partition,
 )
 from boxels.scene import SceneSpec, load_scene
+from boxels.settings import PartitionSettings
 
 EXIT_BAD_INPUT = 2
 
@@ -208,10 +209,14 @@ def _parser() -> argparse.ArgumentParser:
 
 def _build(scene: SceneSpec, args: argparse.Namespace) -> Partition:
     detected = scene if args.include_hidden else scene.visible_only()
-    kwargs = {"free_merge": args.free_merge, "leaf_rule": args.leaf_rule}
+    return build_partition(detected, settings=_settings(args))
+
+
+def _settings(args: argparse.Namespace) -> PartitionSettings:
+    knobs = {"free_merge": args.free_merge, "leaf_rule": args.leaf_rule}
     if args.slabs is not None:
-        kwargs["n_slabs"] = args.slabs
-    return build_partition(detected, args.strategy, args.leaf, args.min_boxel_size, **kwargs)
+        knobs["n_slabs"] = args.slabs
+    return PartitionSettings(args.strategy, args.leaf, args.min_boxel_size, **knobs)
 
 
 def _summary(p: Partition) -> str:

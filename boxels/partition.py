@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -26,9 +25,21 @@ import numpy as np
 
 from boxels.boxel import Boxel, BoxelKind
 from boxels.errors import PartitionError
-from boxels.freespace import LEAF_RULES, FreeSpaceStats, octree_free_cells, uniform_free_cells
+from boxels.freespace import FreeSpaceStats, octree_free_cells, uniform_free_cells
 from boxels.geometry import AABB, arrays_to_boxes, subtract_all
 from boxels.scene import ObjectSpec, SceneSpec
+from boxels.settings import (
+    AUTO_MARGIN,
+    DEFAULT_AUTO_LEAF,
+    DEFAULT_FREE_MERGE,
+    DEFAULT_LEAF_RULE,
+    FREE_MERGES,
+    LEAF_RULES,
+    MIN_LEAF,
+    STRATEGIES,
+    PartitionSettings,
+    auto_leaf,
+)
 from boxels.shadows import (
     DEFAULT_SLABS,
     DEFAULT_WASTE,
@@ -52,19 +63,11 @@ __all__ = [
     "DEFAULT_AUTO_LEAF",
     "MIN_LEAF",
     "auto_leaf",
-    "resolve_leaf",
+    "PartitionSettings",
     "build_partition",
 ]
 
 log = logging.getLogger(__name__)
-
-STRATEGIES = ("semantic", "uniform")
-FREE_MERGES = ("faces", "maximal")
-DEFAULT_FREE_MERGE = "faces"  # thesis merge; "maximal" gives fewer, leaf-independent free cells
-DEFAULT_LEAF_RULE = "smallest"  # a cell is at leaf size once its smallest side is <= the leaf
-AUTO_MARGIN = 0.01  # [m] added to the largest footprint (thesis)
-DEFAULT_AUTO_LEAF = 0.10  # [m] auto leaf when nothing is detected
-MIN_LEAF = 1e-4  # [m] smallest accepted leaf (0.1 mm); 1 mm is supported
 
 
 @dataclass(frozen=True)
@@ -72,13 +75,16 @@ class Partition:
     """A partition of the workspace into boxels, with the planner's static facts.
 
     Attributes:
-        leaf: the octree leaf / grid cell size used [m].
+        leaf: the octree leaf / grid cell size used [m] (the effective leaf).
         strategy: ``semantic`` or ``uniform``.
         boxels: object boxels, then shadows, then free cells (see module doc).
         blocks_view_at: ``(object, boxel_id, shadow_id)`` triples (see
             :func:`boxels.visibility.blocks_view_facts` for the rule).
         table_height: table top [m].
         workspace: the workspace box [m], or None when read from a document
+            that lacks it.
+        settings: the request it was built from, unchanged (``settings.leaf``
+            is None for an automatic leaf), or None when read from a document
             that lacks it.
         stats: diagnostics (timings [s], tightness, octree stats); not part of
             the JSON contract.
@@ -90,6 +96,7 @@ class Partition:
     blocks_view_at: tuple[tuple[str, str, str], ...]
     table_height: float
     workspace: AABB | None = None
+    settings: PartitionSettings | None = None
     stats: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -155,7 +162,7 @@ class Partition:
 
     # -- JSON ----------------------------------------------------------------------
     def to_dict(self) -> dict:
-        """The partition JSON of DESIGN.md (plus ``table_height`` and ``workspace``)."""
+        """The partition JSON of docs/architecture.md (with ``table_height``, ``workspace``, ``settings``)."""
         d = {
             "leaf": self.leaf,
             "strategy": self.strategy,
@@ -166,6 +173,8 @@ class Partition:
         }
         if self.workspace is not None:
             d["workspace"] = self.workspace.to_dict()
+        if self.settings is not None:
+            d["settings"] = self.settings.to_dict()
         return d
 
     def to_json(self, indent: int | None = None) -> str:
@@ -194,6 +203,7 @@ class Partition:
         if th is None:
             th = min((b.box.lo[2] for b in boxels), default=0.0)
         ws = AABB.from_dict(d["workspace"]) if "workspace" in d else None
+        settings = PartitionSettings.from_dict(d["settings"]) if "settings" in d else None
         return cls(
             leaf=float(d["leaf"]),
             strategy=str(d["strategy"]),
@@ -201,45 +211,11 @@ class Partition:
             blocks_view_at=tuple(facts),
             table_height=float(th),
             workspace=ws,
+            settings=settings,
         )
 
 
 # --- building -------------------------------------------------------------------
-
-
-def auto_leaf(scene: SceneSpec) -> float:
-    """The thesis's auto leaf [m]: largest detected footprint + 1 cm.
-
-    An object's footprint is that of its OBJECT boxel: the larger horizontal
-    side of its (yaw-rotated) AABB, so 5 cm cubes at yaw 0 give the thesis's
-    6 cm leaf. With no detected objects: ``DEFAULT_AUTO_LEAF``.
-    """
-    if not scene.objects:
-        return DEFAULT_AUTO_LEAF
-    sides = []
-    for o in scene.objects:
-        lo, hi = o.aabb()
-        sides.append(float(max(hi[0] - lo[0], hi[1] - lo[1])))
-    return max(sides) + AUTO_MARGIN
-
-
-def _positive(value: Any, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise PartitionError(name, f"must be a finite number of metres, got {value!r}", value)
-    if value < MIN_LEAF:
-        raise PartitionError(name, f"must be >= {MIN_LEAF} m (0.1 mm), got {value!r}", value)
-    return float(value)
-
-
-def resolve_leaf(scene: SceneSpec, leaf: Any = None, min_boxel_size: Any = None) -> float:
-    """The leaf size [m] a request means: ``None``/``"auto"`` or a number, floored by ``min_boxel_size``."""
-    if leaf is None or leaf == "auto":
-        value = auto_leaf(scene)
-    else:
-        value = _positive(leaf, "leaf")
-    if min_boxel_size is not None:
-        value = max(value, _positive(min_boxel_size, "min_boxel_size"))
-    return value
 
 
 def _object_boxes(scene: SceneSpec, workspace: AABB) -> list[tuple[str, AABB]]:
@@ -260,12 +236,48 @@ def _object_boxes(scene: SceneSpec, workspace: AABB) -> list[tuple[str, AABB]]:
     return out
 
 
+def _settings_of(
+    settings: PartitionSettings | None,
+    strategy: str,
+    leaf: float | str | None,
+    min_boxel_size: float | None,
+    knobs: dict[str, Any],
+) -> PartitionSettings:
+    """The one settings object of a call: ``settings`` alone, or one built from the keywords."""
+    if settings is None:
+        return PartitionSettings(strategy, leaf, min_boxel_size, **knobs)
+    if not isinstance(settings, PartitionSettings):
+        raise PartitionError(
+            "settings", f"expected a PartitionSettings, got {type(settings).__name__}", settings
+        )
+    given = {"strategy": strategy, "leaf": leaf, "min_boxel_size": min_boxel_size, **knobs}
+    defaults = {"strategy": "semantic", "leaf": None, "min_boxel_size": None, **_KNOB_DEFAULTS}
+    clash = [k for k, v in given.items() if v != defaults[k]]
+    if clash:
+        raise PartitionError(
+            clash[0],
+            f"given together with settings=; pass it inside PartitionSettings instead "
+            f"(keywords given: {', '.join(clash)})",
+            given[clash[0]],
+        )
+    return settings
+
+
+_KNOB_DEFAULTS = {
+    "n_slabs": DEFAULT_SLABS,
+    "waste": DEFAULT_WASTE,
+    "free_merge": DEFAULT_FREE_MERGE,
+    "leaf_rule": DEFAULT_LEAF_RULE,
+}
+
+
 def build_partition(
     scene: SceneSpec,
     strategy: str = "semantic",
     leaf: float | str | None = None,
     min_boxel_size: float | None = None,
     *,
+    settings: PartitionSettings | None = None,
     n_slabs: int = DEFAULT_SLABS,
     waste: float = DEFAULT_WASTE,
     free_merge: str = DEFAULT_FREE_MERGE,
@@ -274,72 +286,52 @@ def build_partition(
 ) -> Partition:
     """Partition the workspace of ``scene`` (its objects = the detections) into boxels.
 
+    Either pass ``settings=PartitionSettings(...)`` and nothing else that
+    shapes the partition, or the keywords below, from which one
+    :class:`PartitionSettings` is built (and validated) the same way. The
+    partition keeps it whole as ``partition.settings``.
+
     Args:
         scene: workspace, table height, cameras and detected objects.
-        strategy: ``"semantic"`` (octree + face merge) or ``"uniform"`` (grid).
-        leaf: octree leaf / grid cell [m]; ``None`` or ``"auto"`` for the
-            largest detected footprint + 1 cm.
-        min_boxel_size: floor on the leaf [m] (``semantic+mbs0.05`` uses 0.05).
-        n_slabs: height slabs per shadow (tightness vs boxel count).
-        free_merge: ``"faces"`` (thesis: merge cells sharing a full face to a
-            fixed point) or ``"maximal"`` (then re-cover the free space with
-            greedy maximal boxes when fewer; semantic strategy only).
-        leaf_rule: when an octree cell is at leaf size: ``"smallest"`` (its
-            smallest side is <= the leaf, so the leaf is a minimum boxel
-            size) or ``"largest"`` (its largest side is; more, thinner cells).
-        waste: extra shadow volume allowed when coalescing an object's
-            shadow pieces, as a share of their volume (0: never coalesce).
+        strategy, leaf, min_boxel_size, n_slabs, waste, free_merge, leaf_rule:
+            fields of :class:`PartitionSettings` (``leaf`` None or ``"auto"``:
+            the largest detected footprint + 1 cm).
+        settings: all of them at once; the keywords must then keep their
+            defaults.
         tightness_samples: if > 0, estimate the shadows' tightness with this
             many samples into ``stats["tightness"]``; also done when debug
-            logging is on.
+            logging is on. A diagnostic, allowed with ``settings``.
 
     Returns:
-        The partition, with ``stats`` holding timings [s] and diagnostics.
+        The partition: ``leaf`` is the leaf used [m], ``settings`` the request;
+        ``stats`` holds timings [s] and diagnostics, both leaves among them.
 
     Raises:
-        PartitionError: unknown strategy or free-space merge, a leaf that is not
-            a number >= 0.1 mm, or bad ``n_slabs``/``waste``.
+        PartitionError: a setting outside its allowed values (the error names
+            it), or keywords given together with ``settings``.
     """
-    if strategy not in STRATEGIES:
-        raise PartitionError(
-            "strategy", f"unknown strategy {strategy!r}; allowed: {', '.join(STRATEGIES)}", strategy
-        )
-    if free_merge not in FREE_MERGES:
-        raise PartitionError(
-            "free_merge",
-            f"unknown free-space merge {free_merge!r}; allowed: {', '.join(FREE_MERGES)}",
-            free_merge,
-        )
-    if leaf_rule not in LEAF_RULES:
-        raise PartitionError(
-            "leaf_rule",
-            f"unknown leaf rule {leaf_rule!r}; allowed: {', '.join(LEAF_RULES)}",
-            leaf_rule,
-        )
-    if isinstance(n_slabs, bool) or not isinstance(n_slabs, int) or n_slabs < 1:
-        raise PartitionError("n_slabs", f"must be an integer >= 1, got {n_slabs!r}", n_slabs)
-    if (
-        isinstance(waste, bool)
-        or not isinstance(waste, (int, float))
-        or not (waste >= 0 and math.isfinite(waste))
-    ):
-        raise PartitionError("waste", f"must be a finite number >= 0, got {waste!r}", waste)
-    size = resolve_leaf(scene, leaf, min_boxel_size)
+    knobs = {"n_slabs": n_slabs, "waste": waste, "free_merge": free_merge, "leaf_rule": leaf_rule}
+    settings = _settings_of(settings, strategy, leaf, min_boxel_size, knobs)
+    size = settings.effective_leaf(scene)
     t0 = time.perf_counter()
     ws = AABB(scene.workspace.lo, scene.workspace.hi)
     objects = _object_boxes(scene, ws)
     cams = [c.pos for c in scene.cameras]
     casters = [Occluder.from_object(o) for o in scene.objects]
-    frags = hidden_fragments(casters, cams, ws, n_slabs, waste)
+    frags = hidden_fragments(casters, cams, ws, settings.n_slabs, settings.waste)
     occupied_objects = [b for _, b in objects]
     shadow: list[tuple[AABB, frozenset[str]]] = []
     for box, labels in frags:
         shadow.extend((p, labels) for p in subtract_all(box, occupied_objects))
     t1 = time.perf_counter()
     occupied = occupied_objects + [b for b, _ in shadow]
-    if strategy == "semantic":
+    if settings.strategy == "semantic":
         flo, fhi, fstats = octree_free_cells(
-            ws, occupied, size, maximal=free_merge == "maximal", leaf_rule=leaf_rule
+            ws,
+            occupied,
+            size,
+            maximal=settings.free_merge == "maximal",
+            leaf_rule=settings.leaf_rule,
         )
     else:
         flo, fhi, fstats = uniform_free_cells(ws, occupied, size)
@@ -361,7 +353,10 @@ def build_partition(
         "time_free_s": t2 - t1,
         "time_facts_s": t3 - t2,
         "time_total_s": t3 - t0,
-        "octree": {**_stats_dict(fstats), "leaf_rule": leaf_rule},
+        "leaf_requested": settings.leaf,
+        "leaf_effective": size,
+        "settings": settings.to_dict(),
+        "octree": {**_stats_dict(fstats), "leaf_rule": settings.leaf_rule},
     }
     if tightness_samples > 0 or log.isEnabledFor(logging.DEBUG):
         tight = shadow_tightness(
@@ -376,11 +371,12 @@ def build_partition(
         )
     return Partition(
         leaf=size,
-        strategy=strategy,
+        strategy=settings.strategy,
         boxels=tuple(boxels),
         blocks_view_at=tuple(facts),
         table_height=scene.table_height,
         workspace=ws,
+        settings=settings,
         stats=stats,
     )
 

@@ -20,9 +20,9 @@ from boxels.partition import (
     BoxelKind,
     Partition,
     PartitionError,
+    PartitionSettings,
     auto_leaf,
     build_partition,
-    resolve_leaf,
 )
 from boxels.scene import CameraSpec, ObjectSpec, SceneError, SceneSpec, Workspace
 from boxels.shadows import points_hidden
@@ -148,9 +148,9 @@ def test_auto_leaf_and_floor():
     scene = _scene([a, b])
     assert auto_leaf(scene) == pytest.approx(0.07 * math.sqrt(2) + AUTO_MARGIN)  # the AABB's side
     assert auto_leaf(_scene([])) == 0.10
-    assert resolve_leaf(scene, 0.01) == 0.01
-    assert resolve_leaf(scene, 0.01, min_boxel_size=0.05) == 0.05
-    assert resolve_leaf(scene, "auto", min_boxel_size=0.5) == 0.5
+    assert PartitionSettings(leaf=0.01).effective_leaf(scene) == 0.01
+    assert PartitionSettings(leaf=0.01, min_boxel_size=0.05).effective_leaf(scene) == 0.05
+    assert PartitionSettings(leaf="auto", min_boxel_size=0.5).effective_leaf(scene) == 0.5
     assert build_partition(scene, leaf=0.05).leaf == 0.05
 
 
