@@ -31,16 +31,6 @@ _EDGES = [
 ]  # 12 edges
 
 
-def _camera_frame(cam: CameraSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    f = np.subtract(cam.target, cam.pos)
-    f = f / np.linalg.norm(f)
-    up = np.array([0.0, 0.0, 1.0]) if abs(f[2]) < 0.999 else np.array([0.0, 1.0, 0.0])
-    r = np.cross(f, up)
-    r /= np.linalg.norm(r)
-    u = np.cross(r, f)
-    return r, u, f
-
-
 def project_points(cam: CameraSpec, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pinhole projection to pixels.
 
@@ -52,7 +42,7 @@ def project_points(cam: CameraSpec, points: np.ndarray) -> tuple[np.ndarray, np.
         ``(uv, depth)``: pixel coordinates (n, 2) with v growing downwards, and
         the depth along the optical axis (n,) [m] (<= 0 means behind the camera).
     """
-    r, u, f = _camera_frame(cam)
+    r, u, f = cam.frame()
     d = np.asarray(points, float).reshape(-1, 3) - np.asarray(cam.pos)
     x, y, z = d @ r, d @ u, d @ f
     focal = (cam.height / 2.0) / math.tan(math.radians(cam.fovy) / 2.0)
@@ -70,7 +60,7 @@ def box_edges(box: AABB) -> np.ndarray:
 
 def _project_segments(cam: CameraSpec, segs: np.ndarray, near: float = 1e-3) -> list[np.ndarray]:
     """Project segments, clipping them at the near plane; returns (2, 2) pixel segments."""
-    r, u, f = _camera_frame(cam)
+    r, u, f = cam.frame()
     out = []
     for a, b in segs:
         da, db = (a - cam.pos) @ f, (b - cam.pos) @ f

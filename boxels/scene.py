@@ -32,6 +32,8 @@ __all__ = [
     "ROLES",
     "GOAL_KINDS",
     "CORNER_SIGNS",
+    "DEFAULT_NEAR",
+    "DEFAULT_FAR",
     "load_scene",
     "save_scene",
 ]
@@ -39,6 +41,9 @@ __all__ = [
 ROLES = ("occluder", "target", "hidden", "visible", "tray", "cube")
 GOAL_KINDS = ("holding", "stack", "find-and-tray-stack")
 #: Signs of a box's 8 corners from its centre, (8, 3), in the order of ``ObjectSpec.corners``.
+DEFAULT_NEAR = 0.05  # [m] nearest depth a camera sees
+DEFAULT_FAR = 10.0  # [m] farthest depth a camera sees
+MAX_PIXELS = 100_000  # [px] largest accepted image side
 CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 
 
@@ -117,7 +122,18 @@ class Workspace:
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """A fixed pinhole camera: position, look-at target, vertical FOV [deg], image size [px]."""
+    """A fixed pinhole camera.
+
+    Attributes:
+        name: unique camera name.
+        pos: optical centre [m].
+        target: a point on the optical axis [m] (the camera looks at it).
+        fovy: vertical field of view [deg], in (0, 180).
+        width, height: image size [px]; the horizontal field of view follows
+            from the aspect ratio, as in MuJoCo.
+        near, far: range of depths along the optical axis the camera sees
+            [m], ``0 < near < far``.
+    """
 
     name: str
     pos: tuple[float, float, float]
@@ -125,6 +141,8 @@ class CameraSpec:
     fovy: float = 45.0
     width: int = 320
     height: int = 240
+    near: float = DEFAULT_NEAR
+    far: float = DEFAULT_FAR
 
     def __post_init__(self) -> None:
         where = f"cameras[{self.name}]"
@@ -139,11 +157,39 @@ class CameraSpec:
             raise SceneError(f"{where}.fovy", f"must be in (0, 180) degrees, got {fovy}", fovy)
         for key in ("width", "height"):
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-                raise SceneError(f"{where}.{key}", f"must be a positive integer, got {v!r}", v)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 < v <= MAX_PIXELS:
+                raise SceneError(
+                    f"{where}.{key}", f"must be an integer in [1, {MAX_PIXELS}] px, got {v!r}", v
+                )
+        near = _num(self.near, f"{where}.near", positive=True)
+        far = _num(self.far, f"{where}.far", positive=True)
+        if far <= near:
+            raise SceneError(f"{where}.far", f"must exceed near={near} m, got {far}", far)
         object.__setattr__(self, "pos", pos)
         object.__setattr__(self, "target", target)
         object.__setattr__(self, "fovy", fovy)
+        object.__setattr__(self, "near", near)
+        object.__setattr__(self, "far", far)
+
+    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit ``(right, up, forward)`` axes in the world frame, as MuJoCo's ``xyaxes`` place the camera.
+
+        Image up is world +z projected; a camera looking straight down or up
+        takes world +y as image up.
+        """
+        forward = np.subtract(self.target, self.pos)
+        forward /= np.linalg.norm(forward)
+        right = np.cross(forward, (0.0, 0.0, 1.0))
+        if np.linalg.norm(right) < 1e-9:
+            right = np.cross(forward, (0.0, 1.0, 0.0))
+        right /= np.linalg.norm(right)
+        return right, np.cross(right, forward), forward
+
+    @property
+    def tan_half_fov(self) -> tuple[float, float]:
+        """Tangents of the half fields of view, horizontal and vertical."""
+        tv = math.tan(math.radians(self.fovy) / 2.0)
+        return tv * self.width / self.height, tv
 
     def to_dict(self) -> dict:
         return {
@@ -153,6 +199,8 @@ class CameraSpec:
             "fovy": self.fovy,
             "width": self.width,
             "height": self.height,
+            "near": self.near,
+            "far": self.far,
         }
 
     @classmethod
@@ -167,6 +215,8 @@ class CameraSpec:
             fovy=_num(d.get("fovy", 45.0), f"{where}.fovy", positive=True),
             width=d.get("width", 320),
             height=d.get("height", 240),
+            near=_num(d.get("near", DEFAULT_NEAR), f"{where}.near", positive=True),
+            far=_num(d.get("far", DEFAULT_FAR), f"{where}.far", positive=True),
         )
 
 
