@@ -36,6 +36,11 @@ class Boxel:
         object: the object's name for OBJECT boxels, else None.
         occluders: for SHADOW boxels, every object hiding it from some camera
             (sorted); empty otherwise.
+        out_of_view: for SHADOW boxels, the cameras whose view frustum may
+            leave (part of) it out, sorted; empty when every camera looks
+            there. A shadow with no occluders is hidden only because no
+            camera looks there; one listing every camera cannot be seen by
+            any camera, whatever is moved.
     """
 
     id: str
@@ -43,6 +48,7 @@ class Boxel:
     box: AABB
     object: str | None = None
     occluders: tuple[str, ...] = ()
+    out_of_view: tuple[str, ...] = ()
 
     @property
     def lo(self) -> tuple[float, float, float]:
@@ -60,6 +66,7 @@ class Boxel:
             "hi": list(self.box.hi),
             "object": self.object,
             "occluders": list(self.occluders),
+            "out_of_view": list(self.out_of_view),
         }
 
     @classmethod
@@ -87,6 +94,16 @@ class Boxel:
             raise PartitionError(
                 f"{where}.occluders", f"expected a list of names, got {occ!r}", occ
             )
+        out = d.get("out_of_view") or []
+        if not isinstance(out, list) or not all(isinstance(c, str) for c in out):
+            raise PartitionError(
+                f"{where}.out_of_view", f"expected a list of camera names, got {out!r}", out
+            )
         return cls(
-            id=str(d["id"]), kind=kind, box=box, object=d.get("object"), occluders=tuple(occ)
+            id=str(d["id"]),
+            kind=kind,
+            box=box,
+            object=d.get("object"),
+            occluders=tuple(occ),
+            out_of_view=tuple(out),
         )

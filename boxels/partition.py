@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -26,6 +26,7 @@ import numpy as np
 from boxels.boxel import Boxel, BoxelKind
 from boxels.errors import PartitionError
 from boxels.freespace import FreeSpaceStats, octree_free_cells, uniform_free_cells
+from boxels.frustum import unseen_boxes
 from boxels.geometry import AABB, arrays_to_boxes, subtract_all
 from boxels.scene import ObjectSpec, SceneSpec
 from boxels.settings import (
@@ -43,8 +44,9 @@ from boxels.settings import (
 from boxels.shadows import (
     DEFAULT_SLABS,
     DEFAULT_WASTE,
+    HiddenRegion,
     Occluder,
-    hidden_fragments,
+    hidden_regions,
     shadow_tightness,
 )
 from boxels.visibility import blocks_view_facts, boxel_fits, on_surface
@@ -236,6 +238,23 @@ def _object_boxes(scene: SceneSpec, workspace: AABB) -> list[tuple[str, AABB]]:
     return out
 
 
+def _shadows(
+    scene: SceneSpec, ws: AABB, object_boxes: list[AABB], settings: PartitionSettings
+) -> list[HiddenRegion]:
+    """Everything no camera sees (blocked by an object, outside its frustum, beyond the table), outside the object boxels."""
+    th = scene.table_height
+    unseen = [(c.name, unseen_boxes(c, ws, th, settings.view_cell)) for c in scene.cameras]
+    regions = hidden_regions(
+        [Occluder.from_object(o) for o in scene.objects],
+        [c.pos for c in scene.cameras],
+        ws,
+        settings.n_slabs,
+        settings.waste,
+        unseen if any(boxes for _, boxes in unseen) else None,
+    )
+    return [replace(r, box=p) for r in regions for p in subtract_all(r.box, object_boxes)]
+
+
 def _settings_of(
     settings: PartitionSettings | None,
     strategy: str,
@@ -317,14 +336,9 @@ def build_partition(
     ws = AABB(scene.workspace.lo, scene.workspace.hi)
     objects = _object_boxes(scene, ws)
     cams = [c.pos for c in scene.cameras]
-    casters = [Occluder.from_object(o) for o in scene.objects]
-    frags = hidden_fragments(casters, cams, ws, settings.n_slabs, settings.waste)
-    occupied_objects = [b for _, b in objects]
-    shadow: list[tuple[AABB, frozenset[str]]] = []
-    for box, labels in frags:
-        shadow.extend((p, labels) for p in subtract_all(box, occupied_objects))
+    shadow = _shadows(scene, ws, [b for _, b in objects], settings)
     t1 = time.perf_counter()
-    occupied = occupied_objects + [b for b, _ in shadow]
+    occupied = [b for _, b in objects] + [r.box for r in shadow]
     if settings.strategy == "semantic":
         flo, fhi, fstats = octree_free_cells(
             ws,
@@ -340,12 +354,21 @@ def build_partition(
     boxels: list[Boxel] = []
     for name, box in objects:  # already in name order
         boxels.append(Boxel("", BoxelKind.OBJECT, box, object=name))
-    for box, labels in sorted(shadow, key=lambda f: (f[0].lo, f[0].hi)):
-        boxels.append(Boxel("", BoxelKind.SHADOW, box, occluders=tuple(sorted(labels))))
+    for r in sorted(shadow, key=lambda r: (r.box.lo, r.box.hi)):
+        boxels.append(
+            Boxel(
+                "",
+                BoxelKind.SHADOW,
+                r.box,
+                occluders=tuple(sorted(r.occluders)),
+                out_of_view=tuple(sorted(r.out_of_view)),
+            )
+        )
     for box in arrays_to_boxes(flo, fhi):  # sorted by (lo, hi)
         boxels.append(Boxel("", BoxelKind.FREE_SPACE, box))
-    boxels = [Boxel(f"b{i}", b.kind, b.box, b.object, b.occluders) for i, b in enumerate(boxels)]
-    facts = blocks_view_facts(boxels, scene.objects, cams, scene.table_height)
+    boxels = [replace(b, id=f"b{i}") for i, b in enumerate(boxels)]
+    names = [c.name for c in scene.cameras]
+    facts = blocks_view_facts(boxels, scene.objects, cams, scene.table_height, names)
     t3 = time.perf_counter()
 
     stats: dict[str, Any] = {
@@ -357,16 +380,17 @@ def build_partition(
         "leaf_effective": size,
         "settings": settings.to_dict(),
         "octree": {**_stats_dict(fstats), "leaf_rule": settings.leaf_rule},
+        "out_of_view_shadows": sum(1 for r in shadow if r.out_of_view),
     }
     if tightness_samples > 0 or log.isEnabledFor(logging.DEBUG):
         tight = shadow_tightness(
-            [b for b, _ in shadow], scene.objects, cams, n_samples=tightness_samples or 4000
+            [r.box for r in shadow], scene.objects, cams, n_samples=tightness_samples or 4000
         )
         stats["tightness"] = tight
         log.debug(
-            "shadows: %d boxels, %.4g m^3, tightness %.3f (share really hidden)",
+            "shadows: %d boxels, %.4g m^3, tightness %.3f (share hidden by objects)",
             len(shadow),
-            sum(b.volume for b, _ in shadow),
+            sum(r.box.volume for r in shadow),
             tight,
         )
     return Partition(

@@ -22,9 +22,13 @@ object (the shadow is a wedge that falls to the table).
 Several objects: a camera's hidden set is the union of its per-object sets,
 split into disjoint fragments carrying every object whose box contains them.
 Several cameras: a point is hidden only if every camera is blocked, so the
-hidden set is the intersection over cameras of those unions. Object boxes
-are subtracted last, and fragments hidden by the same objects that share a
-full face are merged.
+hidden set is the intersection over cameras of those unions. A camera also
+misses everything outside its view frustum (:mod:`boxels.frustum` gives the
+boxes); :func:`hidden_regions` adds those to the camera's union before the
+intersection, so a region is hidden when each camera is blocked or does not
+look there. Object boxes are subtracted last, and fragments with the same
+reasons (occluders, cameras that do not look there) that share a full face
+are merged.
 """
 
 from __future__ import annotations
@@ -47,6 +51,8 @@ __all__ = [
     "coalesce",
     "shadow_slab_boxes",
     "camera_hidden_fragments",
+    "HiddenRegion",
+    "hidden_regions",
     "hidden_fragments",
     "points_hidden",
     "shadow_tightness",
@@ -231,9 +237,7 @@ def camera_hidden_fragments(
     return overlay(labelled)
 
 
-def _merge_same_labels(
-    frags: list[tuple[AABB, frozenset[str]]],
-) -> list[tuple[AABB, frozenset[str]]]:
+def _merge_same_labels(frags: list[tuple[AABB, frozenset]]) -> list[tuple[AABB, frozenset]]:
     """Merge fragments with equal labels that share a full face, to a fixed point."""
     frags = sorted(frags, key=lambda f: (sorted(f[1]), f[0].lo, f[0].hi))
     changed = True
@@ -252,14 +256,40 @@ def _merge_same_labels(
     return frags
 
 
-def hidden_fragments(
+@dataclass(frozen=True)
+class HiddenRegion:
+    """A box no camera sees, and why.
+
+    Attributes:
+        box: the box [m].
+        occluders: objects whose shadow, for some camera, contains it.
+        out_of_view: cameras whose view frustum may leave (part of) it out;
+            empty when every camera could see it but for the occluders. A
+            camera that does not look at a box never names occluders for it.
+    """
+
+    box: AABB
+    occluders: frozenset[str]
+    out_of_view: frozenset[str] = frozenset()
+
+
+_OBJECT, _CAMERA = "object", "camera"  # label kinds while fragments are combined
+
+
+def hidden_regions(
     occluders: Sequence[Occluder],
     cameras: Sequence[Sequence[float]],
     workspace: AABB,
     n_slabs: int = DEFAULT_SLABS,
     waste: float = DEFAULT_WASTE,
-) -> list[tuple[AABB, frozenset[str]]]:
-    """Shadow fragments: hidden from every camera, outside every object box.
+    out_of_view: Sequence[tuple[str, Sequence[AABB]]] | None = None,
+) -> list[HiddenRegion]:
+    """What no camera sees: for every camera, hidden by an object or outside its view.
+
+    A camera misses the union of its objects' shadows (:func:`camera_hidden_fragments`)
+    and, when ``out_of_view`` is given, the boxes outside its view frustum;
+    a point is hidden when every camera misses it, so the result is the
+    intersection over cameras of those unions, outside every object box.
 
     Args:
         occluders: the detected objects as occluders.
@@ -268,27 +298,70 @@ def hidden_fragments(
         n_slabs: height slabs per object shadow.
         waste: allowed extra volume when coalescing an object's pieces
             (0 disables coalescing), as a share of the merged pieces' volume.
+        out_of_view: per camera, in the order of ``cameras``: its name and the
+            boxes covering the workspace outside its frustum; None: every
+            camera sees the whole workspace.
 
     Returns:
-        Fragments with disjoint interiors, each with the set of objects that
-        hide it from some camera (its occluders), sorted by (lo, hi).
+        Regions with disjoint interiors, sorted by (lo, hi).
     """
     if not cameras:
-        raise GeometryError("hidden_fragments needs at least one camera", cameras)
-    if not occluders:
-        return []
-    frags = camera_hidden_fragments(occluders, cameras[0], workspace, n_slabs, waste)
-    for cam in cameras[1:]:
-        other = camera_hidden_fragments(occluders, cam, workspace, n_slabs, waste)
-        nxt = []
-        for a, la in frags:
-            for b, lb in other:
-                inter = a.intersection(b)
-                if inter is not None:
-                    nxt.append((inter, la | lb))
-        frags = nxt
-    merged = _merge_same_labels(frags)
-    return sorted(merged, key=lambda f: (f[0].lo, f[0].hi))
+        raise GeometryError("hidden_regions needs at least one camera", cameras)
+    if out_of_view is not None and len(out_of_view) != len(cameras):
+        raise GeometryError(
+            f"out_of_view has {len(out_of_view)} entries for {len(cameras)} cameras", out_of_view
+        )
+    views = out_of_view or [("", ())] * len(cameras)
+    obstacles = [o.box for o in occluders]
+    frags = None
+    for cam, (name, unseen) in zip(cameras, views, strict=True):
+        mine = [
+            (box, frozenset((_OBJECT, n) for n in labels))
+            for box, labels in (
+                camera_hidden_fragments(occluders, cam, workspace, n_slabs, waste)
+                if occluders
+                else []
+            )
+        ]
+        if unseen:  # where the camera does not look, that is the reason, not the objects
+            mine = [(p, labels) for box, labels in mine for p in subtract_all(box, unseen)]
+            label = frozenset([(_CAMERA, name)])
+            mine += [(p, label) for b in unseen for p in subtract_all(b, obstacles)]
+        frags = mine if frags is None else _intersect(frags, mine)
+    regions = []
+    for box, labels in _merge_same_labels(frags):
+        occ = frozenset(n for k, n in labels if k == _OBJECT)
+        regions.append(HiddenRegion(box, occ, frozenset(n for k, n in labels if k == _CAMERA)))
+    return sorted(regions, key=lambda r: (r.box.lo, r.box.hi))
+
+
+def _intersect(a: list, b: list) -> list:
+    """Pairwise intersections of two fragment lists, labels united."""
+    out = []
+    for box_a, la in a:
+        for box_b, lb in b:
+            inter = box_a.intersection(box_b)
+            if inter is not None:
+                out.append((inter, la | lb))
+    return out
+
+
+def hidden_fragments(
+    occluders: Sequence[Occluder],
+    cameras: Sequence[Sequence[float]],
+    workspace: AABB,
+    n_slabs: int = DEFAULT_SLABS,
+    waste: float = DEFAULT_WASTE,
+) -> list[tuple[AABB, frozenset[str]]]:
+    """Shadow fragments hidden by objects from every camera, outside every object box.
+
+    :func:`hidden_regions` for cameras that see the whole workspace, as
+    ``(box, occluders)`` pairs: disjoint interiors, each with the set of
+    objects that hide it from some camera, sorted by (lo, hi).
+    """
+    return [
+        (r.box, r.occluders) for r in hidden_regions(occluders, cameras, workspace, n_slabs, waste)
+    ]
 
 
 def points_hidden(

@@ -86,11 +86,14 @@ def blocks_view_facts(
     objects: Sequence[ObjectSpec],
     cameras: Sequence[Sequence[float]],
     table_height: float | None = None,
+    camera_names: Sequence[str] | None = None,
 ) -> list[tuple[str, str, str]]:
     """All ``(object, boxel_id, shadow_id)`` triples: o at b blocks the view of shadow r.
 
-    Rule. Each shadow ``r`` gets one *designated* camera: the camera whose
-    corridor to ``r`` meets the fewest object boxels (ties: the first camera).
+    Rule. Each shadow ``r`` gets one *designated* camera: among the cameras
+    that look at ``r`` (not in its ``out_of_view``; all cameras when none
+    does), the one whose corridor to ``r`` meets the fewest object boxels
+    (ties: the first camera).
     The facts say what must be clear for that camera to see all of ``r``:
 
     * ``(o, object boxel of o, r)`` for every object ``o`` that is one of
@@ -103,7 +106,10 @@ def blocks_view_facts(
       the sightlines does not block); other cells are tested whole.
 
     So "no fact holds" implies the designated camera sees ``r``: sound (never
-    optimistic) for any number of cameras. With one camera this is exactly
+    optimistic) for any number of cameras, for every shadow some camera looks
+    at. A shadow whose ``out_of_view`` lists every camera cannot be seen
+    whatever is moved; its facts say nothing about that, so whoever plans
+    to look into it must check ``out_of_view`` first. With one camera this is exactly
     "blocked by some object in the corridor". With several cameras it is
     stricter than "blocked for every camera", which a flat fact list cannot
     express (that would need an AND over cameras of ORs over blockers).
@@ -113,6 +119,8 @@ def blocks_view_facts(
         objects: the detected objects (``movable`` and ``size`` are read).
         cameras: camera positions [m].
         table_height: table top [m]; None tests free cells whole.
+        camera_names: the cameras' names, in the order of ``cameras``, to
+            match shadows' ``out_of_view``; None: every camera looks everywhere.
 
     Returns:
         Sorted, duplicate-free triples.
@@ -141,8 +149,13 @@ def blocks_view_facts(
     for r in boxels:
         if r.kind is not BoxelKind.SHADOW:
             continue
+        looking = [
+            cam
+            for cam, name in zip(cameras, camera_names or [None] * len(cameras), strict=True)
+            if name not in r.out_of_view
+        ]
         best = None
-        for cam in cameras:
+        for cam in looking or cameras:
             hit = corridor_intersects(cam, r.box, o_lo, o_hi)
             if best is None or hit.sum() < best[0].sum():
                 best = (hit, cam)

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from partition_checks import check_conservative, check_true_partition
 
 from boxels.examples import thesis_like_scene
 from boxels.freespace import (
@@ -25,7 +26,6 @@ from boxels.partition import (
     build_partition,
 )
 from boxels.scene import CameraSpec, ObjectSpec, SceneError, SceneSpec, Workspace
-from boxels.shadows import points_hidden
 
 WS = Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
 FRONT = CameraSpec("front", (1.35, 0.0, 0.60), (0.5, 0.0, 0.0), fovy=50)
@@ -60,42 +60,6 @@ def scenes(draw):
         return _scene(objs, cams)
     except SceneError:  # e.g. a camera inside an object
         return _scene(objs[:0], cams)
-
-
-def _boxes(p: Partition, kinds=None):
-    return [b.box for b in p.boxels if kinds is None or b.kind in kinds]
-
-
-def check_true_partition(p: Partition, scene: SceneSpec):
-    ws = AABB(scene.workspace.lo, scene.workspace.hi)
-    boxes = _boxes(p)
-    assert all(ws.contains(b) and not b.is_empty for b in boxes)
-    lo, hi = boxes_to_arrays(boxes)
-    m = overlap_matrix(lo, hi, lo, hi)
-    np.fill_diagonal(m, False)
-    assert not m.any(), "boxel interiors overlap"
-    assert sum(b.volume for b in boxes) == pytest.approx(ws.volume, rel=1e-9)
-
-
-def check_conservative(p: Partition, scene: SceneSpec, n=4000, seed=0):
-    rng = np.random.default_rng(seed)
-    ws = AABB(scene.workspace.lo, scene.workspace.hi)
-    pts = [np.asarray(ws.lo) + rng.random((n, 3)) * ws.size]
-    c = np.asarray(scene.cameras[0].pos)
-    for o in scene.objects:  # rays from the camera through the object, past it
-        q = o.corners()[rng.integers(0, 8, n // 4)] * 0.999 + np.asarray(o.pos) * 0.001
-        pts.append(c + (1 + 3 * rng.random((n // 4, 1))) * (q - c))
-    pts = np.vstack(pts)
-    pts = pts[np.all((pts >= ws.lo) & (pts <= ws.hi), axis=1)]
-    hidden = np.ones(len(pts), bool)
-    for cam in scene.cameras:
-        hidden &= points_hidden(pts, cam.pos, scene.objects)
-    occ = _boxes(p, {BoxelKind.OBJECT, BoxelKind.SHADOW})
-    if not hidden.any():
-        return
-    lo, hi = boxes_to_arrays(occ)
-    inside = (pts[hidden, None, :] >= lo[None] - 1e-12) & (pts[hidden, None, :] <= hi[None] + 1e-12)
-    assert inside.all(axis=2).any(axis=1).all(), "a hidden point lies in no shadow/object boxel"
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -188,10 +152,10 @@ def test_json_contract_round_trip():
     p = build_partition(scene)
     d = json.loads(p.to_json())
     assert {"leaf", "strategy", "boxels", "blocks_view_at", "counts"} <= set(d)
-    assert set(d["boxels"][0]) == {"id", "kind", "lo", "hi", "object", "occluders"}
+    assert set(d["boxels"][0]) == {"id", "kind", "lo", "hi", "object", "occluders", "out_of_view"}
     assert d["counts"] == p.counts
-    shadow = next(b for b in d["boxels"] if b["kind"] == "shadow")
-    assert shadow["occluders"] and shadow["object"] is None
+    shadow = next(b for b in d["boxels"] if b["kind"] == "shadow" and b["occluders"])
+    assert shadow["object"] is None
     again = Partition.from_dict(d)
     assert again == p
     assert again.to_dict() == p.to_dict()
