@@ -34,6 +34,8 @@ __all__ = [
     "CORNER_SIGNS",
     "DEFAULT_NEAR",
     "DEFAULT_FAR",
+    "OVERLAP_TOL",
+    "overlap_depth",
     "load_scene",
     "save_scene",
 ]
@@ -44,6 +46,7 @@ GOAL_KINDS = ("holding", "stack", "find-and-tray-stack")
 DEFAULT_NEAR = 0.05  # [m] nearest depth a camera sees
 DEFAULT_FAR = 10.0  # [m] farthest depth a camera sees
 MAX_PIXELS = 100_000  # [px] largest accepted image side
+OVERLAP_TOL = 1e-3  # [m] interpenetration allowed between objects (settling in a stack)
 CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 
 
@@ -328,6 +331,47 @@ def _validate_goal(goal: Any) -> dict:
     return dict(goal)
 
 
+def overlap_depth(a: ObjectSpec, b: ObjectSpec) -> float:
+    """How deep two objects' true boxes interpenetrate [m]: 0 when they are apart or touch.
+
+    Both boxes turn about z only, so they are disjoint iff one of five axes
+    separates them (z and each box's two horizontal axes); the depth is the
+    smallest overlap of their projections over those axes.
+    """
+    axes = [np.array([0.0, 0.0, 1.0])]
+    for o in (a, b):
+        c, s = math.cos(o.yaw), math.sin(o.yaw)
+        axes += [np.array([c, s, 0.0]), np.array([-s, c, 0.0])]
+    ca, cb = a.corners(), b.corners()
+    depth = math.inf
+    for axis in axes:
+        pa, pb = ca @ axis, cb @ axis
+        depth = min(depth, min(pa.max(), pb.max()) - max(pa.min(), pb.min()))
+        if depth <= 0.0:
+            return 0.0
+    return float(depth)
+
+
+def _check_overlaps(objects: tuple[ObjectSpec, ...]) -> None:
+    """Refuse objects that interpenetrate by more than ``OVERLAP_TOL`` (a stack touches at a face)."""
+    boxes = [o.aabb() for o in objects]
+    for j in range(len(objects)):
+        for i in range(j):
+            (alo, ahi), (blo, bhi) = boxes[i], boxes[j]
+            if np.any(np.minimum(ahi, bhi) - np.maximum(alo, blo) <= OVERLAP_TOL):
+                continue  # AABBs apart or within tolerance: the true boxes are too
+            depth = overlap_depth(objects[i], objects[j])
+            if depth > OVERLAP_TOL:
+                a, b = objects[i].name, objects[j].name
+                raise SceneError(
+                    f"objects[{j}]",
+                    f"objects {a!r} and {b!r} overlap by {depth * 1000:.1f} mm; objects may "
+                    f"only touch (a stack rests on a face; up to {OVERLAP_TOL * 1000:g} mm of "
+                    f"settling is allowed)",
+                    (a, b),
+                )
+
+
 @dataclass(frozen=True)
 class SceneSpec:
     """A whole scene: the contract between generator, simulator and partition.
@@ -377,6 +421,7 @@ class SceneSpec:
                     f"lies outside the workspace {list(self.workspace.lo)}..{list(self.workspace.hi)}",
                     list(o.pos),
                 )
+        _check_overlaps(self.objects)
         for cam in self.cameras:
             p = np.asarray(cam.pos)
             for o in self.objects:

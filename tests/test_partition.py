@@ -177,16 +177,20 @@ def test_repartition_after_a_move():
 
 
 def test_overlapping_object_aabbs_still_partition():
+    # two cubes at 45 deg, 9.9 cm apart along their own x axis: the boxes are
+    # 1.9 cm apart, their axis-aligned bounding boxes overlap
     a = ObjectSpec("a", (0.08, 0.08, 0.08), (0.5, 0.0, 0.04), yaw=math.pi / 4)
-    b = ObjectSpec("b", (0.08, 0.08, 0.08), (0.5, 0.105, 0.04), yaw=math.pi / 4)
+    b = ObjectSpec("b", (0.08, 0.08, 0.08), (0.57, 0.07, 0.04), yaw=math.pi / 4)
+    assert AABB.from_object(a).overlaps(AABB.from_object(b))
     scene = _scene([a, b])
     p = build_partition(scene)
     check_true_partition(p, scene)
     check_conservative(p, scene)
     assert p.object_boxel("a").box == AABB.from_object(a)
-    (b_box,) = [x.box for x in p.objects if x.object == "b"]
-    assert AABB.from_object(b).contains(b_box) and not b_box.overlaps(AABB.from_object(a))
-    assert b_box.volume < AABB.from_object(b).volume
+    b_boxes = [x.box for x in p.objects if x.object == "b"]
+    assert all(AABB.from_object(b).contains(x) for x in b_boxes)
+    assert not any(x.overlaps(AABB.from_object(a)) for x in b_boxes)
+    assert sum(x.volume for x in b_boxes) < AABB.from_object(b).volume
 
 
 def test_locate_and_lookup():

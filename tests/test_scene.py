@@ -3,7 +3,14 @@ import math
 
 import pytest
 
-from boxels.scene import ObjectSpec, SceneError, SceneSpec, load_scene, save_scene
+from boxels.scene import (
+    ObjectSpec,
+    SceneError,
+    SceneSpec,
+    load_scene,
+    overlap_depth,
+    save_scene,
+)
 
 
 def _scene_dict():
@@ -79,3 +86,57 @@ def test_unreadable_file(tmp_path):
     bad.write_text("{not json")
     with pytest.raises(SceneError, match="not valid JSON"):
         load_scene(bad)
+
+
+def _with_objects(*objects):
+    d = _scene_dict()
+    d["objects"] = [o.to_dict() for o in objects]
+    return d
+
+
+CUBE = ObjectSpec("base", (0.05, 0.05, 0.05), (0.5, 0.0, 0.025))
+
+
+@pytest.mark.parametrize(
+    "other, depth_mm",
+    [
+        (ObjectSpec("top", (0.05, 0.05, 0.05), (0.5, 0.0, 0.075)), 0.0),  # stacked on a face
+        (ObjectSpec("top", (0.05, 0.05, 0.05), (0.51, 0.01, 0.0745)), 0.5),  # settled 0.5 mm in
+        (ObjectSpec("side", (0.05, 0.05, 0.05), (0.5501, 0.0, 0.025)), 0.0),  # side by side
+        (ObjectSpec("rot", (0.05, 0.05, 0.05), (0.5, 0.0, 0.0751), yaw=0.7), 0.0),
+    ],
+)
+def test_touching_and_stacked_objects_are_accepted(other, depth_mm):
+    assert overlap_depth(CUBE, other) == pytest.approx(depth_mm / 1000, abs=1e-9)
+    SceneSpec.from_dict(_with_objects(CUBE, other))
+
+
+@pytest.mark.parametrize(
+    "other, depth_mm",
+    [
+        (ObjectSpec("top", (0.05, 0.05, 0.05), (0.5, 0.0, 0.07)), 5.0),  # sunk 5 mm into it
+        (ObjectSpec("twin", (0.05, 0.05, 0.05), (0.5, 0.0, 0.025)), 50.0),  # the same place
+        (ObjectSpec("near", (0.05, 0.05, 0.05), (0.54, 0.0, 0.025)), 10.0),
+        # at 45 deg a corner pokes 1.6 cm into the cube, although no corner of the cube is inside it
+        (ObjectSpec("rot", (0.05, 0.05, 0.05), (0.5443, 0.0, 0.025), yaw=math.pi / 4), 16.0),
+    ],
+)
+def test_overlapping_objects_are_refused_naming_both(other, depth_mm):
+    assert overlap_depth(CUBE, other) == pytest.approx(depth_mm / 1000, abs=2e-4)
+    with pytest.raises(SceneError) as info:
+        SceneSpec.from_dict(_with_objects(CUBE, other))
+    assert info.value.field == "objects[1]"
+    assert f"objects 'base' and '{other.name}' overlap by" in str(info.value)
+    assert info.value.value == ("base", other.name)
+
+
+def test_generated_scenes_are_never_refused():
+    sim_scenes = pytest.importorskip("sim.scenes")
+    for goal, (lo, hi) in sim_scenes._DIFFICULTY_RANGE.items():
+        for difficulty in range(lo, hi + 1):
+            for seed in range(10):
+                try:
+                    scene = sim_scenes.generate_scene(goal, difficulty, seed)
+                except sim_scenes.SceneGenerationError:
+                    continue  # no layout for this seed (holding 6/1), refused before this change too
+                SceneSpec.from_dict(scene.to_dict())
