@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import json
 import math
+import reprlib
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -36,6 +38,7 @@ __all__ = [
     "DEFAULT_FAR",
     "OVERLAP_TOL",
     "overlap_depth",
+    "SceneWarning",
     "load_scene",
     "save_scene",
 ]
@@ -50,7 +53,51 @@ OVERLAP_TOL = 1e-3  # [m] interpenetration allowed between objects (settling in 
 CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 
 
+ROOT_KEYS = ("workspace", "table_height", "cameras", "objects", "goal", "seed", "difficulty")
+WORKSPACE_KEYS = ("lo", "hi")
+CAMERA_KEYS = ("name", "pos", "target", "fovy", "width", "height", "near", "far")
+OBJECT_KEYS = ("name", "size", "pos", "yaw", "movable", "role", "hidden")
+GOAL_KEYS = {
+    "holding": ("kind", "target"),
+    "stack": ("kind", "on"),
+    "find-and-tray-stack": ("kind", "tray", "base", "target", "on"),
+}
+MAX_ID = 2**63  # seeds and difficulties are integers of magnitude below this
+
+
+class SceneWarning(UserWarning):
+    """A scene document holds something that is ignored (an unknown key)."""
+
+
 # --- validation helpers -------------------------------------------------------
+
+
+def _known_keys(d: dict, allowed: tuple[str, ...], where: str, strict: bool) -> None:
+    """Warn about (or, strict, refuse) keys that are not in ``allowed``."""
+    for key in sorted(set(d) - set(allowed), key=str):
+        path = f"{where}.{key}" if where else str(key)
+        message = f"unknown key {_show(key)}; allowed: {', '.join(allowed)}"
+        if strict:
+            raise SceneError(path, message, key)
+        warnings.warn(f"{path}: {message} (ignored)", SceneWarning, stacklevel=4)
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict = 3, 6, 6
+_REPR.maxstring, _REPR.maxother, _REPR.maxlong = 60, 60, 40
+
+
+def _show(value: Any) -> str:
+    """A short repr for messages: a bad value may be a 10**400 or a list nested 900 deep."""
+    return _REPR.repr(value)
+
+
+def _as_float(value: int | float) -> float:
+    """``float(value)``, or inf for an integer beyond the float range (e.g. 10**400)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
 
 
 def _require(d: dict, key: str, where: str) -> Any:
@@ -64,24 +111,24 @@ def _require(d: dict, key: str, where: str) -> Any:
 
 def _vec(value: Any, where: str, n: int = 3) -> tuple[float, ...]:
     if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise SceneError(where, f"expected a list of {n} numbers, got {value!r}", value)
+        raise SceneError(where, f"expected a list of {n} numbers, got {_show(value)}", value)
     out = []
     for i, v in enumerate(value):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise SceneError(f"{where}[{i}]", f"expected a number, got {v!r}", v)
-        if not math.isfinite(v):
-            raise SceneError(f"{where}[{i}]", f"must be finite, got {v!r}", v)
+            raise SceneError(f"{where}[{i}]", f"expected a number, got {_show(v)}", v)
+        if not math.isfinite(_as_float(v)):
+            raise SceneError(f"{where}[{i}]", f"must be finite, got {_show(v)}", v)
         out.append(float(v))
     return tuple(out)
 
 
 def _num(value: Any, where: str, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise SceneError(where, f"expected a number, got {value!r}", value)
-    if not math.isfinite(value):
-        raise SceneError(where, f"must be finite, got {value!r}", value)
+        raise SceneError(where, f"expected a number, got {_show(value)}", value)
+    if not math.isfinite(_as_float(value)):
+        raise SceneError(where, f"must be finite, got {_show(value)}", value)
     if positive and value <= 0:
-        raise SceneError(where, f"must be > 0, got {value!r}", value)
+        raise SceneError(where, f"must be > 0, got {_show(value)}", value)
     return float(value)
 
 
@@ -116,7 +163,9 @@ class Workspace:
         return {"lo": list(self.lo), "hi": list(self.hi)}
 
     @classmethod
-    def from_dict(cls, d: Any, where: str = "workspace") -> Workspace:
+    def from_dict(cls, d: Any, where: str = "workspace", strict: bool = False) -> Workspace:
+        _require(d, "lo", where)
+        _known_keys(d, WORKSPACE_KEYS, where, strict)
         return cls(
             _vec(_require(d, "lo", where), f"{where}.lo"),
             _vec(_require(d, "hi", where), f"{where}.hi"),
@@ -162,7 +211,9 @@ class CameraSpec:
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, int) or not 0 < v <= MAX_PIXELS:
                 raise SceneError(
-                    f"{where}.{key}", f"must be an integer in [1, {MAX_PIXELS}] px, got {v!r}", v
+                    f"{where}.{key}",
+                    f"must be an integer in [1, {MAX_PIXELS}] px, got {_show(v)}",
+                    v,
                 )
         near = _num(self.near, f"{where}.near", positive=True)
         far = _num(self.far, f"{where}.far", positive=True)
@@ -207,10 +258,13 @@ class CameraSpec:
         }
 
     @classmethod
-    def from_dict(cls, d: Any, where: str) -> CameraSpec:
+    def from_dict(cls, d: Any, where: str, strict: bool = False) -> CameraSpec:
         name = _require(d, "name", where)
+        _known_keys(d, CAMERA_KEYS, where, strict)
         if not isinstance(name, str) or not name:
-            raise SceneError(f"{where}.name", f"must be a non-empty string, got {name!r}", name)
+            raise SceneError(
+                f"{where}.name", f"must be a non-empty string, got {_show(name)}", name
+            )
         return cls(
             name=name,
             pos=_vec(_require(d, "pos", where), f"{where}.pos"),
@@ -238,7 +292,7 @@ class ObjectSpec:
     def __post_init__(self) -> None:
         where = f"objects[{self.name}]"
         if not isinstance(self.name, str) or not self.name:
-            raise SceneError(f"{where}.name", f"must be a non-empty string, got {self.name!r}")
+            raise SceneError(f"{where}.name", f"must be a non-empty string, got {_show(self.name)}")
         size = _vec(list(self.size), f"{where}.size")
         for i, s in enumerate(size):
             if s <= 0:
@@ -248,7 +302,7 @@ class ObjectSpec:
         if self.role not in ROLES:
             raise SceneError(
                 f"{where}.role",
-                f"unknown role {self.role!r}; allowed: {', '.join(ROLES)}",
+                f"unknown role {_show(self.role)}; allowed: {', '.join(ROLES)}",
                 self.role,
             )
         object.__setattr__(self, "size", size)
@@ -292,10 +346,13 @@ class ObjectSpec:
         }
 
     @classmethod
-    def from_dict(cls, d: Any, where: str) -> ObjectSpec:
+    def from_dict(cls, d: Any, where: str, strict: bool = False) -> ObjectSpec:
         name = _require(d, "name", where)
+        _known_keys(d, OBJECT_KEYS, where, strict)
         if not isinstance(name, str) or not name:
-            raise SceneError(f"{where}.name", f"must be a non-empty string, got {name!r}", name)
+            raise SceneError(
+                f"{where}.name", f"must be a non-empty string, got {_show(name)}", name
+            )
         size = _vec(_require(d, "size", where), f"{where}.size")
         for i, s in enumerate(size):
             if s <= 0:
@@ -304,7 +361,7 @@ class ObjectSpec:
         hidden = d.get("hidden", False)
         for key, v in (("movable", movable), ("hidden", hidden)):
             if not isinstance(v, bool):
-                raise SceneError(f"{where}.{key}", f"must be true or false, got {v!r}", v)
+                raise SceneError(f"{where}.{key}", f"must be true or false, got {_show(v)}", v)
         return cls(
             name=name,
             size=size,
@@ -320,13 +377,13 @@ def _validate_goal(goal: Any) -> dict:
     if goal is None:
         return {}
     if not isinstance(goal, dict):
-        raise SceneError("goal", f"expected a JSON object, got {goal!r}", goal)
+        raise SceneError("goal", f"expected a JSON object, got {_show(goal)}", goal)
     if not goal:
         return {}
     kind = _require(goal, "kind", "goal")
     if kind not in GOAL_KINDS:
         raise SceneError(
-            "goal.kind", f"unknown goal {kind!r}; allowed: {', '.join(GOAL_KINDS)}", kind
+            "goal.kind", f"unknown goal {_show(kind)}; allowed: {', '.join(GOAL_KINDS)}", kind
         )
     return dict(goal)
 
@@ -439,7 +496,7 @@ class SceneSpec:
         for o in self.objects:
             if o.name == name:
                 return o
-        raise KeyError(f"no object named {name!r}; objects: {[o.name for o in self.objects]}")
+        raise KeyError(f"no object named {_show(name)}; objects: {[o.name for o in self.objects]}")
 
     @property
     def object_names(self) -> list[str]:
@@ -469,50 +526,99 @@ class SceneSpec:
         return json.dumps(self.to_dict(), indent=indent)
 
     @classmethod
-    def from_dict(cls, d: Any) -> SceneSpec:
+    def from_dict(cls, d: Any, strict: bool = False) -> SceneSpec:
+        """Read and validate a scene document.
+
+        Args:
+            d: the parsed JSON.
+            strict: refuse unknown keys (a :class:`SceneError`) instead of
+                warning about them (a :class:`SceneWarning`) and ignoring them.
+        """
         if not isinstance(d, dict):
             raise SceneError("<root>", f"expected a JSON object, got {type(d).__name__}", d)
-        workspace = Workspace.from_dict(_require(d, "workspace", ""))
+        _known_keys(d, ROOT_KEYS, "", strict)
+        workspace = Workspace.from_dict(_require(d, "workspace", ""), strict=strict)
         cams_raw = _require(d, "cameras", "")
         if not isinstance(cams_raw, list):
-            raise SceneError("cameras", f"expected a list of cameras, got {cams_raw!r}", cams_raw)
-        cameras = tuple(CameraSpec.from_dict(c, f"cameras[{i}]") for i, c in enumerate(cams_raw))
+            raise SceneError(
+                "cameras", f"expected a list of cameras, got {_show(cams_raw)}", cams_raw
+            )
+        cameras = tuple(
+            CameraSpec.from_dict(c, f"cameras[{i}]", strict) for i, c in enumerate(cams_raw)
+        )
         objs_raw = d.get("objects", [])
         if not isinstance(objs_raw, list):
-            raise SceneError("objects", f"expected a list of objects, got {objs_raw!r}", objs_raw)
-        objects = tuple(ObjectSpec.from_dict(o, f"objects[{i}]") for i, o in enumerate(objs_raw))
+            raise SceneError(
+                "objects", f"expected a list of objects, got {_show(objs_raw)}", objs_raw
+            )
+        objects = tuple(
+            ObjectSpec.from_dict(o, f"objects[{i}]", strict) for i, o in enumerate(objs_raw)
+        )
         seed = d.get("seed")
         difficulty = d.get("difficulty")
         for key, v in (("seed", seed), ("difficulty", difficulty)):
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
-                raise SceneError(key, f"must be an integer or null, got {v!r}", v)
+            if v is not None and (
+                isinstance(v, bool) or not isinstance(v, int) or abs(v) >= MAX_ID
+            ):
+                raise SceneError(
+                    key, f"must be an integer of magnitude < 2**63 or null, got {_show(v)}", v
+                )
+        goal = d.get("goal") or {}
+        if isinstance(goal, dict) and goal.get("kind") in GOAL_KEYS:
+            allowed = GOAL_KEYS[goal["kind"]]
+            _known_keys(goal, allowed, "goal", strict)
+            goal = {k: v for k, v in goal.items() if k in allowed}
         return cls(
             workspace=workspace,
             table_height=_num(_require(d, "table_height", ""), "table_height"),
             cameras=cameras,
             objects=objects,
-            goal=d.get("goal") or {},
+            goal=goal,
             seed=seed,
             difficulty=difficulty,
         )
 
     @classmethod
-    def from_json(cls, text: str) -> SceneSpec:
+    def from_json(cls, text: str, strict: bool = False) -> SceneSpec:
+        """Parse and validate a scene JSON text (see :meth:`from_dict`)."""
         try:
             data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise SceneError("<root>", f"not valid JSON: {exc}") from exc
-        return cls.from_dict(data)
+        except RecursionError:
+            raise SceneError(
+                "<root>", "not readable: arrays or objects nested too deeply"
+            ) from None
+        except ValueError as exc:  # JSONDecodeError, or an integer of over 4300 digits
+            raise SceneError("<root>", f"not valid JSON: {exc}") from None
+        try:
+            return cls.from_dict(data, strict)
+        except RecursionError:  # a value nested too deeply to inspect
+            raise SceneError("<root>", "a value is nested too deeply") from None
 
 
-def load_scene(path: str | Path) -> SceneSpec:
-    """Read and validate a scene JSON file."""
+def load_scene(path: str | Path, strict: bool = False) -> SceneSpec:
+    """Read and validate a scene JSON file (UTF-8).
+
+    Args:
+        path: the file.
+        strict: refuse unknown keys instead of warning about them.
+
+    Raises:
+        SceneError: the file cannot be read, is not UTF-8, not JSON, or not
+            a valid scene; one line naming the problem.
+    """
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as exc:
         raise SceneError("<file>", f"cannot read scene file {str(path)!r}: {exc.strerror}") from exc
-    return SceneSpec.from_json(text)
+    try:
+        text = raw.decode("utf-8-sig")  # a byte-order mark is allowed
+    except UnicodeDecodeError as exc:
+        raise SceneError(
+            "<file>",
+            f"scene file {str(path)!r} is not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start}",
+        ) from None
+    return SceneSpec.from_json(text, strict)
 
 
 def save_scene(scene: SceneSpec, path: str | Path) -> None:

@@ -7,6 +7,7 @@ from boxels.scene import (
     ObjectSpec,
     SceneError,
     SceneSpec,
+    SceneWarning,
     load_scene,
     overlap_depth,
     save_scene,
@@ -140,3 +141,124 @@ def test_generated_scenes_are_never_refused():
                 except sim_scenes.SceneGenerationError:
                     continue  # no layout for this seed (holding 6/1), refused before this change too
                 SceneSpec.from_dict(scene.to_dict())
+
+
+# --- issue 13 item 6: odd files give one line, unknown keys warn or are refused ----
+
+
+def _write(tmp_path, data: bytes):
+    path = tmp_path / "scene.json"
+    path.write_bytes(data)
+    return path
+
+
+def _one_line(exc_info, message):
+    text = str(exc_info.value)
+    assert message in text and "\n" not in text, text
+
+
+def test_invalid_utf8_is_one_line(tmp_path):
+    text = json.dumps(_scene_dict()).encode()
+    path = _write(tmp_path, text[:40] + b"\xff\xfe" + text[40:])
+    with pytest.raises(SceneError) as info:
+        load_scene(path)
+    _one_line(info, "is not UTF-8 text: byte 0xff at offset 40")
+    assert info.value.field == "<file>"
+    assert load_scene(_write(tmp_path, b"\xef\xbb\xbf" + text)) == SceneSpec.from_dict(
+        _scene_dict()
+    )  # a byte-order mark is fine
+
+
+@pytest.mark.parametrize("where", ["root", "goal"])
+def test_nesting_200k_deep_is_one_line(tmp_path, where):
+    deep = "[" * 200_000 + "]" * 200_000
+    text = deep if where == "root" else json.dumps(_scene_dict())[:-1] + f', "goal": {deep}}}'
+    with pytest.raises(SceneError) as info:
+        load_scene(_write(tmp_path, text.encode()))
+    _one_line(info, "nested too deeply")
+
+
+def test_value_nested_900_deep_is_shown_short():
+    d = _scene_dict()
+    v = [0.5, 0.0, 0.04]
+    for _ in range(900):
+        v = [v]
+    d["objects"][0]["pos"] = v
+    with pytest.raises(SceneError) as info:
+        SceneSpec.from_dict(d)
+    _one_line(info, "objects[0].pos: expected a list of 3 numbers, got [[[[...]]]]")
+
+
+@pytest.mark.parametrize(
+    "mutate, field",
+    [
+        (lambda d: d.update(table_height=10**400), "table_height"),
+        (lambda d: d.update(seed=10**400), "seed"),
+        (lambda d: d.update(difficulty=-(10**400)), "difficulty"),
+        (lambda d: d["workspace"]["lo"].__setitem__(0, 10**400), "workspace.lo[0]"),
+        (lambda d: d["objects"][0]["pos"].__setitem__(2, 10**400), "objects[0].pos[2]"),
+        (lambda d: d["objects"][0]["size"].__setitem__(1, 10**400), "objects[0].size[1]"),
+        (lambda d: d["objects"][0].update(yaw=-(10**400)), "objects[0].yaw"),
+        (lambda d: d["cameras"][0].update(fovy=10**400), "cameras[0].fovy"),
+        (lambda d: d["cameras"][0].update(width=10**400), "cameras[front].width"),
+        (lambda d: d["cameras"][0].update(far=10**400), "cameras[0].far"),
+    ],
+)
+def test_huge_integers_are_one_line(tmp_path, mutate, field):
+    d = _scene_dict()
+    mutate(d)
+    with pytest.raises(SceneError) as info:
+        load_scene(_write(tmp_path, json.dumps(d).encode()))
+    assert info.value.field == field
+    _one_line(info, "...")  # the number is abbreviated
+
+
+def test_integer_of_5000_digits_is_one_line(tmp_path):
+    with pytest.raises(SceneError) as info:
+        load_scene(_write(tmp_path, b'{"table_height": ' + b"9" * 5000 + b"}"))
+    _one_line(info, "not valid JSON")
+
+
+@pytest.mark.parametrize(
+    "mutate, field",
+    [
+        (lambda d: d["objects"][0].update(hiden=True), "objects[0].hiden"),
+        (lambda d: d.update(colour="red"), "colour"),
+        (lambda d: d["cameras"][0].update(fov=40), "cameras[0].fov"),
+        (lambda d: d["workspace"].update(mid=[0, 0, 0]), "workspace.mid"),
+        (lambda d: d["goal"].update(tagret="occ0"), "goal.tagret"),
+    ],
+)
+def test_unknown_keys_warn_or_are_refused_in_strict_mode(tmp_path, mutate, field):
+    d = _scene_dict()
+    mutate(d)
+    path = _write(tmp_path, json.dumps(d).encode())
+    with pytest.warns(SceneWarning) as caught:
+        scene = load_scene(path)
+    assert scene == SceneSpec.from_dict(_scene_dict())  # the key is ignored
+    (w,) = caught
+    key = field.rsplit(".", 1)[-1]
+    assert str(w.message).startswith(f"{field}: unknown key '{key}'; allowed: ")
+    assert str(w.message).endswith("(ignored)")
+    with pytest.raises(SceneError) as info:
+        load_scene(path, strict=True)
+    assert info.value.field == field
+    _one_line(info, f"unknown key '{key}'; allowed: ")
+
+
+def test_known_keys_do_not_warn(tmp_path, recwarn):
+    d = _scene_dict()
+    d["cameras"][0].update(near=0.1, far=3.0)
+    scene = load_scene(_write(tmp_path, json.dumps(d).encode()), strict=True)
+    assert (scene.cameras[0].near, scene.cameras[0].far) == (0.1, 3.0)
+    assert SceneSpec.from_dict(scene.to_dict(), strict=True) == scene
+    assert not recwarn.list
+
+
+def test_camera_range_defaults_and_checks():
+    d = _scene_dict()
+    cam = SceneSpec.from_dict(d).cameras[0]
+    assert (cam.near, cam.far) == (0.05, 10.0)
+    d["cameras"][0].update(near=2.0, far=1.0)
+    with pytest.raises(SceneError, match=r"cameras\[front\].far: must exceed near=2.0 m"):
+        SceneSpec.from_dict(d)
