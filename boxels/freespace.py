@@ -36,6 +36,8 @@ __all__ = [
     "AXIS_ORDERS",
     "REMAINDER_ORDERS",
     "LEAF_RULES",
+    "octree_leaf_cells_estimate",
+    "uniform_cell_count",
 ]
 
 
@@ -484,3 +486,52 @@ def uniform_free_cells(
         lo, hi = exact_remainder(lo, hi, occ_lo, occ_hi)
     order = np.lexsort((hi[:, 2], hi[:, 1], hi[:, 0], lo[:, 2], lo[:, 1], lo[:, 0]))
     return lo[order], hi[order], FreeSpaceStats(levels=1, raw_cells=len(lo), merge_rounds=0)
+
+
+def octree_leaf_cells_estimate(
+    workspace: AABB, occupied: Sequence[AABB], leaf: float, leaf_rule: str = "smallest"
+) -> int:
+    """About how many leaf-size cells :func:`octree_free_cells` will make, without making them.
+
+    The octree splits every cell an occupied box's face cuts through down to
+    leaf size, so the leaf cells are about the cells of the leaf-level grid
+    that the faces cross (a face on the workspace's boundary or on a grid
+    plane crosses none). Overlaps between faces are counted twice: an upper
+    estimate, in O(boxes).
+
+    Returns:
+        The estimated number of leaf cells (>= 0).
+    """
+    leaf = _check_leaf(leaf)
+    ws_lo, size = np.asarray(workspace.lo), np.asarray(workspace.size)
+    side = size.min() if leaf_rule == "smallest" else size.max()
+    depth = max(0, math.ceil(math.log2(side / leaf) - 1e-12))
+    cell = size / 2.0**depth  # (3,) leaf-level cell sides
+    n_cells = 2**depth
+    total = 0
+    for box in occupied:
+        b = box.intersection(workspace)
+        if b is None:
+            continue
+        lo = (np.asarray(b.lo) - ws_lo) / cell  # in leaf-cell units
+        hi = (np.asarray(b.hi) - ws_lo) / cell
+        for axis in range(3):
+            i, j = [k for k in range(3) if k != axis]
+            span = [
+                min(n_cells, math.ceil(hi[k] - 1e-9)) - max(0, math.floor(lo[k] + 1e-9))
+                for k in (i, j)
+            ]
+            for c in (lo[axis], hi[axis]):
+                on_plane = abs(c - round(c)) < 1e-9  # also the workspace's own faces
+                if not on_plane:
+                    total += span[0] * span[1]
+    return int(total)
+
+
+def uniform_cell_count(workspace: AABB, cell: float) -> int:
+    """The number of grid cells :func:`uniform_free_cells` starts from (exact)."""
+    cell = _check_leaf(cell)
+    n = 1
+    for axis in range(3):
+        n *= max(1, math.ceil((workspace.hi[axis] - workspace.lo[axis]) / cell - 1e-9))
+    return n

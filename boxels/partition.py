@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -25,7 +27,13 @@ import numpy as np
 
 from boxels.boxel import Boxel, BoxelKind
 from boxels.errors import PartitionError
-from boxels.freespace import FreeSpaceStats, octree_free_cells, uniform_free_cells
+from boxels.freespace import (
+    FreeSpaceStats,
+    octree_free_cells,
+    octree_leaf_cells_estimate,
+    uniform_cell_count,
+    uniform_free_cells,
+)
 from boxels.frustum import unseen_boxes
 from boxels.geometry import AABB, arrays_to_boxes, subtract_all
 from boxels.scene import ObjectSpec, SceneSpec
@@ -38,6 +46,7 @@ from boxels.settings import (
     LEAF_RULES,
     MIN_LEAF,
     STRATEGIES,
+    UNIFORM_CELL_COST,
     PartitionSettings,
     auto_leaf,
 )
@@ -238,6 +247,40 @@ def _object_boxes(scene: SceneSpec, workspace: AABB) -> list[tuple[str, AABB]]:
     return out
 
 
+def _check_budget(settings: PartitionSettings, leaf: float, count: Callable[[float], int]) -> None:
+    """Refuse, before building, a free space of more cells than the settings allow.
+
+    ``count(leaf)`` estimates the cells at a leaf [m]; the error names the
+    estimate, the budget and the smallest leaf that fits it.
+    """
+    cells = count(leaf)
+    budget = settings.cell_budget
+    if settings.strategy == "uniform":
+        budget //= UNIFORM_CELL_COST
+        what = f"a uniform grid of {leaf:.4g} m cells has {cells:,} cells"
+        why = f"cell_budget {settings.cell_budget:,} / {UNIFORM_CELL_COST}: each grid cell stays a boxel"
+    else:
+        what = f"an octree with a {leaf:.4g} m leaf would build about {cells:,} cells"
+        why = "cell_budget"
+    if cells <= budget:
+        return
+    fits = leaf
+    while count(fits) > budget:  # cells fall with the leaf: this ends
+        fits *= 1.01
+    raise PartitionError(
+        "leaf",
+        f"{what}, over the budget of {budget:,} ({why}); a leaf of {_round_up(fits):g} m "
+        f"or more fits, or raise cell_budget (--cell-budget)",
+        leaf,
+    )
+
+
+def _round_up(x: float) -> float:
+    """``x`` rounded up to two significant digits."""
+    scale = 10.0 ** (math.floor(math.log10(x)) - 1)
+    return math.ceil(x / scale - 1e-9) * scale
+
+
 def _shadows(
     scene: SceneSpec, ws: AABB, object_boxes: list[AABB], settings: PartitionSettings
 ) -> list[HiddenRegion]:
@@ -334,11 +377,16 @@ def build_partition(
     size = settings.effective_leaf(scene)
     t0 = time.perf_counter()
     ws = AABB(scene.workspace.lo, scene.workspace.hi)
+    if settings.strategy == "uniform":
+        _check_budget(settings, size, lambda cell: uniform_cell_count(ws, cell))
     objects = _object_boxes(scene, ws)
     cams = [c.pos for c in scene.cameras]
     shadow = _shadows(scene, ws, [b for _, b in objects], settings)
     t1 = time.perf_counter()
     occupied = [b for _, b in objects] + [r.box for r in shadow]
+    if settings.strategy == "semantic":
+        rule = settings.leaf_rule
+        _check_budget(settings, size, lambda lf: octree_leaf_cells_estimate(ws, occupied, lf, rule))
     if settings.strategy == "semantic":
         flo, fhi, fstats = octree_free_cells(
             ws,

@@ -31,6 +31,7 @@ __all__ = [
     "DEFAULT_FREE_MERGE",
     "DEFAULT_LEAF_RULE",
     "DEFAULT_CELL_BUDGET",
+    "UNIFORM_CELL_COST",
     "DEFAULT_VIEW_CELL",
     "AUTO_MARGIN",
     "DEFAULT_AUTO_LEAF",
@@ -49,6 +50,9 @@ MIN_LEAF = 1e-4  # [m] smallest accepted leaf (0.1 mm); 1 mm is supported
 # semantic leaf on a 4-occluder scene builds ~455k raw octree cells in ~2 s;
 # the budget leaves room for that and refuses what would take minutes and GBs.
 DEFAULT_CELL_BUDGET = 2_000_000
+# A uniform grid keeps every cell as a boxel, and each is tested against every
+# shadow: measured ~50x the cost of an octree cell, so its budget is a tenth.
+UNIFORM_CELL_COST = 10
 DEFAULT_VIEW_CELL = 0.04  # [m] resolution of the out-of-view (frustum) shadow's staircase
 
 _VARIANT = re.compile(r"(?P<strategy>[a-z]+)(?:\+mbs(?P<mbs>.+))?")
@@ -121,6 +125,7 @@ class PartitionSettings:
             maximal boxes when fewer; semantic strategy only).
         cell_budget: most free-space cells a partition may build, as
             estimated before building (>= 1); a larger estimate is refused.
+            A uniform grid may have a tenth of it (``UNIFORM_CELL_COST``).
         view_cell: side [m] below which a box straddling a camera's view
             frustum is no longer split; it is then counted as out of view
             (conservative). At least 1 mm.

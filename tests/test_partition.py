@@ -14,6 +14,8 @@ from boxels.freespace import (
     exact_remainder,
     leaf_remainder,
     octree_free_cells,
+    octree_leaf_cells_estimate,
+    uniform_cell_count,
 )
 from boxels.geometry import AABB, GeometryError, arrays_to_boxes, boxes_to_arrays, overlap_matrix
 from boxels.partition import (
@@ -307,3 +309,51 @@ def test_paired_remainder_gives_the_same_partition(monkeypatch, n_occ, seed, lea
     plain = build_partition(scene, leaf=leaf)
     assert paired.to_dict() == plain.to_dict()
     check_true_partition(paired, scene)
+
+
+# --- issue 13 item 6: a cell budget, checked before building ----------------------
+
+
+@pytest.mark.parametrize("leaf", [0.01, 0.005, 0.002])
+def test_octree_estimate_is_near_the_cells_built(leaf):
+    scene = thesis_like_scene(4, 0).visible_only()
+    p = build_partition(scene, leaf=leaf)
+    occupied = [b.box for b in p.boxels if b.kind is not BoxelKind.FREE_SPACE]
+    est = octree_leaf_cells_estimate(AABB(WS.lo, WS.hi), occupied, leaf)
+    assert 0.5 < p.stats["octree"]["raw_cells"] / est < 2.0
+
+
+@pytest.mark.parametrize(
+    "strategy, leaf, figure",
+    [("semantic", 0.0001, "would build about "), ("uniform", 0.001, "has 154,000,000 cells")],
+)
+def test_over_budget_is_refused_before_building(monkeypatch, strategy, leaf, figure):
+    import boxels.partition as partition
+
+    def no_build(*a, **k):
+        raise AssertionError("built free space over the budget")
+
+    monkeypatch.setattr(partition, "octree_free_cells", no_build)
+    monkeypatch.setattr(partition, "uniform_free_cells", no_build)
+    with pytest.raises(PartitionError) as exc:
+        build_partition(thesis_like_scene(4, 0).visible_only(), strategy, leaf)
+    assert exc.value.field == "leaf" and exc.value.value == leaf
+    assert figure in str(exc.value) and "over the budget of " in str(exc.value)
+
+
+def test_suggested_leaf_fits_the_budget():
+    scene = thesis_like_scene(2, 0).visible_only()
+    s = PartitionSettings(leaf=0.002, cell_budget=20_000)
+    with pytest.raises(PartitionError) as exc:
+        build_partition(scene, settings=s)
+    fits = float(str(exc.value).split("a leaf of ")[1].split(" m")[0])
+    p = build_partition(scene, settings=PartitionSettings(leaf=fits, cell_budget=20_000))
+    assert p.stats["octree"]["raw_cells"] < 2 * 20_000
+    with pytest.raises(PartitionError, match="over the budget of 2,000 "):
+        build_partition(scene, settings=PartitionSettings("uniform", fits, cell_budget=20_000))
+
+
+def test_uniform_cell_count_is_exact():
+    ws = AABB(WS.lo, WS.hi)
+    p = build_partition(_scene([]), "uniform", 0.05)
+    assert uniform_cell_count(ws, 0.05) == 11 * 14 * 8 == p.counts["free_space"]
