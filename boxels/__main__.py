@@ -5,21 +5,25 @@ Examples:
     python -m boxels partition scene.json --strategy semantic > partition.json
     python -m boxels partition scene.json --strategy uniform --leaf 0.05
     python -m boxels render scene.json --out partition.png
+    python -m boxels partition scene.json --strict   # refuse unknown keys
 
-Bad input (unreadable or invalid scene, bad option values) prints one line
-naming the problem and exits with status 2.
+Bad input (unreadable or invalid scene, bad option values, a partition over
+the cell budget, an output that cannot be written) prints one line naming the
+problem and exits with status 2, before any long work.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import logging
 import math
 import sys
+import warnings
 from pathlib import Path
 
-from boxels.errors import BoxelError
+from boxels.errors import BoxelError, OutputError
 from boxels.partition import (
     DEFAULT_FREE_MERGE,
     DEFAULT_LEAF_RULE,
@@ -29,8 +33,8 @@ from boxels.partition import (
     Partition,
     build_partition,
 )
-from boxels.scene import SceneSpec, load_scene
-from boxels.settings import PartitionSettings
+from boxels.scene import SceneSpec, SceneWarning, load_scene
+from boxels.settings import DEFAULT_CELL_BUDGET, PartitionSettings
 
 EXIT_BAD_INPUT = 2
 
@@ -39,7 +43,7 @@ Partition a robot's tabletop workspace into Boxels: OBJECT boxels around the
 detected objects, SHADOW boxels for every volume no camera can see (computed
 conservatively), and FREE_SPACE boxels for the rest (an adaptive octree with
 merged cells, or a uniform grid). Scenes are JSON files (see
-docs/architecture.md and DESIGN.md for the format); units are metres.
+docs/architecture.md for the format); units are metres.
 
 Start with `python -m boxels demo`, which builds an example scene with cubes
 hidden behind cubes, partitions it and draws the result."""
@@ -113,12 +117,29 @@ def _add_partition_options(p: argparse.ArgumentParser) -> None:
         "boxel-tamp 0.1.0)",
     )
     p.add_argument(
+        "--cell-budget",
+        type=_positive_int,
+        default=DEFAULT_CELL_BUDGET,
+        metavar="N",
+        help=f"most free-space cells to build, estimated before building (default {DEFAULT_CELL_BUDGET:,}; a "
+        "uniform grid may have a tenth); a smaller leaf that needs more is refused with the estimate",
+    )
+    p.add_argument(
         "--include-hidden",
         action="store_true",
         help='keep objects flagged "hidden" (ground truth no camera detects); by default they are dropped',
     )
     p.add_argument(
         "--debug", action="store_true", help="log diagnostics (timings, shadow tightness) to stderr"
+    )
+
+
+def _add_strict_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help='refuse a scene file with unknown keys (a typo such as "hiden"); by default they are '
+        "reported as warnings and ignored",
     )
 
 
@@ -143,6 +164,7 @@ def _parser() -> argparse.ArgumentParser:
         help="scene file (workspace, cameras, detected objects)",
     )
     _add_partition_options(p)
+    _add_strict_option(p)
     p.add_argument(
         "--indent", type=int, default=None, metavar="N", help="pretty-print the JSON with N spaces"
     )
@@ -174,6 +196,7 @@ def _parser() -> argparse.ArgumentParser:
         help="camera whose view to draw (default: the first)",
     )
     _add_partition_options(r)
+    _add_strict_option(r)
 
     d = sub.add_parser(
         "demo",
@@ -213,7 +236,11 @@ def _build(scene: SceneSpec, args: argparse.Namespace) -> Partition:
 
 
 def _settings(args: argparse.Namespace) -> PartitionSettings:
-    knobs = {"free_merge": args.free_merge, "leaf_rule": args.leaf_rule}
+    knobs = {
+        "free_merge": args.free_merge,
+        "leaf_rule": args.leaf_rule,
+        "cell_budget": args.cell_budget,
+    }
     if args.slabs is not None:
         knobs["n_slabs"] = args.slabs
     return PartitionSettings(args.strategy, args.leaf, args.min_boxel_size, **knobs)
@@ -228,6 +255,55 @@ def _summary(p: Partition) -> str:
     )
 
 
+def _load(args: argparse.Namespace) -> SceneSpec:
+    """The scene file, its warnings (unknown keys) printed one per line."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SceneWarning)
+        scene = load_scene(args.scene, strict=args.strict)
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
+    return scene
+
+
+def _check_writable(path: Path, suffixes: tuple[str, ...] = ()) -> None:
+    """Fail now, before any work, if ``path`` cannot be written (or has an unsupported suffix).
+
+    Tries the real thing (permission bits say nothing to root, nor about
+    read-only or special file systems): creates the missing directories, as
+    the writer would, and opens the file for appending; a file that did not
+    exist is removed again.
+    """
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise OutputError(
+            f"cannot write {str(path)!r}: unsupported image type {path.suffix or '(none)'!r}; "
+            f"use one of {', '.join(suffixes)}",
+            str(path),
+        )
+    existed = path.exists()
+    try:
+        if path.is_dir():
+            raise IsADirectoryError(errno.EISDIR, "it is a directory")
+        ancestor = path.parent
+        while not ancestor.exists() and ancestor != ancestor.parent:
+            ancestor = ancestor.parent
+        if not ancestor.is_dir():
+            raise NotADirectoryError(errno.ENOTDIR, f"{str(ancestor)!r} is not a directory")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "ab"):
+            pass
+    except OSError as exc:
+        raise OutputError(f"cannot write {str(path)!r}: {exc.strerror or exc}", str(path)) from None
+    if not existed:
+        path.unlink(missing_ok=True)
+
+
+def _image_suffixes() -> tuple[str, ...]:
+    """The image types matplotlib can write here (``.png``, ``.pdf``, ``.svg`` ...)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    return tuple(f".{t}" for t in sorted(FigureCanvasAgg.get_supported_filetypes()))
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.debug:
@@ -239,6 +315,9 @@ def main(argv: list[str] | None = None) -> int:
             from boxels.examples import thesis_like_scene
             from boxels.render import render_partition
 
+            _check_writable(args.out, _image_suffixes())
+            if args.scene_out:
+                _check_writable(args.scene_out)
             scene = thesis_like_scene(args.occluders, args.seed)
             if args.scene_out:
                 args.scene_out.parent.mkdir(parents=True, exist_ok=True)
@@ -248,7 +327,13 @@ def main(argv: list[str] | None = None) -> int:
             print(_summary(part))
             print(f"wrote {out}")
             return 0
-        scene = load_scene(args.scene)
+        if args.out is not None:
+            _check_writable(args.out, _image_suffixes() if args.command == "render" else ())
+        scene = _load(args)
+        if args.command == "render" and args.camera is not None:
+            names = [c.name for c in scene.cameras]
+            if args.camera not in names:
+                raise KeyError(f"no camera {args.camera!r}; cameras: {sorted(names)}")
         part = _build(scene, args)
         if args.command == "partition":
             text = json.dumps(part.to_dict(), indent=args.indent)

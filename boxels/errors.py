@@ -10,7 +10,14 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["BoxelError", "FieldError", "GeometryError", "SceneError", "PartitionError"]
+__all__ = [
+    "BoxelError",
+    "FieldError",
+    "GeometryError",
+    "SceneError",
+    "PartitionError",
+    "OutputError",
+]
 
 
 class BoxelError(Exception):
@@ -48,3 +55,7 @@ class SceneError(FieldError):
 
 class PartitionError(FieldError):
     """A partition request (settings) or a partition document is invalid."""
+
+
+class OutputError(BoxelError):
+    """An output file cannot be written (the value is its path)."""

@@ -2,6 +2,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -138,3 +139,105 @@ def test_help_via_subprocess():
     assert res.returncode == 0
     for word in ("--strategy", "--leaf", "--min-boxel-size", "auto", "metres"):
         assert word in res.stdout
+
+
+# --- issue 13 item 6 ------------------------------------------------------------
+
+
+def test_unknown_key_warns_and_strict_refuses(scene_file, capsys):
+    d = json.loads(scene_file.read_text())
+    d["objects"][0]["hiden"] = True
+    scene_file.write_text(json.dumps(d))
+    for command in (["partition"], ["render", "--out", str(scene_file.parent / "x.png")]):
+        args = [command[0], str(scene_file), *command[1:]]
+        assert main(args) == 0
+        err = capsys.readouterr().err
+        assert "warning: objects[0].hiden: unknown key 'hiden'; allowed: name, size, pos" in err
+        assert main([*args, "--strict"]) == 2
+        err = capsys.readouterr().err
+        assert (
+            err.startswith("error: objects[0].hiden: unknown key 'hiden'") and err.count("\n") == 1
+        )
+
+
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        (b'{"workspace": \xff}', "is not UTF-8 text: byte 0xff at offset 14"),
+        (b"[" * 200_000 + b"]" * 200_000, "nested too deeply"),
+        (b'{"table_height": 1' + b"0" * 5000 + b"}", "not valid JSON: Exceeds the limit"),
+    ],
+    ids=["invalid utf-8", "nested 200k deep", "10**5000"],
+)
+def test_odd_files_give_one_line(tmp_path, capsys, data, message):
+    path = tmp_path / "odd.json"
+    path.write_bytes(data)
+    assert main(["partition", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err and err.count("\n") == 1
+
+
+def test_huge_integer_in_a_valid_scene_is_one_line(scene_file, capsys):
+    d = json.loads(scene_file.read_text())
+    d["objects"][0]["pos"][0] = 10**400
+    scene_file.write_text(json.dumps(d))
+    assert main(["partition", str(scene_file)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: objects[0].pos[0]: must be finite") and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--leaf", "0.0001"], "an octree with a 0.0001 m leaf would build about "),
+        (
+            ["--strategy", "uniform", "--leaf", "0.001"],
+            "a uniform grid of 0.001 m cells has 154,000,000 cells",
+        ),
+    ],
+)
+def test_partitions_over_the_cell_budget_are_refused_fast(scene_file, capsys, args, message):
+    t0 = time.perf_counter()
+    assert main(["partition", str(scene_file), *args]) == 2
+    assert time.perf_counter() - t0 < 5.0  # refused before building
+    err = capsys.readouterr().err
+    assert err.startswith("error: leaf: ") and message in err
+    assert "over the budget of " in err and "or more fits" in err
+
+
+def test_cell_budget_flag(scene_file, capsys):
+    assert main(["partition", str(scene_file), "--leaf", "0.01", "--cell-budget", "100"]) == 2
+    assert "over the budget of 100 (cell_budget)" in capsys.readouterr().err
+    assert main(["partition", str(scene_file), "--leaf", "0.01", "--cell-budget", "10000000"]) == 0
+
+
+@pytest.mark.parametrize(
+    "out, message",
+    [
+        ("{scene}/x.png", "is not a directory"),  # under a file
+        ("{tmp}", "unsupported image type '(none)'"),
+        ("{tmp}/x.bmpx", "unsupported image type '.bmpx'; use one of "),
+        ("/proc/boxels-test.png", "cannot write '/proc/boxels-test.png'"),
+    ],
+)
+def test_render_to_an_unwritable_place_fails_before_the_work(
+    out, message, scene_file, tmp_path, capsys, monkeypatch
+):
+    import boxels.__main__ as cli
+
+    def no_work(*a, **k):
+        raise AssertionError("the partition was built before the output was checked")
+
+    monkeypatch.setattr(cli, "build_partition", no_work)
+    out = out.format(scene=scene_file, tmp=tmp_path)
+    assert main(["render", str(scene_file), "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and message in err
+    assert main(["partition", str(scene_file), "--out", f"{scene_file}/p.json"]) == 2
+    assert "is not a directory" in capsys.readouterr().err
+
+
+def test_render_creates_missing_directories(scene_file, tmp_path):
+    out = tmp_path / "new" / "dir" / "fig.svg"
+    assert main(["render", str(scene_file), "--out", str(out)]) == 0
+    assert out.exists()
