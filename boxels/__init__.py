@@ -1,13 +1,21 @@
 """Boxels: semantic partitions of a robot's workspace (pure geometry)."""
 
 from boxels.boxel import Boxel, BoxelKind
-from boxels.errors import BoxelError, FieldError, GeometryError, PartitionError, SceneError
+from boxels.errors import (
+    BoxelError,
+    FieldError,
+    GeometryError,
+    OutputError,
+    PartitionError,
+    SceneError,
+)
 from boxels.geometry import AABB
 from boxels.partition import Partition, auto_leaf, build_partition
 from boxels.scene import (
     CameraSpec,
     ObjectSpec,
     SceneSpec,
+    SceneWarning,
     Workspace,
     load_scene,
     save_scene,
@@ -25,12 +33,14 @@ __all__ = [
     "FieldError",
     "GeometryError",
     "ObjectSpec",
+    "OutputError",
     "Occluder",
     "Partition",
     "PartitionError",
     "PartitionSettings",
     "SceneError",
     "SceneSpec",
+    "SceneWarning",
     "Workspace",
     "auto_leaf",
     "build_partition",

@@ -1,8 +1,9 @@
 """The Boxel partition of a workspace (thesis Algorithm 1, with conservative shadows).
 
-``build_partition(scene)`` turns a scene of *detected* objects into a
-:class:`Partition`: OBJECT boxels (tight AABBs of the objects), SHADOW boxels
-(everything no camera sees, conservatively, see :mod:`boxels.shadows`) and
+``build_partition(scene, settings=...)`` turns a scene of *detected* objects
+into a :class:`Partition`: OBJECT boxels (tight AABBs of the objects), SHADOW
+boxels (everything no camera sees, conservatively: hidden behind objects, see
+:mod:`boxels.shadows`, or where no camera looks, see :mod:`boxels.frustum`) and
 FREE_SPACE boxels (the rest, by an adaptive octree plus face merge, or by a
 uniform grid). Boxels have disjoint interiors and their union is the
 workspace. The planner-facing facts come with it: ``blocks_view_at``
