@@ -40,7 +40,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from boxels.errors import GeometryError
-from boxels.geometry import AABB, box_distance, overlay, subtract_all
+from boxels.geometry import (
+    AABB,
+    arrays_to_boxes,
+    box_distance,
+    boxes_to_arrays,
+    overlay,
+    subtract_all,
+)
 from boxels.scene import ObjectSpec
 
 __all__ = [
@@ -238,22 +245,69 @@ def camera_hidden_fragments(
 
 
 def _merge_same_labels(frags: list[tuple[AABB, frozenset]]) -> list[tuple[AABB, frozenset]]:
-    """Merge fragments with equal labels that share a full face, to a fixed point."""
+    """Merge fragments with equal labels that share a full face, to a fixed point.
+
+    Fragments are sorted by (labels, lo, hi); then, again and again, the
+    first pair (i, j) in that order that shares a full face becomes one box
+    at i. Pairs of different labels never merge, so each label's run is
+    merged on its own (:func:`_merge_run`).
+    """
     frags = sorted(frags, key=lambda f: (sorted(f[1]), f[0].lo, f[0].hi))
-    changed = True
-    while changed:
-        changed = False
-        for i in range(len(frags)):
-            for j in range(i + 1, len(frags)):
-                (a, la), (b, lb) = frags[i], frags[j]
-                if la == lb and a.shared_face_axis(b) is not None:
-                    frags[i] = (a.merge(b), la)
-                    del frags[j]
-                    changed = True
-                    break
-            if changed:
-                break
-    return frags
+    out: list[tuple[AABB, frozenset]] = []
+    start = 0
+    while start < len(frags):
+        end = start
+        while end < len(frags) and frags[end][1] == frags[start][1]:
+            end += 1
+        labels = frags[start][1]
+        out.extend((box, labels) for box in _merge_run([f[0] for f in frags[start:end]]))
+        start = end
+    return out
+
+
+def _merge_run(boxes: list[AABB]) -> list[AABB]:
+    """Repeatedly merge the first pair (i, j), i < j, sharing a full face, into position i.
+
+    The same result as scanning all pairs again after every merge, faster:
+    no pair (a, b) with a < p can merge (p: the scan position), and a merge
+    changes only the box it keeps, so only that box's pairs are looked at
+    again, earlier partners first (they come first in the order).
+    """
+    lo, hi = boxes_to_arrays(boxes)
+    p = 0
+    while p < len(lo):
+        m, j = p, _first_partner(lo, hi, p, after=True)
+        while j is not None:
+            lo, hi = _merged(lo, hi, m, j)  # j > m: the kept box stays at m
+            e = _first_partner(lo, hi, m, after=False)
+            while e is not None:
+                lo, hi = _merged(lo, hi, e, m)
+                m, e = e, _first_partner(lo, hi, e, after=False)
+            j = _first_partner(lo, hi, m, after=True)
+        p = m + 1
+    return arrays_to_boxes(lo, hi)
+
+
+def _merged(lo: np.ndarray, hi: np.ndarray, keep: int, drop: int):
+    """Box ``keep`` becomes the union with box ``drop``, which is removed."""
+    lo, hi = lo.copy(), hi.copy()
+    lo[keep] = np.minimum(lo[keep], lo[drop])
+    hi[keep] = np.maximum(hi[keep], hi[drop])
+    return np.delete(lo, drop, axis=0), np.delete(hi, drop, axis=0)
+
+
+def _first_partner(lo: np.ndarray, hi: np.ndarray, m: int, after: bool) -> int | None:
+    """The first box after (or before) ``m`` sharing a full face with it (exact), or None."""
+    base = m + 1 if after else 0
+    cand_lo, cand_hi = (lo[m + 1 :], hi[m + 1 :]) if after else (lo[:m], hi[:m])
+    same = (cand_lo == lo[m]) & (cand_hi == hi[m])  # (k, 3)
+    hit = np.zeros(len(cand_lo), bool)
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        touch = (cand_lo[:, axis] == hi[m, axis]) | (cand_hi[:, axis] == lo[m, axis])
+        hit |= same[:, others].all(axis=1) & touch
+    found = np.flatnonzero(hit)
+    return int(base + found[0]) if len(found) else None
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ from boxels.geometry import AABB, GeometryError, boxes_to_arrays, overlap_matrix
 from boxels.scene import ObjectSpec
 from boxels.shadows import (
     Occluder,
+    _merge_same_labels,
     coalesce,
     hidden_fragments,
     hidden_hull_points,
@@ -147,3 +148,43 @@ def test_tightness_is_a_fraction():
     t = shadow_tightness([f for f, _ in frags], [o], [CAM], n_samples=2000)
     assert 0.3 < t <= 1.0
     assert shadow_tightness([], [o], [CAM]) == 1.0
+
+
+def _merge_by_rescanning(frags):
+    """Reference: after every merge, scan all pairs again from the start."""
+    frags = sorted(frags, key=lambda f: (sorted(f[1]), f[0].lo, f[0].hi))
+    changed = True
+    while changed:
+        changed = False
+        for i in range(len(frags)):
+            for j in range(i + 1, len(frags)):
+                (a, la), (b, lb) = frags[i], frags[j]
+                if la == lb and a.shared_face_axis(b) is not None:
+                    frags[i] = (a.merge(b), la)
+                    del frags[j]
+                    changed = True
+                    break
+            if changed:
+                break
+    return frags
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.integers(0, 19), min_size=3, max_size=7, unique=True),
+    st.integers(0, 2**32 - 1),
+)
+def test_fast_label_merge_equals_rescanning(cuts, seed):
+    rng = np.random.default_rng(seed)
+    xs = sorted(c / 10 for c in cuts)
+    frags = []
+    for a in range(len(xs) - 1):
+        for b in range(len(xs) - 1):
+            for c in range(3):
+                if rng.random() < 0.8:
+                    labels = frozenset(
+                        rng.choice(["o1", "o2", "c"], int(rng.integers(0, 3)), False)
+                    )
+                    box = AABB((xs[a], xs[b], float(c)), (xs[a + 1], xs[b + 1], float(c + 1)))
+                    frags.append((box, labels))
+    assert _merge_same_labels(list(frags)) == _merge_by_rescanning(list(frags))
