@@ -1,24 +1,26 @@
 """Boxels: semantic partitions of a robot's workspace (pure geometry)."""
 
-from boxels.geometry import AABB, GeometryError
-from boxels.partition import (
-    Boxel,
-    BoxelKind,
-    Partition,
-    PartitionError,
-    auto_leaf,
-    build_partition,
-)
-from boxels.scene import (
+from boxels.boxel import Boxel, BoxelKind
+from boxels.errors import (
     BoxelError,
+    FieldError,
+    GeometryError,
+    OutputError,
+    PartitionError,
+    SceneError,
+)
+from boxels.geometry import AABB
+from boxels.partition import Partition, auto_leaf, build_partition
+from boxels.scene import (
     CameraSpec,
     ObjectSpec,
-    SceneError,
     SceneSpec,
+    SceneWarning,
     Workspace,
     load_scene,
     save_scene,
 )
+from boxels.settings import PartitionSettings
 from boxels.shadows import Occluder, points_hidden
 from boxels.visibility import corridor_intersects
 
@@ -28,13 +30,17 @@ __all__ = [
     "BoxelError",
     "BoxelKind",
     "CameraSpec",
+    "FieldError",
     "GeometryError",
     "ObjectSpec",
+    "OutputError",
     "Occluder",
     "Partition",
     "PartitionError",
+    "PartitionSettings",
     "SceneError",
     "SceneSpec",
+    "SceneWarning",
     "Workspace",
     "auto_leaf",
     "build_partition",

@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import json
 import math
+import reprlib
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from boxels.errors import BoxelError, FieldError
+from boxels.errors import BoxelError, SceneError
 
 __all__ = [
     "BoxelError",
@@ -32,6 +34,11 @@ __all__ = [
     "ROLES",
     "GOAL_KINDS",
     "CORNER_SIGNS",
+    "DEFAULT_NEAR",
+    "DEFAULT_FAR",
+    "OVERLAP_TOL",
+    "overlap_depth",
+    "SceneWarning",
     "load_scene",
     "save_scene",
 ]
@@ -39,14 +46,58 @@ __all__ = [
 ROLES = ("occluder", "target", "hidden", "visible", "tray", "cube")
 GOAL_KINDS = ("holding", "stack", "find-and-tray-stack")
 #: Signs of a box's 8 corners from its centre, (8, 3), in the order of ``ObjectSpec.corners``.
+DEFAULT_NEAR = 0.05  # [m] nearest depth a camera sees
+DEFAULT_FAR = 10.0  # [m] farthest depth a camera sees
+MAX_PIXELS = 100_000  # [px] largest accepted image side
+OVERLAP_TOL = 1e-3  # [m] interpenetration allowed between objects (settling in a stack)
 CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 
 
-class SceneError(FieldError):
-    """A scene specification is malformed."""
+ROOT_KEYS = ("workspace", "table_height", "cameras", "objects", "goal", "seed", "difficulty")
+WORKSPACE_KEYS = ("lo", "hi")
+CAMERA_KEYS = ("name", "pos", "target", "fovy", "width", "height", "near", "far")
+OBJECT_KEYS = ("name", "size", "pos", "yaw", "movable", "role", "hidden")
+GOAL_KEYS = {
+    "holding": ("kind", "target"),
+    "stack": ("kind", "on"),
+    "find-and-tray-stack": ("kind", "tray", "base", "target", "on"),
+}
+MAX_ID = 2**63  # seeds and difficulties are integers of magnitude below this
+
+
+class SceneWarning(UserWarning):
+    """A scene document holds something that is ignored (an unknown key)."""
 
 
 # --- validation helpers -------------------------------------------------------
+
+
+def _known_keys(d: dict, allowed: tuple[str, ...], where: str, strict: bool) -> None:
+    """Warn about (or, strict, refuse) keys that are not in ``allowed``."""
+    for key in sorted(set(d) - set(allowed), key=str):
+        path = f"{where}.{key}" if where else str(key)
+        message = f"unknown key {_show(key)}; allowed: {', '.join(allowed)}"
+        if strict:
+            raise SceneError(path, message, key)
+        warnings.warn(f"{path}: {message} (ignored)", SceneWarning, stacklevel=4)
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict = 3, 6, 6
+_REPR.maxstring, _REPR.maxother, _REPR.maxlong = 60, 60, 40
+
+
+def _show(value: Any) -> str:
+    """A short repr for messages: a bad value may be a 10**400 or a list nested 900 deep."""
+    return _REPR.repr(value)
+
+
+def _as_float(value: int | float) -> float:
+    """``float(value)``, or inf for an integer beyond the float range (e.g. 10**400)."""
+    try:
+        return float(value)
+    except OverflowError:
+        return math.inf
 
 
 def _require(d: dict, key: str, where: str) -> Any:
@@ -60,24 +111,24 @@ def _require(d: dict, key: str, where: str) -> Any:
 
 def _vec(value: Any, where: str, n: int = 3) -> tuple[float, ...]:
     if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise SceneError(where, f"expected a list of {n} numbers, got {value!r}", value)
+        raise SceneError(where, f"expected a list of {n} numbers, got {_show(value)}", value)
     out = []
     for i, v in enumerate(value):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise SceneError(f"{where}[{i}]", f"expected a number, got {v!r}", v)
-        if not math.isfinite(v):
-            raise SceneError(f"{where}[{i}]", f"must be finite, got {v!r}", v)
+            raise SceneError(f"{where}[{i}]", f"expected a number, got {_show(v)}", v)
+        if not math.isfinite(_as_float(v)):
+            raise SceneError(f"{where}[{i}]", f"must be finite, got {_show(v)}", v)
         out.append(float(v))
     return tuple(out)
 
 
 def _num(value: Any, where: str, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise SceneError(where, f"expected a number, got {value!r}", value)
-    if not math.isfinite(value):
-        raise SceneError(where, f"must be finite, got {value!r}", value)
+        raise SceneError(where, f"expected a number, got {_show(value)}", value)
+    if not math.isfinite(_as_float(value)):
+        raise SceneError(where, f"must be finite, got {_show(value)}", value)
     if positive and value <= 0:
-        raise SceneError(where, f"must be > 0, got {value!r}", value)
+        raise SceneError(where, f"must be > 0, got {_show(value)}", value)
     return float(value)
 
 
@@ -112,7 +163,9 @@ class Workspace:
         return {"lo": list(self.lo), "hi": list(self.hi)}
 
     @classmethod
-    def from_dict(cls, d: Any, where: str = "workspace") -> Workspace:
+    def from_dict(cls, d: Any, where: str = "workspace", strict: bool = False) -> Workspace:
+        _require(d, "lo", where)
+        _known_keys(d, WORKSPACE_KEYS, where, strict)
         return cls(
             _vec(_require(d, "lo", where), f"{where}.lo"),
             _vec(_require(d, "hi", where), f"{where}.hi"),
@@ -121,7 +174,18 @@ class Workspace:
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """A fixed pinhole camera: position, look-at target, vertical FOV [deg], image size [px]."""
+    """A fixed pinhole camera.
+
+    Attributes:
+        name: unique camera name.
+        pos: optical centre [m].
+        target: a point on the optical axis [m] (the camera looks at it).
+        fovy: vertical field of view [deg], in (0, 180).
+        width, height: image size [px]; the horizontal field of view follows
+            from the aspect ratio, as in MuJoCo.
+        near, far: range of depths along the optical axis the camera sees
+            [m], ``0 < near < far``.
+    """
 
     name: str
     pos: tuple[float, float, float]
@@ -129,6 +193,8 @@ class CameraSpec:
     fovy: float = 45.0
     width: int = 320
     height: int = 240
+    near: float = DEFAULT_NEAR
+    far: float = DEFAULT_FAR
 
     def __post_init__(self) -> None:
         where = f"cameras[{self.name}]"
@@ -143,11 +209,41 @@ class CameraSpec:
             raise SceneError(f"{where}.fovy", f"must be in (0, 180) degrees, got {fovy}", fovy)
         for key in ("width", "height"):
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
-                raise SceneError(f"{where}.{key}", f"must be a positive integer, got {v!r}", v)
+            if isinstance(v, bool) or not isinstance(v, int) or not 0 < v <= MAX_PIXELS:
+                raise SceneError(
+                    f"{where}.{key}",
+                    f"must be an integer in [1, {MAX_PIXELS}] px, got {_show(v)}",
+                    v,
+                )
+        near = _num(self.near, f"{where}.near", positive=True)
+        far = _num(self.far, f"{where}.far", positive=True)
+        if far <= near:
+            raise SceneError(f"{where}.far", f"must exceed near={near} m, got {far}", far)
         object.__setattr__(self, "pos", pos)
         object.__setattr__(self, "target", target)
         object.__setattr__(self, "fovy", fovy)
+        object.__setattr__(self, "near", near)
+        object.__setattr__(self, "far", far)
+
+    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit ``(right, up, forward)`` axes in the world frame, as MuJoCo's ``xyaxes`` place the camera.
+
+        Image up is world +z projected; a camera looking straight down or up
+        takes world +y as image up.
+        """
+        forward = np.subtract(self.target, self.pos)
+        forward /= np.linalg.norm(forward)
+        right = np.cross(forward, (0.0, 0.0, 1.0))
+        if np.linalg.norm(right) < 1e-9:
+            right = np.cross(forward, (0.0, 1.0, 0.0))
+        right /= np.linalg.norm(right)
+        return right, np.cross(right, forward), forward
+
+    @property
+    def tan_half_fov(self) -> tuple[float, float]:
+        """Tangents of the half fields of view, horizontal and vertical."""
+        tv = math.tan(math.radians(self.fovy) / 2.0)
+        return tv * self.width / self.height, tv
 
     def to_dict(self) -> dict:
         return {
@@ -157,13 +253,18 @@ class CameraSpec:
             "fovy": self.fovy,
             "width": self.width,
             "height": self.height,
+            "near": self.near,
+            "far": self.far,
         }
 
     @classmethod
-    def from_dict(cls, d: Any, where: str) -> CameraSpec:
+    def from_dict(cls, d: Any, where: str, strict: bool = False) -> CameraSpec:
         name = _require(d, "name", where)
+        _known_keys(d, CAMERA_KEYS, where, strict)
         if not isinstance(name, str) or not name:
-            raise SceneError(f"{where}.name", f"must be a non-empty string, got {name!r}", name)
+            raise SceneError(
+                f"{where}.name", f"must be a non-empty string, got {_show(name)}", name
+            )
         return cls(
             name=name,
             pos=_vec(_require(d, "pos", where), f"{where}.pos"),
@@ -171,6 +272,8 @@ class CameraSpec:
             fovy=_num(d.get("fovy", 45.0), f"{where}.fovy", positive=True),
             width=d.get("width", 320),
             height=d.get("height", 240),
+            near=_num(d.get("near", DEFAULT_NEAR), f"{where}.near", positive=True),
+            far=_num(d.get("far", DEFAULT_FAR), f"{where}.far", positive=True),
         )
 
 
@@ -189,7 +292,7 @@ class ObjectSpec:
     def __post_init__(self) -> None:
         where = f"objects[{self.name}]"
         if not isinstance(self.name, str) or not self.name:
-            raise SceneError(f"{where}.name", f"must be a non-empty string, got {self.name!r}")
+            raise SceneError(f"{where}.name", f"must be a non-empty string, got {_show(self.name)}")
         size = _vec(list(self.size), f"{where}.size")
         for i, s in enumerate(size):
             if s <= 0:
@@ -199,7 +302,7 @@ class ObjectSpec:
         if self.role not in ROLES:
             raise SceneError(
                 f"{where}.role",
-                f"unknown role {self.role!r}; allowed: {', '.join(ROLES)}",
+                f"unknown role {_show(self.role)}; allowed: {', '.join(ROLES)}",
                 self.role,
             )
         object.__setattr__(self, "size", size)
@@ -243,10 +346,13 @@ class ObjectSpec:
         }
 
     @classmethod
-    def from_dict(cls, d: Any, where: str) -> ObjectSpec:
+    def from_dict(cls, d: Any, where: str, strict: bool = False) -> ObjectSpec:
         name = _require(d, "name", where)
+        _known_keys(d, OBJECT_KEYS, where, strict)
         if not isinstance(name, str) or not name:
-            raise SceneError(f"{where}.name", f"must be a non-empty string, got {name!r}", name)
+            raise SceneError(
+                f"{where}.name", f"must be a non-empty string, got {_show(name)}", name
+            )
         size = _vec(_require(d, "size", where), f"{where}.size")
         for i, s in enumerate(size):
             if s <= 0:
@@ -255,7 +361,7 @@ class ObjectSpec:
         hidden = d.get("hidden", False)
         for key, v in (("movable", movable), ("hidden", hidden)):
             if not isinstance(v, bool):
-                raise SceneError(f"{where}.{key}", f"must be true or false, got {v!r}", v)
+                raise SceneError(f"{where}.{key}", f"must be true or false, got {_show(v)}", v)
         return cls(
             name=name,
             size=size,
@@ -271,15 +377,56 @@ def _validate_goal(goal: Any) -> dict:
     if goal is None:
         return {}
     if not isinstance(goal, dict):
-        raise SceneError("goal", f"expected a JSON object, got {goal!r}", goal)
+        raise SceneError("goal", f"expected a JSON object, got {_show(goal)}", goal)
     if not goal:
         return {}
     kind = _require(goal, "kind", "goal")
     if kind not in GOAL_KINDS:
         raise SceneError(
-            "goal.kind", f"unknown goal {kind!r}; allowed: {', '.join(GOAL_KINDS)}", kind
+            "goal.kind", f"unknown goal {_show(kind)}; allowed: {', '.join(GOAL_KINDS)}", kind
         )
     return dict(goal)
+
+
+def overlap_depth(a: ObjectSpec, b: ObjectSpec) -> float:
+    """How deep two objects' true boxes interpenetrate [m]: 0 when they are apart or touch.
+
+    Both boxes turn about z only, so they are disjoint iff one of five axes
+    separates them (z and each box's two horizontal axes); the depth is the
+    smallest overlap of their projections over those axes.
+    """
+    axes = [np.array([0.0, 0.0, 1.0])]
+    for o in (a, b):
+        c, s = math.cos(o.yaw), math.sin(o.yaw)
+        axes += [np.array([c, s, 0.0]), np.array([-s, c, 0.0])]
+    ca, cb = a.corners(), b.corners()
+    depth = math.inf
+    for axis in axes:
+        pa, pb = ca @ axis, cb @ axis
+        depth = min(depth, min(pa.max(), pb.max()) - max(pa.min(), pb.min()))
+        if depth <= 0.0:
+            return 0.0
+    return float(depth)
+
+
+def _check_overlaps(objects: tuple[ObjectSpec, ...]) -> None:
+    """Refuse objects that interpenetrate by more than ``OVERLAP_TOL`` (a stack touches at a face)."""
+    boxes = [o.aabb() for o in objects]
+    for j in range(len(objects)):
+        for i in range(j):
+            (alo, ahi), (blo, bhi) = boxes[i], boxes[j]
+            if np.any(np.minimum(ahi, bhi) - np.maximum(alo, blo) <= OVERLAP_TOL):
+                continue  # AABBs apart or within tolerance: the true boxes are too
+            depth = overlap_depth(objects[i], objects[j])
+            if depth > OVERLAP_TOL:
+                a, b = objects[i].name, objects[j].name
+                raise SceneError(
+                    f"objects[{j}]",
+                    f"objects {a!r} and {b!r} overlap by {depth * 1000:.1f} mm; objects may "
+                    f"only touch (a stack rests on a face; up to {OVERLAP_TOL * 1000:g} mm of "
+                    f"settling is allowed)",
+                    (a, b),
+                )
 
 
 @dataclass(frozen=True)
@@ -331,6 +478,7 @@ class SceneSpec:
                     f"lies outside the workspace {list(self.workspace.lo)}..{list(self.workspace.hi)}",
                     list(o.pos),
                 )
+        _check_overlaps(self.objects)
         for cam in self.cameras:
             p = np.asarray(cam.pos)
             for o in self.objects:
@@ -348,7 +496,7 @@ class SceneSpec:
         for o in self.objects:
             if o.name == name:
                 return o
-        raise KeyError(f"no object named {name!r}; objects: {[o.name for o in self.objects]}")
+        raise KeyError(f"no object named {_show(name)}; objects: {[o.name for o in self.objects]}")
 
     @property
     def object_names(self) -> list[str]:
@@ -378,50 +526,99 @@ class SceneSpec:
         return json.dumps(self.to_dict(), indent=indent)
 
     @classmethod
-    def from_dict(cls, d: Any) -> SceneSpec:
+    def from_dict(cls, d: Any, strict: bool = False) -> SceneSpec:
+        """Read and validate a scene document.
+
+        Args:
+            d: the parsed JSON.
+            strict: refuse unknown keys (a :class:`SceneError`) instead of
+                warning about them (a :class:`SceneWarning`) and ignoring them.
+        """
         if not isinstance(d, dict):
             raise SceneError("<root>", f"expected a JSON object, got {type(d).__name__}", d)
-        workspace = Workspace.from_dict(_require(d, "workspace", ""))
+        _known_keys(d, ROOT_KEYS, "", strict)
+        workspace = Workspace.from_dict(_require(d, "workspace", ""), strict=strict)
         cams_raw = _require(d, "cameras", "")
         if not isinstance(cams_raw, list):
-            raise SceneError("cameras", f"expected a list of cameras, got {cams_raw!r}", cams_raw)
-        cameras = tuple(CameraSpec.from_dict(c, f"cameras[{i}]") for i, c in enumerate(cams_raw))
+            raise SceneError(
+                "cameras", f"expected a list of cameras, got {_show(cams_raw)}", cams_raw
+            )
+        cameras = tuple(
+            CameraSpec.from_dict(c, f"cameras[{i}]", strict) for i, c in enumerate(cams_raw)
+        )
         objs_raw = d.get("objects", [])
         if not isinstance(objs_raw, list):
-            raise SceneError("objects", f"expected a list of objects, got {objs_raw!r}", objs_raw)
-        objects = tuple(ObjectSpec.from_dict(o, f"objects[{i}]") for i, o in enumerate(objs_raw))
+            raise SceneError(
+                "objects", f"expected a list of objects, got {_show(objs_raw)}", objs_raw
+            )
+        objects = tuple(
+            ObjectSpec.from_dict(o, f"objects[{i}]", strict) for i, o in enumerate(objs_raw)
+        )
         seed = d.get("seed")
         difficulty = d.get("difficulty")
         for key, v in (("seed", seed), ("difficulty", difficulty)):
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int)):
-                raise SceneError(key, f"must be an integer or null, got {v!r}", v)
+            if v is not None and (
+                isinstance(v, bool) or not isinstance(v, int) or abs(v) >= MAX_ID
+            ):
+                raise SceneError(
+                    key, f"must be an integer of magnitude < 2**63 or null, got {_show(v)}", v
+                )
+        goal = d.get("goal") or {}
+        if isinstance(goal, dict) and goal.get("kind") in GOAL_KEYS:
+            allowed = GOAL_KEYS[goal["kind"]]
+            _known_keys(goal, allowed, "goal", strict)
+            goal = {k: v for k, v in goal.items() if k in allowed}
         return cls(
             workspace=workspace,
             table_height=_num(_require(d, "table_height", ""), "table_height"),
             cameras=cameras,
             objects=objects,
-            goal=d.get("goal") or {},
+            goal=goal,
             seed=seed,
             difficulty=difficulty,
         )
 
     @classmethod
-    def from_json(cls, text: str) -> SceneSpec:
+    def from_json(cls, text: str, strict: bool = False) -> SceneSpec:
+        """Parse and validate a scene JSON text (see :meth:`from_dict`)."""
         try:
             data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise SceneError("<root>", f"not valid JSON: {exc}") from exc
-        return cls.from_dict(data)
+        except RecursionError:
+            raise SceneError(
+                "<root>", "not readable: arrays or objects nested too deeply"
+            ) from None
+        except ValueError as exc:  # JSONDecodeError, or an integer of over 4300 digits
+            raise SceneError("<root>", f"not valid JSON: {exc}") from None
+        try:
+            return cls.from_dict(data, strict)
+        except RecursionError:  # a value nested too deeply to inspect
+            raise SceneError("<root>", "a value is nested too deeply") from None
 
 
-def load_scene(path: str | Path) -> SceneSpec:
-    """Read and validate a scene JSON file."""
+def load_scene(path: str | Path, strict: bool = False) -> SceneSpec:
+    """Read and validate a scene JSON file (UTF-8).
+
+    Args:
+        path: the file.
+        strict: refuse unknown keys instead of warning about them.
+
+    Raises:
+        SceneError: the file cannot be read, is not UTF-8, not JSON, or not
+            a valid scene; one line naming the problem.
+    """
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except OSError as exc:
         raise SceneError("<file>", f"cannot read scene file {str(path)!r}: {exc.strerror}") from exc
-    return SceneSpec.from_json(text)
+    try:
+        text = raw.decode("utf-8-sig")  # a byte-order mark is allowed
+    except UnicodeDecodeError as exc:
+        raise SceneError(
+            "<file>",
+            f"scene file {str(path)!r} is not UTF-8 text: byte 0x{raw[exc.start]:02x} at offset {exc.start}",
+        ) from None
+    return SceneSpec.from_json(text, strict)
 
 
 def save_scene(scene: SceneSpec, path: str | Path) -> None:

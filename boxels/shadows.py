@@ -22,9 +22,13 @@ object (the shadow is a wedge that falls to the table).
 Several objects: a camera's hidden set is the union of its per-object sets,
 split into disjoint fragments carrying every object whose box contains them.
 Several cameras: a point is hidden only if every camera is blocked, so the
-hidden set is the intersection over cameras of those unions. Object boxes
-are subtracted last, and fragments hidden by the same objects that share a
-full face are merged.
+hidden set is the intersection over cameras of those unions. A camera also
+misses everything outside its view frustum (:mod:`boxels.frustum` gives the
+boxes); :func:`hidden_regions` adds those to the camera's union before the
+intersection, so a region is hidden when each camera is blocked or does not
+look there. Object boxes are subtracted last, and fragments with the same
+reasons (occluders, cameras that do not look there) that share a full face
+are merged.
 """
 
 from __future__ import annotations
@@ -35,7 +39,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from boxels.geometry import AABB, GeometryError, box_distance, overlay, subtract_all
+from boxels.errors import GeometryError
+from boxels.geometry import (
+    AABB,
+    arrays_to_boxes,
+    box_distance,
+    boxes_to_arrays,
+    overlay,
+    subtract_all,
+)
 from boxels.scene import ObjectSpec
 
 __all__ = [
@@ -46,6 +58,8 @@ __all__ = [
     "coalesce",
     "shadow_slab_boxes",
     "camera_hidden_fragments",
+    "HiddenRegion",
+    "hidden_regions",
     "hidden_fragments",
     "points_hidden",
     "shadow_tightness",
@@ -230,25 +244,160 @@ def camera_hidden_fragments(
     return overlay(labelled)
 
 
-def _merge_same_labels(
-    frags: list[tuple[AABB, frozenset[str]]],
-) -> list[tuple[AABB, frozenset[str]]]:
-    """Merge fragments with equal labels that share a full face, to a fixed point."""
+def _merge_same_labels(frags: list[tuple[AABB, frozenset]]) -> list[tuple[AABB, frozenset]]:
+    """Merge fragments with equal labels that share a full face, to a fixed point.
+
+    Fragments are sorted by (labels, lo, hi); then, again and again, the
+    first pair (i, j) in that order that shares a full face becomes one box
+    at i. Pairs of different labels never merge, so each label's run is
+    merged on its own (:func:`_merge_run`).
+    """
     frags = sorted(frags, key=lambda f: (sorted(f[1]), f[0].lo, f[0].hi))
-    changed = True
-    while changed:
-        changed = False
-        for i in range(len(frags)):
-            for j in range(i + 1, len(frags)):
-                (a, la), (b, lb) = frags[i], frags[j]
-                if la == lb and a.shared_face_axis(b) is not None:
-                    frags[i] = (a.merge(b), la)
-                    del frags[j]
-                    changed = True
-                    break
-            if changed:
-                break
-    return frags
+    out: list[tuple[AABB, frozenset]] = []
+    start = 0
+    while start < len(frags):
+        end = start
+        while end < len(frags) and frags[end][1] == frags[start][1]:
+            end += 1
+        labels = frags[start][1]
+        out.extend((box, labels) for box in _merge_run([f[0] for f in frags[start:end]]))
+        start = end
+    return out
+
+
+def _merge_run(boxes: list[AABB]) -> list[AABB]:
+    """Repeatedly merge the first pair (i, j), i < j, sharing a full face, into position i.
+
+    The same result as scanning all pairs again after every merge, faster:
+    no pair (a, b) with a < p can merge (p: the scan position), and a merge
+    changes only the box it keeps, so only that box's pairs are looked at
+    again, earlier partners first (they come first in the order).
+    """
+    lo, hi = boxes_to_arrays(boxes)
+    p = 0
+    while p < len(lo):
+        m, j = p, _first_partner(lo, hi, p, after=True)
+        while j is not None:
+            lo, hi = _merged(lo, hi, m, j)  # j > m: the kept box stays at m
+            e = _first_partner(lo, hi, m, after=False)
+            while e is not None:
+                lo, hi = _merged(lo, hi, e, m)
+                m, e = e, _first_partner(lo, hi, e, after=False)
+            j = _first_partner(lo, hi, m, after=True)
+        p = m + 1
+    return arrays_to_boxes(lo, hi)
+
+
+def _merged(lo: np.ndarray, hi: np.ndarray, keep: int, drop: int):
+    """Box ``keep`` becomes the union with box ``drop``, which is removed."""
+    lo, hi = lo.copy(), hi.copy()
+    lo[keep] = np.minimum(lo[keep], lo[drop])
+    hi[keep] = np.maximum(hi[keep], hi[drop])
+    return np.delete(lo, drop, axis=0), np.delete(hi, drop, axis=0)
+
+
+def _first_partner(lo: np.ndarray, hi: np.ndarray, m: int, after: bool) -> int | None:
+    """The first box after (or before) ``m`` sharing a full face with it (exact), or None."""
+    base = m + 1 if after else 0
+    cand_lo, cand_hi = (lo[m + 1 :], hi[m + 1 :]) if after else (lo[:m], hi[:m])
+    same = (cand_lo == lo[m]) & (cand_hi == hi[m])  # (k, 3)
+    hit = np.zeros(len(cand_lo), bool)
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        touch = (cand_lo[:, axis] == hi[m, axis]) | (cand_hi[:, axis] == lo[m, axis])
+        hit |= same[:, others].all(axis=1) & touch
+    found = np.flatnonzero(hit)
+    return int(base + found[0]) if len(found) else None
+
+
+@dataclass(frozen=True)
+class HiddenRegion:
+    """A box no camera sees, and why.
+
+    Attributes:
+        box: the box [m].
+        occluders: objects whose shadow, for some camera, contains it.
+        out_of_view: cameras whose view frustum may leave (part of) it out;
+            empty when every camera could see it but for the occluders. A
+            camera that does not look at a box never names occluders for it.
+    """
+
+    box: AABB
+    occluders: frozenset[str]
+    out_of_view: frozenset[str] = frozenset()
+
+
+_OBJECT, _CAMERA = "object", "camera"  # label kinds while fragments are combined
+
+
+def hidden_regions(
+    occluders: Sequence[Occluder],
+    cameras: Sequence[Sequence[float]],
+    workspace: AABB,
+    n_slabs: int = DEFAULT_SLABS,
+    waste: float = DEFAULT_WASTE,
+    out_of_view: Sequence[tuple[str, Sequence[AABB]]] | None = None,
+) -> list[HiddenRegion]:
+    """What no camera sees: for every camera, hidden by an object or outside its view.
+
+    A camera misses the union of its objects' shadows (:func:`camera_hidden_fragments`)
+    and, when ``out_of_view`` is given, the boxes outside its view frustum;
+    a point is hidden when every camera misses it, so the result is the
+    intersection over cameras of those unions, outside every object box.
+
+    Args:
+        occluders: the detected objects as occluders.
+        cameras: camera positions [m], at least one.
+        workspace: workspace box [m].
+        n_slabs: height slabs per object shadow.
+        waste: allowed extra volume when coalescing an object's pieces
+            (0 disables coalescing), as a share of the merged pieces' volume.
+        out_of_view: per camera, in the order of ``cameras``: its name and the
+            boxes covering the workspace outside its frustum; None: every
+            camera sees the whole workspace.
+
+    Returns:
+        Regions with disjoint interiors, sorted by (lo, hi).
+    """
+    if not cameras:
+        raise GeometryError("hidden_regions needs at least one camera", cameras)
+    if out_of_view is not None and len(out_of_view) != len(cameras):
+        raise GeometryError(
+            f"out_of_view has {len(out_of_view)} entries for {len(cameras)} cameras", out_of_view
+        )
+    views = out_of_view or [("", ())] * len(cameras)
+    obstacles = [o.box for o in occluders]
+    frags = None
+    for cam, (name, unseen) in zip(cameras, views, strict=True):
+        mine = [
+            (box, frozenset((_OBJECT, n) for n in labels))
+            for box, labels in (
+                camera_hidden_fragments(occluders, cam, workspace, n_slabs, waste)
+                if occluders
+                else []
+            )
+        ]
+        if unseen:  # where the camera does not look, that is the reason, not the objects
+            mine = [(p, labels) for box, labels in mine for p in subtract_all(box, unseen)]
+            label = frozenset([(_CAMERA, name)])
+            mine += [(p, label) for b in unseen for p in subtract_all(b, obstacles)]
+        frags = mine if frags is None else _intersect(frags, mine)
+    regions = []
+    for box, labels in _merge_same_labels(frags):
+        occ = frozenset(n for k, n in labels if k == _OBJECT)
+        regions.append(HiddenRegion(box, occ, frozenset(n for k, n in labels if k == _CAMERA)))
+    return sorted(regions, key=lambda r: (r.box.lo, r.box.hi))
+
+
+def _intersect(a: list, b: list) -> list:
+    """Pairwise intersections of two fragment lists, labels united."""
+    out = []
+    for box_a, la in a:
+        for box_b, lb in b:
+            inter = box_a.intersection(box_b)
+            if inter is not None:
+                out.append((inter, la | lb))
+    return out
 
 
 def hidden_fragments(
@@ -258,36 +407,15 @@ def hidden_fragments(
     n_slabs: int = DEFAULT_SLABS,
     waste: float = DEFAULT_WASTE,
 ) -> list[tuple[AABB, frozenset[str]]]:
-    """Shadow fragments: hidden from every camera, outside every object box.
+    """Shadow fragments hidden by objects from every camera, outside every object box.
 
-    Args:
-        occluders: the detected objects as occluders.
-        cameras: camera positions [m], at least one.
-        workspace: workspace box [m].
-        n_slabs: height slabs per object shadow.
-        waste: allowed extra volume when coalescing an object's pieces
-            (0 disables coalescing), as a share of the merged pieces' volume.
-
-    Returns:
-        Fragments with disjoint interiors, each with the set of objects that
-        hide it from some camera (its occluders), sorted by (lo, hi).
+    :func:`hidden_regions` for cameras that see the whole workspace, as
+    ``(box, occluders)`` pairs: disjoint interiors, each with the set of
+    objects that hide it from some camera, sorted by (lo, hi).
     """
-    if not cameras:
-        raise GeometryError("hidden_fragments needs at least one camera", cameras)
-    if not occluders:
-        return []
-    frags = camera_hidden_fragments(occluders, cameras[0], workspace, n_slabs, waste)
-    for cam in cameras[1:]:
-        other = camera_hidden_fragments(occluders, cam, workspace, n_slabs, waste)
-        nxt = []
-        for a, la in frags:
-            for b, lb in other:
-                inter = a.intersection(b)
-                if inter is not None:
-                    nxt.append((inter, la | lb))
-        frags = nxt
-    merged = _merge_same_labels(frags)
-    return sorted(merged, key=lambda f: (f[0].lo, f[0].hi))
+    return [
+        (r.box, r.occluders) for r in hidden_regions(occluders, cameras, workspace, n_slabs, waste)
+    ]
 
 
 def points_hidden(

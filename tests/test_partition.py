@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from partition_checks import check_conservative, check_true_partition
 
 from boxels.examples import thesis_like_scene
 from boxels.freespace import (
@@ -13,6 +14,8 @@ from boxels.freespace import (
     exact_remainder,
     leaf_remainder,
     octree_free_cells,
+    octree_leaf_cells_estimate,
+    uniform_cell_count,
 )
 from boxels.geometry import AABB, GeometryError, arrays_to_boxes, boxes_to_arrays, overlap_matrix
 from boxels.partition import (
@@ -20,12 +23,11 @@ from boxels.partition import (
     BoxelKind,
     Partition,
     PartitionError,
+    PartitionSettings,
     auto_leaf,
     build_partition,
-    resolve_leaf,
 )
 from boxels.scene import CameraSpec, ObjectSpec, SceneError, SceneSpec, Workspace
-from boxels.shadows import points_hidden
 
 WS = Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
 FRONT = CameraSpec("front", (1.35, 0.0, 0.60), (0.5, 0.0, 0.0), fovy=50)
@@ -60,42 +62,6 @@ def scenes(draw):
         return _scene(objs, cams)
     except SceneError:  # e.g. a camera inside an object
         return _scene(objs[:0], cams)
-
-
-def _boxes(p: Partition, kinds=None):
-    return [b.box for b in p.boxels if kinds is None or b.kind in kinds]
-
-
-def check_true_partition(p: Partition, scene: SceneSpec):
-    ws = AABB(scene.workspace.lo, scene.workspace.hi)
-    boxes = _boxes(p)
-    assert all(ws.contains(b) and not b.is_empty for b in boxes)
-    lo, hi = boxes_to_arrays(boxes)
-    m = overlap_matrix(lo, hi, lo, hi)
-    np.fill_diagonal(m, False)
-    assert not m.any(), "boxel interiors overlap"
-    assert sum(b.volume for b in boxes) == pytest.approx(ws.volume, rel=1e-9)
-
-
-def check_conservative(p: Partition, scene: SceneSpec, n=4000, seed=0):
-    rng = np.random.default_rng(seed)
-    ws = AABB(scene.workspace.lo, scene.workspace.hi)
-    pts = [np.asarray(ws.lo) + rng.random((n, 3)) * ws.size]
-    c = np.asarray(scene.cameras[0].pos)
-    for o in scene.objects:  # rays from the camera through the object, past it
-        q = o.corners()[rng.integers(0, 8, n // 4)] * 0.999 + np.asarray(o.pos) * 0.001
-        pts.append(c + (1 + 3 * rng.random((n // 4, 1))) * (q - c))
-    pts = np.vstack(pts)
-    pts = pts[np.all((pts >= ws.lo) & (pts <= ws.hi), axis=1)]
-    hidden = np.ones(len(pts), bool)
-    for cam in scene.cameras:
-        hidden &= points_hidden(pts, cam.pos, scene.objects)
-    occ = _boxes(p, {BoxelKind.OBJECT, BoxelKind.SHADOW})
-    if not hidden.any():
-        return
-    lo, hi = boxes_to_arrays(occ)
-    inside = (pts[hidden, None, :] >= lo[None] - 1e-12) & (pts[hidden, None, :] <= hi[None] + 1e-12)
-    assert inside.all(axis=2).any(axis=1).all(), "a hidden point lies in no shadow/object boxel"
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -148,9 +114,9 @@ def test_auto_leaf_and_floor():
     scene = _scene([a, b])
     assert auto_leaf(scene) == pytest.approx(0.07 * math.sqrt(2) + AUTO_MARGIN)  # the AABB's side
     assert auto_leaf(_scene([])) == 0.10
-    assert resolve_leaf(scene, 0.01) == 0.01
-    assert resolve_leaf(scene, 0.01, min_boxel_size=0.05) == 0.05
-    assert resolve_leaf(scene, "auto", min_boxel_size=0.5) == 0.5
+    assert PartitionSettings(leaf=0.01).effective_leaf(scene) == 0.01
+    assert PartitionSettings(leaf=0.01, min_boxel_size=0.05).effective_leaf(scene) == 0.05
+    assert PartitionSettings(leaf="auto", min_boxel_size=0.5).effective_leaf(scene) == 0.5
     assert build_partition(scene, leaf=0.05).leaf == 0.05
 
 
@@ -188,10 +154,10 @@ def test_json_contract_round_trip():
     p = build_partition(scene)
     d = json.loads(p.to_json())
     assert {"leaf", "strategy", "boxels", "blocks_view_at", "counts"} <= set(d)
-    assert set(d["boxels"][0]) == {"id", "kind", "lo", "hi", "object", "occluders"}
+    assert set(d["boxels"][0]) == {"id", "kind", "lo", "hi", "object", "occluders", "out_of_view"}
     assert d["counts"] == p.counts
-    shadow = next(b for b in d["boxels"] if b["kind"] == "shadow")
-    assert shadow["occluders"] and shadow["object"] is None
+    shadow = next(b for b in d["boxels"] if b["kind"] == "shadow" and b["occluders"])
+    assert shadow["object"] is None
     again = Partition.from_dict(d)
     assert again == p
     assert again.to_dict() == p.to_dict()
@@ -213,16 +179,20 @@ def test_repartition_after_a_move():
 
 
 def test_overlapping_object_aabbs_still_partition():
+    # two cubes at 45 deg, 9.9 cm apart along their own x axis: the boxes are
+    # 1.9 cm apart, their axis-aligned bounding boxes overlap
     a = ObjectSpec("a", (0.08, 0.08, 0.08), (0.5, 0.0, 0.04), yaw=math.pi / 4)
-    b = ObjectSpec("b", (0.08, 0.08, 0.08), (0.5, 0.105, 0.04), yaw=math.pi / 4)
+    b = ObjectSpec("b", (0.08, 0.08, 0.08), (0.57, 0.07, 0.04), yaw=math.pi / 4)
+    assert AABB.from_object(a).overlaps(AABB.from_object(b))
     scene = _scene([a, b])
     p = build_partition(scene)
     check_true_partition(p, scene)
     check_conservative(p, scene)
     assert p.object_boxel("a").box == AABB.from_object(a)
-    (b_box,) = [x.box for x in p.objects if x.object == "b"]
-    assert AABB.from_object(b).contains(b_box) and not b_box.overlaps(AABB.from_object(a))
-    assert b_box.volume < AABB.from_object(b).volume
+    b_boxes = [x.box for x in p.objects if x.object == "b"]
+    assert all(AABB.from_object(b).contains(x) for x in b_boxes)
+    assert not any(x.overlaps(AABB.from_object(a)) for x in b_boxes)
+    assert sum(x.volume for x in b_boxes) < AABB.from_object(b).volume
 
 
 def test_locate_and_lookup():
@@ -339,3 +309,51 @@ def test_paired_remainder_gives_the_same_partition(monkeypatch, n_occ, seed, lea
     plain = build_partition(scene, leaf=leaf)
     assert paired.to_dict() == plain.to_dict()
     check_true_partition(paired, scene)
+
+
+# --- issue 13 item 6: a cell budget, checked before building ----------------------
+
+
+@pytest.mark.parametrize("leaf", [0.01, 0.005, 0.002])
+def test_octree_estimate_is_near_the_cells_built(leaf):
+    scene = thesis_like_scene(4, 0).visible_only()
+    p = build_partition(scene, leaf=leaf)
+    occupied = [b.box for b in p.boxels if b.kind is not BoxelKind.FREE_SPACE]
+    est = octree_leaf_cells_estimate(AABB(WS.lo, WS.hi), occupied, leaf)
+    assert 0.5 < p.stats["octree"]["raw_cells"] / est < 2.0
+
+
+@pytest.mark.parametrize(
+    "strategy, leaf, figure",
+    [("semantic", 0.0001, "would build about "), ("uniform", 0.001, "has 154,000,000 cells")],
+)
+def test_over_budget_is_refused_before_building(monkeypatch, strategy, leaf, figure):
+    import boxels.partition as partition
+
+    def no_build(*a, **k):
+        raise AssertionError("built free space over the budget")
+
+    monkeypatch.setattr(partition, "octree_free_cells", no_build)
+    monkeypatch.setattr(partition, "uniform_free_cells", no_build)
+    with pytest.raises(PartitionError) as exc:
+        build_partition(thesis_like_scene(4, 0).visible_only(), strategy, leaf)
+    assert exc.value.field == "leaf" and exc.value.value == leaf
+    assert figure in str(exc.value) and "over the budget of " in str(exc.value)
+
+
+def test_suggested_leaf_fits_the_budget():
+    scene = thesis_like_scene(2, 0).visible_only()
+    s = PartitionSettings(leaf=0.002, cell_budget=20_000)
+    with pytest.raises(PartitionError) as exc:
+        build_partition(scene, settings=s)
+    fits = float(str(exc.value).split("a leaf of ")[1].split(" m")[0])
+    p = build_partition(scene, settings=PartitionSettings(leaf=fits, cell_budget=20_000))
+    assert p.stats["octree"]["raw_cells"] < 2 * 20_000
+    with pytest.raises(PartitionError, match="over the budget of 2,000 "):
+        build_partition(scene, settings=PartitionSettings("uniform", fits, cell_budget=20_000))
+
+
+def test_uniform_cell_count_is_exact():
+    ws = AABB(WS.lo, WS.hi)
+    p = build_partition(_scene([]), "uniform", 0.05)
+    assert uniform_cell_count(ws, 0.05) == 11 * 14 * 8 == p.counts["free_space"]
