@@ -23,7 +23,7 @@ __all__ = ["DEFAULT_WORKSPACE", "DEFAULT_CAMERA", "thesis_like_scene"]
 
 DEFAULT_WORKSPACE = Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
 DEFAULT_CAMERA = CameraSpec(
-    "front", (1.35, 0.0, 0.45), (0.50, 0.0, 0.0), fovy=50.0, width=320, height=240
+    "front", (1.35, 0.0, 0.45), (0.50, 0.0, 0.0), fovy=56.0, width=320, height=240
 )
 _GAP = 0.01  # [m] minimum clearance between objects' AABBs
 

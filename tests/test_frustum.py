@@ -230,18 +230,22 @@ def test_generated_partitions_unchanged_when_the_camera_sees_the_workspace(key):
 @pytest.mark.parametrize(
     "key", ["holding/3/1/semantic/None", "find-and-tray-stack/5/1/semantic/None"]
 )
-def test_default_camera_misses_the_top_of_the_workspace(key):
-    """sim.scenes.DEFAULT_CAMERA (fovy 50 deg, 320x240) does not see the top corners of the workspace.
+def test_a_50_degree_front_camera_misses_the_top_of_the_workspace(key):
+    """The front camera at fovy 50 deg (320x240) does not see the workspace's top corners.
 
     So its partitions gain out-of-view shadows there, all above every object
-    (z >= 0.27 m; a 5-cube tower is 0.25 m tall); the object boxels are those of before.
+    (z >= 0.27 m; a 5-cube tower is 0.25 m tall); the object boxels are those
+    of before. That is why sim.scenes.DEFAULT_CAMERA has fovy 56 deg: it frames
+    the whole workspace, and its partitions hold no out-of-view shadow.
     """
     scene, strategy, mbs = _generated(key)
-    p = build_partition(scene, strategy, None, mbs)
+    assert scene.cameras[0].fovy == 56.0
+    p_default = build_partition(scene, strategy, None, mbs)
+    assert not [b for b in p_default.shadows if b.out_of_view]
+    narrow = tuple(dataclasses.replace(c, fovy=50.0) for c in scene.cameras)
+    p = build_partition(dataclasses.replace(scene, cameras=narrow), strategy, None, mbs)
     check_true_partition(p, scene)
     out = [b for b in p.shadows if b.out_of_view]
     assert out and all(b.box.lo[2] >= 0.27 for b in out)
     assert max(o.aabb()[1][2] for o in scene.objects) < 0.27
-    wide = tuple(dataclasses.replace(c, fovy=56.0) for c in scene.cameras)
-    before = build_partition(dataclasses.replace(scene, cameras=wide), strategy, None, mbs)
-    assert [b.box for b in p.objects] == [b.box for b in before.objects]
+    assert [b.box for b in p.objects] == [b.box for b in p_default.objects]

@@ -255,7 +255,7 @@ def test_hidden_cube_is_absent_from_segmentation():
     scene = make_scene(
         [
             ObjectSpec("occ0", (0.09, 0.09, 0.09), (0.55, 0.0, 0.045), role="occluder"),
-            ObjectSpec("h0", (0.04, 0.04, 0.04), (0.50, 0.0, 0.02), role="hidden", hidden=True),
+            ObjectSpec("h0", (0.04, 0.04, 0.04), (0.48, 0.0, 0.02), role="hidden", hidden=True),
         ]
     )
     with PyBulletBackend(scene) as backend:

@@ -133,7 +133,7 @@ def test_overlapping_objects_are_refused_naming_both(other, depth_mm):
 
 def test_generated_scenes_are_never_refused():
     sim_scenes = pytest.importorskip("sim.scenes")
-    for goal, (lo, hi) in sim_scenes._DIFFICULTY_RANGE.items():
+    for goal, (lo, hi) in sim_scenes.DIFFICULTY_RANGE.items():
         for difficulty in range(lo, hi + 1):
             for seed in range(10):
                 try:

@@ -25,7 +25,7 @@
           group="0" contype="1" conaffinity="1" friction="0.8 0.005 0.0001"/>
     <geom name="floor" type="plane" pos="0 0 -0.75" size="3 3 0.1" material="floor"
           group="1" contype="0" conaffinity="0"/>
-    <!-- In front of the table looking down obliquely at (0.5, 0, 0): fovy 50 deg, 320 x 240. -->
-    <camera name="front" pos="1.35 0 0.45" xyaxes="0 1 0 -0.467888 0 0.883788" fovy="50"/>
+    <!-- In front of the table looking down obliquely at (0.5, 0, 0): fovy 56 deg (frames the whole workspace), 320 x 240. -->
+    <camera name="front" pos="1.35 0 0.45" xyaxes="0 1 0 -0.467888 0 0.883788" fovy="56"/>
   </worldbody>
 </mujoco>

@@ -56,7 +56,7 @@ __all__ = [
 TABLE_HEIGHT = 0.0
 DEFAULT_WORKSPACE = Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
 DEFAULT_CAMERA = CameraSpec(
-    "front", (1.35, 0.0, 0.45), (0.50, 0.0, 0.0), fovy=50.0, width=320, height=240
+    "front", (1.35, 0.0, 0.45), (0.50, 0.0, 0.0), fovy=56.0, width=320, height=240
 )
 REACH_RADIUS = (0.35, 0.72)  # [m] from the robot base, in the table plane
 GRASP_CLEARANCE = 0.035  # [m] free footprint margin between objects (finger 2 cm + slack)
