@@ -23,7 +23,9 @@ from enum import Enum
 from pathlib import Path
 from typing import Any
 
+from boxels.errors import PartitionError
 from boxels.scene import GOAL_KINDS
+from boxels.settings import PartitionSettings
 from experiments.errors import SettingError
 from planning.agent.report import ExitReason
 from sim.engines.registry import BACKENDS
@@ -118,12 +120,15 @@ class EpisodeConfig:
             raise EpisodeConfigError(
                 "budget", self.budget, "must be a finite number of seconds > 0"
             )
-        if self.leaf is not None and not (
-            isinstance(self.leaf, (int, float)) and math.isfinite(self.leaf) and self.leaf > 0
-        ):
-            raise EpisodeConfigError(
-                "leaf", self.leaf, "must be a finite size in metres > 0, or None"
-            )
+        try:  # the leaf is validated once, by the partition settings
+            self.partition_settings()
+        except PartitionError as exc:
+            why = str(exc).removeprefix(f"{exc.field}: ")
+            raise EpisodeConfigError(exc.field, getattr(self, exc.field, exc.value), why) from exc
+
+    def partition_settings(self) -> PartitionSettings:
+        """The settings every partition of this episode is built with."""
+        return variant_settings(self.variant, self.leaf)
 
 
 def check_outputs(config: EpisodeConfig) -> None:
@@ -164,20 +169,23 @@ def check_outputs(config: EpisodeConfig) -> None:
             ) from exc
 
 
-def variant_settings(variant: str, leaf: float | None = None) -> dict[str, Any]:
-    """Partition settings of a variant: ``strategy``, ``leaf`` [m] and ``min_boxel_size`` [m].
+def variant_settings(variant: str, leaf: float | None = None) -> PartitionSettings:
+    """The partition settings of a variant (``semantic``, ``semantic+mbs0.05``, ``uniform``).
+
+    The one place a variant name becomes settings
+    (``boxels.settings.PartitionSettings.from_variant``); the settings are then
+    carried unchanged to every partition of the episode.
 
     Args:
         variant: one of :data:`VARIANTS`.
         leaf: forced leaf size [m], or None for the automatic one.
+
+    Raises:
+        EpisodeConfigError: an unknown variant (the message lists the allowed ones).
     """
-    if variant == "semantic":
-        return {"strategy": "semantic", "leaf": leaf, "min_boxel_size": None}
-    if variant == "semantic+mbs0.05":
-        return {"strategy": "semantic", "leaf": leaf, "min_boxel_size": 0.05}
-    if variant == "uniform":
-        return {"strategy": "uniform", "leaf": leaf, "min_boxel_size": None}
-    raise EpisodeConfigError("variant", variant, f"allowed: {', '.join(VARIANTS)}")
+    if variant not in VARIANTS:
+        raise EpisodeConfigError("variant", variant, f"allowed: {', '.join(VARIANTS)}")
+    return PartitionSettings.from_variant(variant, leaf)
 
 
 @dataclass
@@ -201,7 +209,10 @@ class EpisodeResult:
         goal_spec: the scene's goal (target name, or the ``on`` pairs).
         final_state: physical snapshot at the end (sim.checks.final_state).
         budget_s: the wall-clock budget [s].
-        leaf: the leaf size the first partition used [m].
+        leaf: the leaf size the first partition used [m] (the effective one).
+        leaf_requested: the leaf asked for [m]; None = automatic.
+        partition_settings: every partition setting the episode used
+            (``boxels.settings.PartitionSettings.to_dict``).
         senses: sense actions executed.
         repartitions: partitions built after the first.
         replan_reasons: the planner calls after the first, counted by reason
@@ -232,6 +243,8 @@ class EpisodeResult:
     final_state: dict[str, Any] = field(default_factory=dict)
     budget_s: float = 0.0
     leaf: float | None = None
+    leaf_requested: float | None = None
+    partition_settings: dict[str, Any] = field(default_factory=dict)
     senses: int = 0
     repartitions: int = 0
     replan_reasons: dict[str, int] = field(default_factory=dict)
@@ -338,7 +351,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
     """
     t0 = time.monotonic()
     deadline = t0 + float(config.budget)
-    settings = variant_settings(config.variant, config.leaf)
+    settings = config.partition_settings()
     result = EpisodeResult(
         goal=config.goal,
         variant=config.variant,
@@ -347,7 +360,8 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
         backend=config.backend,
         version=code_version(),
         budget_s=float(config.budget),
-        leaf=config.leaf,
+        leaf_requested=settings.leaf,
+        partition_settings=settings.to_dict(),
     )
     backend = None
     recorder = None
@@ -372,9 +386,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
             SimWorld(backend, scene.cameras),
             scene,
             AgentConfig(
-                strategy=settings["strategy"],
-                leaf=settings["leaf"],
-                min_boxel_size=settings["min_boxel_size"],
+                partition=settings,
                 export_pddl=Path(config.export_pddl) if config.export_pddl else None,
             ),
             on_step=_hooks(recorder.capture if recorder is not None else None, on_step),

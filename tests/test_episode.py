@@ -15,6 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from boxels.settings import PartitionSettings
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from experiments.episode import main  # noqa: E402
@@ -172,17 +174,20 @@ def test_config_validation_names_the_field():
 
 
 def test_variant_settings():
-    assert variant_settings("semantic") == {
-        "strategy": "semantic",
-        "leaf": None,
-        "min_boxel_size": None,
-    }
-    assert variant_settings("semantic+mbs0.05")["min_boxel_size"] == 0.05
-    assert variant_settings("uniform", 0.08) == {
-        "strategy": "uniform",
-        "leaf": 0.08,
-        "min_boxel_size": None,
-    }
+    assert variant_settings("semantic") == PartitionSettings()
+    assert variant_settings("semantic+mbs0.05") == PartitionSettings(min_boxel_size=0.05)
+    assert variant_settings("uniform", 0.08) == PartitionSettings("uniform", 0.08)
+    with pytest.raises(EpisodeConfigError, match="allowed: semantic, semantic"):
+        variant_settings("semantic+mbs0.07")  # a form boxels reads, not one of the protocol's
+
+
+def test_the_leaf_is_checked_once_by_the_partition_settings():
+    with pytest.raises(
+        EpisodeConfigError, match=r"^leaf: 1e-05 is not allowed; must be >= 0.0001 m"
+    ):
+        EpisodeConfig("holding", 2, 0, leaf=1e-5)
+    cfg = EpisodeConfig("holding", 2, 0, variant="semantic+mbs0.05", leaf=0.03)
+    assert cfg.partition_settings() == PartitionSettings(leaf=0.03, min_boxel_size=0.05)
 
 
 def test_code_version_has_package_version():

@@ -56,6 +56,7 @@ import numpy as np
 
 from boxels.geometry import AABB
 from boxels.scene import SceneSpec
+from boxels.settings import PartitionSettings
 from planning.agent.model import WorldModel
 from planning.agent.report import AgentReport, ExitReason, ReplanReason
 from planning.agent.world import ActionOutcome, SenseStatus, World
@@ -93,16 +94,14 @@ class AgentConfig:
     """How the agent partitions and plans.
 
     Attributes:
-        strategy: partition strategy, ``semantic`` or ``uniform``.
-        leaf: free-space leaf size [m]; None = automatic.
-        min_boxel_size: floor on free-space boxel size [m]; None = none.
+        partition: how every partition of the episode is built (strategy,
+            leaf or automatic, minimum boxel size, ...), carried unchanged to
+            ``boxels.build_partition``.
         export_pddl: directory for the domain, problems and plans; None = off.
         max_planner_calls: safety bound on planner calls in one episode.
     """
 
-    strategy: str = "semantic"
-    leaf: float | None = None
-    min_boxel_size: float | None = None
+    partition: PartitionSettings = PartitionSettings()
     export_pddl: Path | None = None
     max_planner_calls: int = 60
 
@@ -177,9 +176,7 @@ class SensePlanActAgent:
                 self.goal_spec,
             )
         self.config = config or AgentConfig()
-        self.model = WorldModel(
-            scene, self.config.strategy, self.config.leaf, self.config.min_boxel_size
-        )
+        self.model = WorldModel(scene, self.config.partition)
         self.on_step = on_step
         self.report = AgentReport()
         #: counted senses per region box ((lo, hi) rounded to 1 mm)

@@ -17,6 +17,7 @@ and goal, not the hidden objects.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,7 @@ import numpy as np
 from boxels.geometry import AABB, subtract_all
 from boxels.partition import Partition, build_partition
 from boxels.scene import ObjectSpec, SceneSpec
+from boxels.settings import PartitionSettings
 from planning.belief import Belief
 
 __all__ = [
@@ -66,22 +68,16 @@ class WorldModel:
 
     Args:
         frame: the scene without its objects (workspace, table, cameras, goal).
-        strategy: partition strategy, ``semantic`` or ``uniform``.
-        leaf: free-space leaf size [m]; None = automatic.
-        min_boxel_size: floor on free-space boxel size [m]; None = none.
+        settings: how partitions are built (carried unchanged to the octree);
+            default ``PartitionSettings()`` (semantic, automatic leaf).
     """
 
-    def __init__(
-        self,
-        frame: SceneSpec,
-        strategy: str = "semantic",
-        leaf: float | None = None,
-        min_boxel_size: float | None = None,
-    ):
+    def __init__(self, frame: SceneSpec, settings: PartitionSettings | None = None):
         self.frame = frame.with_objects([])
-        self.strategy = strategy
-        self.leaf = leaf
-        self.min_boxel_size = min_boxel_size
+        settings = settings or PartitionSettings()
+        self.settings = settings
+        # what objects occupy or hide is always measured on the semantic partition
+        self._semantic = replace(settings, strategy="semantic")
         self.known: dict[str, ObjectSpec] = {}
         self.sought = sought_objects(frame.goal)
         self.held: str | None = None
@@ -147,8 +143,8 @@ class WorldModel:
         """Forget the partition's freshness: the next :meth:`refresh` re-partitions."""
         self._partition_key = None
 
-    def _partition(self, scene: SceneSpec, strategy: str) -> Partition:
-        return build_partition(scene, strategy, self.leaf, self.min_boxel_size)
+    def _partition(self, scene: SceneSpec, settings: PartitionSettings) -> Partition:
+        return build_partition(scene, settings=settings)
 
     def refresh(self) -> str | None:
         """Re-partition if stale, then rebuild the belief from what is known now.
@@ -160,7 +156,7 @@ class WorldModel:
         why = None
         if self._pose_key() != self._partition_key:
             why = "initial" if self.partition is None else "stale"
-            partition = self._partition(self.detections_scene(), self.strategy)
+            partition = self._partition(self.detections_scene(), self.settings)
             self.partition = partition
             self._partition_key = self._pose_key()
             # Free space is seen by the camera and holds no detection: known empty.
@@ -225,7 +221,7 @@ class WorldModel:
     def hidden_now(self) -> list[AABB]:
         """Boxes that detected objects occupy or hide now, the held one included."""
         scene = self.detections_scene(include_held=True)
-        fresh = self._partition(scene, "semantic")
+        fresh = self._partition(scene, self._semantic)
         return [b.box for b in fresh.boxels if b.kind.value != "free_space"]
 
     def visible_part(self, region: AABB, hidden: list[AABB] | None = None) -> list[AABB]:
