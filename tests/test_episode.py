@@ -1,7 +1,7 @@
 """One-episode runs end to end (generated scenes, real MuJoCo/FD/mink/OMPL) and the CLI.
 
-Each test checks the episode record (DESIGN.md's fields plus goal_spec and
-final_state), not only the exit reason.
+Each test checks the episode record (the fields of docs/contracts.md), not only
+the exit reason.
 """
 
 from __future__ import annotations
