@@ -15,7 +15,6 @@ problem and exits with status 2, before any long work.
 from __future__ import annotations
 
 import argparse
-import errno
 import json
 import logging
 import math
@@ -23,7 +22,8 @@ import sys
 import warnings
 from pathlib import Path
 
-from boxels.errors import BoxelError, OutputError
+from boxels.errors import BoxelError
+from boxels.output import check_writable
 from boxels.partition import (
     DEFAULT_FREE_MERGE,
     DEFAULT_LEAF_RULE,
@@ -265,38 +265,6 @@ def _load(args: argparse.Namespace) -> SceneSpec:
     return scene
 
 
-def _check_writable(path: Path, suffixes: tuple[str, ...] = ()) -> None:
-    """Fail now, before any work, if ``path`` cannot be written (or has an unsupported suffix).
-
-    Tries the real thing (permission bits say nothing to root, nor about
-    read-only or special file systems): creates the missing directories, as
-    the writer would, and opens the file for appending; a file that did not
-    exist is removed again.
-    """
-    if suffixes and path.suffix.lower() not in suffixes:
-        raise OutputError(
-            f"cannot write {str(path)!r}: unsupported image type {path.suffix or '(none)'!r}; "
-            f"use one of {', '.join(suffixes)}",
-            str(path),
-        )
-    existed = path.exists()
-    try:
-        if path.is_dir():
-            raise IsADirectoryError(errno.EISDIR, "it is a directory")
-        ancestor = path.parent
-        while not ancestor.exists() and ancestor != ancestor.parent:
-            ancestor = ancestor.parent
-        if not ancestor.is_dir():
-            raise NotADirectoryError(errno.ENOTDIR, f"{str(ancestor)!r} is not a directory")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "ab"):
-            pass
-    except OSError as exc:
-        raise OutputError(f"cannot write {str(path)!r}: {exc.strerror or exc}", str(path)) from None
-    if not existed:
-        path.unlink(missing_ok=True)
-
-
 def _image_suffixes() -> tuple[str, ...]:
     """The image types matplotlib can write here (``.png``, ``.pdf``, ``.svg`` ...)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -315,9 +283,9 @@ def main(argv: list[str] | None = None) -> int:
             from boxels.examples import thesis_like_scene
             from boxels.render import render_partition
 
-            _check_writable(args.out, _image_suffixes())
+            check_writable(args.out, _image_suffixes())
             if args.scene_out:
-                _check_writable(args.scene_out)
+                check_writable(args.scene_out)
             scene = thesis_like_scene(args.occluders, args.seed)
             if args.scene_out:
                 args.scene_out.parent.mkdir(parents=True, exist_ok=True)
@@ -328,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {out}")
             return 0
         if args.out is not None:
-            _check_writable(args.out, _image_suffixes() if args.command == "render" else ())
+            check_writable(args.out, _image_suffixes() if args.command == "render" else ())
         scene = _load(args)
         if args.command == "render" and args.camera is not None:
             names = [c.name for c in scene.cameras]

@@ -177,8 +177,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--strategy", default="semantic", choices=("semantic", "uniform"))
     parser.add_argument("--no-partition", action="store_true", help="draw object AABBs only")
     args = parser.parse_args(argv)
+    from boxels.errors import OutputError
+    from boxels.output import check_writable
     from sim.scenes import SceneGenerationError
 
+    try:
+        check_writable(args.out, (".png", ".pdf", ".svg"))
+    except OutputError as exc:
+        print(f"error: --out: {exc}", file=sys.stderr)
+        return 2
     try:
         scene = generate_scene(args.goal, args.difficulty, args.seed)
     except SceneGenerationError as exc:

@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import imageio.v3 as iio
@@ -56,3 +58,29 @@ def test_render_cli(tmp_path):
     assert summary["out"] == str(out) and out.stat().st_size > 10_000
     assert summary["counts"] == {"object": 2, "shadow": 0, "free_space": 0}
     assert np.asarray(iio.imread(out)).shape[2] in (3, 4)
+
+
+@pytest.mark.parametrize("name", ["a_file/x.png", "x.jpgx"])
+def test_render_cli_refuses_an_unwritable_out_before_rendering(tmp_path, name):
+    (tmp_path / "a_file").write_text("x")
+    out = tmp_path / name
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sim.render",
+            "--goal",
+            "holding",
+            "--difficulty",
+            "2",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.startswith("error: --out: cannot write") and "Traceback" not in proc.stderr

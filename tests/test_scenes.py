@@ -175,3 +175,29 @@ def test_cli_prints_valid_scene_json():
     assert scene.to_json() == scenes.generate_scene("stack", 3, 5).to_json()
     bad = _generate_cli(9)
     assert bad.returncode == 2 and "difficulty for stack" in bad.stderr
+
+
+def test_scenes_cli_refuses_an_unwritable_out_before_generating(tmp_path):
+    (tmp_path / "a_file").write_text("x")
+    out = tmp_path / "a_file" / "scene.json"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sim.scenes",
+            "generate",
+            "--goal",
+            "holding",
+            "--difficulty",
+            "2",
+            "--seed",
+            "0",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert "is not a directory" in proc.stderr and "Traceback" not in proc.stderr

@@ -3,29 +3,16 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-from pathlib import Path
 
+from boxels.errors import OutputError
+from boxels.output import check_writable
 from boxels.scene import GOAL_KINDS, save_scene
 from sim.scenes.generator import DIFFICULTY_RANGE, SceneGenerationError, generate_scene
 
 
 def _ranges() -> str:
     return "; ".join(f"{g} {lo}-{hi}" for g, (lo, hi) in DIFFICULTY_RANGE.items())
-
-
-def _writable(path: str) -> str | None:
-    """Why ``path`` cannot be written, or None (checked before any work)."""
-    p = Path(path)
-    if p.is_dir():
-        return f"{path} is a directory"
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        return f"its folder {parent} does not exist"
-    if not os.access(p if p.exists() else parent, os.W_OK):
-        return "permission denied"
-    return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,9 +35,10 @@ def main(argv: list[str] | None = None) -> int:
     gen.add_argument("--out", help="also write the JSON to this file")
     args = parser.parse_args(argv)
     if args.out is not None:
-        why = _writable(args.out)
-        if why is not None:
-            print(f"error: cannot write --out {args.out}: {why}", file=sys.stderr)
+        try:
+            check_writable(args.out)
+        except OutputError as exc:
+            print(f"error: --out: {exc}", file=sys.stderr)
             return 2
     try:
         scene = generate_scene(args.goal, args.difficulty, args.seed)
