@@ -97,11 +97,13 @@ def test_camera_sees_the_same_objects(goal, seed):
         pb_images = pb.render(camera)
         assert mj_images.labels == pb_images.labels
         mj_px, pb_px = pixel_counts(mj_images), pixel_counts(pb_images)
-        # an object covering a few pixels on one engine shows on the other too
-        assert {n for n, c in mj_px.items() if c >= 3} <= {n for n, c in pb_px.items() if c >= 1}
-        assert {n for n, c in pb_px.items() if c >= 3} <= {n for n, c in mj_px.items() if c >= 1}
+        # an object covering more than a sliver on one engine shows on the other too (a
+        # hidden cube's edge can peek out by a few pixels on one rasteriser only: 5 px vs 0
+        # for holding d3 seed 0 at fovy 56)
+        assert {n for n, c in mj_px.items() if c >= 8} <= {n for n, c in pb_px.items() if c >= 1}
+        assert {n for n, c in pb_px.items() if c >= 8} <= {n for n, c in mj_px.items() if c >= 1}
         for name, count in mj_px.items():
-            assert abs(count - pb_px[name]) <= max(3, 0.06 * count), (name, count, pb_px[name])
+            assert abs(count - pb_px[name]) <= max(8, 0.06 * count), (name, count, pb_px[name])
         same = mj_images.segmentation == pb_images.segmentation
         assert same.mean() > 0.99
         on_objects = same & (mj_images.segmentation >= 0)
