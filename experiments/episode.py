@@ -12,6 +12,7 @@ Examples::
     python -m experiments.episode --goal stack --difficulty 4 --seed 3 --json
     python -m experiments.episode --goal find-and-tray-stack --difficulty 3 --seed 1 \\
         --variant uniform --budget 60 --video out/ep.gif
+    python -m experiments.episode --goal holding --difficulty 2 --seed 0 --rerun out/ep.rrd
 """
 
 from __future__ import annotations
@@ -81,6 +82,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="write the camera's view with the partition drawn over it (.gif, or .mp4 if "
         "imageio-ffmpeg is installed)",
     )
+    p.add_argument(
+        "--rerun",
+        metavar="FILE.rrd",
+        default=None,
+        help="write a Rerun recording (camera images, boxels and belief, detections, arm, "
+        "actions, planner calls per step; open it with 'rerun FILE.rrd'); needs the [viz] extra",
+    )
     return p
 
 
@@ -98,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
             backend=args.backend,
             export_pddl=args.export_pddl,
             video=args.video,
+            rerun=args.rerun,
         )
         check_outputs(config)
     except EpisodeConfigError as exc:  # named as the flag that set the field

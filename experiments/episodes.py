@@ -80,6 +80,8 @@ class EpisodeConfig:
             are written as PDDL; None = not written.
         video: file (``.mp4`` needs imageio-ffmpeg, else ``.gif``) with the
             camera's view and the partition drawn over it; None = no video.
+        rerun: Rerun recording (``.rrd``, needs rerun-sdk) of images, boxels,
+            belief, arm and plan per step (:mod:`experiments.recording`); None = none.
     """
 
     goal: str
@@ -91,6 +93,7 @@ class EpisodeConfig:
     backend: str = "mujoco"
     export_pddl: str | Path | None = None
     video: str | Path | None = None
+    rerun: str | Path | None = None
 
     def __post_init__(self) -> None:
         if self.goal not in GOALS:
@@ -149,6 +152,13 @@ def check_outputs(config: EpisodeConfig) -> None:
         targets.append(("video", Path(config.video), video.parent))
         if video.is_dir():
             raise EpisodeConfigError("video", str(config.video), "it is a directory; give a file")
+    if config.rerun is not None:
+        from experiments.recording import RerunRecorderError, check_rerun_path
+
+        try:
+            check_rerun_path(config.rerun)
+        except RerunRecorderError as exc:
+            raise EpisodeConfigError("rerun", str(config.rerun), str(exc)) from exc
     for name, given, directory in targets:
         if directory.exists() and not directory.is_dir():
             raise EpisodeConfigError(
@@ -351,6 +361,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
     )
     backend = None
     recorder = None
+    recording = None
     try:
         from planning.agent.loop import AgentConfig, SensePlanActAgent
         from sim.engines.registry import make_backend
@@ -368,6 +379,10 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
             from experiments.episode_video import VideoRecorder
 
             recorder = VideoRecorder(backend, scene, Path(config.video))
+        if config.rerun is not None:
+            from experiments.recording import RerunRecorder
+
+            recording = RerunRecorder(backend, scene, config.rerun)
         agent = SensePlanActAgent(
             SimWorld(backend, scene.cameras),
             scene,
@@ -377,8 +392,14 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
                 min_boxel_size=settings["min_boxel_size"],
                 export_pddl=Path(config.export_pddl) if config.export_pddl else None,
             ),
-            on_step=_hooks(recorder.capture if recorder is not None else None, on_step),
+            on_step=_hooks(
+                recorder.capture if recorder is not None else None,
+                recording.capture if recording is not None else None,
+                on_step,
+            ),
         )
+        if recording is not None:
+            recording.bind(agent)
         report = agent.run(deadline)
         result.exit_reason = ExitReason(report.exit_reason)
         result.success = result.exit_reason is ExitReason.SUCCESS
@@ -410,6 +431,12 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
                 result.events.append(f"video: {written} ({len(recorder.frames)} frames)")
             except Exception as exc:
                 result.events.append(f"video not written: {type(exc).__name__}: {exc}")
+        if recording is not None:
+            try:
+                written = recording.close()
+                result.events.append(f"rerun: {written} ({recording.steps} steps)")
+            except Exception as exc:
+                result.events.append(f"rerun recording not closed: {type(exc).__name__}: {exc}")
         if backend is not None:
             try:
                 backend.close()
