@@ -198,7 +198,9 @@ def run_cell_isolated(
     limit = float(c.budget) + float(grace_s)
     ctx = _context(start_method, spec, preload)
     receiver, sender = ctx.Pipe(duplex=False)
-    proc = ctx.Process(target=_cell_child, args=(spec, c.to_dict(), sender), daemon=True)
+    # keys a Cell does not hold (a RecordedCell's ``rerun``) go on to the cell function
+    given = {**cell, **c.to_dict()}
+    proc = ctx.Process(target=_cell_child, args=(spec, given, sender), daemon=True)
     t0 = time.monotonic()
     proc.start()
     sender.close()

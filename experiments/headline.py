@@ -19,6 +19,7 @@ Examples::
     python -m experiments.headline --goals holding --variants semantic,uniform --seeds 5
     python -m experiments.headline --seeds 30 --budget 1800 --out out/full --ray auto
     python -m experiments.headline --resume          # continue an interrupted run
+    python -m experiments.headline --rerun-dir out/rrd --rerun-cells holding:2:0   # record cells
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ from experiments.cli_args import (
 )
 from experiments.episodes import BACKEND_NAMES, GOALS, VARIANTS
 from experiments.errors import ExperimentError
+from experiments.rerun_cells import add_rerun_flags, with_recordings
 from experiments.results import Cell
 from experiments.runner import EPISODE, RunSummary
 
@@ -121,6 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco", help="physics backend")
     add_runner_flags(p, DEFAULT_OUT, EPISODE.spec)
+    add_rerun_flags(p)
     p.add_argument("--no-report", action="store_true", help="do not rebuild the report at the end")
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
     return p
@@ -140,7 +143,8 @@ def cells_from_args(args: argparse.Namespace) -> list[Cell]:
     check_cell_count(args.seeds, goals, variants, difficulties, seeds)
     check_budget(args.budget)
     check_runner_flags(args)
-    return headline_cells(goals, variants, difficulties, seeds, args.budget, args.backend)
+    cells = headline_cells(goals, variants, difficulties, seeds, args.budget, args.backend)
+    return with_recordings(cells, args)
 
 
 def write_summary(out: Path, summary: RunSummary, args: argparse.Namespace) -> Path:

@@ -108,7 +108,9 @@ def episode_cell(cell: dict[str, Any]) -> dict[str, Any]:
     """Cell function of the headline: run one episode and return its record.
 
     Args:
-        cell: a :class:`~experiments.results.Cell` as a dict.
+        cell: a :class:`~experiments.results.Cell` as a dict; a ``rerun`` key
+            (:class:`experiments.rerun_cells.RecordedCell`) names a Rerun
+            recording to write.
 
     Returns:
         ``run_episode(config).to_dict()``.
@@ -124,6 +126,7 @@ def episode_cell(cell: dict[str, Any]) -> dict[str, Any]:
         leaf=c.leaf,
         budget=c.budget,
         backend=c.backend,
+        rerun=cell.get("rerun"),
     )
     return run_episode(config).to_dict()
 

@@ -52,6 +52,7 @@ from experiments.episodes import BACKEND_NAMES, GOALS
 from experiments.errors import ExperimentError
 from experiments.figures import no_data_figure, pyplot, save_figure
 from experiments.report import ReportError, ReportFiles, fmt_num, fmt_pct
+from experiments.rerun_cells import add_rerun_flags, with_recordings
 from experiments.results import Cell, load_results
 from experiments.runner import EPISODE_PRELOAD, episode_cell
 
@@ -122,7 +123,9 @@ def sweep_cell(cell: dict[str, Any]) -> dict[str, Any]:
     leaf = c.leaf
     if c.leaf_scale is not None:
         leaf = scaled_auto_leaf(c.goal, c.difficulty, c.seed, c.leaf_scale)
-    record = episode_cell(dataclasses.replace(c, leaf=leaf).to_dict())
+    record = episode_cell(
+        {**dataclasses.replace(c, leaf=leaf).to_dict(), "rerun": cell.get("rerun")}
+    )
     record["arm"] = c.arm
     record["requested_leaf"] = leaf
     return record
@@ -299,6 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--budget", type=float, default=DEFAULT_BUDGET_S, metavar="SECONDS")
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco")
     add_runner_flags(p, DEFAULT_OUT, SWEEP.spec)
+    add_rerun_flags(p)
     p.add_argument("--dry-run", action="store_true", help="list the cells and exit")
     p.add_argument(
         "--report-only", metavar="OUT", default=None, help="only rebuild the report of OUT"
@@ -316,7 +320,8 @@ def cells_from_args(args: argparse.Namespace) -> list[Cell]:
     check_cell_count(args.seeds, arms, goals, difficulties, seeds)
     check_budget(args.budget)
     check_runner_flags(args)
-    return sweep_cells(arms, goals, difficulties, seeds, args.budget, args.backend)
+    cells = sweep_cells(arms, goals, difficulties, seeds, args.budget, args.backend)
+    return with_recordings(cells, args)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -76,3 +76,10 @@ def leaf_record_cell(cell: dict[str, Any]) -> dict[str, Any]:
     record["arm"] = cell["arm"]
     record["counts"] = {"object": 3, "shadow": 2, "free_space": int(round(0.4 / leaf))}
     return record
+
+
+def rerun_echo_cell(cell: dict[str, Any]) -> dict[str, Any]:
+    """record_cell's record plus the recording file the cell was handed (``rerun``), if any."""
+    record = record_cell(cell)
+    record["rerun_given"] = cell.get("rerun")
+    return record

@@ -169,3 +169,112 @@ def test_episode_recording_has_one_step_per_action(tmp_path):
     assert rows["/planner/call_time_s"] >= 1
     assert any(f"rerun: {path}" in e for e in result.events)
     assert cli_checks(path) == len(rows)
+
+
+# -- chosen cells of a protocol run (--rerun-dir, --rerun-cells) ------------------------------
+
+
+def _cells():
+    from experiments.headline import headline_cells
+
+    return headline_cells(["holding", "stack"], ["semantic", "uniform"], [2], [0, 1], 10.0)
+
+
+@pytest.mark.parametrize(
+    ("spec", "keys"),
+    [
+        ("1", ["holding|semantic|d2|s0|mujoco"]),
+        ("3", ["holding|semantic|d2|s0|mujoco", "holding|uniform|d2|s0|mujoco",
+               "stack|semantic|d2|s0|mujoco"]),
+        ("stack:2:1", ["stack|semantic|d2|s1|mujoco", "stack|uniform|d2|s1|mujoco"]),
+    ],
+)  # fmt: skip
+def test_rerun_cells_choose_by_count_or_goal_difficulty_seed(spec, keys):
+    from experiments.rerun_cells import select_cells
+
+    assert [c.key() for c in select_cells(spec, _cells())] == keys
+    assert len(select_cells("all", _cells())) == 8
+
+
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("0", "a count must be >= 1"),
+        ("holding:2", "give N, 'all' or GOAL:DIFFICULTY:SEED"),
+        ("holding:two:0", "DIFFICULTY and SEED must be integers"),
+        ("holding:5:0", "no cell of this run matches"),
+    ],
+)
+def test_bad_rerun_cells_say_what_is_valid(spec, message):
+    from experiments.cli_args import FlagError
+    from experiments.rerun_cells import select_cells
+
+    with pytest.raises(FlagError) as err:
+        select_cells(spec, _cells())
+    assert message in str(err.value)
+
+
+def test_with_recordings_names_one_file_per_chosen_cell_and_keeps_keys(tmp_path):
+    from experiments.cli_args import FlagError
+    from experiments.rerun_cells import RecordedCell, with_recordings
+
+    cells = _cells()
+    args = SimpleNamespace(rerun_dir=str(tmp_path / "rrd"), rerun_cells="holding:2:1")
+    out = with_recordings(cells, args)
+    assert [c.key() for c in out] == [c.key() for c in cells]  # resume sees the same cells
+    recorded = [c for c in out if isinstance(c, RecordedCell)]
+    assert [c.rerun for c in recorded] == [
+        str(tmp_path / "rrd" / "holding_semantic_d2_s1_mujoco.rrd"),
+        str(tmp_path / "rrd" / "holding_uniform_d2_s1_mujoco.rrd"),
+    ]
+    assert recorded[0].to_dict()["rerun"] == recorded[0].rerun  # what the cell function gets
+    with pytest.raises(FlagError, match="it needs --rerun-dir DIR"):
+        with_recordings(cells, SimpleNamespace(rerun_dir=None, rerun_cells="1"))
+
+
+def test_headline_refuses_rerun_cells_without_a_dir_before_any_cell(tmp_path):
+    from experiments.headline import main
+
+    out = tmp_path / "out"
+    assert main(["--rerun-cells", "2", "--out", str(out), "--no-progress"]) == 2
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_sweep_cell_hands_the_recording_to_the_episode(tmp_path):
+    from experiments.sweep import sweep_cell
+
+    path = tmp_path / "arm.rrd"
+    cell = {"goal": "holding", "difficulty": 2, "seed": 0, "variant": "semantic", "arm": "auto",
+            "budget": 60.0, "rerun": str(path)}  # fmt: skip
+    record = sweep_cell(cell)
+    assert record["success"], record["message"]
+    rows, steps = read_back(path)
+    assert steps["/world/robot/hand"] == set(range(len(record["plan"]) + 1))
+
+
+def test_headline_records_the_chosen_cells_only(tmp_path):
+    import json
+    import os
+    import subprocess
+    from pathlib import Path
+
+    tests = Path(__file__).resolve().parent
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tests.parent), str(tests)]))
+    out, rrd = tmp_path / "out", tmp_path / "rrd"
+    done = subprocess.run(
+        [sys.executable, "-m", "experiments.headline", "--goals", "holding", "--variants",
+         "semantic,uniform", "--difficulties", "2", "--seeds", "2", "--out", str(out),
+         "--rerun-dir", str(rrd), "--rerun-cells", "holding:2:1", "--no-report",
+         "--no-progress", "--workers", "1", "--cell-fn", "runner_cells:rerun_echo_cell"],
+        capture_output=True, text=True, timeout=120, env=env, cwd=tests.parent,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    records = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    named = {r["key"]: r["rerun_given"] for r in records}
+    assert named == {
+        "holding|semantic|d2|s0|mujoco": None,
+        "holding|uniform|d2|s0|mujoco": None,
+        "holding|semantic|d2|s1|mujoco": str(rrd / "holding_semantic_d2_s1_mujoco.rrd"),
+        "holding|uniform|d2|s1|mujoco": str(rrd / "holding_uniform_d2_s1_mujoco.rrd"),
+    }
