@@ -63,34 +63,146 @@ def _color(variant: str) -> str | None:
     return VARIANT_COLORS.get(variant)
 
 
-def figure_anytime(records, path: Path) -> Path:
-    """Figure 5.4: cumulative solve rate vs wall-clock budget, one panel per goal."""
-    if not records:
-        return no_data_figure(
-            "Cumulative solve rate vs wall-clock budget (cf. thesis Fig. 5.4)", path
-        )
-    plt = pyplot()
-    goals = _goals(records)
+#: Shortest time on Figure 5.4's log axis [s]: nothing here solves faster.
+ANYTIME_FLOOR_S = 0.1
+
+
+def anytime_budgets(records, points: int = 241) -> list[float]:
+    """Budgets [s] for Figure 5.4, spaced evenly on a log axis.
+
+    From :data:`ANYTIME_FLOOR_S` (or half the fastest success, if faster) to
+    the largest budget or wall time of ``records``.
+    """
     horizon = max(
         [float(r.get("budget_s") or (r.get("cell") or {}).get("budget") or 0.0) for r in records]
         + [float(r.get("wall_time_s") or 0.0) for r in records]
         + [1.0]
     )
-    budgets = [horizon * i / 200 for i in range(201)]
-    fig, axes = plt.subplots(1, len(goals), figsize=(4.2 * len(goals), 3.4), squeeze=False)
+    fastest = [
+        float(r["wall_time_s"]) for r in records if r.get("success") and r.get("wall_time_s")
+    ]
+    lo = min([ANYTIME_FLOOR_S] + [t / 2 for t in fastest if t > 0])
+    ratio = (horizon / lo) ** (1.0 / (points - 1))
+    return [lo * ratio**i for i in range(points)]
+
+
+def figure_anytime(records, path: Path) -> Path:
+    """Figure 5.4: cumulative solve rate vs wall-clock time (log axis), one panel per goal.
+
+    On a linear axis up to the budget everything here is squeezed into the
+    first seconds; a log axis shows the spread from tenths of a second to
+    the budget.
+    """
+    title = "Episodes solved within t seconds of wall-clock time (cf. thesis Fig. 5.4)"
+    if not records:
+        return no_data_figure(title, path)
+    plt = pyplot()
+    goals = _goals(records)
+    budgets = anytime_budgets(records)
+    fig, axes = plt.subplots(1, len(goals), figsize=(4.4 * len(goals), 3.6), squeeze=False)
     for ax, goal in zip(axes[0], goals, strict=True):
         for variant in _variants(records):
             group = [r for r in records if r["goal"] == goal and r["variant"] == variant]
             if group:
                 rates = [100 * v for v in cumulative_solve_rate(group, budgets)]
-                ax.step(budgets, rates, where="post", label=variant, color=_color(variant))
+                ax.step(
+                    budgets,
+                    rates,
+                    where="post",
+                    label=f"{variant} (n={len(group)})",
+                    color=_color(variant),
+                )
+        ax.set_xscale("log")
+        ax.set_xlim(budgets[0], budgets[-1])
         ax.set_title(goal)
-        ax.set_xlabel("wall-clock budget [s]")
+        ax.set_xlabel("wall-clock time per episode [s] (log scale)")
         ax.set_ylim(0, 105)
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("cumulative solve rate [%]")
-    axes[0][-1].legend(fontsize=8, loc="lower right")
-    fig.suptitle("Cumulative solve rate vs wall-clock budget (cf. thesis Fig. 5.4)")
+        ax.grid(alpha=0.3, which="both")
+    axes[0][0].set_ylabel("episodes solved [%]")
+    axes[0][0].legend(fontsize=8, loc="upper left", title="variant")
+    fig.suptitle(title)
+    return save_figure(fig, path)
+
+
+def figure_table_5_1(records, path: Path) -> Path:
+    """Table 5.1 as a figure: success rate and mean success-only planning time, ours vs the thesis.
+
+    Two panels, one bar pair per (goal, variant): ours (solid) and the
+    thesis's (hatched, 90 episodes per row, 1800 s budget). Planning time is
+    on a log axis (ours are seconds, the thesis's minutes).
+    """
+    from experiments.aggregate import table_5_1
+
+    title = "Table 5.1: this implementation vs the thesis"
+    rows = table_5_1(records) if records else []
+    if not rows:
+        return no_data_figure(title, path)
+    plt = pyplot()
+    labels = [f"{r.goal}\n{r.variant}" for r in rows]
+    xs = list(range(len(rows)))
+    w = 0.38
+    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(max(9.0, 1.25 * len(rows) + 4), 4.4))
+    colours = [_color(r.variant) for r in rows]
+    ax_s.bar([x - w / 2 for x in xs], [100 * r.success_rate for r in rows], w, color=colours)
+    ax_s.bar(
+        [x + w / 2 for x in xs],
+        [100 * (r.thesis_success_rate or 0.0) for r in rows],
+        w,
+        color="white",
+        edgecolor=colours,
+        hatch="//",
+    )
+    ax_s.set_ylim(0, 125)  # room for the legend above the 100 % bars
+    ax_s.set_yticks(range(0, 101, 20))
+    ax_s.set_ylabel("success rate [%]")
+    ax_s.set_title("success rate")
+    ours_t = [
+        (x - w / 2, r.mean_planning_time_s, c)
+        for x, r, c in zip(xs, rows, colours, strict=True)
+        if r.mean_planning_time_s
+    ]
+    theirs_t = [
+        (x + w / 2, r.thesis_planning_time_s, c)
+        for x, r, c in zip(xs, rows, colours, strict=True)
+        if r.thesis_planning_time_s
+    ]
+    ax_t.bar([x for x, _, _ in ours_t], [t for _, t, _ in ours_t], w, color=[c for *_, c in ours_t])
+    ax_t.bar(
+        [x for x, _, _ in theirs_t],
+        [t for _, t, _ in theirs_t],
+        w,
+        color="white",
+        edgecolor=[c for *_, c in theirs_t],
+        hatch="//",
+    )
+    if ours_t or theirs_t:
+        ax_t.set_yscale("log")
+    ax_t.set_ylabel("mean planning time of successes [s] (log scale)")
+    ax_t.set_title("planning time (successful episodes)")
+    for ax in (ax_s, ax_t):
+        ax.set_xticks(xs, labels, fontsize=7, rotation=30, ha="right")
+        ax.set_xlabel("goal / variant")
+        ax.grid(axis="y", alpha=0.3, which="both")
+    from matplotlib.patches import Patch
+
+    n = sum(r.n for r in rows)
+    budgets = sorted({float(r.get("budget_s") or 0) for r in records} - {0.0})
+    budget = f", {'/'.join(f'{b:g}' for b in budgets)} s budget" if budgets else ""
+    ax_s.legend(
+        handles=[
+            Patch(color="0.5", label=f"ours (n={n} episodes{budget})"),
+            Patch(
+                facecolor="white",
+                edgecolor="0.3",
+                hatch="//",
+                label="thesis (90 episodes per row, 1800 s budget)",
+            ),
+        ],
+        fontsize=8,
+        loc="upper center",
+        ncol=2,
+    )
+    fig.suptitle(title)
     return save_figure(fig, path)
 
 
@@ -111,9 +223,9 @@ def _grouped_bars(ax, data: dict[str, dict[int, float | None]], variants, ylabel
 
 
 DIFFICULTY_LABEL = {
-    "holding": "occluders n_occ",
-    "stack": "stack height h",
-    "find-and-tray-stack": "occluders n_occ",
+    "holding": "occluders n_occ [count]",
+    "stack": "stack height h [cubes]",
+    "find-and-tray-stack": "occluders n_occ [count]",
 }
 
 
@@ -126,7 +238,7 @@ def figure_success_vs_difficulty(records, goal: str, path: Path, number: str) ->
     _grouped_bars(ax, data, ordered(data, VARIANT_ORDER), "success rate [%]")
     ax.set_ylim(0, 105)
     ax.set_xlabel(DIFFICULTY_LABEL.get(goal, "difficulty"))
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, title="variant")
     n = sum(n for per in counts.values() for _, n in per.values())
     ax.set_title(f"{goal}: success vs difficulty (n={n}; cf. thesis Fig. {number})")
     return save_figure(fig, path)
@@ -155,7 +267,7 @@ def figure_planning_time_vs_difficulty(records, path: Path) -> Path:
         ax.set_title(goal)
         ax.set_xlabel(DIFFICULTY_LABEL.get(goal, "difficulty"))
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("mean planning time, successes [s]")
+    axes[0][0].set_ylabel("mean planning time of successes [s]")
     for ax in axes[0]:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=8)
@@ -184,10 +296,11 @@ def figure_boxel_counts(records, path: Path) -> Path:
             ax.bar(range(len(variants)), heights, bottom=bottoms, label=kind, color=colors[kind])
             bottoms = [b + h for b, h in zip(bottoms, heights, strict=True)]
         ax.set_xticks(range(len(variants)), variants, rotation=15, fontsize=8)
+        ax.set_xlabel("variant")
         ax.set_title(goal)
         ax.grid(axis="y", alpha=0.3)
-    axes[0][0].set_ylabel("mean boxels per episode")
-    axes[0][-1].legend(fontsize=8)
+    axes[0][0].set_ylabel("mean boxels in the first partition [count]")
+    axes[0][-1].legend(fontsize=8, title="boxel kind")
     fig.suptitle("Boxel counts by kind (cf. thesis Fig. 5.9)")
     return save_figure(fig, path)
 
@@ -213,7 +326,8 @@ def figure_exit_reasons(records, path: Path) -> Path:
         )
         bottoms = [b + h for b, h in zip(bottoms, heights, strict=True)]
     ax.set_xticks(range(len(groups)), [f"{g}\n{v}" for g, v in groups], fontsize=7, rotation=30)
-    ax.set_ylabel("episodes")
+    ax.set_ylabel("episodes [count]")
+    ax.set_xlabel("goal / variant")
     ax.legend(title="exit_reason", fontsize=8, bbox_to_anchor=(1.01, 1), loc="upper left")
     ax.set_title("Exit reasons per (goal, variant) (cf. thesis Fig. 5.12)")
     return save_figure(fig, path)
@@ -252,9 +366,10 @@ def figure_init_facts(records, path: Path) -> Path:
         ax.set_title(title)
         return save_figure(fig, path)
     ax.set_xticks(range(len(goals)), goals)
+    ax.set_xlabel("goal")
     ax.set_yscale("log")
-    ax.set_ylabel("mean grounded init facts")
-    ax.legend(fontsize=8)
+    ax.set_ylabel("mean grounded initial facts [count] (log scale)")
+    ax.legend(fontsize=8, title="variant")
     ax.grid(axis="y", alpha=0.3)
     ax.set_title(title)
     return save_figure(fig, path)
@@ -293,7 +408,8 @@ def write_figures(records: Sequence[dict[str, Any]], figures_dir: Path) -> list[
     """
     numbers = {"holding": "5.5", "stack": "5.6", "find-and-tray-stack": "5.7"}
     jobs: list[tuple[str, Callable[[Path], Path]]] = [
-        ("fig5_4_anytime_solve_rate.png", functools.partial(figure_anytime, records))
+        ("table5_1_comparison.png", functools.partial(figure_table_5_1, records)),
+        ("fig5_4_anytime_solve_rate.png", functools.partial(figure_anytime, records)),
     ]
     for goal in _goals(records):
         number = numbers.get(goal, "5.5-5.7")

@@ -139,7 +139,7 @@ def test_a_file_without_valid_records_still_gets_a_report_saying_so(tmp_path):
     text = files.report.read_text()
     assert "**No valid record to report**" in text
     assert "1 corrupt line(s)" in text and "line 1: invalid JSON" in text
-    assert all(f.exists() for f in files.figures) and len(files.figures) == 5
+    assert all(f.exists() for f in files.figures) and len(files.figures) == 6
 
 
 def test_thesis_table_has_every_goal_and_variant():
@@ -156,7 +156,9 @@ def test_figures_show_the_records(tmp_path):
     assert report == tmp_path / "report.md"
     assert len(load_results(tmp_path).records) == len(RECORDS)
     assert {p.parent for p in figures} == {tmp_path / "figures"}
-    assert len(figures) == 7  # 5.4, 5.5, 5.6 (two goals present), 5.8, 5.9, 5.12, init facts
+    assert (
+        len(figures) == 8
+    )  # Table 5.1, 5.4, 5.5, 5.6 (two goals present), 5.8, 5.9, 5.12, init facts
 
 
 def test_report_without_any_init_facts_is_written_with_no_data_figures(tmp_path):
@@ -244,3 +246,31 @@ def test_replans_are_reported_by_reason(tmp_path):
     section = text.split("## Replans per episode, by reason (means)")[1].split("##")[0]
     assert "| goal | variant | replans | execution_failed | sense_empty |" in section
     assert "| holding | semantic | 2.00 | 0.50 | 1.50 |" in section
+
+
+def test_anytime_budgets_span_a_log_axis_up_to_the_budget():
+    from experiments.figures import ANYTIME_FLOOR_S, anytime_budgets
+
+    records = [
+        {"success": True, "wall_time_s": 2.0, "budget_s": 120.0},
+        {"success": True, "wall_time_s": 0.05, "budget_s": 120.0},
+    ]
+    budgets = anytime_budgets(records, points=5)
+    assert budgets[0] == pytest.approx(0.025)  # half the fastest success, below the floor
+    assert budgets[-1] == pytest.approx(120.0)
+    ratios = [b / a for a, b in zip(budgets, budgets[1:], strict=False)]
+    assert ratios == pytest.approx([ratios[0]] * 4)  # evenly spaced in log
+    assert anytime_budgets([{"success": False, "wall_time_s": 3.0}])[0] == ANYTIME_FLOOR_S
+
+
+def test_table_5_1_figure_is_written_beside_the_thesis_values(tmp_path):
+    from experiments.figures import figure_table_5_1
+
+    records = [
+        {"goal": "holding", "variant": v, "difficulty": 2, "seed": s, "success": s % 2 == 0,
+         "exit_reason": "success", "planning_time_s": 0.5, "wall_time_s": 1.0, "budget_s": 120.0}
+        for v in ("semantic", "uniform") for s in range(4)
+    ]  # fmt: skip
+    path = figure_table_5_1(records, tmp_path / "t.png")
+    assert path.stat().st_size > 10_000
+    assert figure_table_5_1([], tmp_path / "empty.png").stat().st_size > 2000  # says "no data"
