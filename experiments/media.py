@@ -8,6 +8,11 @@ Writes into ``--out`` (default ``docs/media``):
   current partition drawn over it, one frame per executed action (2 fps),
   from ``python -m experiments.episode --video``;
 - ``episode_strip.png``: the frames of the holding episode side by side.
+- with ``--screenshot``: ``holding.rrd`` (the holding episode's Rerun
+  recording) and ``rerun_viewer.png``, the Rerun viewer showing it at step 1,
+  taken by a headless viewer. That needs a Vulkan driver (on Debian/Ubuntu
+  ``apt-get install mesa-vulkan-drivers`` gives the software one, lavapipe);
+  without one the viewer stops with "Failed to get render context".
 
 The Table 5.1 figure the README shows is ``docs/results/headline/figures/
 table5_1_comparison.png``, rebuilt with ``python -m experiments.report
@@ -22,13 +27,14 @@ import argparse
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-__all__ = ["EPISODES", "SCENE", "episode_strip", "main"]
+__all__ = ["EPISODES", "SCENE", "episode_strip", "viewer_screenshot", "main"]
 
 #: (goal, difficulty, seed) of the README's videos.
 EPISODES = (("holding", 2, 0), ("stack", 3, 0), ("find-and-tray-stack", 2, 0))
@@ -69,6 +75,45 @@ def episode_strip(frames: list[np.ndarray], out: Path, columns: int = STRIP_COLU
     return out
 
 
+def viewer_screenshot(recording: Path, out: Path, step: int = 1, port: int = 9877) -> Path:
+    """A PNG of the Rerun viewer (headless, 1600 x 1000) showing ``recording`` at ``step``.
+
+    The viewer runs with ``CI=true`` (its usage analytics off) and listens on
+    ``port`` on this machine only for the time of the shot.
+    """
+    from experiments.recording import import_rerun, rerun_cli_env
+
+    rr = import_rerun()
+    saved = dict(os.environ)
+    os.environ.update(rerun_cli_env())  # the spawned viewer inherits it
+    os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")
+    try:
+        viewer = rr.Viewer.spawn(
+            headless=True,
+            port=port,
+            hide_welcome_screen=True,
+            extra_args=["--window-size", "1600x1000"],
+        )
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+    try:
+        viewer.open(str(recording))
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            state = viewer.get_state()
+            if state.recordings and not state.loading:
+                break
+            time.sleep(0.5)
+        viewer.set_time("step", sequence=step, play_state="paused")
+        time.sleep(3.0)  # let the software rasterizer draw every view
+        out.parent.mkdir(parents=True, exist_ok=True)
+        viewer.save_screenshot(str(out.resolve()))
+    finally:
+        viewer.quit()
+    return out
+
+
 def build_parser() -> argparse.ArgumentParser:
     """CLI of the media generator."""
     p = argparse.ArgumentParser(
@@ -77,6 +122,12 @@ def build_parser() -> argparse.ArgumentParser:
         "strip (see the module doc for what each file shows).",
     )
     p.add_argument("--out", default="docs/media", help="output folder (default docs/media)")
+    p.add_argument(
+        "--screenshot",
+        action="store_true",
+        help="also record the holding episode for Rerun and screenshot the viewer "
+        "(needs the [viz] extra and a Vulkan driver, e.g. mesa-vulkan-drivers)",
+    )
     return p
 
 
@@ -98,7 +149,8 @@ def main(argv: list[str] | None = None) -> int:
     ok = True
     for goal, difficulty, seed in EPISODES:
         video = out / f"{goal}.mp4"
-        result = run_episode(EpisodeConfig(goal, difficulty, seed, video=video))
+        rrd = out / f"{goal}.rrd" if args.screenshot and goal == "holding" else None
+        result = run_episode(EpisodeConfig(goal, difficulty, seed, video=video, rerun=rrd))
         ok = ok and result.success and video.exists()
         summary["episodes"][goal] = {
             "difficulty": difficulty,
@@ -114,6 +166,10 @@ def main(argv: list[str] | None = None) -> int:
     strip = episode_strip(read_frames(out / "holding.mp4"), out / "episode_strip.png")
     print(f"wrote {strip}", file=sys.stderr)
     summary["files"][str(strip)] = strip.stat().st_size
+    if args.screenshot:
+        shot = viewer_screenshot(out / "holding.rrd", out / "rerun_viewer.png")
+        print(f"wrote {shot}", file=sys.stderr)
+        summary["files"][str(shot)] = shot.stat().st_size
     print(json.dumps(summary))
     return 0 if ok else 1
 

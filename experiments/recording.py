@@ -291,9 +291,56 @@ class RerunRecorder:
         self._calls_seen = 0
         self._planning_seen = 0.0
         self.rec = self.rr.RecordingStream("boxel-tamp", recording_id=str(uuid.uuid4()))
-        self.rec.save(str(self.path))
+        self.rec.save(str(self.path), default_blueprint=self.blueprint())
         self._arm = _ArmModel()
         self._log_static()
+
+    def blueprint(self) -> Any:
+        """The viewer's default layout: the world twice (boxels by kind, by belief), each
+        camera's colour and depth, the text log and the planner's times."""
+        rrb = self.rr.blueprint
+        world = ["+ world/**", "- world/cameras/**"]
+        cameras = []
+        for cam in self.scene.cameras:
+            base = f"world/cameras/{cam.name}"
+            cameras += [
+                rrb.Spatial2DView(
+                    origin=base, contents=[f"+ {base}/rgb"], name=f"{cam.name}: colour"
+                ),
+                rrb.Spatial2DView(
+                    origin=base, contents=[f"+ {base}/depth"], name=f"{cam.name}: depth [m]"
+                ),
+            ]
+        # look at the table from the front left, above the camera
+        eye = rrb.EyeControls3D(position=(1.45, -0.75, 0.85), look_target=(0.5, 0.0, 0.1))
+        return rrb.Blueprint(
+            rrb.Horizontal(
+                rrb.Vertical(
+                    rrb.Spatial3DView(
+                        origin="world",
+                        contents=[*world, "- world/belief/**"],
+                        name="boxels by kind (red object, grey shadow, cyan free)",
+                        eye_controls=eye,
+                    ),
+                    rrb.Spatial3DView(
+                        origin="world",
+                        contents=[*world, "- world/boxels/**"],
+                        name="boxels by belief (orange unknown, green known empty, purple holds)",
+                        eye_controls=eye,
+                    ),
+                ),
+                rrb.Vertical(
+                    rrb.Horizontal(*cameras)
+                    if cameras
+                    else rrb.TextDocumentView(origin="log/episode"),
+                    rrb.TextLogView(origin="log", name="actions, events, planner calls"),
+                    rrb.TimeSeriesView(origin="planner", name="planner calls and times [s]"),
+                    row_shares=[2, 3, 2],
+                ),
+                column_shares=[3, 2],
+            ),
+            collapse_panels=True,
+        )
 
     # -- static parts ---------------------------------------------------------------
     def _log_static(self) -> None:
@@ -304,7 +351,11 @@ class RerunRecorder:
         rec.log(
             "world/workspace",
             rr.Boxes3D(
-                centers=c, half_sizes=h, colors=[(200, 200, 200, 255)], labels=["workspace"]
+                centers=c,
+                half_sizes=h,
+                colors=[(200, 200, 200, 255)],
+                labels=["workspace"],
+                show_labels=False,
             ),
             static=True,
         )
@@ -475,6 +526,7 @@ class RerunRecorder:
                     half_sizes=h,
                     colors=[colour] * len(cells),
                     labels=[b.id for b in cells],
+                    show_labels=False,  # one per boxel would hide the scene; hover shows them
                 ),
             )
         belief = getattr(self.agent, "belief", None)
@@ -487,6 +539,8 @@ class RerunRecorder:
                     half_sizes=h,
                     colors=[BELIEF_COLOURS[state]] * len(cells),
                     labels=[text for _, text in cells],
+                    show_labels=False,
+                    fill_mode="solid" if state == "unknown" else None,
                 ),
             )
 

@@ -51,6 +51,13 @@ def read_back(path):
     return rows, steps
 
 
+def blueprint_entities(path) -> set[str]:
+    """Entity paths of the file's one blueprint store (the viewer's default layout)."""
+    reader = RrdReader(path)
+    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
+    return {c.entity_path for c in reader.stream(store=reader.blueprints()[0])}
+
+
 def cli_checks(path) -> int:
     """``rerun rrd verify`` passes and ``rerun rrd stats`` counts the entity paths."""
     verify = recording.rerun_cli("rrd", "verify", str(path))
@@ -107,7 +114,7 @@ def test_recorder_writes_every_entity_per_step(tmp_path, episode_world):
     assert rows["/log/events"] == 2
     meshes = [e for e in rows if re.fullmatch(r"/world/robot/\w+/visual_\d+", e)]
     assert len(meshes) >= 11  # at least one visual mesh per body
-    assert cli_checks(path) == len(rows)
+    assert cli_checks(path) == len(rows) + len(blueprint_entities(path))
 
 
 def test_belief_groups_cover_the_partition(episode_world):
@@ -168,7 +175,7 @@ def test_episode_recording_has_one_step_per_action(tmp_path):
     assert rows["/log/actions"] == frames + 1  # and how it ended
     assert rows["/planner/call_time_s"] >= 1
     assert any(f"rerun: {path}" in e for e in result.events)
-    assert cli_checks(path) == len(rows)
+    assert cli_checks(path) == len(rows) + len(blueprint_entities(path))
 
 
 # -- chosen cells of a protocol run (--rerun-dir, --rerun-cells) ------------------------------
