@@ -11,6 +11,8 @@ Entities (world frame: metres, z up):
 - ``world/workspace``, ``world/table``: static boxes.
 - ``world/cameras/<name>``: each camera's pose and pinhole, with ``rgb``
   (colour) and ``depth`` (metres along the optical axis) images per step.
+- ``world/points/<name>``: each camera's depth image back-projected to
+  world points (every 2nd pixel, returns up to 2.5 m), in the image's colours.
 - ``world/boxels/{object,shadow,free_space}``: the partition, coloured by kind.
 - ``world/belief/{unknown,known_empty,holds}``: the same boxels coloured by
   what the belief says (a shadow still unknown, known empty, holds an object;
@@ -60,6 +62,8 @@ __all__ = [
     "rerun_cli",
     "check_rerun_path",
     "belief_groups",
+    "camera_axes",
+    "depth_points",
 ]
 
 #: Boxel kinds, RGBA 0-255 (object red, shadow grey, free cyan, as in the pictures).
@@ -75,6 +79,8 @@ BELIEF_COLOURS = {
     "holds": (145, 30, 180, 220),  # the belief puts an object here (label names it)
 }
 _INSTALL_HINT = "pip install -e '.[viz]' (or pip install rerun-sdk)"
+#: Farthest depth return kept in the point cloud [m] (the table's far edge is ~1.6 m away).
+MAX_POINT_DEPTH = 2.5
 
 
 class RerunRecorderError(ExperimentError):
@@ -204,6 +210,42 @@ def _boxes(boxes: list[tuple[Any, Any]]) -> tuple[np.ndarray, np.ndarray]:
     return (lo + hi) / 2.0, (hi - lo) / 2.0
 
 
+def camera_axes(cam: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The camera's right, down and forward unit vectors (3,) in the world (RDF convention)."""
+    pos = np.asarray(cam.pos, float)
+    fwd = np.asarray(cam.target, float) - pos
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    if np.linalg.norm(right) < 1e-9:  # looking straight down
+        right = np.array([0.0, -1.0, 0.0])
+    right /= np.linalg.norm(right)
+    return right, np.cross(fwd, right), fwd
+
+
+def depth_points(
+    cam: Any, depth: np.ndarray, stride: int = 2, max_depth: float = MAX_POINT_DEPTH
+) -> tuple[np.ndarray, np.ndarray]:
+    """World points (N, 3) [m] of a depth image, and their (row, column) pixels (N, 2).
+
+    Args:
+        cam: the ``CameraSpec`` (pinhole: pos, target, fovy [deg], width, height [px]).
+        depth: (H, W) depth along the optical axis [m]; non-finite or <= 0 = no return.
+        stride: keep every ``stride``-th row and column.
+        max_depth: drop returns farther than this [m] (the floor beyond the table, the sky).
+    """
+    right, down, fwd = camera_axes(cam)
+    h, w = depth.shape
+    f = 0.5 * h / math.tan(math.radians(cam.fovy) / 2.0)
+    rows, cols = np.mgrid[0:h:stride, 0:w:stride]
+    d = depth[rows, cols]
+    keep = np.isfinite(d) & (d > 0) & (d <= max_depth)
+    rows, cols, d = rows[keep], cols[keep], d[keep]
+    x = (cols + 0.5 - w / 2.0) / f  # pixel centres, in units of depth
+    y = (rows + 0.5 - h / 2.0) / f
+    rays = fwd + x[:, None] * right + y[:, None] * down  # (N, 3)
+    return np.asarray(cam.pos, float) + d[:, None] * rays, np.stack([rows, cols], axis=1)
+
+
 def _yaw_quat_xyzw(yaw: float) -> list[float]:
     return [0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)]
 
@@ -229,6 +271,11 @@ class _ArmModel:
         self._arm_qpos = [m.jnt_qposadr[m.joint(j).id] for j in panda.ARM_JOINTS]
         self._finger_qpos = [m.jnt_qposadr[m.joint(j).id] for j in panda.FINGER_JOINTS]
         self.visual_group = panda.ROBOT_VISUAL_GROUP
+
+    def table_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centre (3,) and half extents (3,) [m] of the model's ``table`` geom."""
+        g = self.model.geom("table")
+        return self.model.geom_pos[g.id].copy(), self.model.geom_size[g.id].copy()
 
     def meshes(self, body: str) -> list[tuple[np.ndarray, np.ndarray, tuple[int, ...]]]:
         """Visual meshes of ``body`` in its frame: vertices (V, 3), faces (F, 3), RGBA 0-255."""
@@ -359,12 +406,13 @@ class RerunRecorder:
             ),
             static=True,
         )
+        pos, half = self._arm.table_box()
         top = float(scene.table_height)
         rec.log(
             "world/table",
             rr.Boxes3D(
-                centers=[[0.55, 0.0, top - 0.01]],
-                half_sizes=[[0.45, 0.6, 0.01]],
+                centers=[[pos[0], pos[1], top - half[2]]],
+                half_sizes=[half],
                 colors=[(150, 120, 90, 255)],
                 fill_mode="solid",
             ),
@@ -392,13 +440,7 @@ class RerunRecorder:
     def _log_camera(self, cam: Any) -> None:
         rr = self.rr
         pos = np.asarray(cam.pos, float)
-        fwd = np.asarray(cam.target, float) - pos
-        fwd /= np.linalg.norm(fwd)
-        right = np.cross(fwd, [0.0, 0.0, 1.0])
-        if np.linalg.norm(right) < 1e-9:  # looking straight down
-            right = np.array([0.0, -1.0, 0.0])
-        right /= np.linalg.norm(right)
-        down = np.cross(fwd, right)
+        right, down, fwd = camera_axes(cam)
         # RDF camera frame: x right, y down, z forward (the pinhole's convention)
         rot = np.stack([right, down, fwd], axis=1)  # columns: camera axes in the world
         f = 0.5 * cam.height / math.tan(math.radians(cam.fovy) / 2.0)
@@ -550,6 +592,14 @@ class RerunRecorder:
         if images.rgb is not None:
             self.rec.log(f"{base}/rgb", self.rr.Image(np.ascontiguousarray(images.rgb[..., :3])))
         depth = np.asarray(images.depth, np.float32)
+        points, pixels = depth_points(cam, depth)
+        colours = None
+        if images.rgb is not None:
+            colours = images.rgb[pixels[:, 0], pixels[:, 1], :3]
+        self.rec.log(
+            f"world/points/{cam.name}",
+            self.rr.Points3D(points, colors=colours, radii=0.002),
+        )
         depth = np.where(np.isfinite(depth), depth, 0.0).astype(np.float32)  # 0 = no return
         self.rec.log(f"{base}/depth", self.rr.DepthImage(depth, meter=1.0))
 

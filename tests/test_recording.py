@@ -29,6 +29,7 @@ PER_STEP = (
     "/world/boxels/shadow",
     "/world/cameras/front/depth",
     "/world/cameras/front/rgb",
+    "/world/points/front",
     "/world/detections",
     "/world/truth",
     *(f"/world/robot/{b}" for b in (*(f"link{i}" for i in range(8)), "hand")),
@@ -285,3 +286,22 @@ def test_headline_records_the_chosen_cells_only(tmp_path):
         "holding|semantic|d2|s1|mujoco": str(rrd / "holding_semantic_d2_s1_mujoco.rrd"),
         "holding|uniform|d2|s1|mujoco": str(rrd / "holding_uniform_d2_s1_mujoco.rrd"),
     }
+
+
+def test_depth_points_land_on_the_table_and_the_cube_tops(episode_world):
+    import numpy as np
+
+    from experiments.episode_video import project_points
+
+    scene, backend, _ = episode_world
+    cam = scene.cameras[0]
+    images = backend.render(cam.name, rgb=False, segmentation=False)
+    points, pixels = recording.depth_points(cam, images.depth, stride=1)
+    assert len(points) > 0.5 * cam.width * cam.height  # the table fills most of the view
+    assert np.percentile(points[:, 2], 50) == pytest.approx(scene.table_height, abs=1e-3)
+    uv, front = project_points(cam, points[:500])  # back to the pixels they came from
+    assert front.all()
+    assert np.abs(uv - (pixels[:500, ::-1] + 0.5)).max() < 1e-6
+    occ = scene.object("occ0")
+    near = np.linalg.norm(points[:, :2] - np.asarray(occ.pos[:2]), axis=1) < 0.01
+    assert points[near, 2].max() == pytest.approx(occ.pos[2] + occ.size[2] / 2, abs=2e-3)
