@@ -21,6 +21,7 @@ CLI_MODULES = {
     "experiments.backends",
     "experiments.bench.__main__",
     "experiments.report",
+    "experiments.media",
     "sim.render",
 }
 #: package -> the project packages it may import.
