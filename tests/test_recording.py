@@ -129,7 +129,9 @@ def test_belief_groups_cover_the_partition(episode_world):
     assert held == set(model.known)  # every detected object sits in its own boxel
 
 
-def test_missing_rerun_names_the_extra(monkeypatch):
+@pytest.fixture
+def without_rerun(monkeypatch):
+    """``import rerun`` fails as it does where rerun-sdk is not installed."""
     real_import = builtins.__import__
 
     def no_rerun(name, *args, **kwargs):
@@ -139,9 +141,24 @@ def test_missing_rerun_names_the_extra(monkeypatch):
 
     monkeypatch.delitem(sys.modules, "rerun", raising=False)
     monkeypatch.setattr(builtins, "__import__", no_rerun)
+
+
+def test_missing_rerun_names_the_extra(without_rerun):
     with pytest.raises(recording.RerunMissingError) as err:
         recording.import_rerun()
     assert "pip install -e '.[viz]'" in str(err.value)
+
+
+def test_episode_cli_without_rerun_exits_2_naming_the_extra(tmp_path, capsys, without_rerun):
+    from experiments.episode import main
+
+    path = tmp_path / "ep.rrd"
+    code = main(["--goal", "holding", "--difficulty", "2", "--seed", "0", "--rerun", str(path)])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --rerun:")
+    assert "rerun-sdk, which is not installed: pip install -e '.[viz]'" in err[0]
+    assert not path.exists()
 
 
 def test_episode_cli_refuses_a_bad_rerun_file_before_running(tmp_path, capsys):
