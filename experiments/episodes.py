@@ -383,8 +383,9 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
             from experiments.recording import RerunRecorder
 
             recording = RerunRecorder(backend, scene, config.rerun)
+        world = SimWorld(backend, scene.cameras)
         agent = SensePlanActAgent(
-            SimWorld(backend, scene.cameras),
+            recording.watch(world) if recording is not None else world,
             scene,
             AgentConfig(
                 strategy=settings["strategy"],

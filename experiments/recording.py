@@ -22,6 +22,9 @@ Entities (world frame: metres, z up):
 - ``world/robot/<body>``: the Panda's links ``link0..link7``, ``hand`` and
   the fingers, each a transform (forward kinematics of the measured joints)
   over static visual meshes.
+- ``world/commanded/hand_path``: at each motion's step, the path of the
+  hand through the joint waypoints the agent commanded (forward kinematics;
+  the measured poses are ``world/robot``).
 - ``log/actions``, ``log/events``: executed actions and the agent's events
   (plans, sense results, replans) as text.
 - ``planner/calls``, ``planner/time_s``, ``planner/call_time_s``: planner
@@ -311,6 +314,37 @@ class _ArmModel:
         }
 
 
+class _WatchedWorld:
+    """A world whose arm motions are also recorded: the joint paths the agent commands.
+
+    Everything is forwarded to ``world``; ``move``, ``pick``, ``place`` and
+    ``stack`` first hand their joint waypoints to the recorder.
+    """
+
+    def __init__(self, world: Any, recorder: RerunRecorder):
+        self._world = world
+        self._recorder = recorder
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._world, name)
+
+    def move(self, path: Any) -> Any:
+        self._recorder.commanded("move", path)
+        return self._world.move(path)
+
+    def pick(self, obj: str, approach: Any, descend: Any) -> Any:
+        self._recorder.commanded(f"pick {obj}", approach, descend)
+        return self._world.pick(obj, approach, descend)
+
+    def place(self, approach: Any, descend: Any) -> Any:
+        self._recorder.commanded("place", approach, descend)
+        return self._world.place(approach, descend)
+
+    def stack(self, support: str, approach: Any, descend: Any) -> Any:
+        self._recorder.commanded(f"stack on {support}", approach, descend)
+        return self._world.stack(support, approach, descend)
+
+
 class RerunRecorder:
     """Writes one episode to a Rerun ``.rrd`` file, one step per executed action.
 
@@ -459,6 +493,32 @@ class RerunRecorder:
         )
 
     # -- per step -------------------------------------------------------------------
+    def watch(self, world: Any) -> Any:
+        """``world`` with its arm motions recorded (hand it to the agent instead)."""
+        return _WatchedWorld(world, self)
+
+    def commanded(self, what: str, *paths: Any) -> None:
+        """Record the hand's path through the joint waypoints an action is about to follow.
+
+        Logged at the step of that action as ``world/commanded/hand_path``: the
+        forward kinematics of the commanded joints (the motion planner's path,
+        or a pick's or place's approach and descent), not a measurement.
+        """
+        qs = [np.atleast_2d(np.asarray(p, float)) for p in paths if p is not None]
+        qs = [q for q in qs if q.size]
+        if not qs:
+            return
+        opening = self.backend.gripper_opening()
+        points = [self._arm.poses(q, opening)["hand"][0] for q in np.concatenate(qs)]
+        self.rec.set_time("step", sequence=self.steps)
+        self.rec.set_time("episode_time", duration=time.monotonic() - self._t0)
+        self.rec.log(
+            "world/commanded/hand_path",
+            self.rr.LineStrips3D(
+                [np.asarray(points)], colors=[(255, 60, 200, 255)], radii=0.003, labels=[what]
+            ),
+        )
+
     def bind(self, agent: Any) -> None:
         """The agent whose belief, detections, events and planner calls are recorded."""
         self.agent = agent

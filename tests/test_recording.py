@@ -192,6 +192,8 @@ def test_episode_recording_has_one_step_per_action(tmp_path):
         assert steps[entity] == set(range(frames + 1)), entity
     assert rows["/log/actions"] == frames + 1  # and how it ended
     assert rows["/planner/call_time_s"] >= 1
+    motions = {i + 1 for i, a in enumerate(result.plan) if not a.startswith("(sense")}
+    assert steps["/world/commanded/hand_path"] >= motions  # every move, pick and place
     assert any(f"rerun: {path}" in e for e in result.events)
     assert cli_checks(path) == len(rows) + len(blueprint_entities(path))
 
