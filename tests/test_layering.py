@@ -21,6 +21,7 @@ CLI_MODULES = {
     "experiments.backends",
     "experiments.bench.__main__",
     "experiments.report",
+    "experiments.compare",
     "experiments.media",
     "sim.render",
 }
