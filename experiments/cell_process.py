@@ -15,9 +15,11 @@ import importlib
 import multiprocessing
 import multiprocessing.connection
 import os
+import shutil
 import signal
 import socket
 import sys
+import tempfile
 import threading
 import time
 import traceback
@@ -107,11 +109,16 @@ _LIVE_LOCK = threading.Lock()
 _PRELOADED: set[tuple[str, str]] = set()
 
 
-def _cell_child(spec: str, cell: dict[str, Any], conn: Any) -> None:
+def _cell_child(spec: str, cell: dict[str, Any], conn: Any, tmpdir: str) -> None:
     # Own process group: the hard kill reaches what the cell started too,
     # and the terminal's Ctrl-C goes to the runner only.
     os.setpgrp()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Every temporary file of the cell (multiprocessing's pymp-*, Fast Downward's
+    # work dirs, those of processes it starts) goes into a folder the parent
+    # removes when the cell ends, killed or not.
+    os.environ["TMPDIR"] = tmpdir
+    tempfile.tempdir = tmpdir
     try:
         func = resolve_cell_function(spec)
         record = func(dict(cell))
@@ -200,7 +207,8 @@ def run_cell_isolated(
     receiver, sender = ctx.Pipe(duplex=False)
     # keys a Cell does not hold (a RecordedCell's ``rerun``) go on to the cell function
     given = {**cell, **c.to_dict()}
-    proc = ctx.Process(target=_cell_child, args=(spec, given, sender), daemon=True)
+    tmpdir = tempfile.mkdtemp(prefix="boxel-cell-")
+    proc = ctx.Process(target=_cell_child, args=(spec, given, sender, tmpdir), daemon=True)
     t0 = time.monotonic()
     proc.start()
     sender.close()
@@ -220,6 +228,7 @@ def run_cell_isolated(
         with _LIVE_LOCK:
             _LIVE_GROUPS.discard(proc.pid)
         receiver.close()
+        shutil.rmtree(tmpdir, ignore_errors=True)
         if message is None:
             _sweep_planner_files()
     elapsed = time.monotonic() - t0

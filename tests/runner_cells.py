@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 
@@ -83,3 +84,14 @@ def rerun_echo_cell(cell: dict[str, Any]) -> dict[str, Any]:
     record = record_cell(cell)
     record["rerun_given"] = cell.get("rerun")
     return record
+
+
+def temp_making_sleeper_cell(cell: dict[str, Any]) -> dict[str, Any]:
+    """Makes multiprocessing's pymp-* folder and a temp file, writes where to ``arm``, then hangs."""
+    import multiprocessing.util
+    import tempfile
+
+    made = [multiprocessing.util.get_temp_dir(), tempfile.mkstemp(prefix="cell-")[1]]
+    Path(cell["arm"]).write_text("\n".join(made))
+    time.sleep(30)
+    return {}
