@@ -119,6 +119,8 @@ def _cell_child(spec: str, cell: dict[str, Any], conn: Any, tmpdir: str) -> None
     # removes when the cell ends, killed or not.
     os.environ["TMPDIR"] = tmpdir
     tempfile.tempdir = tmpdir
+    # a forked child inherits the fork server's cached pymp-* folder: use its own
+    multiprocessing.current_process()._config.pop("tempdir", None)
     try:
         func = resolve_cell_function(spec)
         record = func(dict(cell))
