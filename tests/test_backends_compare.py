@@ -8,11 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from experiments.backends import (
-    comparison_cells,
+from experiments.backend_pairs import (
     first_event_difference,
     first_plan_difference,
-    main,
     object_poses,
     pair_records,
     parting_kind,
@@ -20,6 +18,7 @@ from experiments.backends import (
     quaternion_angle,
     summarise,
 )
+from experiments.backends import comparison_cells, main
 
 
 def record(
