@@ -31,6 +31,8 @@ from unified_planning.io import PDDLWriter
 from planning.errors import PlanningError
 from planning.task.domain import ACTION_COSTS
 from planning.task.fd_resident import ResidentFastDownward, register
+from planning.task.problem import to_up_problem
+from planning.task.sas import boxel_sas_task
 
 __all__ = [
     "FDError",
@@ -41,6 +43,7 @@ __all__ = [
     "PddlExporter",
     "SEARCH_PRESETS",
     "DRIVERS",
+    "TRANSLATORS",
 ]
 
 # Named searches; anything else is passed to FD as a --search string (no spaces: UP splits on them).
@@ -54,6 +57,11 @@ SEARCH_PRESETS = {
 # How FD is run: "resident" (translator server + direct search binary) or
 # "subprocess" (up-fast-downward's stock engine: the fast-downward.py driver)
 DRIVERS = ("resident", "subprocess")
+
+# Who grounds a task given as facts (FastDownward.solve_facts) for the resident
+# driver: "boxel" (planning.task.sas: our facts straight into SAS+, FD's search
+# binary only) or "fast-downward" (a UP problem, PDDL, FD's own translator)
+TRANSLATORS = ("boxel", "fast-downward")
 
 
 class FDError(PlanningError, ValueError):
@@ -107,12 +115,18 @@ class FDConfig:
             so a kill of the caller's process group does not reach it and a
             hard-killed caller leaves its ``/tmp/tmp*`` directory: a reference
             for comparisons, not for runs that may be killed).
+        translator: how :meth:`FastDownward.solve_facts` grounds a task with
+            the resident driver: ``"boxel"`` (default: :mod:`planning.task.sas`
+            writes the ground task, only FD's search runs) or
+            ``"fast-downward"`` (a unified-planning problem through FD's own
+            translator). The subprocess driver always uses FD's translator.
     """
 
     search: str = "lama-first"
     timeout_s: float = 30.0
     export_dir: str | None = None
     driver: str = "resident"
+    translator: str = "boxel"
 
     def __post_init__(self) -> None:
         if not self.search or not isinstance(self.search, str):
@@ -124,6 +138,11 @@ class FDConfig:
             raise FDError(
                 f"unknown Fast Downward driver {self.driver!r}; allowed: {', '.join(DRIVERS)}",
                 self.driver,
+            )
+        if self.translator not in TRANSLATORS:
+            raise FDError(
+                f"unknown translator {self.translator!r}; allowed: {', '.join(TRANSLATORS)}",
+                self.translator,
             )
         if not self.timeout_s > 0:
             raise FDError(f"timeout_s must be > 0, got {self.timeout_s!r}", self.timeout_s)
@@ -212,6 +231,38 @@ class FastDownward:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+    def solve_facts(self, domain, tf, timeout_s: float | None = None) -> FDResult:
+        """Plan for the facts ``tf`` over ``domain`` (a :class:`planning.task.domain.BoxelDomain`).
+
+        With the resident driver and the ``boxel`` translator the task goes
+        straight from the facts to SAS+ (no unified-planning problem, no
+        PDDL, no translator process); otherwise through :func:`to_up_problem`
+        and :meth:`solve`. Never raises for planner outcomes.
+        """
+        if self.config.driver != "resident" or self.config.translator != "boxel":
+            return self.solve(to_up_problem(domain, tf), timeout_s)
+        timeout = self.config.timeout_s if timeout_s is None else max(1e-3, float(timeout_s))
+        init_facts = len(tf.init)
+        self.calls += 1
+        start = time.perf_counter()
+        try:
+            task = boxel_sas_task(tf, domain.protect_unknown_views)
+            res = self._engine.solve_sas(task.text, timeout=timeout)
+        except Exception as e:  # bad names, an unknown alias, a server that will not start
+            return FDResult(
+                FDStatus.ERROR, (), None, time.perf_counter() - start, None, init_facts, repr(e)
+            )
+        total = time.perf_counter() - start
+        status = _STATUS.get(res.status, FDStatus.ERROR)
+        actions = res.actions if status is FDStatus.SOLVED and res.actions is not None else ()
+        cost = sum(ACTION_COSTS[name] for name, _ in actions) if status is FDStatus.SOLVED else None
+        message = "" if status is FDStatus.SOLVED else _tail(res.log)
+        if self.exporter is not None:
+            self.exporter.write(
+                to_up_problem(domain, tf), actions if status is FDStatus.SOLVED else None
+            )
+        return FDResult(status, actions, cost, total, res.search_s, init_facts, message)
 
     def solve(self, problem, timeout_s: float | None = None) -> FDResult:
         """Plan for ``problem`` within ``timeout_s`` [s] (default: the config's).

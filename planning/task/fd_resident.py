@@ -57,6 +57,7 @@ import sys
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import unified_planning as up
@@ -67,6 +68,7 @@ from up_fast_downward import FastDownwardPDDLPlanner
 
 __all__ = [
     "ResidentFastDownward",
+    "SasSearchResult",
     "TranslatorServer",
     "translator_server",
     "work_root",
@@ -480,6 +482,45 @@ class ResidentFastDownward(FastDownwardPDDLPlanner):
                 logs.append(f"search exit code: {rc}")
             return self._result(status, plan, logs, t1 - t0, t2 - t1)
 
+    def solve_sas(self, sas_text: str, timeout: float | None = None) -> SasSearchResult:
+        """Run the search binary on a ground task already in SAS+ form (no translator).
+
+        For callers that ground the task themselves (:mod:`planning.task.sas`);
+        same server, options, exit codes and kill-safety as :meth:`solve`.
+
+        Args:
+            sas_text: the task, as Fast Downward's translator would write ``output.sas``.
+            timeout: wall-clock limit [s], or None.
+        """
+        deadline = None if timeout is None else time.monotonic() + float(timeout)
+        search = self._search_options()  # an unknown alias fails before any process runs
+        server = translator_server()
+        with tempfile.TemporaryDirectory(prefix="call-", dir=work_root()) as tmp:
+            sas = os.path.join(tmp, "output.sas")
+            with open(sas, "w") as f:
+                f.write(sas_text)
+            plan_file = os.path.join(tmp, "plan.txt")
+            cmd = [str(_SEARCH_BIN), *search, "--internal-plan-file", plan_file]
+            if self._fd_search_time_limit is not None:
+                limit = time.monotonic() + _seconds(self._fd_search_time_limit)
+                deadline = limit if deadline is None else min(deadline, limit)
+            log_path = os.path.join(tmp, "search.log")
+            t0 = time.monotonic()
+            rc, timed_out = server.search(cmd, sas, log_path, tmp, deadline)
+            search_s = time.monotonic() - t0
+            log = _read(log_path)
+            found = _plan_path(plan_file)
+            actions = _plan_actions(_read(found)) if found is not None else None
+        if timed_out:
+            status = UPStatus.TIMEOUT
+            log += "\nsearch killed at the timeout"
+        else:
+            status = _search_status(rc, actions is not None)
+            if status is UPStatus.INTERNAL_ERROR:
+                log += f"\nsearch exit code: {rc}"
+        log += f"\nSearch wall time: {search_s:.4f}s\nPlanner time: {search_s:.4f}s\n"
+        return SasSearchResult(status, actions if status in _SOLVED else None, log, search_s)
+
     def _result(self, status, plan, logs, translate_s, search_s) -> PlanGenerationResult:
         planner = translate_s + search_s
         text = "\n".join(x for x in logs if x)
@@ -492,6 +533,54 @@ class ResidentFastDownward(FastDownwardPDDLPlanner):
             log_messages=[LogMessage(LogLevel.INFO, text)],
             metrics={"engine_internal_time": str(planner)},
         )
+
+
+@dataclass(frozen=True)
+class SasSearchResult:
+    """One search on a SAS+ task (:meth:`ResidentFastDownward.solve_sas`).
+
+    Attributes:
+        status: unified-planning's status, mapped from FD's exit code as for :meth:`solve`.
+        actions: the plan as (operator name, argument names), or None.
+        log: the search's output and its wall time.
+        search_s: wall time of the search process [s].
+    """
+
+    status: UPStatus
+    actions: tuple[tuple[str, tuple[str, ...]], ...] | None
+    log: str
+    search_s: float
+
+
+_SOLVED = (UPStatus.SOLVED_SATISFICING, UPStatus.SOLVED_OPTIMALLY)
+
+
+def _search_status(rc: int, plan_found: bool) -> UPStatus:
+    """FD's search exit code as up-fast-downward maps it (satisficing, with a metric)."""
+    if rc in (0, 1, 2, 3):
+        return UPStatus.SOLVED_SATISFICING if plan_found else UPStatus.UNSOLVABLE_INCOMPLETELY
+    if rc in (10, 11):
+        return UPStatus.UNSOLVABLE_PROVEN
+    if rc in (12, 13):
+        return UPStatus.UNSOLVABLE_INCOMPLETELY
+    if rc == 34:
+        return UPStatus.UNSUPPORTED_PROBLEM
+    if rc in (21, 23):
+        return UPStatus.TIMEOUT
+    if rc in (20, 22, 24):
+        return UPStatus.MEMOUT
+    return UPStatus.INTERNAL_ERROR
+
+
+def _plan_actions(text: str) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """``(name arg ...)`` lines of a plan file as (name, args); comments skipped."""
+    out = []
+    for line in text.splitlines():
+        line = line.strip()
+        if line.startswith("(") and line.endswith(")"):
+            name, *args = line[1:-1].split()
+            out.append((name, tuple(args)))
+    return tuple(out)
 
 
 def _seconds(limit) -> float:

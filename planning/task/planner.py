@@ -45,6 +45,9 @@ class PlannerConfig:
         export_pddl: directory for plain-PDDL exports of every call, or None.
         fd_driver: how Fast Downward runs: ``"resident"`` (default) or
             ``"subprocess"`` (see ``planning.task.fd.DRIVERS``).
+        fd_translator: who grounds each task for the resident driver:
+            ``"boxel"`` (default: our facts straight into SAS+) or
+            ``"fast-downward"`` (FD's translator; see ``planning.task.fd.TRANSLATORS``).
         ik: IK settings; motion: motion-planning settings.
     """
 
@@ -56,6 +59,7 @@ class PlannerConfig:
     protect_unknown_views: bool = True
     export_pddl: str | None = None
     fd_driver: str = "resident"
+    fd_translator: str = "boxel"
     ik: IKConfig = IKConfig()
     motion: MotionConfig = MotionConfig()
 
@@ -89,7 +93,13 @@ class TaskPlanner:
         self.domain = BoxelDomain.build(self.env, config.protect_unknown_views)
         self.fd = FastDownward(
             self.env,
-            FDConfig(config.search, config.fd_timeout_s, config.export_pddl, config.fd_driver),
+            FDConfig(
+                config.search,
+                config.fd_timeout_s,
+                config.export_pddl,
+                config.fd_driver,
+                config.fd_translator,
+            ),
         )
         self._relaxed: BoxelDomain | None = None
         self._ik: ArmIK | None = None

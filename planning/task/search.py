@@ -510,7 +510,6 @@ class LazySolver:
             if remaining <= 0:
                 return self._finish(result, PlanStatus.TIMED_OUT, start, level, "deadline reached")
             tf, optimistic = self._problem(level)
-            problem = to_up_problem(self.domain, tf)
             limit = remaining
             if self.fd_results and level < self.config.max_effort:
                 first = self.fd_results[0].total_time_s
@@ -518,7 +517,7 @@ class LazySolver:
                     remaining,
                     max(self.config.min_call_timeout_s, self.config.call_timeout_factor * first),
                 )
-            fd = self.fd.solve(problem, timeout_s=limit)
+            fd = self.fd.solve_facts(self.domain, tf, timeout_s=limit)
             self.fd_results.append(fd)
             if fd.status is FDStatus.TIMEOUT and limit >= remaining:
                 return self._finish(result, PlanStatus.TIMED_OUT, start, level, fd.message)

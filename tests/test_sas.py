@@ -1,0 +1,170 @@
+"""Tests of planning.task.sas: our facts grounded straight into SAS+ agree with FD's translator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from unified_planning.engines import SequentialPlanValidator, ValidationResultStatus
+from unified_planning.environment import Environment, get_environment
+from unified_planning.plans import ActionInstance, SequentialPlan
+
+from boxels.partition import build_partition
+from planning.belief import Belief
+from planning.errors import PlanningError
+from planning.task.domain import BoxelDomain
+from planning.task.fd import FastDownward, FDConfig, FDStatus
+from planning.task.problem import GoalSpec, TaskFacts, task_facts, to_up_problem
+from planning.task.sas import boxel_sas_task
+from planning.task.scene import PlanningScene
+from planning.task.search import LazyConfig, LazySolver
+from planning.task.streams import thesis_streams
+from sim.scenes import generate_scene
+
+HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+
+
+@pytest.fixture(scope="module")
+def env():
+    env = Environment()
+    env.credits_stream = None
+    return env
+
+
+@pytest.fixture(scope="module")
+def engines(env):
+    with (
+        FastDownward(env, FDConfig(translator="boxel")) as ours,
+        FastDownward(env, FDConfig(translator="fast-downward")) as theirs,
+    ):
+        yield ours, theirs
+
+
+def _valid(tf: TaskFacts, actions, protect: bool) -> bool:
+    """Whether unified-planning's validator accepts ``actions`` for ``tf``."""
+    env = get_environment()  # UP 1.3's grounder builds actions in the global environment
+    env.credits_stream = None
+    problem = to_up_problem(BoxelDomain.build(env, protect), tf)
+    objs = {o.name: o for o in problem.all_objects}
+    plan = SequentialPlan(
+        [ActionInstance(problem.action(n), [objs[a] for a in args]) for n, args in actions],
+        environment=env,
+    )
+    with SequentialPlanValidator(environment=env) as validator:
+        return validator.validate(problem, plan).status is ValidationResultStatus.VALID
+
+
+def _first_call_facts(domain, goal: str, difficulty: int, seed: int) -> TaskFacts:
+    """The facts of a planner's first Fast Downward call on a generated scene (optimistic streams)."""
+    scene = generate_scene(goal, difficulty, seed)
+    vis = scene.visible_only()
+    target = scene.goal.get("target")
+    hidden = {target: scene.object(target).size} if target and scene.object(target).hidden else {}
+    belief = Belief.from_partition(build_partition(vis, "semantic"), vis, hidden=hidden)
+    g = GoalSpec.from_dict(scene.goal)
+    ps = PlanningScene(belief)
+    solver = LazySolver(
+        domain,
+        task_facts(belief, g),
+        thesis_streams(ps, set(g.on)),
+        ps.initial_state(),
+        HOME,
+        None,
+        LazyConfig(),
+        ps,
+    )
+    tf, _ = solver._problem(0)
+    return tf
+
+
+def _unstack_facts() -> TaskFacts:
+    """Cube a on cube b; the goal is to hold b: pick a first (which clears b), put it down."""
+    tf = TaskFacts()
+    tf.objects.update(
+        Boxel=["ba", "bb", "bf"],
+        Obj=["a", "b"],
+        Config=["q0", "qa", "qb", "qf"],
+        Grasp=["g"],
+        Trajectory=["t"],
+    )
+    tf.init |= {
+        ("is_object", "ba"), ("is_object", "bb"), ("is_free_space", "bf"), ("on_surface", "bf"),
+        ("obj_at_boxel", "a", "a"), ("obj_at_boxel_KIF", "a", "a"), ("on", "a", "b"),
+        ("obj_at_boxel", "b", "bb"), ("obj_at_boxel_KIF", "b", "bb"), ("on_table", "b"),
+        ("obj_pose_known", "a"), ("obj_pose_known", "b"), ("clear", "a"), ("handempty",),
+        ("at_config", "q0"), ("boxel_fits", "a", "bf"),
+        ("config_for_boxel", "qa", "a"), ("config_for_boxel", "qb", "bb"),
+        ("config_for_boxel", "qf", "bf"),
+        ("kin_solution", "a", "a", "g", "qa"), ("kin_solution", "a", "bf", "g", "qf"),
+        ("kin_solution", "b", "bb", "g", "qb"),
+    }  # fmt: skip
+    for q1 in ("q0", "qa", "qb", "qf"):
+        for q2 in ("qa", "qb", "qf"):
+            if q1 != q2:
+                tf.init.add(("motion", q1, q2, "t"))
+    tf.goal = [("holding", "b")]
+    return tf
+
+
+def test_conditional_effects_of_pick_clear_the_support(env, engines):
+    ours, _ = engines
+    domain = BoxelDomain.build(env)
+    tf = _unstack_facts()
+    res = ours.solve_facts(domain, tf)
+    assert res.status is FDStatus.SOLVED, res.message
+    assert [n for n, _ in res.actions] == ["move", "pick", "move", "place", "move", "pick"]
+    assert _valid(tf, res.actions, True)
+    tf.init.discard(("kin_solution", "a", "bf", "g", "qf"))  # nowhere to put a down
+    assert ours.solve_facts(domain, tf).status is FDStatus.UNSOLVABLE
+
+
+@pytest.mark.parametrize("protect", [True, False])
+@pytest.mark.parametrize(
+    "goal,difficulty,seed",
+    [("holding", 4, 0), ("holding", 4, 1), ("holding", 3, 2), ("stack", 3, 0),
+     ("find-and-tray-stack", 4, 0), ("find-and-tray-stack", 5, 3)],
+)  # fmt: skip
+def test_agrees_with_fast_downwards_translator(env, engines, goal, difficulty, seed, protect):
+    ours, theirs = engines
+    domain = BoxelDomain.build(env, protect)
+    tf = _first_call_facts(domain, goal, difficulty, seed)
+    mine, ref = ours.solve_facts(domain, tf), theirs.solve_facts(domain, tf)
+    assert mine.status is ref.status
+    if mine.status is FDStatus.SOLVED:
+        assert _valid(tf, mine.actions, protect)
+        assert mine.init_facts == ref.init_facts == len(tf.init)
+
+
+def test_protected_views_refuse_the_only_cell(env, engines):
+    ours, theirs = engines
+    tf = _unstack_facts()
+    # a hidden cube whose pose is unknown, maybe in shadow s, which b hides until it is held
+    tf.objects["Obj"].append("h")
+    tf.objects["Boxel"].append("s")
+    tf.init |= {
+        ("is_shadow", "s"),
+        ("blocks_view_at", "a", "bf", "s"),
+        ("blocks_view_at", "b", "bb", "s"),
+    }
+    for protect, expected in ((True, FDStatus.UNSOLVABLE), (False, FDStatus.SOLVED)):
+        domain = BoxelDomain.build(env, protect)
+        assert ours.solve_facts(domain, tf).status is expected
+        assert theirs.solve_facts(domain, tf).status is expected
+
+
+def test_task_size_and_bad_names():
+    task = boxel_sas_task(_unstack_facts())
+    assert task.text.startswith("begin_version\n3\nend_version")
+    assert task.operators == 9 + 3 + 1  # a move per motion, a pick per kin_solution, 1 place
+    tf = _unstack_facts()
+    tf.objects["Obj"].append("bad name")
+    with pytest.raises(PlanningError, match="'bad name'"):
+        boxel_sas_task(tf)
+
+
+def test_timeout_and_bad_search_are_statuses(env):
+    domain = BoxelDomain.build(env)
+    with FastDownward(env, FDConfig(search="no_such_search()")) as fd:
+        res = fd.solve_facts(domain, _unstack_facts())
+        assert res.status is FDStatus.ERROR and res.message
+    with FastDownward(env) as fd:
+        assert fd.solve_facts(domain, _unstack_facts(), timeout_s=0.001).status is FDStatus.TIMEOUT
