@@ -10,16 +10,24 @@ Figures (medians over repetitions; this machine is shared, so medians, not means
   cells); ``call_semantic_stack`` / ``call_uniform_stack``: a 5-cube stack
   goal, semantic vs uniform at leaf 0.052 m (~1300-1400 cells, the thesis's
   stack scale).
+* ``call_semantic_fd_translator``: ``call_semantic`` with the resident
+  driver but Fast Downward's own translator (``FDConfig(translator=
+  "fast-downward")``: a unified-planning problem, UP's PDDL writer, FD's
+  translator in the resident server) instead of our direct SAS+ grounding
+  (``planning.task.sas``).
 * ``call_semantic_subprocess``: ``call_semantic`` with up-fast-downward's
   stock engine (``FDConfig(driver="subprocess")``: one ``fast-downward.py``
-  driver process, which starts the translator's own interpreter, per call),
-  for the speed-up of the default resident driver (``planning.task.fd_resident``).
+  driver process, which starts the translator's own interpreter, per call).
+  The three semantic-call figures are measured interleaved (per repetition,
+  each scene with each engine in turn), so load on the shared machine hits
+  them alike.
 * ``full_lazy`` / ``full_eager``: a complete plan for a holding scene with a
   hidden target, streams included (grasps, mink IK, OMPL motions), through
   ``TaskPlanner.solve``; lazy (focused) and eager stream evaluation.
 
-Targets of issue 5 are printed with PASS/FAIL: one call at semantic scale
-<= 0.3 s (median, problem construction included), a full plan <= 2 s.
+Targets are printed with PASS/FAIL: issue 16's one call at semantic scale
+<= 0.040 s (median, problem construction included) and the stock driver at
+least 6x slower; issue 5's full plan <= 2 s.
 
 Each figure prints with its sample size, median, p90 and the grounded
 initial facts per call (the thesis's representation-size metric).
@@ -35,8 +43,11 @@ import time
 
 import numpy as np
 
+from planning.task.fd import TRANSLATORS
+
 HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
-TARGET_CALL_S = 0.3
+TARGET_CALL_S = 0.040
+TARGET_RATIO = 6.0
 TARGET_FULL_S = 2.0
 
 
@@ -66,7 +77,7 @@ def _summary(samples: list[float], **extra) -> dict:
 
 def _one_call(planner, belief, goal) -> tuple[float, float, int, str]:
     """Problem construction + one Fast Downward call; (total [s], FD [s], init facts, status)."""
-    from planning.task.problem import GoalSpec, task_facts, to_up_problem
+    from planning.task.problem import GoalSpec, task_facts
     from planning.task.scene import PlanningScene
     from planning.task.search import LazyConfig, LazySolver
     from planning.task.streams import thesis_streams
@@ -85,44 +96,59 @@ def _one_call(planner, belief, goal) -> tuple[float, float, int, str]:
         ps,
     )
     tf, _ = solver._problem(0)
-    problem = to_up_problem(planner.domain, tf)
-    res = planner.fd.solve(problem)
+    res = planner.fd.solve_facts(planner.domain, tf)
     return time.perf_counter() - t0, res.total_time_s, res.init_facts, res.status.value
 
 
 def bench_calls(
     planner, goal: str, difficulty: int, strategy: str, leaf, seeds, reps: int, progress
 ) -> dict:
-    times, fd_times, facts, cells, statuses, objects = [], [], [], [], set(), set()
-    for seed in seeds:
-        scene, part, belief = _belief(goal, difficulty, seed, strategy, leaf)
-        objects.add(len(belief.objects))
-        cells.append(len(part.boxels))
-        for _ in range(reps):
-            total, fd_s, n, status = _one_call(planner, belief, scene.goal)
-            times.append(total)
-            fd_times.append(fd_s)
-            facts.append(n)
-            statuses.add(status)
-            progress()
-    return _summary(
-        times,
-        fd_median_s=float(np.median(fd_times)),
-        goal=f"{goal} {difficulty}",
-        strategy=strategy,
-        boxels=[min(cells), max(cells)],
-        objects=sorted(objects),
-        init_facts=[min(facts), max(facts)],
-        statuses=sorted(statuses),
-        leaf=leaf or "auto",
-    )
+    return bench_calls_interleaved(
+        {"": planner}, goal, difficulty, strategy, leaf, seeds, {"": reps}, progress
+    )[""]
 
 
-def bench_full(eager: bool, seeds, reps: int, progress, driver: str = "resident") -> dict:
+def bench_calls_interleaved(
+    planners: dict, goal: str, difficulty: int, strategy: str, leaf, seeds, reps: dict, progress
+) -> dict:
+    """One figure per planner (name -> planner), ``reps[name]`` calls per scene, interleaved."""
+    scenes = [_belief(goal, difficulty, seed, strategy, leaf) for seed in seeds]
+    rows = {name: ([], [], [], set()) for name in planners}  # times, FD times, facts, statuses
+    for rep in range(max(reps.values())):
+        for scene, _, belief in scenes:
+            for name, planner in planners.items():
+                if rep >= reps[name]:
+                    continue
+                total, fd_s, n, status = _one_call(planner, belief, scene.goal)
+                times, fd_times, facts, statuses = rows[name]
+                times.append(total)
+                fd_times.append(fd_s)
+                facts.append(n)
+                statuses.add(status)
+                progress()
+    cells = [len(part.boxels) for _, part, _ in scenes]
+    objects = sorted({len(belief.objects) for _, _, belief in scenes})
+    return {
+        name: _summary(
+            times,
+            fd_median_s=float(np.median(fd_times)),
+            goal=f"{goal} {difficulty}",
+            strategy=strategy,
+            boxels=[min(cells), max(cells)],
+            objects=objects,
+            init_facts=[min(facts), max(facts)],
+            statuses=sorted(statuses),
+            leaf=leaf or "auto",
+        )
+        for name, (times, fd_times, facts, statuses) in rows.items()
+    }
+
+
+def bench_full(eager: bool, seeds, reps: int, progress, translator: str = "boxel") -> dict:
     from planning.task.planner import PlannerConfig, TaskPlanner
 
     times, calls, facts, solved, streams = [], [], [], 0, []
-    with TaskPlanner(PlannerConfig(eager=eager, fd_driver=driver)) as planner:
+    with TaskPlanner(PlannerConfig(eager=eager, fd_translator=translator)) as planner:
         for seed in seeds:
             scene, part, belief = _belief("holding", 3, seed, "semantic")
             for _ in range(reps):
@@ -145,11 +171,17 @@ def bench_full(eager: bool, seeds, reps: int, progress, driver: str = "resident"
 def _targets(out: dict) -> dict:
     call = out["call_semantic"]["median_s"]
     full = out["full_lazy"]["median_s"]
+    ratio = out["call_semantic_subprocess"]["median_s"] / call
     return {
         "call_semantic_median_s": {
             "value": call,
             "target": f"<= {TARGET_CALL_S}",
             "pass": call <= TARGET_CALL_S,
+        },
+        "subprocess_over_call_semantic": {
+            "value": ratio,
+            "target": f">= {TARGET_RATIO}",
+            "pass": ratio >= TARGET_RATIO,
         },
         "full_lazy_median_s": {
             "value": full,
@@ -172,10 +204,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--quick", action="store_true", help="1 seed, 3 reps: a smoke run")
     parser.add_argument(
-        "--driver",
-        choices=("resident", "subprocess"),
-        default="resident",
-        help="Fast Downward driver of every figure but call_semantic_subprocess (default resident)",
+        "--translator",
+        choices=TRANSLATORS,
+        default="boxel",
+        help="who grounds the tasks of every figure but the two comparison ones (default boxel: "
+        "our facts straight into SAS+; fast-downward: FD's translator)",
     )
     args = parser.parse_args(argv)
     if args.reps < 1 or args.seeds < 1:
@@ -190,18 +223,39 @@ def main(argv: list[str] | None = None) -> int:
 
     n = len(seeds)
     bar = tqdm(
-        total=n * (reps + few * 4 + reps * 2), desc="bench planner", unit="run", file=sys.stderr
+        total=n * (3 * reps + few * 3 + reps * 2), desc="bench planner", unit="run", file=sys.stderr
     )
 
     def progress() -> None:
         bar.update(1)
 
     out: dict = {}
-    with TaskPlanner(PlannerConfig(fd_driver=args.driver)) as planner:
-        bar.set_postfix_str("one call, semantic")
-        out["call_semantic"] = bench_calls(
-            planner, "holding", 4, "semantic", None, seeds, reps, progress
+    compared = {
+        "call_semantic": PlannerConfig(fd_translator=args.translator),
+        "call_semantic_fd_translator": PlannerConfig(fd_translator="fast-downward"),
+        "call_semantic_subprocess": PlannerConfig(fd_driver="subprocess"),
+    }
+    if args.translator == "fast-downward":
+        del compared["call_semantic_fd_translator"]  # the same as call_semantic
+    planners = {name: TaskPlanner(config) for name, config in compared.items()}
+    try:
+        bar.set_postfix_str("one call, semantic, engines interleaved")
+        out.update(
+            bench_calls_interleaved(
+                planners,
+                "holding",
+                4,
+                "semantic",
+                None,
+                seeds,
+                dict.fromkeys(planners, reps),
+                progress,
+            )
         )
+    finally:
+        for p in planners.values():
+            p.close()
+    with TaskPlanner(PlannerConfig(fd_translator=args.translator)) as planner:
         bar.set_postfix_str("one call, uniform (auto leaf)")
         out["call_uniform"] = bench_calls(
             planner, "holding", 4, "uniform", None, seeds, few, progress
@@ -214,38 +268,39 @@ def main(argv: list[str] | None = None) -> int:
         out["call_uniform_stack"] = bench_calls(
             planner, "stack", 5, "uniform", 0.052, seeds, few, progress
         )
-    other = "subprocess" if args.driver == "resident" else "resident"
-    with TaskPlanner(PlannerConfig(fd_driver=other)) as planner:
-        bar.set_postfix_str(f"one call, semantic, {other} driver")
-        out[f"call_semantic_{other}"] = bench_calls(
-            planner, "holding", 4, "semantic", None, seeds, few, progress
-        )
     bar.set_postfix_str("full plan, lazy")
-    out["full_lazy"] = bench_full(False, seeds, reps, progress, args.driver)
+    out["full_lazy"] = bench_full(False, seeds, reps, progress, args.translator)
     bar.set_postfix_str("full plan, eager")
-    out["full_eager"] = bench_full(True, seeds, reps, progress, args.driver)
+    out["full_eager"] = bench_full(True, seeds, reps, progress, args.translator)
     bar.close()
-    out["driver"] = args.driver
+    out["translator"] = args.translator
     out["load_average_at_end"] = list(os.getloadavg())
     out["targets"] = _targets(out)
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"Fast Downward driver: {args.driver}; load average at end {os.getloadavg()[0]:.1f}")
+        print(
+            f"Fast Downward: resident driver, {args.translator} translator; "
+            f"load average at end {os.getloadavg()[0]:.1f}"
+        )
         for name, fig in out.items():
             if not isinstance(fig, dict) or "median_s" not in fig:
                 continue
             rest = {k: v for k, v in fig.items() if k not in ("n", "median_s", "p90_s", "min_s")}
             print(
-                f"{name:25s} n={fig['n']:3d} median {fig['median_s']:.3f} s  p90 {fig['p90_s']:.3f} s  {rest}"
+                f"{name:28s} n={fig['n']:3d} median {fig['median_s']:.3f} s  p90 {fig['p90_s']:.3f} s  {rest}"
             )
-        sub = out.get("call_semantic_subprocess")
-        if sub:
-            ratio = sub["median_s"] / out["call_semantic"]["median_s"]
-            print(
-                f"resident driver speed-up at semantic scale: {ratio:.2f}x (subprocess / resident median)"
-            )
-        print("targets (issue 5):")
+        call = out["call_semantic"]["median_s"]
+        for name, label in (
+            ("call_semantic_fd_translator", "resident driver with FD's translator"),
+            ("call_semantic_subprocess", "stock up-fast-downward driver"),
+        ):
+            if name in out:
+                print(
+                    f"call_semantic is {out[name]['median_s'] / call:.2f}x faster than the {label} "
+                    "(medians, interleaved runs)"
+                )
+        print("targets (issues 16 and 5):")
         for name, t in out["targets"].items():
             print(
                 f"  [{'PASS' if t['pass'] else 'FAIL'}] {name}: {t['value']:.3f} (target {t['target']})"
