@@ -168,3 +168,33 @@ def test_timeout_and_bad_search_are_statuses(env):
         assert res.status is FDStatus.ERROR and res.message
     with FastDownward(env) as fd:
         assert fd.solve_facts(domain, _unstack_facts(), timeout_s=0.001).status is FDStatus.TIMEOUT
+
+
+def test_a_grasp_blocking_neighbour_must_move_first(env, engines):
+    """b's every grasp is in a's fingers' way while a stands at ba: a goes first."""
+    tf = _unstack_facts()
+    tf.init -= {("on", "a", "b"), ("obj_at_boxel", "a", "a"), ("obj_at_boxel_KIF", "a", "a")}
+    tf.init |= {
+        ("obj_at_boxel", "a", "ba"),
+        ("obj_at_boxel_KIF", "a", "ba"),
+        ("on_table", "a"),
+        ("clear", "b"),
+        ("kin_solution", "a", "ba", "g", "qa"),
+        ("config_for_boxel", "qa", "ba"),
+    }
+    domain = BoxelDomain.build(env)
+    for fd in engines:
+        assert fd.solve_facts(domain, tf).actions == (
+            ("move", ("q0", "qb", "bb", "t")),
+            ("pick", ("b", "bb", "g", "qb")),
+        )
+    tf.init.add(("grasp_blocked_by", "b", "bb", "a", "ba"))
+    for fd in engines:
+        res = fd.solve_facts(domain, tf)
+        assert res.status is FDStatus.SOLVED
+        assert [(n, args[0]) for n, args in res.actions if n != "move"] == [
+            ("pick", "a"),
+            ("place", "a"),
+            ("pick", "b"),
+        ]
+        assert _valid(tf, res.actions, True)

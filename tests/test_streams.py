@@ -141,3 +141,17 @@ def test_grasp_clearance_depends_on_where_neighbours_are(setup):
     )
     crowded = state.moved(other, tuple(np.asarray(pos) + offset), yaw)
     assert not grasp_clear(ps, occ, grasp, crowded)
+
+
+def test_grasp_blocking_facts_name_a_neighbour_in_every_grasps_way(setup):
+    from planning.task.streams import grasp_blocking_facts
+
+    _, belief, ps, _ = setup
+    state = ps.initial_state()
+    assert grasp_blocking_facts(ps, state) == set()  # this scene's cubes stand apart
+    known = [n for n, _, _ in state.poses if belief.objects[n].movable]
+    o, x = known[0], known[1]
+    pos = np.asarray(state.pose(o)[0]) + np.array([0.01, 0.01, 0.0])
+    crowded = state.moved(x, tuple(pos), 0.0)  # x overlaps o: no finger clears it
+    facts = grasp_blocking_facts(ps, crowded)
+    assert ("grasp_blocked_by", o, belief.location(o), x, belief.location(x)) in facts

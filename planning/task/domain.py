@@ -21,6 +21,11 @@ Differences, each for a reason:
   optimistic effect would let the planner "find" a visible object in a shadow.
 * ``place`` refuses a boxel from which the held object would block the view of
   a shadow some still-hidden object may occupy (``protect_unknown_views``).
+* ``grasp_blocked_by(o, b, x, c)`` (static, from the geometry: every grasp
+  of ``o`` at its cell ``b`` sweeps its fingers into ``x`` at ``c``): ``pick
+  o b`` needs ``x`` gone from ``c`` first. Without it the planner learns
+  "occluder in the fingers' way" one failed motion at a time and can spend
+  seconds proposing the same blocked pick with fresh samples.
 * ``just_moved`` (bookkeeping): no two moves in a row. A detour through a
   configuration no action uses is never needed, and without the rule the
   planner routes around a failed motion through unused configurations,
@@ -64,6 +69,7 @@ _FLUENTS: dict[str, tuple[str, ...]] = {
     "is_tray": ("Obj",),
     "just_moved": (),
     "stack_kin": ("Obj", "Obj", "Grasp", "Config"),
+    "grasp_blocked_by": ("Obj", "Boxel", "Obj", "Boxel"),
 }
 
 
@@ -183,6 +189,13 @@ class BoxelDomain:
             f["kin_solution"](o, b, g, q),
         ):
             a.add_precondition(pre)
+        em = self.env.expression_manager
+        x, c = (
+            Variable("gb_x", self.types["Obj"], self.env),
+            Variable("gb_c", self.types["Boxel"], self.env),
+        )
+        blocked = em.And(f["grasp_blocked_by"](o, b, x, c), f["obj_at_boxel"](x, c))
+        a.add_precondition(em.Forall(em.Not(blocked), x, c))
         a.add_effect(f["holding"](o), True)
         a.add_effect(f["handempty"](), False)
         a.add_effect(f["just_moved"](), False)

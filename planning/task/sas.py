@@ -22,7 +22,8 @@ changes, and its grounding is simple enough to do directly from our facts:
   Both are negation by failure: Fast Downward's default value of a derived
   variable is false, as the domain's stratified semantics requires.
 * ``pick``'s ``forall x: when on(o, x)`` effects are grounded over the
-  supports ``o`` can ever be on (the initial ``on`` and every ``stack_kin``).
+  supports ``o`` can ever be on (the initial ``on`` and every ``stack_kin``);
+  its ``grasp_blocked_by`` precondition over the static facts.
 
 Every variable is binary, value 0 ``Atom p``, value 1 ``NegatedAtom p``, as
 the translator names them. Adds win over deletes of the same atom (PDDL's
@@ -227,6 +228,9 @@ def boxel_sas_task(tf: TaskFacts, protect_unknown_views: bool = True) -> SasTask
     for f in (*by_pred.get("on", ()), *stack_kin):
         supports.setdefault(f[1], set()).add(f[2])
     kin = by_pred.get("kin_solution", ())
+    blocked_by: dict[tuple[str, str], list[tuple[str, str]]] = {}
+    for _, o, cell, x, c in by_pred.get("grasp_blocked_by", ()):
+        blocked_by.setdefault((o, cell), []).append((x, c))
     for _, o, cell, g, q in kin:
         cond = []
         for x in sorted(supports.get(o, ())):
@@ -241,6 +245,7 @@ def boxel_sas_task(tf: TaskFacts, protect_unknown_views: bool = True) -> SasTask
                 (("clear", o), T),
                 (("obj_at_boxel_KIF", o, cell), T),
                 (("obj_at_boxel", o, cell), T),
+                *((("obj_at_boxel", x, c), F) for x, c in blocked_by.get((o, cell), ())),
             ],
             [
                 (("holding", o), T),

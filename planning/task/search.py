@@ -47,7 +47,7 @@ from planning.task.fd import FastDownward, FDConfig, FDResult, FDStatus
 from planning.task.plan import PlannedAction, PlanResult, PlanStatus
 from planning.task.problem import TaskFacts, to_up_problem
 from planning.task.scene import ConfigValue, PlanningScene, PlanState, TrajectoryValue
-from planning.task.streams import Stream
+from planning.task.streams import Stream, grasp_blocking_facts
 
 __all__ = ["LazyConfig", "LazySolver", "validate_plan"]
 
@@ -180,6 +180,8 @@ class LazySolver:
             {} if scene is None else {b.id: (b.lo, b.hi) for b in scene.belief.partition.boxels}
         )
         self.base = base
+        if scene is not None:  # picks that a neighbour makes impossible until it moves
+            base.extend(grasp_blocking_facts(scene, initial_state))
         self.streams = streams
         self.initial_state = initial_state
         self.fd = fd

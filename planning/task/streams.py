@@ -24,6 +24,7 @@ implementations (``planning.motion.grasps``, ``planning.motion.ik``, ``planning.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
@@ -45,6 +46,7 @@ __all__ = [
     "StackKinSampler",
     "MotionSampler",
     "grasp_clear",
+    "grasp_blocking_facts",
     "thesis_streams",
 ]
 
@@ -229,6 +231,50 @@ def grasp_clear(scene: PlanningScene, obj: str, grasp: Grasp, state: PlanState) 
     spec = scene.spec_in(obj, state)
     others = [scene.spec_in(n, state) for n, _, _ in state.poses if n != obj]
     return any(_same_grasp(grasp, g) for g in sample_grasps(spec, others))
+
+
+# Neighbours farther apart than this (gap between their footprints' circles [m])
+# cannot be in each other's open fingers
+_FINGER_REACH_M = 0.08
+
+
+def grasp_blocking_facts(scene: PlanningScene, state: PlanState) -> set[tuple[str, ...]]:
+    """``grasp_blocked_by(o, b, x, c)`` for objects unmoved in their object boxels.
+
+    True when ``x`` alone, where it stands, is in the open fingers of every
+    grasp of ``o`` (``o`` has grasps without it). Both boxels are object
+    boxels, where no ``place`` can put anything, so ``obj_at_boxel(x, c)``
+    means ``x`` is still at this pose: the fact is exact, not a guess.
+    """
+    belief = scene.belief
+    kinds = {b.id: b.kind for b in belief.partition.boxels}
+    placed = {}
+    for name, _, _ in state.poses:
+        cell = belief.location(name)
+        if belief.objects[name].pose_known and cell is not None and kinds.get(cell) == "object":
+            placed[name] = (cell, scene.spec_in(name, state))
+    out: set[tuple[str, ...]] = set()
+    for o, (cell_o, spec_o) in placed.items():
+        if not belief.objects[o].movable:
+            continue
+        near = [
+            (x, cell_x, spec_x)
+            for x, (cell_x, spec_x) in placed.items()
+            if x != o and _gap(spec_o, spec_x) < _FINGER_REACH_M
+        ]
+        if not near or next(sample_grasps(spec_o), None) is None:
+            continue
+        for x, cell_x, spec_x in near:
+            if next(sample_grasps(spec_o, [spec_x]), None) is None:
+                out.add(("grasp_blocked_by", o, cell_o, x, cell_x))
+    return out
+
+
+def _gap(a, b) -> float:
+    """Horizontal distance between two boxes' circumscribed circles [m] (negative: overlap)."""
+    dx, dy = a.pos[0] - b.pos[0], a.pos[1] - b.pos[1]
+    ra, rb = 0.5 * math.hypot(a.size[0], a.size[1]), 0.5 * math.hypot(b.size[0], b.size[1])
+    return math.hypot(dx, dy) - ra - rb
 
 
 class KinSampler(ContextFreeSampler):
