@@ -78,23 +78,10 @@ def _summary(samples: list[float], **extra) -> dict:
 def _one_call(planner, belief, goal) -> tuple[float, float, int, str]:
     """Problem construction + one Fast Downward call; (total [s], FD [s], init facts, status)."""
     from planning.task.problem import GoalSpec, task_facts
-    from planning.task.scene import PlanningScene
-    from planning.task.search import LazyConfig, LazySolver
-    from planning.task.streams import thesis_streams
 
     t0 = time.perf_counter()
     g = GoalSpec.from_dict(goal)
-    ps = PlanningScene(belief)
-    solver = LazySolver(
-        planner.domain,
-        task_facts(belief, g),
-        thesis_streams(ps, set(g.on)),
-        ps.initial_state(),
-        HOME,
-        planner.fd,
-        LazyConfig(),
-        ps,
-    )
+    solver = planner.lazy_solver(planner.domain, task_facts(belief, g), belief, g, HOME)
     tf, _ = solver._problem(0)
     res = planner.fd.solve_facts(planner.domain, tf)
     return time.perf_counter() - t0, res.total_time_s, res.init_facts, res.status.value

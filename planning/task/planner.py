@@ -107,7 +107,8 @@ class TaskPlanner:
     def close(self) -> None:
         self.fd.close()
 
-    def _solve_once(self, domain, base, belief, goal, q, deadline) -> PlanResult:
+    def lazy_solver(self, domain, base, belief, goal: GoalSpec, q) -> LazySolver:
+        """The lazy search over ``base`` (copied) as :meth:`solve` builds it for each domain."""
         if self._ik is None:
             self._ik = ArmIK(
                 config=self.config.ik
@@ -115,10 +116,12 @@ class TaskPlanner:
         scene = PlanningScene(belief, self.config.ik, self.config.motion, ik=self._ik)
         streams = thesis_streams(scene, set(goal.on), domain.protect_unknown_views)
         config = LazyConfig(self.config.eager, self.config.max_effort)
-        solver = LazySolver(
+        return LazySolver(
             domain, base.copy(), streams, scene.initial_state(), q, self.fd, config, scene
         )
-        return solver.solve(deadline)
+
+    def _solve_once(self, domain, base, belief, goal, q, deadline) -> PlanResult:
+        return self.lazy_solver(domain, base, belief, goal, q).solve(deadline)
 
     def __enter__(self) -> TaskPlanner:
         return self
