@@ -32,7 +32,10 @@ task, UP parses the plan back (names mapped through the writer), and the
 result is a ``PlanGenerationResult`` with FD's status codes mapped as
 up-fast-downward maps them. It registers with UP's factory as
 ``fast-downward-resident``; :class:`planning.task.fd.FastDownward` uses it by
-default (``FDConfig(driver="resident")``).
+default (``FDConfig(driver="resident")``). Its :meth:`ResidentFastDownward.solve_sas`
+skips the translator for a caller that grounds the task itself
+(:mod:`planning.task.sas`, the lazy search's default): the same server runs
+only the search binary on that task.
 
 Limits: single-plan searches (the plan is read from the plan file or, for
 iterated searches, the last numbered one); no portfolios; POSIX only (fork);
