@@ -19,6 +19,11 @@ Differences, each for a reason:
   Python; tests check both agree.
 * ``sense ?o ?r`` also needs ``not obj_pose_known(?o)``: without it the
   optimistic effect would let the planner "find" a visible object in a shadow.
+* ``sense`` also needs ``handempty``: an object in the hand is lifted into
+  the camera's sightlines (and no longer at a boxel, so the model thought the
+  view clear). Plans of the form pick occluder, sense, place saw the view
+  blocked by the held occluder in 41 of 46 blocked looks on
+  find-and-tray-stack at 5 occluders (16 seeds), a replan each.
 * ``place`` refuses a boxel from which the held object would block the view of
   a shadow some still-hidden object may occupy (``protect_unknown_views``).
 * ``grasp_blocked_by(o, b, x, c)`` (static, from the geometry: every grasp
@@ -158,6 +163,7 @@ class BoxelDomain:
         em = self.env.expression_manager
         a.add_precondition(em.Not(f["obj_at_boxel_KIF"](o, r)))
         a.add_precondition(em.Not(f["obj_pose_known"](o)))
+        a.add_precondition(f["handempty"]())
         a.add_effect(f["obj_at_boxel_KIF"](o, r), True)
         a.add_effect(f["obj_at_boxel"](o, r), True)  # optimistic: assume found
         a.add_effect(f["obj_pose_known"](o), True)

@@ -11,8 +11,8 @@ changes, and its grounding is simple enough to do directly from our facts:
   from the facts and never become variables.
 * ``move``, ``pick``, ``place`` and ``stack`` are grounded from their static
   stream facts (``motion`` with ``config_for_boxel``, ``kin_solution``,
-  ``stack_kin``); ``sense`` from the shadows and the objects whose pose is
-  unknown. Preconditions that can never hold are dropped with their action:
+  ``stack_kin``); ``sense`` (with an empty hand) from the shadows and the
+  objects whose pose is unknown. Preconditions that can never hold are dropped with their action:
   ``obj_pose_known`` and ``obj_at_boxel_KIF`` are only ever added, so an
   object known at the start stays known.
 * ``view_clear(r)`` becomes a derived variable ``blocked(r)``, true when some
@@ -200,7 +200,11 @@ def boxel_sas_task(tf: TaskFacts, protect_unknown_views: bool = True) -> SasTask
             b.op(
                 "sense",
                 (o, r),
-                [(("obj_at_boxel_KIF", o, r), F), (("obj_pose_known", o), F)],
+                [
+                    (("obj_at_boxel_KIF", o, r), F),
+                    (("obj_pose_known", o), F),
+                    (("handempty",), T),
+                ],
                 [
                     (("obj_at_boxel_KIF", o, r), T),
                     (("obj_at_boxel", o, r), T),
