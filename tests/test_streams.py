@@ -155,3 +155,21 @@ def test_grasp_blocking_facts_name_a_neighbour_in_every_grasps_way(setup):
     crowded = state.moved(x, tuple(pos), 0.0)  # x overlaps o: no finger clears it
     facts = grasp_blocking_facts(ps, crowded)
     assert ("grasp_blocked_by", o, belief.location(o), x, belief.location(x)) in facts
+
+
+def test_a_planning_scene_reuses_a_world_with_the_same_boxes(setup):
+    import copy
+
+    _, belief, ps, _ = setup
+    name = next(iter(ps.specs))
+    ps.world.set_object_pose(name, (0.6, 0.3, 0.2), 1.0)  # left moved by an earlier search
+    ps.world.exclude([name])
+    again = PlanningScene(belief, world=ps.world)
+    assert again.world is ps.world and again.world.excluded == frozenset()
+    assert np.allclose(again.world.objects[name].pos, ps.specs[name].pos)
+    q = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    assert again.world.check(q) == PlanningScene(belief).world.check(q)
+    grown = copy.copy(belief)
+    grown.objects = dict(belief.objects)
+    grown.add_object("extra", (0.05, 0.05, 0.05), pos=(0.5, 0.3, 0.025))
+    assert PlanningScene(grown, world=ps.world).world is not ps.world  # a new box: rebuilt

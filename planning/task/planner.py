@@ -103,6 +103,7 @@ class TaskPlanner:
         )
         self._relaxed: BoxelDomain | None = None
         self._ik: ArmIK | None = None
+        self._world = None  # the last planning scene's collision world, reused when it fits
 
     def close(self) -> None:
         self.fd.close()
@@ -113,7 +114,10 @@ class TaskPlanner:
             self._ik = ArmIK(
                 config=self.config.ik
             )  # stateless between solves; building it costs ~5 ms
-        scene = PlanningScene(belief, self.config.ik, self.config.motion, ik=self._ik)
+        scene = PlanningScene(
+            belief, self.config.ik, self.config.motion, ik=self._ik, world=self._world
+        )
+        self._world = scene.world
         streams = thesis_streams(scene, set(goal.on), domain.protect_unknown_views)
         config = LazyConfig(self.config.eager, self.config.max_effort)
         return LazySolver(

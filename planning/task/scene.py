@@ -115,6 +115,10 @@ class PlanningScene:
         ik_config: IK settings.
         motion_config: motion-planning settings (attempt k multiplies the
             time budget by 2**k and changes the seed).
+        ik: an IK solver to reuse (stateless), or None for a new one.
+        world: a collision world to reuse when it holds the same boxes (names,
+            sizes, table height); it is reset to the belief's poses. Otherwise
+            a new one is built.
     """
 
     def __init__(
@@ -123,6 +127,7 @@ class PlanningScene:
         ik_config: IKConfig | None = None,
         motion_config: MotionConfig | None = None,
         ik: ArmIK | None = None,
+        world: CollisionWorld | None = None,
     ):
         self.belief = belief
         self.specs: dict[str, ObjectSpec] = {}
@@ -137,9 +142,17 @@ class PlanningScene:
                 role="tray" if ob.is_tray else "cube",
             )
         self.ik = ik or ArmIK(config=ik_config)
-        self.world = CollisionWorld(
-            list(self.specs.values()), table_height=belief.partition.table_height
-        )
+        table = belief.partition.table_height
+        if world is not None and _same_boxes(world, self.specs, table):
+            # compiling a MuJoCo model costs ~5 ms; the objects of a replan are
+            # mostly the same boxes elsewhere, which set_object_pose handles
+            world.attach(None)
+            world.exclude(())
+            for spec in self.specs.values():
+                world.set_object_pose(spec.name, spec.pos, spec.yaw)
+            self.world = world
+        else:
+            self.world = CollisionWorld(list(self.specs.values()), table_height=table)
         self.motion_config = motion_config or MotionConfig()
         self.pickable = self._pickable_boxels()
 
@@ -197,3 +210,13 @@ class PlanningScene:
         pose = state.pose(name)
         spec = self.specs[name]
         return spec if pose is None else spec.moved(pose[0], pose[1])
+
+
+def _same_boxes(world: CollisionWorld, specs: dict[str, ObjectSpec], table_height: float) -> bool:
+    """Whether ``world`` holds exactly boxes of these names and sizes over this table."""
+    if world.table_height != float(table_height):
+        return False
+    boxes = world.objects
+    return boxes.keys() == specs.keys() and all(
+        tuple(boxes[n].size) == tuple(spec.size) for n, spec in specs.items()
+    )
