@@ -19,8 +19,18 @@ Differences, each for a reason:
   Python; tests check both agree.
 * ``sense ?o ?r`` also needs ``not obj_pose_known(?o)``: without it the
   optimistic effect would let the planner "find" a visible object in a shadow.
+* ``sense`` also needs ``handempty``: an object in the hand is lifted into
+  the camera's sightlines (and no longer at a boxel, so the model thought the
+  view clear). Plans of the form pick occluder, sense, place saw the view
+  blocked by the held occluder in 41 of 46 blocked looks on
+  find-and-tray-stack at 5 occluders (16 seeds), a replan each.
 * ``place`` refuses a boxel from which the held object would block the view of
   a shadow some still-hidden object may occupy (``protect_unknown_views``).
+* ``grasp_blocked_by(o, b, x, c)`` (static, from the geometry: every grasp
+  of ``o`` at its cell ``b`` sweeps its fingers into ``x`` at ``c``): ``pick
+  o b`` needs ``x`` gone from ``c`` first. Without it the planner learns
+  "occluder in the fingers' way" one failed motion at a time and can spend
+  seconds proposing the same blocked pick with fresh samples.
 * ``just_moved`` (bookkeeping): no two moves in a row. A detour through a
   configuration no action uses is never needed, and without the rule the
   planner routes around a failed motion through unused configurations,
@@ -64,6 +74,7 @@ _FLUENTS: dict[str, tuple[str, ...]] = {
     "is_tray": ("Obj",),
     "just_moved": (),
     "stack_kin": ("Obj", "Obj", "Grasp", "Config"),
+    "grasp_blocked_by": ("Obj", "Boxel", "Obj", "Boxel"),
 }
 
 
@@ -152,6 +163,7 @@ class BoxelDomain:
         em = self.env.expression_manager
         a.add_precondition(em.Not(f["obj_at_boxel_KIF"](o, r)))
         a.add_precondition(em.Not(f["obj_pose_known"](o)))
+        a.add_precondition(f["handempty"]())
         a.add_effect(f["obj_at_boxel_KIF"](o, r), True)
         a.add_effect(f["obj_at_boxel"](o, r), True)  # optimistic: assume found
         a.add_effect(f["obj_pose_known"](o), True)
@@ -183,6 +195,13 @@ class BoxelDomain:
             f["kin_solution"](o, b, g, q),
         ):
             a.add_precondition(pre)
+        em = self.env.expression_manager
+        x, c = (
+            Variable("gb_x", self.types["Obj"], self.env),
+            Variable("gb_c", self.types["Boxel"], self.env),
+        )
+        blocked = em.And(f["grasp_blocked_by"](o, b, x, c), f["obj_at_boxel"](x, c))
+        a.add_precondition(em.Forall(em.Not(blocked), x, c))
         a.add_effect(f["holding"](o), True)
         a.add_effect(f["handempty"](), False)
         a.add_effect(f["just_moved"](), False)

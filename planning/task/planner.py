@@ -45,6 +45,9 @@ class PlannerConfig:
         export_pddl: directory for plain-PDDL exports of every call, or None.
         fd_driver: how Fast Downward runs: ``"resident"`` (default) or
             ``"subprocess"`` (see ``planning.task.fd.DRIVERS``).
+        fd_translator: who grounds each task for the resident driver:
+            ``"boxel"`` (default: our facts straight into SAS+) or
+            ``"fast-downward"`` (FD's translator; see ``planning.task.fd.TRANSLATORS``).
         ik: IK settings; motion: motion-planning settings.
     """
 
@@ -56,6 +59,7 @@ class PlannerConfig:
     protect_unknown_views: bool = True
     export_pddl: str | None = None
     fd_driver: str = "resident"
+    fd_translator: str = "boxel"
     ik: IKConfig = IKConfig()
     motion: MotionConfig = MotionConfig()
 
@@ -89,26 +93,39 @@ class TaskPlanner:
         self.domain = BoxelDomain.build(self.env, config.protect_unknown_views)
         self.fd = FastDownward(
             self.env,
-            FDConfig(config.search, config.fd_timeout_s, config.export_pddl, config.fd_driver),
+            FDConfig(
+                config.search,
+                config.fd_timeout_s,
+                config.export_pddl,
+                config.fd_driver,
+                config.fd_translator,
+            ),
         )
         self._relaxed: BoxelDomain | None = None
         self._ik: ArmIK | None = None
+        self._world = None  # the last planning scene's collision world, reused when it fits
 
     def close(self) -> None:
         self.fd.close()
 
-    def _solve_once(self, domain, base, belief, goal, q, deadline) -> PlanResult:
+    def lazy_solver(self, domain, base, belief, goal: GoalSpec, q) -> LazySolver:
+        """The lazy search over ``base`` (copied) as :meth:`solve` builds it for each domain."""
         if self._ik is None:
             self._ik = ArmIK(
                 config=self.config.ik
             )  # stateless between solves; building it costs ~5 ms
-        scene = PlanningScene(belief, self.config.ik, self.config.motion, ik=self._ik)
+        scene = PlanningScene(
+            belief, self.config.ik, self.config.motion, ik=self._ik, world=self._world
+        )
+        self._world = scene.world
         streams = thesis_streams(scene, set(goal.on), domain.protect_unknown_views)
         config = LazyConfig(self.config.eager, self.config.max_effort)
-        solver = LazySolver(
+        return LazySolver(
             domain, base.copy(), streams, scene.initial_state(), q, self.fd, config, scene
         )
-        return solver.solve(deadline)
+
+    def _solve_once(self, domain, base, belief, goal, q, deadline) -> PlanResult:
+        return self.lazy_solver(domain, base, belief, goal, q).solve(deadline)
 
     def __enter__(self) -> TaskPlanner:
         return self

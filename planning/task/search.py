@@ -47,7 +47,7 @@ from planning.task.fd import FastDownward, FDConfig, FDResult, FDStatus
 from planning.task.plan import PlannedAction, PlanResult, PlanStatus
 from planning.task.problem import TaskFacts, to_up_problem
 from planning.task.scene import ConfigValue, PlanningScene, PlanState, TrajectoryValue
-from planning.task.streams import Stream
+from planning.task.streams import Stream, grasp_blocking_facts
 
 __all__ = ["LazyConfig", "LazySolver", "validate_plan"]
 
@@ -180,6 +180,8 @@ class LazySolver:
             {} if scene is None else {b.id: (b.lo, b.hi) for b in scene.belief.partition.boxels}
         )
         self.base = base
+        if scene is not None:  # picks that a neighbour makes impossible until it moves
+            base.extend(grasp_blocking_facts(scene, initial_state))
         self.streams = streams
         self.initial_state = initial_state
         self.fd = fd
@@ -510,7 +512,6 @@ class LazySolver:
             if remaining <= 0:
                 return self._finish(result, PlanStatus.TIMED_OUT, start, level, "deadline reached")
             tf, optimistic = self._problem(level)
-            problem = to_up_problem(self.domain, tf)
             limit = remaining
             if self.fd_results and level < self.config.max_effort:
                 first = self.fd_results[0].total_time_s
@@ -518,7 +519,7 @@ class LazySolver:
                     remaining,
                     max(self.config.min_call_timeout_s, self.config.call_timeout_factor * first),
                 )
-            fd = self.fd.solve(problem, timeout_s=limit)
+            fd = self.fd.solve_facts(self.domain, tf, timeout_s=limit)
             self.fd_results.append(fd)
             if fd.status is FDStatus.TIMEOUT and limit >= remaining:
                 return self._finish(result, PlanStatus.TIMED_OUT, start, level, fd.message)
