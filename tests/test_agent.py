@@ -77,9 +77,10 @@ def test_two_occluders_two_senses_one_replan():
     assert r.planner_calls >= 2 and r.repartitions >= 1
     sense_events = [e for e in r.events if "] sense tgt in" in e]
     assert "seen at" not in sense_events[0] and "tgt seen at" in sense_events[1], sense_events
-    # the first look is past occA in the hand: no evidence, not counted against the region
-    assert "blocked by ['occA']" in sense_events[0]
-    assert any("held occA blocked the view: not counted" in e for e in r.events), r.events
+    # sense needs an empty hand: occA is put down before the first look, which sees
+    # the region behind it empty (no held object in the sightlines)
+    assert ": empty;" in sense_events[0] and "blocked by" not in sense_events[0]
+    assert r.replan_reasons.get("sense_empty", 0) >= 1
     assert not agent.senses_per_region or max(agent.senses_per_region.values()) == 1
     assert r.plan[-1].startswith("(pick tgt")
     assert backend.held_object() == "tgt"
