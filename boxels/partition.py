@@ -19,6 +19,7 @@ import json
 import logging
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -354,6 +355,7 @@ def build_partition(
     free_merge: str = DEFAULT_FREE_MERGE,
     leaf_rule: str = DEFAULT_LEAF_RULE,
     tightness_samples: int = 0,
+    hidden: Sequence[tuple[AABB, frozenset[str]]] | None = None,
 ) -> Partition:
     """Partition the workspace of ``scene`` (its objects = the detections) into boxels.
 
@@ -375,6 +377,10 @@ def build_partition(
         tightness_samples: if > 0, estimate the shadows' tightness with this
             many samples into ``stats["tightness"]``; also done when debug
             logging is on.
+        hidden: precomputed hidden regions, as boxes with their occluders'
+            names (e.g. from depth images, :mod:`boxels.depth`); they replace
+            the shadows cast by ``scene.objects`` (``n_slabs`` and ``waste``
+            then do not apply). Object boxes are subtracted from them.
 
     Returns:
         The partition, with ``stats`` holding timings [s] and diagnostics.
@@ -413,7 +419,10 @@ def build_partition(
     objects = _object_boxes(scene, ws)
     cams = [c.pos for c in scene.cameras]
     casters = [Occluder.from_object(o) for o in scene.objects]
-    frags = hidden_fragments(casters, cams, ws, n_slabs, waste)
+    if hidden is None:
+        frags = hidden_fragments(casters, cams, ws, n_slabs, waste)
+    else:
+        frags = [(box, frozenset(labels)) for box, labels in hidden]
     occupied_objects = [b for _, b in objects]
     shadow: list[tuple[AABB, frozenset[str]]] = []
     for box, labels in frags:
