@@ -1,0 +1,552 @@
+"""Detections and a conservative partition from depth (and colour) frames.
+
+The whole image pipeline, engine-free, so a saved frame from a real camera
+goes through the same code as a simulated one:
+
+1. cloud: check each depth image (:func:`boxels.depth.check_depth`),
+   back-project it, fit the table plane over all cameras' points
+   (:func:`boxels.cloud.fit_table`);
+2. segmentation: colour classes per pixel, connected components of the
+   pixels above the table inside the workspace (:func:`boxels.cloud.segment`);
+3. fitting: segments of the same colour close together across cameras are
+   fused, each gets an oriented box (:func:`boxels.cloud.fit_box`); a box
+   whose points rest on another detection's top sits on it;
+4. partition: the hidden set from the depth images as boxes
+   (:func:`boxels.depth.hidden_regions`), fed to
+   :func:`boxels.partition.build_partition` with the detections.
+
+A segment within 2 px of the image border may belong to an object that
+leaves the image: it is not reported (a warning says so), and the space
+around it stays unknown (the hidden set treats everything outside the
+image, and everything behind the measured surface, as hidden).
+
+:func:`from_depth_files` reads a saved frame (``.npy`` float metres, or a
+16-bit PNG in millimetres; 0 = no return), intrinsics and pose JSON and an
+optional colour PNG: the function behind ``python -m boxels from-depth``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from boxels.cloud import (
+    PALETTE,
+    UNKNOWN,
+    BoxDetection,
+    TablePlane,
+    colour_labels,
+    fit_box,
+    fit_table,
+    inside_workspace,
+    segment,
+)
+from boxels.depth import (
+    CameraModel,
+    DepthError,
+    NoiseBound,
+    VisibilityBound,
+    VoxelGrid,
+    check_depth,
+    hidden_regions,
+    visibility_bound,
+)
+from boxels.geometry import AABB
+from boxels.partition import Partition, build_partition
+from boxels.scene import CameraSpec, ObjectSpec, SceneSpec, Workspace
+
+__all__ = [
+    "DepthFrame",
+    "DepthConfig",
+    "FramePerception",
+    "perceive_frames",
+    "partition_from_frames",
+    "default_names",
+    "camera_spec_of",
+    "load_depth_image",
+    "load_rgb_image",
+    "from_depth_files",
+]
+
+_BORDER = 2  # [px] a segment this close to the image border may be cut by it
+
+
+@dataclass(frozen=True)
+class DepthFrame:
+    """One camera's frame: its model, depth (H, W) [m, 0 = no return], colour (H, W, 3) or None."""
+
+    camera: CameraModel
+    depth: np.ndarray = field(repr=False)
+    rgb: np.ndarray | None = field(default=None, repr=False)
+
+
+@dataclass(frozen=True)
+class DepthConfig:
+    """Settings of the depth pipeline, carried whole.
+
+    Attributes:
+        noise: the sensor's depth-noise bound (sigma0 at 1 m, k sigmas).
+        voxel: hidden-set voxel size [m] (x, y, z or one number).
+        min_pixels: smallest segment reported [px].
+        min_confidence: smallest colour confidence reported.
+        table_tolerance: a point this close to the table plane [m] (plus
+            3 sigma of its noise along the normal) is table.
+        strategy, leaf: partition strategy and leaf (see ``build_partition``).
+    """
+
+    noise: NoiseBound = NoiseBound()
+    voxel: float | tuple[float, float, float] = 0.02
+    min_pixels: int = 12
+    min_confidence: float = 0.5
+    table_tolerance: float = 0.004
+    strategy: str = "semantic"
+    leaf: float | str | None = None
+
+
+@dataclass
+class FramePerception:
+    """What the frames showed.
+
+    Attributes:
+        detections: the objects, in a stable order (by colour, then x, then y).
+        table: the fitted table plane.
+        bounds: per camera, what its frame proves seen (owners index ``detections``).
+        warnings: one line per thing worth knowing (objects cut by the border).
+        timings: seconds per stage (``cloud``, ``segmentation``, ``fitting``,
+            later ``hidden`` and ``partition``).
+    """
+
+    detections: list[BoxDetection]
+    table: TablePlane
+    bounds: list[VisibilityBound]
+    warnings: list[str] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class _Segment:
+    camera: int
+    pixels: np.ndarray  # flat indices
+    points: np.ndarray  # (n, 3)
+    colour: str
+    confidence: float
+    cut: bool
+
+
+def _interior(labels: np.ndarray) -> np.ndarray:
+    """Pixels whose 4 neighbours carry their label (anti-aliased edges are not)."""
+    pad = np.pad(labels, 1, constant_values=-2)
+    c = pad[1:-1, 1:-1]
+    return (
+        (pad[:-2, 1:-1] == c) & (pad[2:, 1:-1] == c) & (pad[1:-1, :-2] == c) & (pad[1:-1, 2:] == c)
+    )
+
+
+def _frame_segments(
+    k: int,
+    frame: DepthFrame,
+    depth: np.ndarray,
+    points: np.ndarray,
+    table: TablePlane,
+    workspace: Workspace,
+    config: DepthConfig,
+) -> tuple[list[_Segment], np.ndarray]:
+    """Segments of one frame, and its table mask."""
+    cam = frame.camera
+    valid = (depth > 0) & np.isfinite(depth)
+    heights = np.where(valid, table.height(np.where(valid[..., None], points, 0.0)), np.nan)
+    rays = cam.rays()
+    along = np.abs(rays @ table.normal) / np.linalg.norm(rays, axis=-1)
+    tau = config.table_tolerance + 3.0 * config.noise.sigma0 * depth**2 * along
+    with np.errstate(invalid="ignore"):
+        is_table = valid & (np.abs(heights) < np.where(valid, tau, 0.0))
+        above = valid & (heights >= np.where(valid, tau, 0.0))
+    label, conf, names = colour_labels(frame.rgb, depth.shape)
+    n_object = len(PALETTE) if frame.rgb is not None else 1
+    objectish = (label >= 0) & (label < n_object)
+    candidate = above & inside_workspace(points, workspace, 0.01) & objectish & _interior(label)
+    groups = segment(
+        points,
+        candidate,
+        label,
+        np.where(valid, depth, 0.0),
+        config.noise,
+        min_pixels=config.min_pixels,
+    )
+    h, w = depth.shape
+    inws = above & inside_workspace(points, workspace, 0.01)
+    groups = _grow(groups, points, inws, 0.012 + 2.0 * config.noise(np.where(valid, depth, 0.0)))
+    out = []
+    for g in groups:
+        rows, cols = np.divmod(g, w)
+        cut = bool(
+            rows.min() <= _BORDER
+            or cols.min() <= _BORDER
+            or rows.max() >= h - 1 - _BORDER
+            or cols.max() >= w - 1 - _BORDER
+        )
+        own = label.reshape(-1)[g]
+        lab = int(np.bincount(own[own >= 0]).argmax())
+        out.append(
+            _Segment(
+                camera=k,
+                pixels=g,
+                points=points.reshape(-1, 3)[g],
+                colour=names[lab],
+                confidence=float(np.mean(conf.reshape(-1)[g][own == lab]))
+                if frame.rgb is not None
+                else 0.0,
+                cut=cut,
+            )
+        )
+    return out, is_table
+
+
+def _grow(
+    groups: list[np.ndarray],
+    points: np.ndarray,
+    allowed: np.ndarray,
+    tol: np.ndarray,
+    steps: int = 2,
+) -> list[np.ndarray]:
+    """Give each segment the allowed unassigned pixels next to it within ``tol`` [m] in 3-D.
+
+    The colour test drops the anti-aliased rim of every object; depth there is
+    still the object's, and the footprint needs it (one pixel at a grazing
+    top face is most of a centimetre).
+    """
+    h, w = allowed.shape
+    lab = np.full(h * w, -1, int)
+    for i, g in enumerate(groups):
+        lab[g] = i
+    lab = lab.reshape(h, w)
+    shifts = ((0, 1), (0, -1), (1, 0), (-1, 0))
+    for _ in range(steps):
+        new = lab.copy()
+        for dy, dx in shifts:
+            src = np.roll(lab, (dy, dx), axis=(0, 1))
+            sp = np.roll(points, (dy, dx), axis=(0, 1))
+            ok = (new < 0) & allowed & (src >= 0)
+            if dy:
+                ok[0 if dy > 0 else -1, :] = False
+            if dx:
+                ok[:, 0 if dx > 0 else -1] = False
+            ok &= np.linalg.norm(points - sp, axis=-1) < tol
+            new[ok] = src[ok]
+        lab = new
+    flat = lab.reshape(-1)
+    return [np.nonzero(flat == i)[0] for i in range(len(groups))]
+
+
+def _fuse(segments: list[_Segment], gap: float = 0.03) -> list[list[_Segment]]:
+    """Group segments of one colour whose footprints come within ``gap`` [m] (across cameras)."""
+    groups: list[list[_Segment]] = []
+    for s in segments:
+        lo, hi = s.points[:, :2].min(axis=0), s.points[:, :2].max(axis=0)
+        home = None
+        for g in groups:
+            if g[0].colour != s.colour or any(o.camera == s.camera for o in g):
+                continue
+            pts = np.vstack([o.points[:, :2] for o in g])
+            glo, ghi = pts.min(axis=0), pts.max(axis=0)
+            if np.all(lo <= ghi + gap) and np.all(glo <= hi + gap):
+                home = g
+                break
+        if home is None:
+            groups.append([s])
+        else:
+            home.append(s)
+    return groups
+
+
+def _rests_on(det: BoxDetection, low: float, others: list[tuple[BoxDetection, float]]) -> float:
+    """Height [m] of the top of the detection under ``det``'s centre below its lowest point, else 0."""
+    best = 0.0
+    for other, top in others:
+        if other is det or top > low + 0.01:
+            continue
+        corners = other.footprint()
+        c = np.asarray(det.pos[:2])
+        inside = True
+        for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=True):
+            if (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) < 0:
+                inside = False
+        if inside:
+            best = max(best, top)
+    return best
+
+
+def perceive_frames(
+    frames: Sequence[DepthFrame], workspace: Workspace, config: DepthConfig = DepthConfig()
+) -> FramePerception:
+    """Detections and per-camera visibility from depth (and colour) frames.
+
+    Raises:
+        DepthError: a bad frame (shape, NaNs, colour shape) or no table in view.
+    """
+    if not frames:
+        raise DepthError("no depth frames given", frames)
+    t0 = time.perf_counter()
+    depths, clouds = [], []
+    for f in frames:
+        d = check_depth(f.depth, f.camera)
+        depths.append(d)
+        finite = np.where(np.isfinite(d), d, 0.0)
+        clouds.append(f.camera.back_project(finite))
+    pool = np.concatenate(
+        [c[(d > 0) & np.isfinite(d)] for c, d in zip(clouds, depths, strict=True)]
+    )
+    table = fit_table(pool)
+    t1 = time.perf_counter()
+    segments, tables, warnings = [], [], []
+    for k, f in enumerate(frames):
+        segs, is_table = _frame_segments(k, f, depths[k], clouds[k], table, workspace, config)
+        segments.extend(segs)
+        tables.append(is_table)
+    t2 = time.perf_counter()
+    fitted: list[tuple[BoxDetection, float, float, list[_Segment]]] = []
+    for group in _fuse(segments):
+        if all(s.cut for s in group):
+            c = np.median(np.vstack([s.points for s in group]), axis=0)
+            cam = frames[group[0].camera].camera.name
+            warnings.append(
+                f"object cut by the image border of camera {cam!r} near "
+                f"({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}) m: not detected, its space stays unknown"
+            )
+            continue
+        pts = np.vstack([s.points for s in group])
+        n = sum(len(s.pixels) for s in group)
+        conf = sum(s.confidence * len(s.pixels) for s in group) / n
+        if group[0].colour != UNKNOWN and conf < config.min_confidence:
+            continue
+        centre, size, yaw, top, low = fit_box(pts, table)
+        if top < 0.005:
+            continue
+        det = BoxDetection(
+            tuple(float(v) for v in centre),
+            tuple(float(v) for v in size),
+            float(yaw),
+            group[0].colour,
+            float(conf),
+            int(n),
+            pts,
+        )
+        fitted.append((det, top, low, group))
+    tops = [(d, top) for d, top, _, _ in fitted]
+    final = []
+    for det, _top, low, group in fitted:
+        base = _rests_on(det, low, tops)
+        if base > 0:
+            centre, size, yaw, _, _ = fit_box(det.points, table, bottom=base)
+            det = BoxDetection(
+                tuple(float(v) for v in centre),
+                tuple(float(v) for v in size),
+                float(yaw),
+                det.colour,
+                det.confidence,
+                det.pixels,
+                det.points,
+            )
+        final.append((det, group))
+    final.sort(key=lambda dg: (dg[0].colour, round(dg[0].pos[0], 3), round(dg[0].pos[1], 3)))
+    detections = [d for d, _ in final]
+    owners = [np.full(d.shape, -1, int) for d in depths]
+    for i, (_, group) in enumerate(final):
+        for s in group:
+            owners[s.camera].reshape(-1)[s.pixels] = i
+    bounds = [
+        visibility_bound(f.camera, depths[k], tables[k], owners[k], config.noise)
+        for k, f in enumerate(frames)
+    ]
+    t3 = time.perf_counter()
+    timings = {"cloud": t1 - t0, "segmentation": t2 - t1, "fitting": t3 - t2}
+    return FramePerception(detections, table, bounds, warnings, timings)
+
+
+def default_names(detections: Sequence[BoxDetection]) -> list[str]:
+    """``<colour><k>`` per detection, counting per colour in order."""
+    seen: dict[str, int] = {}
+    out = []
+    for d in detections:
+        k = seen.get(d.colour, 0)
+        seen[d.colour] = k + 1
+        out.append(f"{d.colour}{k}")
+    return out
+
+
+def camera_spec_of(cam: CameraModel) -> CameraSpec:
+    """A scene camera with the model's pose (look-at one metre ahead) and vertical FOV."""
+    fovy = math.degrees(2 * math.atan(cam.height / (2 * cam.fy)))
+    target = cam.position + cam.rotation[:, 2]
+    return CameraSpec(cam.name, tuple(cam.position), tuple(target), fovy, cam.width, cam.height)
+
+
+def _fit_into(obj: ObjectSpec, ws: Workspace) -> ObjectSpec | None:
+    """The object shrunk/shifted to lie inside the workspace (None if it cannot)."""
+    lo, hi = obj.aabb()
+    wlo, whi = np.asarray(ws.lo), np.asarray(ws.hi)
+    pos, size = np.array(obj.pos), np.array(obj.size)
+    if lo[2] < wlo[2]:
+        pos[2] += wlo[2] - lo[2]
+    top = pos[2] + size[2] / 2
+    if top > whi[2]:
+        size[2] -= top - whi[2]
+        pos[2] -= (top - whi[2]) / 2
+    over = np.maximum(wlo[:2] - lo[:2], 0) + np.maximum(hi[:2] - whi[:2], 0)
+    if np.any(over > 0):
+        shift = np.maximum(wlo[:2] - lo[:2], 0) - np.maximum(hi[:2] - whi[:2], 0)
+        pos[:2] += shift / 2
+        size[:2] -= over.max() * 2
+    if np.any(size <= 1e-3):
+        return None
+    fixed = ObjectSpec(obj.name, tuple(size), tuple(pos), obj.yaw, obj.movable, obj.role)
+    flo, fhi = fixed.aabb()
+    if np.any(flo < wlo - 1e-7) or np.any(fhi > whi + 1e-7):
+        return None
+    return fixed
+
+
+def partition_from_frames(
+    perception: FramePerception,
+    workspace: Workspace,
+    cameras: Sequence[CameraSpec] | None = None,
+    names: Sequence[str] | None = None,
+    config: DepthConfig = DepthConfig(),
+    goal: dict | None = None,
+) -> tuple[Partition, SceneSpec]:
+    """The partition of the perceived scene, with the hidden set from the depth frames.
+
+    Args:
+        perception: the output of :func:`perceive_frames`.
+        workspace: the workspace box.
+        cameras: the scene's cameras (default: from the camera models).
+        names: one name per detection (default :func:`default_names`).
+        config: voxel size, strategy and leaf.
+        goal: the scene goal to carry into the perceived scene.
+
+    Returns:
+        The partition and the perceived scene (detections as objects).
+    """
+    t0 = time.perf_counter()
+    names = list(default_names(perception.detections) if names is None else names)
+    if len(names) != len(perception.detections):
+        raise DepthError(f"{len(names)} names for {len(perception.detections)} detections", names)
+    grid = VoxelGrid.over(workspace, config.voxel)
+    regions = hidden_regions(grid, perception.bounds, names)
+    t1 = time.perf_counter()
+    cams = tuple(cameras) if cameras else tuple(camera_spec_of(b.camera) for b in perception.bounds)
+    table_z = perception.table.z_at(*(np.add(workspace.lo, workspace.hi)[:2] / 2))
+    table_z = float(np.clip(table_z, workspace.lo[2], workspace.hi[2]))
+    objects = []
+    for d, n in zip(perception.detections, names, strict=True):
+        obj = _fit_into(d.to_object_spec(n), workspace)
+        if obj is not None and not any(
+            np.all(np.asarray(c.pos) >= obj.aabb()[0])
+            and np.all(np.asarray(c.pos) <= obj.aabb()[1])
+            for c in cams
+        ):
+            objects.append(obj)
+    scene = SceneSpec(workspace, table_z, cams, tuple(objects), goal or {})
+    ws = AABB(workspace.lo, workspace.hi)
+    clipped = [(b.intersection(ws), who) for b, who in regions]
+    part = build_partition(
+        scene,
+        config.strategy,
+        config.leaf,
+        hidden=[(b, who) for b, who in clipped if b is not None],
+    )
+    t2 = time.perf_counter()
+    perception.timings["hidden"] = t1 - t0
+    perception.timings["partition"] = t2 - t1
+    return part, scene
+
+
+# --- saved frames ----------------------------------------------------------------------
+
+
+def load_depth_image(path: str | Path) -> np.ndarray:
+    """A depth image [m] from ``.npy`` (float metres) or a 16-bit PNG (millimetres); 0 = no return.
+
+    Raises:
+        DepthError: unreadable file or unsupported format.
+    """
+    path = Path(path)
+    try:
+        if path.suffix.lower() == ".npy":
+            return np.asarray(np.load(path, allow_pickle=False), float)
+        if path.suffix.lower() == ".png":
+            from PIL import Image
+
+            with Image.open(path) as im:
+                arr = np.asarray(im)
+            if arr.dtype != np.uint16 and arr.dtype != np.int32:
+                raise DepthError(
+                    f"depth PNG {str(path)!r} has dtype {arr.dtype}; expected 16-bit millimetres",
+                    arr.dtype,
+                )
+            return arr.astype(float) / 1000.0
+    except DepthError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any read failure is one line for the user
+        raise DepthError(f"cannot read depth image {str(path)!r}: {exc}", str(path)) from None
+    raise DepthError(
+        f"depth image {str(path)!r}: expected .npy (metres) or .png (16-bit mm)", str(path)
+    )
+
+
+def load_rgb_image(path: str | Path) -> np.ndarray:
+    """A colour image (H, W, 3) uint8 from any format PIL reads."""
+    try:
+        from PIL import Image
+
+        with Image.open(path) as im:
+            return np.asarray(im.convert("RGB"))
+    except Exception as exc:  # noqa: BLE001
+        raise DepthError(f"cannot read colour image {str(path)!r}: {exc}", str(path)) from None
+
+
+def from_depth_files(
+    depth_path: str | Path,
+    intrinsics_path: str | Path,
+    workspace: Workspace,
+    rgb_path: str | Path | None = None,
+    config: DepthConfig = DepthConfig(),
+) -> dict[str, Any]:
+    """Detections and partition JSON from one saved frame (``python -m boxels from-depth``).
+
+    Args:
+        depth_path: ``.npy`` float metres or 16-bit ``.png`` millimetres.
+        intrinsics_path: JSON of :meth:`boxels.depth.CameraModel.from_dict`.
+        workspace: the workspace box.
+        rgb_path: optional colour image of the same size.
+        config: pipeline settings.
+
+    Returns:
+        ``{"detections": [...], "partition": {...}, "warnings": [...]}``.
+
+    Raises:
+        DepthError: unreadable or inconsistent input, or no table in view.
+    """
+    try:
+        doc = json.loads(Path(intrinsics_path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise DepthError(
+            f"cannot read intrinsics {str(intrinsics_path)!r}: {exc}", str(intrinsics_path)
+        ) from None
+    cam = CameraModel.from_dict(doc)
+    rgb = load_rgb_image(rgb_path) if rgb_path is not None else None
+    frame = DepthFrame(cam, load_depth_image(depth_path), rgb)
+    perception = perceive_frames([frame], workspace, config)
+    part, _ = partition_from_frames(perception, workspace, config=config)
+    return {
+        "detections": [d.to_dict() for d in perception.detections],
+        "partition": part.to_dict(),
+        "warnings": perception.warnings,
+    }

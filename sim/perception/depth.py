@@ -1,0 +1,243 @@
+"""Perception from rendered depth and colour images: no oracle anywhere.
+
+:class:`DepthPerception` satisfies what ``sim.world.SimWorld`` takes as a
+perception (``detect()``, ``sense_region(lo, hi, sought, known)``): each call
+renders every scene camera through the backend (depth and colour only, no
+segmentation image), applies the :class:`~sim.perception.sensor.SensorModel`,
+and runs the engine-free pipeline of :mod:`boxels.perceive`. Names come from
+the :class:`~sim.perception.tracker.Tracker` (colour and position), so the
+agent loop sees the goal's names without the simulator's.
+
+``sense_region`` re-renders and samples the region like the oracle: a
+sample is seen when some camera's depth frame proves it
+(:func:`boxels.depth.points_seen`) or when the surface in front of it is a
+detection lying in the region (its content). The region is ``found`` when
+the sought object's detection lies in it, ``blocked`` when any sample is
+unseen (never ``empty`` unless every sample was seen), then ``revealed``,
+``occupied`` or ``empty``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from boxels.cloud import BoxDetection
+from boxels.depth import CameraModel, points_seen
+from boxels.geometry import AABB
+from boxels.partition import Partition
+from boxels.perceive import (
+    DepthConfig,
+    DepthFrame,
+    FramePerception,
+    partition_from_frames,
+    perceive_frames,
+)
+from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
+from sim.engines.base import PhysicsBackend
+from sim.perception.oracle import BLOCKED, EMPTY, FOUND, OCCUPIED, REVEALED, PerceptionError
+from sim.perception.sensor import SensorModel
+from sim.perception.tracker import Tracker, goal_colours
+from sim.world import RegionReport
+
+__all__ = ["DepthObservation", "DepthPerception", "role_colours_of"]
+
+
+def role_colours_of(backend: PhysicsBackend) -> Mapping[str, Sequence[float]]:
+    """The colours the backend paints each role (its module's ``ROLE_COLOURS``)."""
+    import importlib
+
+    module = importlib.import_module(type(backend).__module__)
+    return getattr(module, "ROLE_COLOURS", {})
+
+
+@dataclass
+class DepthObservation:
+    """One look through every camera.
+
+    Attributes:
+        frames: the (noisy) frames the pipeline saw.
+        perception: the pipeline's output (detections in its order).
+        names: the tracker's name per detection.
+    """
+
+    frames: list[DepthFrame]
+    perception: FramePerception
+    names: list[str]
+    _partition: Partition | None = field(default=None, repr=False)
+
+    def named(self) -> dict[str, BoxDetection]:
+        return dict(zip(self.names, self.perception.detections, strict=True))
+
+
+def _overlap_fraction(det: BoxDetection, lo: np.ndarray, hi: np.ndarray) -> float:
+    dlo, dhi = det.to_object_spec("x").aabb()
+    inter = np.clip(np.minimum(dhi, hi) - np.maximum(dlo, lo), 0.0, None)
+    vol = float(np.prod(dhi - dlo))
+    return float(np.prod(inter)) / vol if vol > 0 else 0.0
+
+
+def _region_samples(
+    lo: np.ndarray, hi: np.ndarray, spacing: float, max_per_axis: int
+) -> np.ndarray:
+    axes = []
+    for a, b in zip(lo, hi, strict=True):
+        n = int(min(max_per_axis, max(2, math.ceil((b - a) / spacing) + 1)))
+        axes.append(
+            np.linspace(a, b, n + 2)[1:-1]
+            if n > 2
+            else np.array([a + (b - a) * 0.25, a + (b - a) * 0.75])
+        )
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+class DepthPerception:
+    """Detection and region sensing from rendered depth + colour (see the module doc).
+
+    Args:
+        backend: the physics world (only ``render`` and ``scene`` cameras are used).
+        cameras: the cameras to look through (default: the scene's).
+        sensor: the depth sensor's noise model (default :class:`SensorModel`).
+        config: pipeline settings (default :class:`DepthConfig`); its noise
+            bound is replaced by the sensor's.
+        seed: seed of the sensor noise stream.
+        goal_colours: goal name -> colour class (default: from the scene's
+            goal and roles, :func:`sim.perception.tracker.goal_colours`).
+    """
+
+    def __init__(
+        self,
+        backend: PhysicsBackend,
+        cameras: Sequence[CameraSpec] | None = None,
+        *,
+        sensor: SensorModel | None = None,
+        config: DepthConfig | None = None,
+        seed: int = 0,
+        goal_colours: Mapping[str, str] | None = None,
+    ):
+        self.backend = backend
+        self.scene: SceneSpec = backend.scene
+        self.cameras = tuple(cameras) if cameras else tuple(self.scene.cameras)
+        self.models = [CameraModel.from_spec(c) for c in self.cameras]
+        sensor = SensorModel() if sensor is None else sensor
+        config = DepthConfig() if config is None else config
+        self.sensor = sensor
+        bound = sensor.bound() if not sensor.is_clean else replace(config.noise, sigma0=0.0)
+        self.config = replace(config, noise=bound)
+        self.rng = np.random.default_rng(seed)
+        colours = goal_colours if goal_colours is not None else _goal_colours(self.scene, backend)
+        self.tracker = Tracker(colours)
+        self.last: DepthObservation | None = None
+
+    # -- looking ---------------------------------------------------------------------
+    def frames(self) -> list[DepthFrame]:
+        """Render every camera (depth + colour) and apply the sensor model."""
+        out = []
+        for cam, model in zip(self.cameras, self.models, strict=True):
+            images = self.backend.render(cam.name, rgb=True, segmentation=False)
+            depth = self.sensor.apply(images.depth, self.rng)
+            out.append(DepthFrame(model, depth, images.rgb))
+        return out
+
+    def observe(self, frames: list[DepthFrame] | None = None) -> DepthObservation:
+        """Look once: frames, pipeline, tracker names."""
+        frames = self.frames() if frames is None else frames
+        perception = perceive_frames(frames, self.scene.workspace, self.config)
+        names = self.tracker.update(perception.detections)
+        self.last = DepthObservation(frames, perception, names)
+        return self.last
+
+    def partition(self, observation: DepthObservation | None = None) -> Partition:
+        """The partition of an observation (default the last), shadows from its depth frames."""
+        obs = observation or self.last or self.observe()
+        if obs._partition is None:
+            obs._partition, _ = partition_from_frames(
+                obs.perception,
+                self.scene.workspace,
+                self.cameras,
+                obs.names,
+                self.config,
+                self.scene.goal,
+            )
+        return obs._partition
+
+    def hidden_regions(
+        self, observation: DepthObservation | None = None
+    ) -> list[tuple[AABB, frozenset[str]]]:
+        """The shadow boxes of an observation with their occluders' names (``build_partition(hidden=...)``)."""
+        part = self.partition(observation)
+        return [(b.box, frozenset(b.occluders)) for b in part.shadows]
+
+    # -- the Perception protocol --------------------------------------------------------
+    def detect(self) -> list[ObjectSpec]:
+        """Objects some camera sees now, at their measured poses, with tracker names."""
+        obs = self.observe()
+        return [d.to_object_spec(n) for n, d in obs.named().items()]
+
+    def sense_region(
+        self,
+        lo: Sequence[float],
+        hi: Sequence[float],
+        sought: str | None,
+        known: set[str],
+        *,
+        spacing: float = 0.02,
+        max_per_axis: int = 7,
+        min_overlap: float = 0.5,
+    ) -> RegionReport:
+        """Look into ``[lo, hi]`` [m] for ``sought``; ``known`` names the objects known."""
+        lo_a, hi_a = np.asarray(lo, float), np.asarray(hi, float)
+        if lo_a.shape != (3,) or hi_a.shape != (3,) or not np.all(np.isfinite(np.r_[lo_a, hi_a])):
+            raise PerceptionError(
+                f"region corners must be 3 finite numbers, got {lo!r} and {hi!r}", (lo, hi)
+            )
+        if np.any(hi_a <= lo_a):
+            raise PerceptionError(
+                f"region is empty: hi {hi_a.tolist()} must exceed lo {lo_a.tolist()} on every axis",
+                (lo, hi),
+            )
+        obs = self.observe()
+        named = obs.named()
+        inside = {n for n, d in named.items() if _overlap_fraction(d, lo_a, hi_a) >= min_overlap}
+        table_z = obs.perception.table.z_at(*((lo_a[:2] + hi_a[:2]) / 2))
+        samples = _region_samples(
+            np.maximum(lo_a, [-np.inf, -np.inf, table_z + 1e-3]), hi_a, spacing, max_per_axis
+        )
+        seen = np.zeros(len(samples), bool)
+        blockers: set[str] = set()
+        index_inside = {i for i, n in enumerate(obs.names) if n in inside}
+        for bound in obs.perception.bounds:
+            ok, owner = points_seen(bound, samples)
+            content = (
+                np.isin(owner, list(index_inside)) if index_inside else np.zeros(len(owner), bool)
+            )
+            seen |= ok | content
+            for o in np.unique(owner[~(ok | content) & (owner >= 0)]):
+                blockers.add(obs.names[int(o)])
+        visible_fraction = float(seen.mean()) if len(seen) else 1.0
+        revealed = tuple(sorted(n for n in inside if n != sought and n not in known))
+        if sought is not None and sought in inside:
+            status = FOUND
+        elif not seen.all():
+            status = BLOCKED
+        elif revealed:
+            status = REVEALED
+        elif sought is None and inside:
+            status = FOUND
+        elif inside:
+            status = OCCUPIED
+        else:
+            status = EMPTY
+        return RegionReport(
+            status=status,
+            revealed=revealed,
+            blocked_by=tuple(sorted(blockers)) if status == BLOCKED else (),
+            visible_fraction=visible_fraction,
+        )
+
+
+def _goal_colours(scene: SceneSpec, backend: PhysicsBackend) -> dict[str, str]:
+    return goal_colours(scene, role_colours_of(backend))
