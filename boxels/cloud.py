@@ -40,6 +40,7 @@ __all__ = [
     "fit_table",
     "colour_labels",
     "segment",
+    "grow_segments",
     "fit_box",
     "min_area_rectangle",
 ]
@@ -208,9 +209,10 @@ def fit_table(
     if best is None:
         raise DepthError("no table in view: no horizontal plane among the depth points", None)
     n, d = best
-    for _ in range(2):  # refine on all points
-        inl = pts[np.abs(pts @ n - d) < threshold]
-        if len(inl) < min_inliers:
+    refine = pts[rng.choice(len(pts), size=min(len(pts), 20000), replace=False)]
+    for _ in range(2):  # refine by least squares on (a sample of) the inliers
+        inl = refine[np.abs(refine @ n - d) < threshold]
+        if len(inl) < min(min_inliers, len(refine) // 20):
             break
         n, d, _ = _plane_from(inl)
     inl = np.abs(pts @ n - d) < threshold
@@ -236,11 +238,13 @@ def colour_labels(
     rgb: np.ndarray | None,
     shape: tuple[int, int],
     palette: Mapping[str, tuple[float, float, float]] = PALETTE,
+    where: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Per-pixel colour class index, confidence, and the class names.
 
     Indices: ``0..len(palette)-1`` are object classes, then the
     :data:`NON_OBJECT_COLOURS`; -1 is unlabelled (too dark, or near no class).
+    ``where`` (H, W) bool limits the work to those pixels (others -1).
     Without an image every pixel gets the single class ``unknown``
     (index 0, confidence 0), so segmentation runs on depth alone.
     """
@@ -254,20 +258,36 @@ def colour_labels(
         img = img / 255.0
     names = list(palette) + list(NON_OBJECT_COLOURS)
     refs = _chroma(np.array([*palette.values(), *NON_OBJECT_COLOURS.values()], float))
-    ch = _chroma(img)
-    dist = np.linalg.norm(ch[..., None, :] - refs, axis=-1)  # (H, W, K)
-    order = np.argsort(dist, axis=-1)
-    d1 = np.take_along_axis(dist, order[..., :1], -1)[..., 0]
-    d2 = np.take_along_axis(dist, order[..., 1:2], -1)[..., 0]
-    label = order[..., 0].copy()
-    conf = np.clip(1.0 - d1 / np.maximum(d2, 1e-9), 0.0, 1.0)
-    bad = (d1 > _MAX_CHROMA_DIST) | (img.mean(axis=-1) < _MIN_BRIGHTNESS)
-    label[bad] = -1
-    conf[bad] = 0.0
+    label = np.full(shape, -1, int)
+    conf = np.zeros(shape)
+    sel = np.ones(shape, bool) if where is None else np.asarray(where, bool)
+    px = img[sel]  # (n, 3): only the pixels asked about
+    ch = _chroma(px)
+    dist = np.linalg.norm(ch[:, None, :] - refs, axis=-1)  # (n, K)
+    part = np.argpartition(dist, 1, axis=1)[:, :2]
+    d_two = np.take_along_axis(dist, part, 1)
+    first = np.argmin(d_two, axis=1)
+    lab = np.take_along_axis(part, first[:, None], 1)[:, 0]
+    d1 = d_two.min(axis=1)
+    d2 = d_two.max(axis=1)
+    c = np.clip(1.0 - d1 / np.maximum(d2, 1e-9), 0.0, 1.0)
+    bad = (d1 > _MAX_CHROMA_DIST) | (px.mean(axis=-1) < _MIN_BRIGHTNESS)
+    lab[bad] = -1
+    c[bad] = 0.0
+    label[sel] = lab
+    conf[sel] = c
     return label, conf, names
 
 
 # --- segmentation --------------------------------------------------------------------
+
+
+def _neighbours(flat: np.ndarray, h: int, w: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """For flat pixel indices, (which have it, its index) of the right and the lower neighbour."""
+    col = flat % w
+    right = (col < w - 1, flat + 1)
+    down = (flat < (h - 1) * w, flat + w)
+    return [right, down]
 
 
 def segment(
@@ -283,36 +303,86 @@ def segment(
     """Connected components of candidate pixels: flat pixel indices per segment.
 
     Two 4-neighbours join when both are candidates, carry the same colour
-    label, and their points are closer than ``jump + 6 sigma(depth)`` [m].
-    Components under ``min_pixels`` are dropped.
+    label, and their points are closer than ``jump`` plus twice the noise
+    bound [m]. Components under ``min_pixels`` are dropped. Work is over the
+    candidate pixels only.
     """
     h, w = candidate.shape
-    idx = np.arange(h * w).reshape(h, w)
-    tol = jump + 2.0 * noise(depth)
-    rows, cols = [], []
-    for da, db in (
-        ((slice(None), slice(0, -1)), (slice(None), slice(1, None))),
-        ((slice(0, -1), slice(None)), (slice(1, None), slice(None))),
-    ):
-        ok = candidate[da] & candidate[db] & (colour[da] == colour[db])
-        gap = np.linalg.norm(points[da] - points[db], axis=-1)
-        ok &= gap < np.minimum(tol[da], tol[db])
-        rows.append(idx[da][ok])
-        cols.append(idx[db][ok])
-    r = np.concatenate(rows)
-    c = np.concatenate(cols)
-    graph = coo_matrix((np.ones(len(r), bool), (r, c)), shape=(h * w, h * w))
-    _, comp = connected_components(graph, directed=False)
-    comp = np.where(candidate.reshape(-1), comp, -1)
-    valid = comp >= 0
-    if not valid.any():
+    cand = candidate.reshape(-1)
+    flat = np.flatnonzero(cand)
+    n = len(flat)
+    if n == 0:
         return []
-    ids, inverse, counts = np.unique(comp[valid], return_inverse=True, return_counts=True)
-    order = np.argsort(inverse, kind="stable")
-    flat = np.nonzero(valid)[0][order]
-    splits = np.cumsum(counts)[:-1]
-    groups = np.split(flat, splits)
+    where = np.full(h * w, -1, np.int64)
+    where[flat] = np.arange(n)
+    pts = points.reshape(-1, 3)[flat]
+    col = colour.reshape(-1)[flat]
+    tol = jump + 2.0 * noise(depth.reshape(-1)[flat])
+    rows, cols = [], []
+    for has, nb in _neighbours(flat, h, w):
+        nb = np.where(has, nb, 0)
+        j = np.where(has & cand[nb], where[nb], -1)
+        i = np.nonzero(j >= 0)[0]
+        j = j[i]
+        ok = (col[i] == col[j]) & (
+            np.linalg.norm(pts[i] - pts[j], axis=1) < np.minimum(tol[i], tol[j])
+        )
+        rows.append(i[ok])
+        cols.append(j[ok])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(r), bool), (r, c)), shape=(n, n))
+    _, comp = connected_components(graph, directed=False)
+    order = np.argsort(comp, kind="stable")
+    counts = np.bincount(comp)
+    groups = np.split(flat[order], np.cumsum(counts)[:-1])
     return [g for g in groups if len(g) >= min_pixels]
+
+
+def grow_segments(
+    groups: list[np.ndarray],
+    points: np.ndarray,
+    allowed: np.ndarray,
+    tol: np.ndarray,
+    steps: int = 2,
+) -> list[np.ndarray]:
+    """Give each segment the allowed unassigned pixels next to it within ``tol`` [m] in 3-D.
+
+    The colour test drops the anti-aliased rim of every object; depth there is
+    still the object's, and the footprint needs it (one pixel at a grazing
+    top face is most of a centimetre).
+    """
+    h, w = allowed.shape
+    lab = np.full(h * w, -1, np.int64)
+    for i, g in enumerate(groups):
+        lab[g] = i
+    pts = points.reshape(-1, 3)
+    tol = tol.reshape(-1)
+    allow = allowed.reshape(-1)
+    for _ in range(steps):
+        todo = np.flatnonzero(allow & (lab < 0))
+        if len(todo) == 0:
+            break
+        col = todo % w
+        new = np.full(len(todo), -1, np.int64)
+        for has, nb in (
+            (col < w - 1, todo + 1),
+            (col > 0, todo - 1),
+            (todo < (h - 1) * w, todo + w),
+            (todo >= w, todo - w),
+        ):
+            nb = np.where(has, nb, 0)
+            src = np.where(has, lab[nb], -1)
+            ok = (new < 0) & (src >= 0)
+            ok &= np.linalg.norm(pts[todo] - pts[nb], axis=1) < tol[todo]
+            new[ok] = src[ok]
+        got = new >= 0
+        if not got.any():
+            break
+        lab[todo[got]] = new[got]
+    order = np.argsort(lab, kind="stable")
+    counts = np.bincount(lab[lab >= 0], minlength=len(groups))
+    start = int((lab < 0).sum())
+    return np.split(order[start:], np.cumsum(counts)[:-1]) if groups else []
 
 
 # --- boxes ---------------------------------------------------------------------------

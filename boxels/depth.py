@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -192,12 +193,18 @@ class CameraModel:
         return u, v, z
 
     def rays(self) -> np.ndarray:
-        """World directions (H, W, 3) through the pixel centres, scaled to camera depth 1."""
+        """World directions (H, W, 3) through the pixel centres, scaled to camera depth 1 (read-only)."""
+        return self._rays
+
+    @cached_property
+    def _rays(self) -> np.ndarray:
         j = (np.arange(self.width) + 0.5 - self.cx) / self.fx
         i = (np.arange(self.height) + 0.5 - self.cy) / self.fy
         jj, ii = np.meshgrid(j, i)
         local = np.stack([jj, ii, np.ones_like(jj)], axis=-1)
-        return local @ self.rotation.T
+        out = local @ self.rotation.T
+        out.flags.writeable = False
+        return out
 
     def back_project(self, depth: np.ndarray) -> np.ndarray:
         """World points (H, W, 3) [m] of a depth image (H, W) [m, along camera z]."""
@@ -271,11 +278,42 @@ def visibility_bound(
     valid = depth > 0
     lower = np.where(valid, depth - noise(np.where(np.isfinite(depth), depth, 0.0)), 0.0)
     lower = np.where(np.isinf(depth), np.inf, np.maximum(lower, 0.0))
+    lower, valid, table = _fill_dropout(lower, valid, table & valid)
     seen = ndimage.minimum_filter(lower, size=3, mode="constant", cval=0.0)
     clear = ndimage.binary_erosion(table & valid, np.ones((3, 3), bool), border_value=0)
     seen[clear] = np.inf
     own = np.full(depth.shape, -1, int) if owner is None else np.asarray(owner, int)
     return VisibilityBound(camera, seen, own)
+
+
+def _fill_dropout(
+    lower: np.ndarray, valid: np.ndarray, table: np.ndarray, passes: int = 2, min_valid: int = 3
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Give a dropout pixel the nearest bound among its valid 8-neighbours (if >= ``min_valid``).
+
+    The same assumption as the 3x3 erosion of the bound: no object is
+    thinner than a few pixels, so a surface nearer than every neighbour's
+    cannot hide in a small hole. A filled pixel is table when all its valid
+    neighbours are. Larger holes stay unknown (bound 0).
+    """
+    ring = np.ones((3, 3))
+    ring[1, 1] = 0
+    for _ in range(passes):
+        hole = ~valid
+        if not hole.any():
+            break
+        n_valid = ndimage.convolve(valid.astype(float), ring, mode="constant", cval=0.0)
+        n_table = ndimage.convolve(table.astype(float), ring, mode="constant", cval=0.0)
+        fill = hole & (n_valid >= min_valid)
+        if not fill.any():
+            break
+        near = ndimage.minimum_filter(
+            np.where(valid, lower, np.inf), size=3, mode="constant", cval=0.0
+        )
+        lower = np.where(fill, near, lower)
+        table = table | (fill & (n_table == n_valid))
+        valid = valid | fill
+    return lower, valid, table
 
 
 def points_seen(bound: VisibilityBound, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

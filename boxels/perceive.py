@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from boxels.cloud import (
     PALETTE,
@@ -45,6 +46,7 @@ from boxels.cloud import (
     colour_labels,
     fit_box,
     fit_table,
+    grow_segments,
     inside_workspace,
     segment,
 )
@@ -164,14 +166,16 @@ def _frame_segments(
     heights = np.where(valid, table.height(np.where(valid[..., None], points, 0.0)), np.nan)
     rays = cam.rays()
     along = np.abs(rays @ table.normal) / np.linalg.norm(rays, axis=-1)
-    tau = config.table_tolerance + 3.0 * config.noise.sigma0 * depth**2 * along
+    finite = np.where(valid, depth, 0.0)
+    tau = config.table_tolerance + 3.0 * config.noise.sigma0 * finite**2 * along
     with np.errstate(invalid="ignore"):
         is_table = valid & (np.abs(heights) < np.where(valid, tau, 0.0))
         above = valid & (heights >= np.where(valid, tau, 0.0))
-    label, conf, names = colour_labels(frame.rgb, depth.shape)
+    inws = above & inside_workspace(points, workspace, 0.01)
+    label, conf, names = colour_labels(frame.rgb, depth.shape, where=inws)
     n_object = len(PALETTE) if frame.rgb is not None else 1
     objectish = (label >= 0) & (label < n_object)
-    candidate = above & inside_workspace(points, workspace, 0.01) & objectish & _interior(label)
+    candidate = inws & objectish & _interior(label)
     groups = segment(
         points,
         candidate,
@@ -181,8 +185,9 @@ def _frame_segments(
         min_pixels=config.min_pixels,
     )
     h, w = depth.shape
-    inws = above & inside_workspace(points, workspace, 0.01)
-    groups = _grow(groups, points, inws, 0.012 + 2.0 * config.noise(np.where(valid, depth, 0.0)))
+    groups = grow_segments(
+        groups, points, inws, 0.012 + 2.0 * config.noise(np.where(valid, depth, 0.0))
+    )
     out = []
     for g in groups:
         rows, cols = np.divmod(g, w)
@@ -209,60 +214,38 @@ def _frame_segments(
     return out, is_table
 
 
-def _grow(
-    groups: list[np.ndarray],
-    points: np.ndarray,
-    allowed: np.ndarray,
-    tol: np.ndarray,
-    steps: int = 2,
-) -> list[np.ndarray]:
-    """Give each segment the allowed unassigned pixels next to it within ``tol`` [m] in 3-D.
+def _fuse(
+    segments: list[_Segment], near: float = 0.01, share: float = 0.15
+) -> list[list[_Segment]]:
+    """Group segments of one colour seen by different cameras on the same object.
 
-    The colour test drops the anti-aliased rim of every object; depth there is
-    still the object's, and the footprint needs it (one pixel at a grazing
-    top face is most of a centimetre).
+    Two views of one box share footprint: at least ``share`` of one segment's
+    points lie within ``near`` [m] (horizontally) of the other's. Distinct
+    objects stand ``GRASP_CLEARANCE`` (3.5 cm) apart, so they never do.
     """
-    h, w = allowed.shape
-    lab = np.full(h * w, -1, int)
-    for i, g in enumerate(groups):
-        lab[g] = i
-    lab = lab.reshape(h, w)
-    shifts = ((0, 1), (0, -1), (1, 0), (-1, 0))
-    for _ in range(steps):
-        new = lab.copy()
-        for dy, dx in shifts:
-            src = np.roll(lab, (dy, dx), axis=(0, 1))
-            sp = np.roll(points, (dy, dx), axis=(0, 1))
-            ok = (new < 0) & allowed & (src >= 0)
-            if dy:
-                ok[0 if dy > 0 else -1, :] = False
-            if dx:
-                ok[:, 0 if dx > 0 else -1] = False
-            ok &= np.linalg.norm(points - sp, axis=-1) < tol
-            new[ok] = src[ok]
-        lab = new
-    flat = lab.reshape(-1)
-    return [np.nonzero(flat == i)[0] for i in range(len(groups))]
-
-
-def _fuse(segments: list[_Segment], gap: float = 0.03) -> list[list[_Segment]]:
-    """Group segments of one colour whose footprints come within ``gap`` [m] (across cameras)."""
     groups: list[list[_Segment]] = []
+    trees: list[cKDTree] = []
     for s in segments:
-        lo, hi = s.points[:, :2].min(axis=0), s.points[:, :2].max(axis=0)
+        xy = s.points[:, :2]
         home = None
-        for g in groups:
+        for k, (g, tree) in enumerate(zip(groups, trees, strict=True)):
             if g[0].colour != s.colour or any(o.camera == s.camera for o in g):
                 continue
-            pts = np.vstack([o.points[:, :2] for o in g])
-            glo, ghi = pts.min(axis=0), pts.max(axis=0)
-            if np.all(lo <= ghi + gap) and np.all(glo <= hi + gap):
-                home = g
+            d, _ = tree.query(xy, distance_upper_bound=near)
+            if np.mean(np.isfinite(d)) >= share:
+                home = k
+                break
+            other = np.vstack([o.points[:, :2] for o in g])
+            d, _ = cKDTree(xy).query(other, distance_upper_bound=near)
+            if np.mean(np.isfinite(d)) >= share:
+                home = k
                 break
         if home is None:
             groups.append([s])
+            trees.append(cKDTree(xy))
         else:
-            home.append(s)
+            groups[home].append(s)
+            trees[home] = cKDTree(np.vstack([o.points[:, :2] for o in groups[home]]))
     return groups
 
 

@@ -1,0 +1,334 @@
+"""Measure depth perception against the ground truth: ``python -m sim.perception.benchmark``.
+
+On seeded scenes (holding and find-and-tray-stack, difficulties 2-4, every
+object at a random yaw; some with a second camera), with clean images and
+with the default sensor noise:
+
+- conservativeness: uniform workspace samples that are hidden from every
+  camera by the true objects, or inside one, must lie in a SHADOW or OBJECT
+  boxel (``uncovered`` counts those that do not; also against "unseen by the
+  clean depth image", which adds what lies out of view or behind the robot);
+- detection: footprint-centre error of the detection matched (same colour,
+  nearest) to each object with >= 60 % of its camera-facing surface seen;
+  objects seen >= 20 % with no detection overlapping them; phantom detections
+  (no true object of their colour overlapping them);
+- shadow tightness: share of SHADOW volume hidden by or inside the true
+  objects (the oracle partition's shadows measured the same way beside it);
+- time per frame, render excluded: cloud, segmentation, fitting, hidden set,
+  partition [ms].
+
+Progress goes to stderr; ``--json`` prints the summary as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from boxels.depth import CameraModel
+from boxels.partition import BoxelKind, Partition, build_partition
+from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
+from boxels.shadows import points_hidden
+from sim.engines.registry import make_backend
+from sim.perception.depth import DepthPerception, role_colours_of
+from sim.perception.oracle import detect, detections_scene
+from sim.perception.sensor import SensorModel
+from sim.perception.tracker import _palette_name
+from sim.scenes import DEFAULT_CAMERA, SceneGenerationError, generate_scene
+
+__all__ = ["SIDE_CAMERA", "benchmark_scenes", "ScoreCard", "score_scene", "summarise", "main"]
+
+SIDE_CAMERA = CameraSpec(
+    "side", (0.55, -0.95, 0.6), (0.52, 0.0, 0.0), fovy=55.0, width=320, height=240
+)
+
+
+def benchmark_scenes(seeds: int = 5) -> list[SceneSpec]:
+    """Holding and find-and-tray-stack at difficulties 2-4 (``seeds`` each), plus two-camera scenes."""
+    out = []
+    for goal in ("holding", "find-and-tray-stack"):
+        for diff in (2, 3, 4):
+            for seed in range(seeds):
+                out.append(generate_scene(goal, diff, seed))
+    for goal in ("holding", "find-and-tray-stack"):
+        for seed in range(3):
+            try:
+                out.append(
+                    generate_scene(goal, 3, 100 + seed, cameras=(DEFAULT_CAMERA, SIDE_CAMERA))
+                )
+            except SceneGenerationError:
+                continue
+    return out
+
+
+def _inside(points: np.ndarray, objects) -> np.ndarray:
+    out = np.zeros(len(points), bool)
+    for o in objects:
+        c, s = np.cos(o.yaw), np.sin(o.yaw)
+        local = (points - np.asarray(o.pos)) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        out |= np.all(np.abs(local) <= o.half_extents, axis=1)
+    return out
+
+
+def _in_kind(points: np.ndarray, part: Partition, kinds) -> np.ndarray:
+    out = np.zeros(len(points), bool)
+    for b in part.boxels:
+        if b.kind in kinds:
+            out |= np.all((points >= b.lo) & (points <= b.hi), axis=1)
+    return out
+
+
+def _shadow_samples(part: Partition, n: int, rng) -> np.ndarray:
+    boxes = part.shadows
+    if not boxes:
+        return np.zeros((0, 3))
+    vols = np.array([b.box.volume for b in boxes])
+    idx = rng.choice(len(boxes), size=n, p=vols / vols.sum())
+    lo = np.array([boxes[i].lo for i in idx])
+    hi = np.array([boxes[i].hi for i in idx])
+    return lo + rng.random((n, 3)) * (hi - lo)
+
+
+def _truly_hidden(points: np.ndarray, scene: SceneSpec) -> np.ndarray:
+    hidden = np.ones(len(points), bool)
+    for cam in scene.cameras:
+        hidden &= points_hidden(points, cam.pos, scene.objects)
+    return hidden | _inside(points, scene.objects)
+
+
+def _unseen_by_depth(
+    points: np.ndarray, scene: SceneSpec, clean: dict[str, np.ndarray]
+) -> np.ndarray:
+    unseen = np.ones(len(points), bool)
+    for cam in scene.cameras:
+        model = CameraModel.from_spec(cam)
+        u, v, z = model.project(points)
+        ok = (z > 0) & (u >= 0) & (u < model.width) & (v >= 0) & (v < model.height)
+        seen = np.zeros(len(points), bool)
+        j, i = np.floor(u[ok]).astype(int), np.floor(v[ok]).astype(int)
+        seen[ok] = z[ok] < clean[cam.name][i, j]
+        unseen &= ~seen
+    return unseen | _inside(points, scene.objects)
+
+
+def _seen_share(obj: ObjectSpec, scene: SceneSpec, n: int = 400, seed: int = 0) -> float:
+    """Share of the camera-facing surface of ``obj`` some camera sees (best camera)."""
+    rng = np.random.default_rng(seed)
+    others = [o for o in scene.objects if o.name != obj.name]
+    c, s = np.cos(obj.yaw), np.sin(obj.yaw)
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    h = obj.half_extents
+    best = 0.0
+    for cam in scene.cameras:
+        model = CameraModel.from_spec(cam)
+        pts, normals = [], []
+        for axis in range(3):
+            for sign in (-1, 1):
+                if axis == 2 and sign < 0:
+                    continue  # the bottom rests on the table
+                nrm = rot[:, axis] * sign
+                centre = np.asarray(obj.pos) + nrm * h[axis]
+                if nrm @ (np.asarray(cam.pos) - centre) <= 0:
+                    continue
+                others_ax = [a for a in range(3) if a != axis]
+                area = 4 * h[others_ax[0]] * h[others_ax[1]]
+                k = max(4, int(n * area / (4 * (h[0] * h[1] + h[0] * h[2] + h[1] * h[2]))))
+                uv = rng.uniform(-1, 1, (k, 2)) * h[others_ax]
+                p = centre + uv[:, :1] * rot[:, others_ax[0]] + uv[:, 1:] * rot[:, others_ax[1]]
+                pts.append(p)
+                normals.append(np.repeat(nrm[None], k, 0))
+        if not pts:
+            continue
+        p = np.vstack(pts)
+        u, v, z = model.project(p)
+        inview = (z > 0) & (u >= 0) & (u < model.width) & (v >= 0) & (v < model.height)
+        blocked = points_hidden(p + 1e-4 * np.vstack(normals), cam.pos, others)
+        best = max(best, float((inview & ~blocked).mean()))
+    return best
+
+
+@dataclass
+class ScoreCard:
+    """Scores of one scene at one noise level (see the module doc)."""
+
+    scene: str
+    noise: float
+    cameras: int
+    uncovered: int
+    needed: int
+    uncovered_unseen: int
+    needed_unseen: int
+    centre_errors: list[float]
+    missed_60: int
+    missed_20: int
+    phantoms: int
+    tightness: float
+    tightness_unseen: float
+    oracle_tightness: float
+    shadows: int
+    oracle_shadows: int
+    timings_ms: dict[str, float]
+
+
+def _truth_colour(obj: ObjectSpec, role_colours) -> str | None:
+    return _palette_name(role_colours.get(obj.role, (0.6, 0.6, 0.6, 1.0)))
+
+
+def score_scene(
+    scene: SceneSpec, noise: float, backend: str = "mujoco", samples: int = 20000, seed: int = 0
+) -> ScoreCard:
+    """Perceive one scene from depth and score it against the ground truth."""
+    rng = np.random.default_rng(seed)
+    with make_backend(backend, scene) as be:
+        perc = DepthPerception(be, sensor=SensorModel.with_noise(noise), seed=seed)
+        clean = {
+            c.name: be.render(c.name, rgb=False, segmentation=False).depth for c in scene.cameras
+        }
+        frames = perc.frames()
+        obs = perc.observe(frames)
+        part = perc.partition(obs)
+        oracle = build_partition(detections_scene(be, detect(be)), "semantic")
+        role_colours = role_colours_of(be)
+    lo, hi = np.asarray(scene.workspace.lo), np.asarray(scene.workspace.hi)
+    pts = lo + rng.random((samples, 3)) * (hi - lo)
+    covered = _in_kind(pts, part, (BoxelKind.SHADOW, BoxelKind.OBJECT))
+    need = _truly_hidden(pts, scene)
+    need_unseen = _unseen_by_depth(pts, scene, clean)
+    sh = _shadow_samples(part, samples, rng)
+    tight = float(_truly_hidden(sh, scene).mean()) if len(sh) else 1.0
+    tight_unseen = float(_unseen_by_depth(sh, scene, clean).mean()) if len(sh) else 1.0
+    osh = _shadow_samples(oracle, samples, rng)
+    otight = float(_truly_hidden(osh, scene).mean()) if len(osh) else 1.0
+    dets = obs.perception.detections
+    used = set()
+    errors, missed60, missed20 = [], 0, 0
+    for obj in scene.objects:
+        share = _seen_share(obj, scene)
+        if share < 0.2:
+            continue
+        colour = _truth_colour(obj, role_colours)
+        cands = [
+            (float(np.hypot(d.pos[0] - obj.pos[0], d.pos[1] - obj.pos[1])), i)
+            for i, d in enumerate(dets)
+            if d.colour == colour and i not in used
+        ]
+        cands = [c for c in cands if c[0] < max(obj.size[:2])]
+        if not cands:
+            missed20 += 1
+            missed60 += share >= 0.6
+            continue
+        err, i = min(cands)
+        used.add(i)
+        if share >= 0.6:
+            errors.append(err)
+    phantoms = 0
+    for i, d in enumerate(dets):
+        if i in used:
+            continue
+        real = any(
+            _truth_colour(o, role_colours) == d.colour
+            and np.hypot(d.pos[0] - o.pos[0], d.pos[1] - o.pos[1]) < max(o.size[:2])
+            for o in scene.objects
+        )
+        phantoms += not real
+    n_frames = len(scene.cameras)
+    return ScoreCard(
+        scene=f"{scene.goal.get('kind')}-d{scene.difficulty}-s{scene.seed}-c{n_frames}",
+        noise=noise,
+        cameras=n_frames,
+        uncovered=int((need & ~covered).sum()),
+        needed=int(need.sum()),
+        uncovered_unseen=int((need_unseen & ~covered).sum()),
+        needed_unseen=int(need_unseen.sum()),
+        centre_errors=errors,
+        missed_60=missed60,
+        missed_20=missed20,
+        phantoms=phantoms,
+        tightness=tight,
+        tightness_unseen=tight_unseen,
+        oracle_tightness=otight,
+        shadows=len(part.shadows),
+        oracle_shadows=len(oracle.shadows),
+        timings_ms={k: v * 1000 / n_frames for k, v in obs.perception.timings.items()},
+    )
+
+
+def summarise(cards: list[ScoreCard]) -> dict:
+    """Aggregate score cards per noise level."""
+    out = {}
+    for noise in sorted({c.noise for c in cards}):
+        cs = [c for c in cards if c.noise == noise]
+        errs = [e for c in cs for e in c.centre_errors]
+        stages = sorted({k for c in cs for k in c.timings_ms})
+        total = [sum(c.timings_ms.values()) for c in cs]
+        out[f"noise={noise}"] = {
+            "scenes": len(cs),
+            "uncovered_hidden_samples": sum(c.uncovered for c in cs),
+            "hidden_samples": sum(c.needed for c in cs),
+            "uncovered_unseen_samples": sum(c.uncovered_unseen for c in cs),
+            "unseen_samples": sum(c.needed_unseen for c in cs),
+            "objects_60pct_seen": len(errs) + sum(c.missed_60 for c in cs),
+            "missed_60pct": sum(c.missed_60 for c in cs),
+            "missed_20pct": sum(c.missed_20 for c in cs),
+            "centre_error_median_m": statistics.median(errs) if errs else None,
+            "centre_error_worst_m": max(errs) if errs else None,
+            "phantoms": sum(c.phantoms for c in cs),
+            "tightness_median": statistics.median(c.tightness for c in cs),
+            "tightness_unseen_median": statistics.median(c.tightness_unseen for c in cs),
+            "oracle_tightness_median": statistics.median(c.oracle_tightness for c in cs),
+            "shadow_boxels_median": statistics.median(c.shadows for c in cs),
+            "oracle_shadow_boxels_median": statistics.median(c.oracle_shadows for c in cs),
+            "ms_per_frame_median": {
+                k: round(statistics.median(c.timings_ms.get(k, 0.0) for c in cs), 2) for k in stages
+            },
+            "ms_per_frame_total_median": round(statistics.median(total), 2),
+            "ms_per_frame_total_max": round(max(total), 2),
+        }
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m sim.perception.benchmark", description=__doc__.split("\n")[0]
+    )
+    p.add_argument("--seeds", type=int, default=5, help="seeds per goal and difficulty (default 5)")
+    p.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.002], help="sigma0 values [m]")
+    p.add_argument("--backend", choices=("mujoco", "pybullet"), default="mujoco")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument(
+        "--cards", default=None, help="also write every scene's score card here (JSON lines)"
+    )
+    args = p.parse_args(argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    scenes = benchmark_scenes(args.seeds)
+    cards = []
+    t0 = time.perf_counter()
+    for k, scene in enumerate(scenes):
+        for noise in args.noise:
+            card = score_scene(scene, noise, args.backend, seed=k)
+            cards.append(card)
+            print(
+                f"[{len(cards)}/{len(scenes) * len(args.noise)}] {card.scene} noise {noise}: "
+                f"uncovered {card.uncovered}/{card.needed}, tight {card.tightness:.2f} "
+                f"(oracle {card.oracle_tightness:.2f}), {card.shadows} shadows, "
+                f"{sum(card.timings_ms.values()):.1f} ms/frame ({time.perf_counter() - t0:.0f} s)",
+                file=sys.stderr,
+            )
+    if args.cards:
+        with open(args.cards, "w") as fh:
+            for c in cards:
+                fh.write(json.dumps(c.__dict__) + "\n")
+    summary = summarise(cards)
+    print(json.dumps(summary, indent=1) if args.json else summary)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
