@@ -190,7 +190,7 @@ def fit_table(
             len(pts),
         )
     rng = np.random.default_rng(seed)
-    sample = pts[rng.choice(len(pts), size=min(len(pts), 4000), replace=False)]
+    sample = pts[rng.integers(0, len(pts), size=min(len(pts), 4000))]
     cos_tilt = math.cos(math.radians(max_tilt_deg))
     best, best_count = None, 0
     for _ in range(iterations):
@@ -209,7 +209,7 @@ def fit_table(
     if best is None:
         raise DepthError("no table in view: no horizontal plane among the depth points", None)
     n, d = best
-    refine = pts[rng.choice(len(pts), size=min(len(pts), 20000), replace=False)]
+    refine = pts[rng.integers(0, len(pts), size=min(len(pts), 20000))]
     for _ in range(2):  # refine by least squares on (a sample of) the inliers
         inl = refine[np.abs(refine @ n - d) < threshold]
         if len(inl) < min(min_inliers, len(refine) // 20):

@@ -370,8 +370,9 @@ class _RangeMin:
         h, w = a.shape
         kr = max(1, int(math.floor(math.log2(max(1, min(max_rows, h))))) + 1)
         kc = max(1, int(math.floor(math.log2(max(1, min(max_cols, w))))) + 1)
-        table = np.full((kr, kc, h, w), np.inf, a.dtype)
-        table[0, 0] = a
+        # float32 halves the memory traffic; rounding down keeps every bound conservative
+        table = np.full((kr, kc, h, w), np.inf, np.float32)
+        table[0, 0] = np.nextafter(a.astype(np.float32), np.float32(-np.inf))
         for i in range(1, kr):
             s = 1 << (i - 1)
             table[i, 0, : h - 2 * s + 1] = np.minimum(

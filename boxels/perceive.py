@@ -100,6 +100,9 @@ class DepthConfig:
         min_confidence: smallest colour confidence reported.
         table_tolerance: a point this close to the table plane [m] (plus
             3 sigma of its noise along the normal) is table.
+        density: least share of hidden voxels in a shadow box: 1 covers the
+            hidden voxels exactly, lower gives fewer, looser boxes (see
+            :func:`boxels.depth.cover_boxes`).
         strategy, leaf: partition strategy and leaf (see ``build_partition``).
     """
 
@@ -108,6 +111,7 @@ class DepthConfig:
     min_pixels: int = 12
     min_confidence: float = 0.5
     table_tolerance: float = 0.004
+    density: float = 0.5
     strategy: str = "semantic"
     leaf: float | str | None = None
 
@@ -121,8 +125,10 @@ class FramePerception:
         table: the fitted table plane.
         bounds: per camera, what its frame proves seen (owners index ``detections``).
         warnings: one line per thing worth knowing (objects cut by the border).
-        timings: seconds per stage (``cloud``, ``segmentation``, ``fitting``,
-            later ``hidden`` and ``partition``).
+        timings: seconds per stage: ``cloud`` (checks, back-projection, table),
+            ``segmentation``, ``fitting`` (boxes), ``hidden`` (seen bounds here;
+            voxels and boxes added by :func:`partition_from_frames`) and
+            ``partition``.
     """
 
     detections: list[BoxDetection]
@@ -344,12 +350,13 @@ def perceive_frames(
     for i, (_, group) in enumerate(final):
         for s in group:
             owners[s.camera].reshape(-1)[s.pixels] = i
+    t3 = time.perf_counter()
     bounds = [
         visibility_bound(f.camera, depths[k], tables[k], owners[k], config.noise)
         for k, f in enumerate(frames)
     ]
-    t3 = time.perf_counter()
-    timings = {"cloud": t1 - t0, "segmentation": t2 - t1, "fitting": t3 - t2}
+    t4 = time.perf_counter()
+    timings = {"cloud": t1 - t0, "segmentation": t2 - t1, "fitting": t3 - t2, "hidden": t4 - t3}
     return FramePerception(detections, table, bounds, warnings, timings)
 
 
@@ -422,7 +429,7 @@ def partition_from_frames(
     if len(names) != len(perception.detections):
         raise DepthError(f"{len(names)} names for {len(perception.detections)} detections", names)
     grid = VoxelGrid.over(workspace, config.voxel)
-    regions = hidden_regions(grid, perception.bounds, names)
+    regions = hidden_regions(grid, perception.bounds, names, config.density)
     t1 = time.perf_counter()
     cams = tuple(cameras) if cameras else tuple(camera_spec_of(b.camera) for b in perception.bounds)
     table_z = perception.table.z_at(*(np.add(workspace.lo, workspace.hi)[:2] / 2))
@@ -446,7 +453,7 @@ def partition_from_frames(
         hidden=[(b, who) for b, who in clipped if b is not None],
     )
     t2 = time.perf_counter()
-    perception.timings["hidden"] = t1 - t0
+    perception.timings["hidden"] = perception.timings.get("hidden", 0.0) + t1 - t0
     perception.timings["partition"] = t2 - t1
     return part, scene
 

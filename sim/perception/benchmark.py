@@ -6,14 +6,16 @@ with the default sensor noise:
 
 - conservativeness: uniform workspace samples that are hidden from every
   camera by the true objects, or inside one, must lie in a SHADOW or OBJECT
-  boxel (``uncovered`` counts those that do not; also against "unseen by the
-  clean depth image", which adds what lies out of view or behind the robot);
+  boxel (``uncovered`` counts those that do not; also against "unseen": out
+  of every camera's image or behind the table or an object for each camera,
+  by the backend's exact ray casts);
 - detection: footprint-centre error of the detection matched (same colour,
   nearest) to each object with >= 60 % of its camera-facing surface seen;
   objects seen >= 20 % with no detection overlapping them; phantom detections
   (no true object of their colour overlapping them);
 - shadow tightness: share of SHADOW volume hidden by or inside the true
   objects (the oracle partition's shadows measured the same way beside it);
+  ``tightness_unseen`` also counts what lies out of view as really hidden;
 - time per frame, render excluded: cloud, segmentation, fitting, hidden set,
   partition [ms].
 
@@ -103,18 +105,16 @@ def _truly_hidden(points: np.ndarray, scene: SceneSpec) -> np.ndarray:
     return hidden | _inside(points, scene.objects)
 
 
-def _unseen_by_depth(
-    points: np.ndarray, scene: SceneSpec, clean: dict[str, np.ndarray]
-) -> np.ndarray:
+def _unseen(points: np.ndarray, scene: SceneSpec, backend) -> np.ndarray:
+    """No camera sees the point: out of its image, or its sightline stops at the table or an object."""
     unseen = np.ones(len(points), bool)
     for cam in scene.cameras:
         model = CameraModel.from_spec(cam)
         u, v, z = model.project(points)
-        ok = (z > 0) & (u >= 0) & (u < model.width) & (v >= 0) & (v < model.height)
-        seen = np.zeros(len(points), bool)
-        j, i = np.floor(u[ok]).astype(int), np.floor(v[ok]).astype(int)
-        seen[ok] = z[ok] < clean[cam.name][i, j]
-        unseen &= ~seen
+        out = ~((z > 0) & (u >= 0) & (u < model.width) & (v >= 0) & (v < model.height))
+        hits = backend.ray_cast(np.repeat(np.asarray(cam.pos)[None], len(points), 0), points)
+        blocked = np.array([h.body is not None and h.fraction < 1 - 1e-6 for h in hits])
+        unseen &= out | blocked
     return unseen | _inside(points, scene.objects)
 
 
@@ -188,24 +188,21 @@ def score_scene(
     rng = np.random.default_rng(seed)
     with make_backend(backend, scene) as be:
         perc = DepthPerception(be, sensor=SensorModel.with_noise(noise), seed=seed)
-        clean = {
-            c.name: be.render(c.name, rgb=False, segmentation=False).depth for c in scene.cameras
-        }
         frames = perc.frames()
         obs = perc.observe(frames)
         part = perc.partition(obs)
         oracle = build_partition(detections_scene(be, detect(be)), "semantic")
         role_colours = role_colours_of(be)
-    lo, hi = np.asarray(scene.workspace.lo), np.asarray(scene.workspace.hi)
-    pts = lo + rng.random((samples, 3)) * (hi - lo)
-    covered = _in_kind(pts, part, (BoxelKind.SHADOW, BoxelKind.OBJECT))
-    need = _truly_hidden(pts, scene)
-    need_unseen = _unseen_by_depth(pts, scene, clean)
-    sh = _shadow_samples(part, samples, rng)
-    tight = float(_truly_hidden(sh, scene).mean()) if len(sh) else 1.0
-    tight_unseen = float(_unseen_by_depth(sh, scene, clean).mean()) if len(sh) else 1.0
-    osh = _shadow_samples(oracle, samples, rng)
-    otight = float(_truly_hidden(osh, scene).mean()) if len(osh) else 1.0
+        lo, hi = np.asarray(scene.workspace.lo), np.asarray(scene.workspace.hi)
+        pts = lo + rng.random((samples, 3)) * (hi - lo)
+        covered = _in_kind(pts, part, (BoxelKind.SHADOW, BoxelKind.OBJECT))
+        need = _truly_hidden(pts, scene)
+        need_unseen = _unseen(pts, scene, be)
+        sh = _shadow_samples(part, samples, rng)
+        tight = float(_truly_hidden(sh, scene).mean()) if len(sh) else 1.0
+        tight_unseen = float(_unseen(sh, scene, be).mean()) if len(sh) else 1.0
+        osh = _shadow_samples(oracle, samples, rng)
+        otight = float(_truly_hidden(osh, scene).mean()) if len(osh) else 1.0
     dets = obs.perception.detections
     used = set()
     errors, missed60, missed20 = [], 0, 0

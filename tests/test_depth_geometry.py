@@ -1,0 +1,216 @@
+"""boxels.depth and boxels.cloud on synthetic depth images (no simulator).
+
+A synthetic frame is ray-cast in numpy: the table plane z = 0 and yawed boxes,
+seen by a scene camera, so every expectation has an exact ground truth.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from boxels.cloud import PALETTE, colour_labels, fit_table, min_area_rectangle
+from boxels.depth import (
+    CameraModel,
+    DepthError,
+    VoxelGrid,
+    check_depth,
+    cover_boxes,
+    hidden_voxels,
+    points_seen,
+    visibility_bound,
+)
+from boxels.perceive import DepthConfig, DepthFrame, partition_from_frames, perceive_frames
+from boxels.scene import CameraSpec, ObjectSpec, Workspace
+from boxels.shadows import points_hidden
+
+CAMERA = CameraSpec("front", (1.35, 0.0, 0.45), (0.5, 0.0, 0.0), fovy=50.0, width=160, height=120)
+WORKSPACE = Workspace((0.25, -0.35, 0.0), (0.8, 0.35, 0.4))
+BOXES = (
+    ObjectSpec("a", (0.06, 0.06, 0.08), (0.55, 0.05, 0.04), yaw=0.4),
+    ObjectSpec("b", (0.05, 0.05, 0.05), (0.45, -0.15, 0.025), yaw=-0.2),
+)
+
+
+def _ray_cast(cam: CameraModel, boxes) -> np.ndarray:
+    """Depth (H, W) [m along z] of the table z = 0 and the boxes; inf where nothing."""
+    rays = cam.rays().reshape(-1, 3)
+    t_best = np.full(len(rays), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_table = -cam.position[2] / rays[:, 2]
+    t_best = np.where(t_table > 0, t_table, np.inf)
+    for o in boxes:
+        c, s = math.cos(o.yaw), math.sin(o.yaw)
+        rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        p = (cam.position - np.asarray(o.pos)) @ rot
+        d = rays @ rot
+        t0, t1 = np.zeros(len(d)), np.full(len(d), np.inf)
+        for i in range(3):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                a = (-o.half_extents[i] - p[i]) / d[:, i]
+                b = (o.half_extents[i] - p[i]) / d[:, i]
+            t0 = np.maximum(t0, np.minimum(a, b))
+            t1 = np.minimum(t1, np.maximum(a, b))
+        hit = t0 <= t1
+        t_best = np.where(hit & (t0 < t_best), t0, t_best)
+    return t_best.reshape(cam.height, cam.width)  # rays have camera z = 1: t is depth
+
+
+def _colours(cam: CameraModel, depth: np.ndarray, boxes, colours) -> np.ndarray:
+    pts = cam.back_project(np.where(np.isfinite(depth), depth, 0.0))
+    img = np.tile(np.array([0.7, 0.58, 0.44]), (*depth.shape, 1))
+    for o, name in zip(boxes, colours, strict=True):
+        c, s = math.cos(o.yaw), math.sin(o.yaw)
+        local = (pts - np.asarray(o.pos)) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        on = np.all(np.abs(local) <= o.half_extents + 1e-6, axis=-1)
+        img[on] = np.asarray(PALETTE[name]) * 0.8
+    return (img * 255).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def frame() -> DepthFrame:
+    cam = CameraModel.from_spec(CAMERA)
+    depth = _ray_cast(cam, BOXES)
+    return DepthFrame(cam, depth, _colours(cam, depth, BOXES, ("orange", "red")))
+
+
+def test_camera_projects_back_projected_pixels_to_their_centres():
+    cam = CameraModel.from_spec(CAMERA)
+    pts = cam.back_project(np.full((cam.height, cam.width), 0.8))
+    u, v, z = cam.project(pts)
+    np.testing.assert_allclose(z, 0.8)
+    np.testing.assert_allclose(u, np.broadcast_to(np.arange(cam.width) + 0.5, u.shape), atol=1e-9)
+    np.testing.assert_allclose(
+        v, np.broadcast_to(np.arange(cam.height)[:, None] + 0.5, v.shape), atol=1e-9
+    )
+    # the target lies on the optical axis, at the image centre
+    u, v, _ = cam.project(np.array([CAMERA.target]))
+    np.testing.assert_allclose([u[0], v[0]], [cam.cx, cam.cy], atol=1e-9)
+
+
+def test_camera_from_dict_round_trips_and_names_missing_keys():
+    cam = CameraModel.from_spec(CAMERA)
+    again = CameraModel.from_dict(cam.to_dict())
+    np.testing.assert_allclose(again.rotation, cam.rotation)
+    assert (again.fx, again.cy) == (cam.fx, cam.cy)
+    with pytest.raises(DepthError, match="missing key 'fx'"):
+        CameraModel.from_dict({"width": 4, "height": 3, "pos": [0, 0, 1], "target": [1, 0, 0]})
+
+
+def test_check_depth_names_the_problem():
+    cam = CameraModel.from_spec(CAMERA)
+    with pytest.raises(DepthError, match=r"has shape \(10, 10\); expected \(120, 160\)"):
+        check_depth(np.ones((10, 10)), cam)
+    bad = np.ones((120, 160))
+    bad[3, 4] = np.nan
+    with pytest.raises(DepthError, match="has 1 NaN pixels"):
+        check_depth(bad, cam)
+
+
+def test_table_plane_is_found_among_outliers_and_missing_table_is_an_error():
+    rng = np.random.default_rng(1)
+    table = np.c_[rng.uniform(0, 1, (3000, 2)), rng.normal(0.02, 0.001, 3000)]
+    clutter = rng.uniform(0, 0.3, (800, 3))
+    plane = fit_table(np.vstack([table, clutter]))
+    assert plane.normal[2] > 0.999
+    assert abs(plane.z_at(0.5, 0.5) - 0.02) < 1e-3
+    wall = np.c_[np.zeros(3000), rng.uniform(0, 1, (3000, 2))]
+    with pytest.raises(DepthError, match="no table in view"):
+        fit_table(wall)
+
+
+def test_colour_classes_survive_shading_and_reject_table_and_white():
+    img = np.array(
+        [[np.asarray(PALETTE[n]) * k for n in ("orange", "cyan", "grey")] for k in (0.5, 1.0)]
+    )
+    img = np.concatenate([img, [[(0.7, 0.58, 0.44), (0.9, 0.9, 0.9), (0.4, 0.4, 0.4)]]])
+    label, conf, names = colour_labels((img * 255).astype(np.uint8), img.shape[:2])
+    got = [[names[i] if i >= 0 else None for i in row] for row in label]
+    assert got[0] == got[1] == ["orange", "cyan", "grey"]
+    assert got[2] == ["wood", "white", "white"]
+    assert conf[0].min() > 0.5
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.3, -0.6, 1.2])
+def test_min_area_rectangle_recovers_yaw_modulo_quarter_turn(yaw):
+    rng = np.random.default_rng(0)
+    local = rng.uniform(-1, 1, (500, 2)) * (0.03, 0.02)
+    c, s = math.cos(yaw), math.sin(yaw)
+    got, _ = min_area_rectangle(local @ np.array([[c, s], [-s, c]]))
+    diff = (got - yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4
+    assert abs(diff) < 0.05
+
+
+def test_detections_match_the_boxes(frame):
+    perception = perceive_frames([frame], WORKSPACE)
+    dets = sorted(perception.detections, key=lambda d: d.colour)
+    assert [d.colour for d in dets] == ["orange", "red"]
+    for det, truth in zip(dets, BOXES, strict=True):
+        assert np.hypot(det.pos[0] - truth.pos[0], det.pos[1] - truth.pos[1]) < 0.01
+        assert abs(det.size[2] - truth.size[2]) < 0.005
+        diff = (det.yaw - truth.yaw + math.pi / 4) % (math.pi / 2) - math.pi / 4
+        assert abs(diff) < 0.1
+
+
+def test_hidden_set_covers_every_point_no_ray_reaches(frame):
+    perception = perceive_frames([frame], WORKSPACE)
+    part, _ = partition_from_frames(perception, WORKSPACE, [CAMERA])
+    rng = np.random.default_rng(2)
+    pts = np.asarray(WORKSPACE.lo) + rng.random((20000, 3)) * np.subtract(
+        WORKSPACE.hi, WORKSPACE.lo
+    )
+    hidden = points_hidden(pts, CAMERA.pos, BOXES)
+    u, v, z = frame.camera.project(pts)
+    hidden |= (u < 0) | (u >= CAMERA.width) | (v < 0) | (v >= CAMERA.height)
+    assert hidden.sum() > 100
+    covered = np.zeros(len(pts), bool)
+    for b in part.boxels:
+        if b.kind.value != "free_space":
+            covered |= np.all((pts >= b.lo) & (pts <= b.hi), axis=1)
+    assert int((hidden & ~covered).sum()) == 0
+    # shadows name the box in front of them
+    assert any("orange0" in b.occluders for b in part.shadows)
+
+
+def test_seen_points_single_dropouts_and_holes():
+    cam = CameraModel.from_spec(CAMERA)
+    depth = _ray_cast(cam, BOXES)
+    no_table = np.zeros(depth.shape, bool)
+    near = np.array([[1.0, 0.0, 0.3]])  # between the camera and the scene
+    behind = np.array([[0.50, 0.03, 0.02]])  # behind box a
+    bound = visibility_bound(cam, depth, no_table)
+    assert points_seen(bound, near)[0].all()
+    assert not points_seen(bound, behind)[0].any()
+    u, v, _ = cam.project(near)
+    i, j = int(v[0]), int(u[0])
+    single = depth.copy()
+    single[i, j] = 0.0  # one lost pixel: its neighbours vouch for it
+    assert points_seen(visibility_bound(cam, single, no_table), near)[0].all()
+    holed = depth.copy()
+    holed[i - 10 : i + 10, j - 10 : j + 10] = 0.0  # a hole stays unknown
+    assert not points_seen(visibility_bound(cam, holed, no_table), near)[0].any()
+
+
+def test_cover_boxes_cover_exactly_the_hidden_voxels_disjointly():
+    rng = np.random.default_rng(3)
+    grid = VoxelGrid.over(WORKSPACE, 0.05)
+    hidden = rng.random(grid.shape) < 0.3
+    boxes = cover_boxes(grid, hidden, density=0.6)
+    seen = np.zeros(grid.shape, int)
+    for x0, x1, y0, y1, z0, z1 in boxes:
+        seen[x0:x1, y0:y1, z0:z1] += 1
+    assert seen.max() == 1
+    assert np.all(seen[hidden] == 1)
+
+
+def test_hidden_voxels_need_a_frame():
+    with pytest.raises(DepthError, match="at least one camera"):
+        hidden_voxels(VoxelGrid.over(WORKSPACE, 0.05), [])
+
+
+def test_config_voxel_must_be_positive():
+    with pytest.raises(DepthError, match="voxel size must be > 0"):
+        VoxelGrid.over(WORKSPACE, 0.0)
+    assert DepthConfig().voxel == 0.02
