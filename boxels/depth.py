@@ -258,6 +258,11 @@ class VisibilityBound:
     seen: np.ndarray = field(repr=False)
     owner: np.ndarray = field(repr=False)
 
+    @cached_property
+    def near_owner(self) -> np.ndarray:
+        """(H, W): a detection owning this pixel or one of its 8 neighbours (the largest index), else -1."""
+        return ndimage.maximum_filter(self.owner, size=3, mode="nearest")
+
 
 def visibility_bound(
     camera: CameraModel,
@@ -317,7 +322,11 @@ def _fill_dropout(
 
 
 def points_seen(bound: VisibilityBound, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Whether each world point (n, 3) is certainly seen, and the owner of its pixel (-1 none)."""
+    """Whether each world point (n, 3) is certainly seen, and a detection at or next to its pixel (-1 none).
+
+    The neighbour counts because the seen bound is eroded over 3x3 pixels: a
+    point just behind an object's silhouette is unseen because of that object.
+    """
     cam = bound.camera
     u, v, z = cam.project(np.asarray(points, float).reshape(-1, 3))
     ok = (z > _NEAR) & np.isfinite(u) & np.isfinite(v)
@@ -327,7 +336,7 @@ def points_seen(bound: VisibilityBound, points: np.ndarray) -> tuple[np.ndarray,
     seen = np.zeros(len(z), bool)
     owner = np.full(len(z), -1, int)
     seen[ok] = z[ok] <= bound.seen[i[ok], j[ok]]
-    owner[ok] = bound.owner[i[ok], j[ok]]
+    owner[ok] = bound.near_owner[i[ok], j[ok]]
     return seen, owner
 
 

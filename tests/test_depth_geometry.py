@@ -214,3 +214,55 @@ def test_config_voxel_must_be_positive():
     with pytest.raises(DepthError, match="voxel size must be > 0"):
         VoxelGrid.over(WORKSPACE, 0.0)
     assert DepthConfig().voxel == 0.02
+
+
+def test_object_cut_by_the_image_border_is_unknown_space_not_free():
+    cam = CameraModel.from_spec(CAMERA)
+    wide = Workspace((0.2, -0.8, 0.0), (0.9, 0.8, 0.4))
+    # the table point seen at the left image border, row 60: put a box half out of view there
+    table_depth = -cam.position[2] / cam.rays()[60, 1, 2]
+    edge = cam.back_project(np.full((cam.height, cam.width), table_depth))[60, 1]
+    cut = ObjectSpec("cut", (0.06, 0.06, 0.06), (edge[0], edge[1], 0.03))
+    boxes = (BOXES[0], cut)
+    depth = _ray_cast(cam, boxes)
+    frame = DepthFrame(cam, depth, _colours(cam, depth, boxes, ("orange", "green")))
+    perception = perceive_frames([frame], wide)
+    assert [d.colour for d in perception.detections] == ["orange"]
+    assert any("cut by the image border" in w for w in perception.warnings)
+    part, _ = partition_from_frames(perception, wide, [CAMERA])
+    rng = np.random.default_rng(4)
+    inside = np.asarray(cut.pos) + (rng.random((500, 3)) - 0.5) * np.asarray(cut.size)
+    for b in part.free_cells:
+        assert not np.any(np.all((inside >= b.lo) & (inside <= b.hi), axis=1)), b
+
+
+def test_no_table_in_view_is_an_error():
+    cam = CameraModel.from_spec(CAMERA)
+    sky = np.full((cam.height, cam.width), np.inf)
+    with pytest.raises(DepthError, match="no table in view"):
+        perceive_frames([DepthFrame(cam, sky)], WORKSPACE)
+
+
+def test_saved_frames_round_trip(tmp_path, frame):
+    import json
+
+    from PIL import Image
+
+    from boxels.perceive import from_depth_files, load_depth_image
+
+    np.save(tmp_path / "d.npy", np.where(np.isfinite(frame.depth), frame.depth, 0.0))
+    mm = np.where(np.isfinite(frame.depth), frame.depth * 1000, 0).round().astype(np.uint16)
+    Image.fromarray(mm).save(tmp_path / "d.png")
+    Image.fromarray(frame.rgb).save(tmp_path / "rgb.png")
+    (tmp_path / "cam.json").write_text(json.dumps(frame.camera.to_dict()))
+    for name in ("d.npy", "d.png"):
+        doc = from_depth_files(
+            tmp_path / name, tmp_path / "cam.json", WORKSPACE, tmp_path / "rgb.png"
+        )
+        assert sorted(d["colour"] for d in doc["detections"]) == ["orange", "red"]
+        assert set(doc["partition"]) >= {"leaf", "strategy", "boxels", "blocks_view_at", "counts"}
+    Image.fromarray((mm // 8).astype(np.uint8)).save(tmp_path / "bad.png")
+    with pytest.raises(DepthError, match="expected 16-bit millimetres"):
+        load_depth_image(tmp_path / "bad.png")
+    with pytest.raises(DepthError, match="cannot read depth image"):
+        load_depth_image(tmp_path / "missing.npy")
