@@ -252,11 +252,15 @@ class VisibilityBound:
             ray above the table).
         owner: (H, W) int: index of the detection whose surface the pixel
             measured, -1 for none (table, background, unknown, dropout).
+        ray: (H, W) [m]: the same bound for the ray through the pixel centre
+            only (not eroded; small holes filled; inf on table pixels), as a
+            ray cast to a point would see it.
     """
 
     camera: CameraModel
     seen: np.ndarray = field(repr=False)
     owner: np.ndarray = field(repr=False)
+    ray: np.ndarray | None = field(default=None, repr=False)
 
     @cached_property
     def near_owner(self) -> np.ndarray:
@@ -288,7 +292,8 @@ def visibility_bound(
     clear = ndimage.binary_erosion(table & valid, np.ones((3, 3), bool), border_value=0)
     seen[clear] = np.inf
     own = np.full(depth.shape, -1, int) if owner is None else np.asarray(owner, int)
-    return VisibilityBound(camera, seen, own)
+    ray = np.where(table & valid, np.inf, lower)
+    return VisibilityBound(camera, seen, own, ray)
 
 
 def _fill_dropout(
@@ -321,11 +326,16 @@ def _fill_dropout(
     return lower, valid, table
 
 
-def points_seen(bound: VisibilityBound, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def points_seen(
+    bound: VisibilityBound, points: np.ndarray, *, ray: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """Whether each world point (n, 3) is certainly seen, and a detection at or next to its pixel (-1 none).
 
     The neighbour counts because the seen bound is eroded over 3x3 pixels: a
     point just behind an object's silhouette is unseen because of that object.
+    With ``ray`` the point is judged by its pixel centre's ray alone (like a
+    ray cast to a sample point; region sensing), not by the eroded bound that
+    guards whole volumes.
     """
     cam = bound.camera
     u, v, z = cam.project(np.asarray(points, float).reshape(-1, 3))
@@ -335,7 +345,8 @@ def points_seen(bound: VisibilityBound, points: np.ndarray) -> tuple[np.ndarray,
     ok &= (j >= 0) & (j < cam.width) & (i >= 0) & (i < cam.height)
     seen = np.zeros(len(z), bool)
     owner = np.full(len(z), -1, int)
-    seen[ok] = z[ok] <= bound.seen[i[ok], j[ok]]
+    table = bound.ray if ray and bound.ray is not None else bound.seen
+    seen[ok] = z[ok] <= table[i[ok], j[ok]]
     owner[ok] = bound.near_owner[i[ok], j[ok]]
     return seen, owner
 

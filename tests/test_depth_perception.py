@@ -133,3 +133,22 @@ def test_cli_prints_detections_and_partition(tmp_path, capsys):
     assert main([str(tmp_path / "missing.json"), "--json"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ")
+
+
+def test_depth_world_acts_on_perceived_names():
+    from sim.perception.bodies import DepthSimWorld
+
+    scene = generate_scene("find-and-tray-stack", 2, 0)
+    with MujocoBackend(scene) as backend:
+        world = DepthSimWorld(backend, scene.cameras)
+        names = {d.name for d in world.detect()}
+        assert world.body_of("tray") == "tray" and world.body_of("vis0") == "vis0"
+        orange = sorted(n for n in names if n.startswith("orange"))
+        bodies = {world.body_of(n) for n in orange}
+        assert bodies == {o.name for o in scene.objects if o.role == "occluder"}
+        # the held cube over the tray is never taken for the tray
+        backend.attach("vis0")
+        assert world.held_object() == "vis0"
+        assert world.body_of("tray") == "tray"
+        with pytest.raises(KeyError, match="no perceived object named 'occ0'"):
+            world.body_of("occ0")

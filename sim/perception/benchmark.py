@@ -43,30 +43,35 @@ from sim.perception.depth import DepthPerception, role_colours_of
 from sim.perception.oracle import detect, detections_scene
 from sim.perception.sensor import SensorModel
 from sim.perception.tracker import _palette_name
-from sim.scenes import DEFAULT_CAMERA, SceneGenerationError, generate_scene
+from sim.scenes import DEFAULT_CAMERA, generate_scene
 
-__all__ = ["SIDE_CAMERA", "benchmark_scenes", "ScoreCard", "score_scene", "summarise", "main"]
+__all__ = [
+    "SIDE_CAMERA",
+    "TWO_CAMERA_SEEDS",
+    "benchmark_scenes",
+    "ScoreCard",
+    "score_scene",
+    "summarise",
+    "main",
+]
 
-SIDE_CAMERA = CameraSpec(
-    "side", (0.55, -0.95, 0.6), (0.52, 0.0, 0.0), fovy=55.0, width=320, height=240
-)
+#: A second camera front-left of the first: hidden cubes can still hide from both.
+SIDE_CAMERA = CameraSpec("side", (1.3, 0.3, 0.5), (0.5, 0.0, 0.0), fovy=50.0, width=320, height=240)
+#: Seeds whose two-camera scenes generate (many layouts cannot hide a cube from both).
+TWO_CAMERA_SEEDS = {"holding": (102, 103, 105), "find-and-tray-stack": (100, 101, 103)}
 
 
-def benchmark_scenes(seeds: int = 5) -> list[SceneSpec]:
-    """Holding and find-and-tray-stack at difficulties 2-4 (``seeds`` each), plus two-camera scenes."""
+def benchmark_scenes(seeds: int = 5, two_camera: int = 3) -> list[SceneSpec]:
+    """Holding and find-and-tray-stack at difficulties 2-4 (``seeds`` each), plus
+    ``two_camera`` (up to 3) scenes per goal seen by the front and the side camera."""
     out = []
     for goal in ("holding", "find-and-tray-stack"):
         for diff in (2, 3, 4):
             for seed in range(seeds):
                 out.append(generate_scene(goal, diff, seed))
     for goal in ("holding", "find-and-tray-stack"):
-        for seed in range(3):
-            try:
-                out.append(
-                    generate_scene(goal, 3, 100 + seed, cameras=(DEFAULT_CAMERA, SIDE_CAMERA))
-                )
-            except SceneGenerationError:
-                continue
+        for seed in TWO_CAMERA_SEEDS[goal][:two_camera]:
+            out.append(generate_scene(goal, 2, seed, cameras=(DEFAULT_CAMERA, SIDE_CAMERA)))
     return out
 
 

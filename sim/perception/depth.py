@@ -9,9 +9,10 @@ the :class:`~sim.perception.tracker.Tracker` (colour and position), so the
 agent loop sees the goal's names without the simulator's.
 
 ``sense_region`` re-renders and samples the region like the oracle: a
-sample is seen when some camera's depth frame proves it
-(:func:`boxels.depth.points_seen`) or when the surface in front of it is a
-detection lying in the region (its content). The region is ``found`` when
+sample is seen when some camera's depth, along the ray of the sample's
+pixel and less the noise bound, lies beyond it (the oracle's ray cast to
+the sample, :func:`boxels.depth.points_seen` with ``ray``), or when the
+surface in front of it is a detection lying in the region (its content). The region is ``found`` when
 the sought object's detection lies in it, ``blocked`` when any sample is
 unseen (never ``empty`` unless every sample was seen), then ``revealed``,
 ``occupied`` or ``empty``.
@@ -210,7 +211,7 @@ class DepthPerception:
         blockers: set[str] = set()
         index_inside = {i for i, n in enumerate(obs.names) if n in inside}
         for bound in obs.perception.bounds:
-            ok, owner = points_seen(bound, samples)
+            ok, owner = points_seen(bound, samples, ray=True)
             content = (
                 np.isin(owner, list(index_inside)) if index_inside else np.zeros(len(owner), bool)
             )

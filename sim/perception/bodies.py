@@ -1,0 +1,110 @@
+"""The simulated robot's side of perceived names: which body a perceived object is.
+
+:class:`~sim.perception.depth.DepthPerception` names objects by colour and
+position (goal objects by their goal names, others ``orange0``...), never by
+the simulator's names. The execution primitives, though, weld and check a
+*body*. On a real robot the gripper simply closes on what is between its
+fingers; in simulation :class:`DepthSimWorld` plays that part: it maps a
+perceived name to the body nearest the perceived footprint centre at the
+moment of the action, and maps body names in the answers (held object,
+collisions, disturbed objects) back to perceived names. Perception itself
+never sees these names.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from boxels.scene import CameraSpec
+from sim.engines.base import PhysicsBackend
+from sim.execution import ExecutionResult
+from sim.perception.depth import DepthPerception
+from sim.world import SimWorld
+
+__all__ = ["DepthSimWorld"]
+
+
+class DepthSimWorld(SimWorld):
+    """A :class:`~sim.world.SimWorld` seen through depth images, acting on perceived names.
+
+    Args:
+        backend: the physics world.
+        cameras: the cameras perception looks through (the scene's).
+        perception: the depth perception (default: :class:`DepthPerception` with defaults).
+    """
+
+    def __init__(
+        self,
+        backend: PhysicsBackend,
+        cameras: Sequence[CameraSpec],
+        perception: DepthPerception | None = None,
+    ):
+        perception = perception or DepthPerception(backend, cameras)
+        super().__init__(backend, cameras, perception)
+        self._body_to_name: dict[str, str] = {}
+
+    # -- names -----------------------------------------------------------------------
+    def body_of(self, name: str) -> str:
+        """The body a perceived name stands for: nearest to its last seen footprint centre.
+
+        Raises:
+            KeyError: no object was perceived under that name.
+        """
+        track = next((t for t in self.perception.tracker.tracks if t.name == name), None)
+        if track is None:
+            raise KeyError(f"no perceived object named {name!r}")
+        held = self.backend.held_object()
+        if held is not None and self._body_to_name.get(held) == name:
+            return held
+        # the held body hangs over its destination: never mistake it for the support there
+        bodies = [b for b in self.backend.object_names() if b != held]
+        xy = [self.backend.object_pose(b)[0][:2] for b in bodies]
+        k = int(np.argmin([math.dist(p, track.xy) for p in xy]))
+        self._body_to_name[bodies[k]] = name
+        return bodies[k]
+
+    def name_of(self, body: str | None) -> str | None:
+        """The perceived name of a body (its own name when it was never perceived)."""
+        if body is None:
+            return None
+        if body in self._body_to_name:
+            return self._body_to_name[body]
+        pos = self.backend.object_pose(body)[0][:2]
+        tracks = self.perception.tracker.tracks
+        if not tracks:
+            return body
+        best = min(tracks, key=lambda t: math.dist(t.xy, pos))
+        return best.name if math.dist(best.xy, pos) < 0.03 else body
+
+    def _translate(self, res: ExecutionResult) -> ExecutionResult:
+        pairs = tuple(tuple(sorted((self._maybe(a), self._maybe(b)))) for a, b in res.collisions)
+        return replace(
+            res,
+            obj=self.name_of(res.obj) if res.obj else res.obj,
+            collisions=pairs,
+            disturbed=tuple(self.name_of(d) for d in res.disturbed),
+            held=self.name_of(res.held),
+        )
+
+    def _maybe(self, body: str) -> str:
+        return self.name_of(body) if body in self.backend.object_names() else body
+
+    # -- the arm, on perceived names ---------------------------------------------------
+    def held_object(self) -> str | None:
+        return self.name_of(self.backend.held_object())
+
+    def move(self, path: np.ndarray) -> ExecutionResult:
+        return self._translate(super().move(path))
+
+    def pick(self, obj: str, approach: np.ndarray, descend: np.ndarray) -> ExecutionResult:
+        return self._translate(super().pick(self.body_of(obj), approach, descend))
+
+    def place(self, approach: np.ndarray, descend: np.ndarray) -> ExecutionResult:
+        return self._translate(super().place(approach, descend))
+
+    def stack(self, support: str, approach: np.ndarray, descend: np.ndarray) -> ExecutionResult:
+        return self._translate(super().stack(self.body_of(support), approach, descend))
