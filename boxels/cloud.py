@@ -419,6 +419,9 @@ def fit_box(
     *,
     bottom: float = 0.0,
     trim: float = 1.0,
+    view: np.ndarray | None = None,
+    sigma0: float = 0.0,
+    pixel: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, float, float, float]:
     """An oriented box on the table around points (n, 3) [m].
 
@@ -428,6 +431,11 @@ def fit_box(
         bottom: height of the box bottom above the table [m] (0: on it).
         trim: percent of points trimmed at each side of each footprint axis
             (noise outliers).
+        view: the position [m] of the camera that saw most of the points.
+        sigma0: its depth noise at 1 m [m]; with ``view``, the sides facing
+            it are corrected for the spread noise gives them.
+        pixel: its pixel's angular size [rad] (``1 / fy``); with ``view``, the
+            far side is moved out by half a pixel's footprint.
 
     Returns:
         centre (3,), size (3,), yaw, top height and lowest point height [m]
@@ -440,6 +448,25 @@ def fit_box(
     local = points[:, :2] @ axes.T
     lo = np.percentile(local, trim, axis=0)
     hi = np.percentile(local, 100 - trim, axis=0)
+    if view is not None:
+        # noise spreads a camera-facing side's points along the rays, so its trimmed extreme
+        # lies about two sigmas (projected on the axis) in front of the side: pull it back;
+        # the far side is the top face's last pixel row, on average half a pixel short of the
+        # edge (a pixel's footprint on the top face grows as 1 / sin(elevation)): push it out
+        mid = points.mean(axis=0)
+        ray = mid - np.asarray(view, float)
+        dist = float(np.linalg.norm(ray))
+        sigma = sigma0 * dist * dist
+        grazing = max(abs(ray[2]) / dist, 0.1)
+        half_pixel = 0.5 * pixel * dist / grazing
+        for k in range(2):
+            comp = float(ray[:2] @ axes[k]) / dist
+            if comp > 0:
+                lo[k] += 2.0 * sigma * comp
+                hi[k] += half_pixel * comp
+            else:
+                hi[k] += 2.0 * sigma * comp
+                lo[k] += half_pixel * comp
     centre_xy = ((lo + hi) / 2) @ axes
     size_z = max(top - bottom, 1e-3)
     z0 = table.z_at(*centre_xy)

@@ -315,7 +315,9 @@ def perceive_frames(
         conf = sum(s.confidence * len(s.pixels) for s in group) / n
         if group[0].colour != UNKNOWN and conf < config.min_confidence:
             continue
-        centre, size, yaw, top, low = fit_box(pts, table)
+        main = frames[max(group, key=lambda s: len(s.pixels)).camera].camera
+        view = {"view": main.position, "sigma0": config.noise.sigma0, "pixel": 1.0 / main.fy}
+        centre, size, yaw, top, low = fit_box(pts, table, **view)
         if top < 0.005:
             continue
         det = BoxDetection(
@@ -333,7 +335,9 @@ def perceive_frames(
     for det, _top, low, group in fitted:
         base = _rests_on(det, low, tops)
         if base > 0:
-            centre, size, yaw, _, _ = fit_box(det.points, table, bottom=base)
+            main = frames[max(group, key=lambda s: len(s.pixels)).camera].camera
+            view = {"view": main.position, "sigma0": config.noise.sigma0, "pixel": 1.0 / main.fy}
+            centre, size, yaw, _, _ = fit_box(det.points, table, bottom=base, **view)
             det = BoxDetection(
                 tuple(float(v) for v in centre),
                 tuple(float(v) for v in size),
