@@ -46,6 +46,12 @@ class DepthSimWorld(SimWorld):
         perception = perception or DepthPerception(backend, cameras)
         super().__init__(backend, cameras, perception)
         self._body_to_name: dict[str, str] = {}
+        perception.holding = self._holding
+
+    def _holding(self) -> tuple[str, np.ndarray] | None:
+        """What the gripper holds (by perceived name) and the grasp point: proprioception."""
+        name = self.held_object()
+        return None if name is None else (name, self.backend.gripper_pose()[0])
 
     # -- names -----------------------------------------------------------------------
     def body_of(self, name: str) -> str:
@@ -104,7 +110,16 @@ class DepthSimWorld(SimWorld):
         return self._translate(super().pick(self.body_of(obj), approach, descend))
 
     def place(self, approach: np.ndarray, descend: np.ndarray) -> ExecutionResult:
-        return self._translate(super().place(approach, descend))
+        return self._released(lambda: super(DepthSimWorld, self).place(approach, descend))
 
     def stack(self, support: str, approach: np.ndarray, descend: np.ndarray) -> ExecutionResult:
-        return self._translate(super().stack(self.body_of(support), approach, descend))
+        body = self.body_of(support)
+        return self._released(lambda: super(DepthSimWorld, self).stack(body, approach, descend))
+
+    def _released(self, act) -> ExecutionResult:
+        """Run a place/stack; tell the tracker where the released object went (the gripper's xy)."""
+        name = self.held_object()
+        res = act()
+        if name is not None and self.backend.held_object() is None:
+            self.perception.tracker.moved(name, self.backend.gripper_pose()[0][:2])
+        return self._translate(res)

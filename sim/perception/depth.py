@@ -21,7 +21,7 @@ unseen (never ``empty`` unless every sample was seen), then ``revealed``,
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -63,15 +63,22 @@ class DepthObservation:
         frames: the (noisy) frames the pipeline saw.
         perception: the pipeline's output (detections in its order).
         names: the tracker's name per detection.
+        held: the name the gripper's object got this frame, if any.
     """
 
     frames: list[DepthFrame]
     perception: FramePerception
     names: list[str]
+    held: str | None = None
     _partition: Partition | None = field(default=None, repr=False)
 
     def named(self) -> dict[str, BoxDetection]:
-        return dict(zip(self.names, self.perception.detections, strict=True))
+        """Detections by name, the held object's excluded (its box under the gripper is not its pose)."""
+        return {
+            n: d
+            for n, d in zip(self.names, self.perception.detections, strict=True)
+            if n != self.held
+        }
 
 
 def _overlap_fraction(det: BoxDetection, lo: np.ndarray, hi: np.ndarray) -> float:
@@ -132,6 +139,8 @@ class DepthPerception:
         colours = goal_colours if goal_colours is not None else _goal_colours(self.scene, backend)
         self.tracker = Tracker(colours)
         self.last: DepthObservation | None = None
+        #: proprioception hook: (held object's name, grasp point [m]) or None
+        self.holding: Callable[[], tuple[str, np.ndarray] | None] | None = None
 
     # -- looking ---------------------------------------------------------------------
     def frames(self) -> list[DepthFrame]:
@@ -147,8 +156,9 @@ class DepthPerception:
         """Look once: frames, pipeline, tracker names."""
         frames = self.frames() if frames is None else frames
         perception = perceive_frames(frames, self.scene.workspace, self.config)
-        names = self.tracker.update(perception.detections)
-        self.last = DepthObservation(frames, perception, names)
+        held = self.holding() if self.holding is not None else None
+        names = self.tracker.update(perception.detections, held)
+        self.last = DepthObservation(frames, perception, names, held[0] if held else None)
         return self.last
 
     def partition(self, observation: DepthObservation | None = None) -> Partition:

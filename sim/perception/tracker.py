@@ -18,6 +18,7 @@ apart (stack goals of identical cubes: the names follow first sight).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -113,14 +114,47 @@ class Tracker:
             if name not in used and name not in self.colours:
                 return name
 
-    def update(self, detections: Sequence[BoxDetection]) -> list[str]:
-        """Names for this frame's detections (same order), updating the tracks."""
+    def moved(self, name: str, xy: Sequence[float]) -> None:
+        """The robot put ``name`` down near ``xy`` [m]: expect it there from now on."""
+        for t in self.tracks:
+            if t.name == name:
+                t.xy = np.asarray(xy[:2], float)
+
+    def update(
+        self,
+        detections: Sequence[BoxDetection],
+        held: tuple[str, Sequence[float]] | None = None,
+    ) -> list[str]:
+        """Names for this frame's detections (same order), updating the tracks.
+
+        Args:
+            detections: this frame's detections.
+            held: the name of the object the gripper holds and the grasp point
+                [m] (proprioception): the detection around the gripper gets
+                that name and leaves its track alone (the gripper hides the
+                object's bottom; the box fitted there is not its pose).
+        """
         names: list[str | None] = [None] * len(detections)
+        if held is not None:
+            name, point = held
+            point = np.asarray(point, float)
+            near = [
+                i
+                for i, d in enumerate(detections)
+                if math.dist(d.pos[:2], point[:2]) < max(d.size[:2]) / 2 + 0.03
+                and d.pos[2] + d.size[2] / 2 > point[2] - 0.1
+            ]
+            if near:
+                i = min(near, key=lambda i: math.dist(detections[i].pos[:2], point[:2]))
+                names[i] = name
         by_colour: dict[str, list[int]] = {}
         for i, d in enumerate(detections):
-            by_colour.setdefault(d.colour, []).append(i)
+            if names[i] is None:
+                by_colour.setdefault(d.colour, []).append(i)
         for colour, idx in by_colour.items():
-            tracks = [t for t in self.tracks if t.colour == colour]
+            tracks = [
+                t for t in self.tracks if t.colour == colour and (held is None or t.name != held[0])
+            ]
             if tracks:
                 det_xy = np.array([detections[i].pos[:2] for i in idx])
                 trk_xy = np.array([t.xy for t in tracks])
@@ -144,4 +178,4 @@ class Tracker:
                 t.last = detections[i]
                 self.tracks.append(t)
                 names[i] = t.name
-        return [n for n in names if n is not None]
+        return [n if n is not None else f"unnamed{i}" for i, n in enumerate(names)]

@@ -1,0 +1,48 @@
+"""sim.perception.tracker: names by colour and position, goal names, held and moved objects."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from boxels.cloud import BoxDetection
+from sim.engines.mujoco import ROLE_COLOURS
+from sim.perception.tracker import Tracker, goal_colours, goal_names
+from sim.scenes import generate_scene
+
+
+def _det(colour: str, x: float, y: float, z: float = 0.03) -> BoxDetection:
+    return BoxDetection((x, y, z), (0.05, 0.05, 2 * z), 0.0, colour, 0.9, 100)
+
+
+def test_goal_names_get_their_colours_from_the_roles():
+    scene = generate_scene("find-and-tray-stack", 2, 0)
+    colours = goal_colours(scene, ROLE_COLOURS)
+    assert goal_names(scene.goal)[:3] == [scene.goal["target"], scene.goal["base"], "tray"]
+    assert colours == {scene.goal["target"]: "cyan", scene.goal["base"]: "red", "tray": "grey"}
+
+
+def test_names_follow_colour_and_position():
+    tracker = Tracker({"hid0": "cyan"})
+    first = tracker.update(
+        [_det("orange", 0.4, 0.0), _det("orange", 0.6, 0.1), _det("cyan", 0.5, 0.2)]
+    )
+    assert sorted(first) == ["hid0", "orange0", "orange1"]
+    # the same objects, slightly moved, listed in another order
+    again = tracker.update(
+        [_det("cyan", 0.52, 0.2), _det("orange", 0.61, 0.1), _det("orange", 0.41, 0.0)]
+    )
+    assert again == ["hid0", first[1], first[0]]
+    # a third orange object is new
+    assert tracker.update([_det("orange", 0.3, -0.2)]) == ["orange2"]
+
+
+def test_held_object_keeps_its_track_and_a_placed_one_is_found_where_it_was_put():
+    tracker = Tracker()
+    a, b = tracker.update([_det("orange", 0.4, 0.0), _det("orange", 0.6, 0.1)])
+    grasp = np.array([0.5, -0.1, 0.25])
+    in_hand = _det("orange", 0.5, -0.1, 0.12)  # a box fitted down to the table under the gripper
+    names = tracker.update([in_hand, _det("orange", 0.6, 0.1)], held=(a, grasp))
+    assert names == [a, b]
+    assert np.allclose(next(t for t in tracker.tracks if t.name == a).xy, (0.4, 0.0))
+    tracker.moved(a, (0.7, -0.3))  # put down 0.5 m away: far beyond the matching gate
+    assert tracker.update([_det("orange", 0.71, -0.3), _det("orange", 0.6, 0.1)]) == [a, b]
