@@ -72,6 +72,7 @@ __all__ = [
     "partition_from_frames",
     "default_names",
     "camera_spec_of",
+    "fit_into_workspace",
     "load_depth_image",
     "load_rgb_image",
     "from_depth_files",
@@ -382,8 +383,12 @@ def camera_spec_of(cam: CameraModel) -> CameraSpec:
     return CameraSpec(cam.name, tuple(cam.position), tuple(target), fovy, cam.width, cam.height)
 
 
-def _fit_into(obj: ObjectSpec, ws: Workspace) -> ObjectSpec | None:
-    """The object shrunk/shifted to lie inside the workspace (None if it cannot)."""
+def fit_into_workspace(obj: ObjectSpec, ws: Workspace) -> ObjectSpec | None:
+    """The object shifted up onto the workspace floor and shrunk to fit inside it (None if it cannot).
+
+    A box fitted down to a table plane a fraction of a millimetre below the
+    workspace floor would otherwise make an invalid scene.
+    """
     lo, hi = obj.aabb()
     wlo, whi = np.asarray(ws.lo), np.asarray(ws.hi)
     pos, size = np.array(obj.pos), np.array(obj.size)
@@ -440,7 +445,7 @@ def partition_from_frames(
     table_z = float(np.clip(table_z, workspace.lo[2], workspace.hi[2]))
     objects = []
     for d, n in zip(perception.detections, names, strict=True):
-        obj = _fit_into(d.to_object_spec(n), workspace)
+        obj = fit_into_workspace(d.to_object_spec(n), workspace)
         if obj is not None and not any(
             np.all(np.asarray(c.pos) >= obj.aabb()[0])
             and np.all(np.asarray(c.pos) <= obj.aabb()[1])

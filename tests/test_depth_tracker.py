@@ -46,3 +46,15 @@ def test_held_object_keeps_its_track_and_a_placed_one_is_found_where_it_was_put(
     assert np.allclose(next(t for t in tracker.tracks if t.name == a).xy, (0.4, 0.0))
     tracker.moved(a, (0.7, -0.3))  # put down 0.5 m away: far beyond the matching gate
     assert tracker.update([_det("orange", 0.71, -0.3), _det("orange", 0.6, 0.1)]) == [a, b]
+
+
+def test_a_still_object_is_averaged_and_a_moved_one_starts_afresh():
+    rng = np.random.default_rng(0)
+    tracker = Tracker()
+    for _ in range(10):
+        x, y = 0.5 + rng.normal(0, 0.002), 0.1 + rng.normal(0, 0.002)
+        (name,) = tracker.update([_det("red", x, y)])
+    est = tracker.estimate(name)
+    assert np.hypot(est.pos[0] - 0.5, est.pos[1] - 0.1) < 0.0015
+    tracker.update([_det("red", 0.55, 0.1)])  # pushed 5 cm
+    assert tracker.estimate(name).pos[0] == 0.55

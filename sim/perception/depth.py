@@ -34,6 +34,7 @@ from boxels.perceive import (
     DepthConfig,
     DepthFrame,
     FramePerception,
+    fit_into_workspace,
     partition_from_frames,
     perceive_frames,
 )
@@ -184,9 +185,11 @@ class DepthPerception:
 
     # -- the Perception protocol --------------------------------------------------------
     def detect(self) -> list[ObjectSpec]:
-        """Objects some camera sees now, at their measured poses, with tracker names."""
+        """Objects some camera sees now, with tracker names, at their poses averaged while still."""
         obs = self.observe()
-        return [d.to_object_spec(n) for n, d in obs.named().items()]
+        ws = self.scene.workspace
+        specs = [(self.tracker.estimate(n) or d).to_object_spec(n) for n, d in obs.named().items()]
+        return [o for o in (fit_into_workspace(s, ws) for s in specs) if o is not None]
 
     def sense_region(
         self,

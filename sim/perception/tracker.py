@@ -12,6 +12,10 @@ colour the engines paint that object's scene role). The tracker then:
   (several goal names of one colour go in order of first sight, nearest the
   camera-side x first), else ``<colour><k>``.
 
+While an object stands still (its detection within 1 cm of the track's
+mean) the track averages its detections over up to 10 frames, so noise does
+not reshape the belief, and the partition built from it, at every look.
+
 Same-coloured objects that swap places between two frames cannot be told
 apart (stack goals of identical cubes: the names follow first sight).
 """
@@ -20,7 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -31,6 +35,8 @@ from boxels.scene import SceneSpec
 __all__ = ["goal_names", "goal_colours", "Track", "Tracker"]
 
 _GATE = 0.15  # [m] farthest match when a colour has several tracks or detections
+_STILL = 0.01  # [m] a detection this close to the running mean is the object standing still
+_MAX_AVERAGE = 10  # frames in the running mean
 
 
 def goal_names(goal: Mapping) -> list[str]:
@@ -81,13 +87,51 @@ def goal_colours(scene: SceneSpec, role_colours: Mapping[str, Sequence[float]]) 
 
 @dataclass
 class Track:
-    """One object followed across frames: name, colour, last footprint centre [m], frames seen."""
+    """One object followed across frames.
+
+    Attributes:
+        name: its name.
+        colour: its colour class.
+        xy: last footprint centre [m].
+        seen: frames it was matched in.
+        last: its last detection.
+        smoothed: the running mean of its detections since it last moved
+            (what :meth:`Tracker.estimate` reports).
+        still: frames averaged into ``smoothed``.
+    """
 
     name: str
     colour: str
     xy: np.ndarray
     seen: int = 1
     last: BoxDetection | None = field(default=None, repr=False)
+    smoothed: BoxDetection | None = field(default=None, repr=False)
+    still: int = 0
+
+    def observe(self, det: BoxDetection) -> None:
+        """Take a new detection: average it in while the object stays put, else restart."""
+        self.xy = np.asarray(det.pos[:2], float)
+        self.seen += 1
+        self.last = det
+        prev = self.smoothed
+        if prev is None or math.dist(prev.pos, det.pos) > _STILL:
+            self.smoothed, self.still = det, 1
+            return
+        n = min(self.still, _MAX_AVERAGE - 1)  # a running mean, then a moving one
+        w = 1.0 / (n + 1)
+        yaw, size = _aligned(det, prev.yaw)
+        pos = tuple((1 - w) * a + w * b for a, b in zip(prev.pos, det.pos, strict=True))
+        size = tuple((1 - w) * a + w * b for a, b in zip(prev.size, size, strict=True))
+        yaw = prev.yaw + w * (yaw - prev.yaw)
+        self.smoothed = replace(det, pos=pos, size=size, yaw=yaw)
+        self.still = n + 1
+
+
+def _aligned(det: BoxDetection, ref_yaw: float) -> tuple[float, tuple[float, float, float]]:
+    """The detection's yaw nearest ``ref_yaw`` modulo a quarter turn, with its sizes to match."""
+    turns = round((ref_yaw - det.yaw) / (math.pi / 2))
+    size = det.size if turns % 2 == 0 else (det.size[1], det.size[0], det.size[2])
+    return det.yaw + turns * math.pi / 2, size
 
 
 class Tracker:
@@ -119,6 +163,11 @@ class Tracker:
         for t in self.tracks:
             if t.name == name:
                 t.xy = np.asarray(xy[:2], float)
+                t.smoothed, t.still = None, 0
+
+    def estimate(self, name: str) -> BoxDetection | None:
+        """The smoothed detection of a tracked object (None if unknown)."""
+        return next((t.smoothed for t in self.tracks if t.name == name), None)
 
     def update(
         self,
@@ -165,17 +214,17 @@ class Tracker:
                     if single or cost[r, c] <= _GATE:
                         t = tracks[c]
                         i = idx[r]
-                        t.xy = np.asarray(detections[i].pos[:2], float)
-                        t.seen += 1
-                        t.last = detections[i]
+                        t.observe(detections[i])
                         names[i] = t.name
             # new objects: goal names in order of first sight (larger x first: nearer the camera)
             fresh = sorted(
                 (i for i in idx if names[i] is None), key=lambda i: -detections[i].pos[0]
             )
             for i in fresh:
-                t = Track(self._new_name(colour), colour, np.asarray(detections[i].pos[:2], float))
-                t.last = detections[i]
+                t = Track(
+                    self._new_name(colour), colour, np.asarray(detections[i].pos[:2], float), 0
+                )
+                t.observe(detections[i])
                 self.tracks.append(t)
                 names[i] = t.name
         return [n if n is not None else f"unnamed{i}" for i, n in enumerate(names)]
