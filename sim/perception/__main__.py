@@ -20,6 +20,7 @@ Bad input prints one line ``error: ...`` on stderr and exits with status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -114,6 +115,20 @@ def _save_images(out: Path, perception, obs, part) -> list[str]:
     return written
 
 
+@contextlib.contextmanager
+def _stdout_to_stderr():
+    """Send C-level writes to stdout (PyBullet's banner) to stderr, so stdout stays JSON."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -133,7 +148,9 @@ def main(argv: list[str] | None = None) -> int:
             raise DepthError(f"--noise must be a number >= 0 m, got {args.noise}", args.noise)
         scene = load_scene(args.scene)
         t0 = time.perf_counter()
-        with make_backend(args.backend, scene) as backend:
+        with _stdout_to_stderr():
+            backend = make_backend(args.backend, scene)
+        with backend:
             if args.mode == "oracle":
                 dets = detect(backend)
                 part = build_partition(detections_scene(backend, dets), args.strategy)
