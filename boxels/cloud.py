@@ -192,20 +192,19 @@ def fit_table(
     rng = np.random.default_rng(seed)
     sample = pts[rng.integers(0, len(pts), size=min(len(pts), 4000))]
     cos_tilt = math.cos(math.radians(max_tilt_deg))
-    best, best_count = None, 0
-    for _ in range(iterations):
-        a, b, c = sample[rng.choice(len(sample), 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        norm = np.linalg.norm(n)
-        if norm < 1e-12:
-            continue
-        n /= norm
-        if abs(n[2]) < cos_tilt:
-            continue
-        n = n if n[2] > 0 else -n
-        count = int((np.abs(sample @ n - n @ a) < threshold).sum())
-        if count > best_count:
-            best, best_count = (n, float(n @ a)), count
+    # all hypotheses at once: (iterations, 3) normals from random triples, scored in one product
+    a, b, c = (sample[rng.integers(0, len(sample), iterations)] for _ in range(3))
+    normals = np.cross(b - a, c - a)
+    norms = np.linalg.norm(normals, axis=1)
+    ok = norms > 1e-12
+    normals[ok] /= norms[ok, None]
+    ok &= np.abs(normals[:, 2]) >= cos_tilt
+    normals *= np.where(normals[:, 2:] < 0, -1.0, 1.0)
+    offsets = np.einsum("ij,ij->i", normals, a)
+    counts = (np.abs(sample @ normals.T - offsets) < threshold).sum(axis=0)
+    counts[~ok] = -1
+    k = int(np.argmax(counts))
+    best = (normals[k], float(offsets[k])) if counts[k] > 0 else None
     if best is None:
         raise DepthError("no table in view: no horizontal plane among the depth points", None)
     n, d = best

@@ -290,8 +290,12 @@ def perceive_frames(
         depths.append(d)
         finite = np.where(np.isfinite(d), d, 0.0)
         clouds.append(f.camera.back_project(finite))
+    # every other row and column is plenty for the plane (and 4x cheaper)
     pool = np.concatenate(
-        [c[(d > 0) & np.isfinite(d)] for c, d in zip(clouds, depths, strict=True)]
+        [
+            c[::2, ::2][((d > 0) & np.isfinite(d))[::2, ::2]]
+            for c, d in zip(clouds, depths, strict=True)
+        ]
     )
     table = fit_table(pool)
     t1 = time.perf_counter()
