@@ -35,6 +35,7 @@ __all__ = [
     "PALETTE",
     "NON_OBJECT_COLOURS",
     "COLOUR_ROLES",
+    "MAX_FOOTPRINT",
     "TablePlane",
     "BoxDetection",
     "fit_table",
@@ -68,6 +69,17 @@ COLOUR_ROLES = {
     "red": "visible",
     "grey": "tray",
     "green": "cube",
+}
+#: Largest footprint side [m] of each colour class, 5 mm over what the scenes make
+#: (``sim.scenes``: occluders 6-7 cm, cubes 4-5.6 cm, stack cubes 5 cm, the tray 12 cm):
+#: pieces of one colour that fit together within it are one object split by an occluder.
+MAX_FOOTPRINT = {
+    "orange": 0.075,
+    "cyan": 0.061,
+    "blue": 0.061,
+    "red": 0.061,
+    "grey": 0.125,
+    "green": 0.061,
 }
 UNKNOWN = "unknown"
 _MAX_CHROMA_DIST = 0.06  # a pixel farther than this from every class is unlabelled

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from boxels.cloud import (
+    MAX_FOOTPRINT,
     PALETTE,
     UNKNOWN,
     BoxDetection,
@@ -48,6 +49,7 @@ from boxels.cloud import (
     fit_table,
     grow_segments,
     inside_workspace,
+    min_area_rectangle,
     segment,
 )
 from boxels.depth import (
@@ -256,19 +258,61 @@ def _fuse(
     return groups
 
 
-def _rests_on(det: BoxDetection, low: float, others: list[tuple[BoxDetection, float]]) -> float:
-    """Height [m] of the top of the detection under ``det``'s centre below its lowest point, else 0."""
+def _footprint_side(points: np.ndarray) -> float:
+    """Longest side [m] of the minimum-area rectangle around points' footprint."""
+    _, axes = min_area_rectangle(points[:, :2])
+    local = points[:, :2] @ axes.T
+    return float(np.max(np.percentile(local, 99, axis=0) - np.percentile(local, 1, axis=0)))
+
+
+def _join_pieces(groups: list[list[_Segment]]) -> list[list[_Segment]]:
+    """Join groups of one colour whose points together fit that colour's largest footprint.
+
+    An object partly hidden by something in front of it (the tray under a
+    cube) falls apart into pieces; two distinct objects of one colour never
+    fit in one footprint of that class (:data:`boxels.cloud.MAX_FOOTPRINT`).
+    """
+    out = [list(g) for g in groups]
+    joined = True
+    while joined:
+        joined = False
+        for i in range(len(out)):
+            limit = MAX_FOOTPRINT.get(out[i][0].colour)
+            if limit is None:
+                continue
+            for j in range(i + 1, len(out)):
+                if out[j][0].colour != out[i][0].colour:
+                    continue
+                pts = np.vstack([s.points for s in out[i] + out[j]])
+                if _footprint_side(pts) <= limit:
+                    out[i] = out[i] + out[j]
+                    del out[j]
+                    joined = True
+                    break
+            if joined:
+                break
+    return out
+
+
+def _rests_on(
+    det: BoxDetection, low: float, others: list[tuple[BoxDetection, float]], reach: float = 0.02
+) -> float:
+    """Height [m] of the top of a detection under ``det``, else 0 (on the table).
+
+    Under means: its top is no higher than ``det``'s lowest point + 1 cm, and
+    ``det``'s centre lies within ``reach`` [m] of its footprint (a support
+    partly hidden by what stands on it is seen smaller than it is).
+    """
     best = 0.0
+    c = np.asarray(det.pos[:2])
     for other, top in others:
         if other is det or top > low + 0.01:
             continue
-        corners = other.footprint()
-        c = np.asarray(det.pos[:2])
-        inside = True
-        for a, b in zip(corners, np.roll(corners, -1, axis=0), strict=True):
-            if (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) < 0:
-                inside = False
-        if inside:
+        ang = other.yaw
+        local = np.array([[math.cos(ang), math.sin(ang)], [-math.sin(ang), math.cos(ang)]]) @ (
+            c - np.asarray(other.pos[:2])
+        )
+        if np.all(np.abs(local) <= np.asarray(other.size[:2]) / 2 + reach):
             best = max(best, top)
     return best
 
@@ -306,7 +350,7 @@ def perceive_frames(
         tables.append(is_table)
     t2 = time.perf_counter()
     fitted: list[tuple[BoxDetection, float, float, list[_Segment]]] = []
-    for group in _fuse(segments):
+    for group in _join_pieces(_fuse(segments)):
         if all(s.cut for s in group):
             c = np.median(np.vstack([s.points for s in group]), axis=0)
             cam = frames[group[0].camera].camera.name

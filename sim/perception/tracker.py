@@ -14,7 +14,9 @@ colour the engines paint that object's scene role). The tracker then:
 
 While an object stands still (its detection within 1 cm of the track's
 mean) the track averages its detections over up to 10 frames, so noise does
-not reshape the belief, and the partition built from it, at every look.
+not reshape the belief, and the partition built from it, at every look; a
+clearly smaller detection inside the previous footprint is the object partly
+hidden now (a cube put on the tray), and the estimate stays.
 
 Same-coloured objects that swap places between two frames cannot be told
 apart (stack goals of identical cubes: the names follow first sight).
@@ -114,6 +116,9 @@ class Track:
         self.seen += 1
         self.last = det
         prev = self.smoothed
+        if prev is not None and _partial_view(det, prev):
+            self.xy = np.asarray(prev.pos[:2], float)  # partly hidden now, not moved
+            return
         if prev is None or math.dist(prev.pos, det.pos) > _STILL:
             self.smoothed, self.still = det, 1
             return
@@ -125,6 +130,19 @@ class Track:
         yaw = prev.yaw + w * (yaw - prev.yaw)
         self.smoothed = replace(det, pos=pos, size=size, yaw=yaw)
         self.still = n + 1
+
+
+def _partial_view(det: BoxDetection, prev: BoxDetection, margin: float = 0.01) -> bool:
+    """A clearly smaller detection inside the previous footprint: the object, partly hidden now."""
+    if (
+        det.size[0] * det.size[1] > 0.8 * prev.size[0] * prev.size[1]
+        or det.size[2] > prev.size[2] + margin
+    ):
+        return False
+    c, s = math.cos(prev.yaw), math.sin(prev.yaw)
+    corners = det.footprint() - np.asarray(prev.pos[:2])
+    local = corners @ np.array([[c, -s], [s, c]])
+    return bool(np.all(np.abs(local) <= np.asarray(prev.size[:2]) / 2 + margin))
 
 
 def _aligned(det: BoxDetection, ref_yaw: float) -> tuple[float, tuple[float, float, float]]:
