@@ -266,3 +266,19 @@ def test_saved_frames_round_trip(tmp_path, frame):
         load_depth_image(tmp_path / "bad.png")
     with pytest.raises(DepthError, match="cannot read depth image"):
         load_depth_image(tmp_path / "missing.npy")
+
+
+def test_a_cube_on_the_tray_rests_on_it_and_the_tray_stays_whole():
+    cam = CameraModel.from_spec(CAMERA)
+    tray = ObjectSpec("tray", (0.12, 0.12, 0.015), (0.45, 0.0, 0.0075))
+    cube = ObjectSpec("cube", (0.05, 0.05, 0.05), (0.45, 0.0, 0.04), yaw=0.3)
+    boxes = (tray, cube)
+    depth = _ray_cast(cam, boxes)
+    frame = DepthFrame(cam, depth, _colours(cam, depth, boxes, ("grey", "red")))
+    dets = {d.colour: d for d in perceive_frames([frame], WORKSPACE).detections}
+    assert sorted(dets) == ["grey", "red"]
+    assert dets["grey"].size[0] == pytest.approx(0.12, abs=0.01)
+    assert dets["grey"].size[1] == pytest.approx(0.12, abs=0.01)
+    red = dets["red"]
+    assert red.pos[2] - red.size[2] / 2 == pytest.approx(0.015, abs=0.004)  # on the tray
+    assert red.size[2] == pytest.approx(0.05, abs=0.005)
