@@ -36,6 +36,7 @@ import numpy as np
 
 from boxels.depth import CameraModel
 from boxels.partition import BoxelKind, Partition, build_partition
+from boxels.perceive import partition_from_frames, perceive_frames
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
 from boxels.shadows import points_hidden
 from sim.engines.registry import make_backend
@@ -186,16 +187,39 @@ def _truth_colour(obj: ObjectSpec, role_colours) -> str | None:
     return _palette_name(role_colours.get(obj.role, (0.6, 0.6, 0.6, 1.0)))
 
 
+def _best_timings(perc: DepthPerception, frames, repeat: int) -> dict[str, float]:
+    """Each stage's least time [s] over ``repeat`` runs on the same frames (others' load aside)."""
+    best: dict[str, float] = {}
+    for _ in range(repeat):
+        fp = perceive_frames(frames, perc.scene.workspace, perc.config)
+        partition_from_frames(fp, perc.scene.workspace, perc.cameras, None, perc.config)
+        for k, v in fp.timings.items():
+            best[k] = min(best.get(k, np.inf), v)
+    return best
+
+
 def score_scene(
-    scene: SceneSpec, noise: float, backend: str = "mujoco", samples: int = 20000, seed: int = 0
+    scene: SceneSpec,
+    noise: float,
+    backend: str = "mujoco",
+    samples: int = 20000,
+    seed: int = 0,
+    repeat: int = 1,
 ) -> ScoreCard:
-    """Perceive one scene from depth and score it against the ground truth."""
+    """Perceive one scene from depth and score it against the ground truth.
+
+    ``repeat`` > 1 times the pipeline that many times on the same frames and
+    keeps each stage's least time (the cost without other jobs' load).
+    """
     rng = np.random.default_rng(seed)
     with make_backend(backend, scene) as be:
         perc = DepthPerception(be, sensor=SensorModel.with_noise(noise), seed=seed)
         frames = perc.frames()
         obs = perc.observe(frames)
         part = perc.partition(obs)
+        timings = obs.perception.timings
+        if repeat > 1:
+            timings = _best_timings(perc, frames, repeat)
         oracle = build_partition(detections_scene(be, detect(be)), "semantic")
         role_colours = role_colours_of(be)
         lo, hi = np.asarray(scene.workspace.lo), np.asarray(scene.workspace.hi)
@@ -258,7 +282,7 @@ def score_scene(
         oracle_tightness=otight,
         shadows=len(part.shadows),
         oracle_shadows=len(oracle.shadows),
-        timings_ms={k: v * 1000 / n_frames for k, v in obs.perception.timings.items()},
+        timings_ms={k: v * 1000 / n_frames for k, v in timings.items()},
     )
 
 
@@ -303,6 +327,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=5, help="seeds per goal and difficulty (default 5)")
     p.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.002], help="sigma0 values [m]")
     p.add_argument("--backend", choices=("mujoco", "pybullet"), default="mujoco")
+    p.add_argument(
+        "--repeat", type=int, default=1, help="time the pipeline N times per frame, keep the least"
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument(
         "--cards", default=None, help="also write every scene's score card here (JSON lines)"
@@ -314,7 +341,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     for k, scene in enumerate(scenes):
         for noise in args.noise:
-            card = score_scene(scene, noise, args.backend, seed=k)
+            card = score_scene(scene, noise, args.backend, seed=k, repeat=args.repeat)
             cards.append(card)
             print(
                 f"[{len(cards)}/{len(scenes) * len(args.noise)}] {card.scene} noise {noise}: "
