@@ -58,3 +58,15 @@ def test_a_still_object_is_averaged_and_a_moved_one_starts_afresh():
     assert np.hypot(est.pos[0] - 0.5, est.pos[1] - 0.1) < 0.0015
     tracker.update([_det("red", 0.55, 0.1)])  # pushed 5 cm
     assert tracker.estimate(name).pos[0] == 0.55
+
+
+def test_no_track_is_born_in_the_hand():
+    tracker = Tracker()
+    (a,) = tracker.update([_det("orange", 0.4, 0.0)])
+    grasp = np.array([0.5, -0.1, 0.25])
+    pieces = [
+        _det("orange", 0.5, -0.1, 0.12),
+        _det("orange", 0.55, -0.12, 0.1),
+    ]  # the hand splits it
+    assert tracker.update(pieces, held=(a, grasp)) == [a, a]
+    assert [t.name for t in tracker.tracks] == [a]

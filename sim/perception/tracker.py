@@ -39,6 +39,7 @@ __all__ = ["goal_names", "goal_colours", "Track", "Tracker"]
 _GATE = 0.15  # [m] farthest match when a colour has several tracks or detections
 _STILL = 0.01  # [m] a detection this close to the running mean is the object standing still
 _MAX_AVERAGE = 10  # frames in the running mean
+_HAND_REACH = 0.1  # [m] while holding, an unknown detection this close to the grasp is the held one
 
 
 def goal_names(goal: Mapping) -> list[str]:
@@ -199,7 +200,10 @@ class Tracker:
             held: the name of the object the gripper holds and the grasp point
                 [m] (proprioception): the detection around the gripper gets
                 that name and leaves its track alone (the gripper hides the
-                object's bottom; the box fitted there is not its pose).
+                object's bottom; the box fitted there is not its pose); so
+                does any other detection within 10 cm of the grasp that no
+                track explains (a piece the hand splits off), so no phantom
+                track is born in the hand.
         """
         names: list[str | None] = [None] * len(detections)
         if held is not None:
@@ -214,6 +218,15 @@ class Tracker:
             if near:
                 i = min(near, key=lambda i: math.dist(detections[i].pos[:2], point[:2]))
                 names[i] = name
+            # pieces of the held object the hand splits off are the held object too
+            for i, d in enumerate(detections):
+                if names[i] is None and math.dist(d.pos[:2], point[:2]) < _HAND_REACH:
+                    if not any(
+                        t.colour == d.colour and math.dist(t.xy, d.pos[:2]) < _STILL * 3
+                        for t in self.tracks
+                        if t.name != name
+                    ):
+                        names[i] = name
         by_colour: dict[str, list[int]] = {}
         for i, d in enumerate(detections):
             if names[i] is None:
