@@ -377,8 +377,9 @@ def build_partition(
         tightness_samples: if > 0, estimate the shadows' tightness with this
             many samples into ``stats["tightness"]``; also done when debug
             logging is on.
-        hidden: precomputed hidden regions, as boxes with their occluders'
-            names (e.g. from depth images, :mod:`boxels.depth`); they replace
+        hidden: precomputed hidden regions, as disjoint boxes inside the
+            workspace with their occluders' names (e.g. from depth images,
+            :func:`boxels.depth.hidden_regions`); they replace
             the shadows cast by ``scene.objects`` (``n_slabs`` and ``waste``
             then do not apply). Object boxes are subtracted from them.
 
