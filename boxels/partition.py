@@ -20,7 +20,7 @@ import json
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -346,6 +346,7 @@ def build_partition(
     free_merge: str = DEFAULT_FREE_MERGE,
     leaf_rule: str = DEFAULT_LEAF_RULE,
     tightness_samples: int = 0,
+    hidden: Sequence[tuple[AABB, frozenset[str]]] | None = None,
 ) -> Partition:
     """Partition the workspace of ``scene`` (its objects = the detections) into boxels.
 
@@ -364,6 +365,12 @@ def build_partition(
         tightness_samples: if > 0, estimate the shadows' tightness with this
             many samples into ``stats["tightness"]``; also done when debug
             logging is on. A diagnostic, allowed with ``settings``.
+        hidden: precomputed hidden regions, as disjoint boxes inside the
+            workspace with their occluders' names (e.g. from depth images,
+            :func:`boxels.depth.hidden_regions`); they replace
+            the shadows cast by ``scene.objects`` and the cameras' frusta
+            (``n_slabs``, ``waste`` and ``view_cell`` then do not apply).
+            Object boxes are subtracted from them.
 
     Returns:
         The partition: ``leaf`` is the leaf used [m], ``settings`` the request;
@@ -382,7 +389,15 @@ def build_partition(
         _check_budget(settings, size, lambda cell: uniform_cell_count(ws, cell))
     objects = _object_boxes(scene, ws)
     cams = [c.pos for c in scene.cameras]
-    shadow = _shadows(scene, ws, [b for _, b in objects], settings)
+    object_boxes = [b for _, b in objects]
+    if hidden is None:
+        shadow = _shadows(scene, ws, object_boxes, settings)
+    else:
+        shadow = [
+            HiddenRegion(piece, frozenset(labels))
+            for box, labels in hidden
+            for piece in subtract_all(box, object_boxes)
+        ]
     t1 = time.perf_counter()
     occupied = [b for _, b in objects] + [r.box for r in shadow]
     if settings.strategy == "semantic":
