@@ -23,7 +23,9 @@ import sys
 
 from experiments.episodes import (
     BACKEND_NAMES,
+    DEFAULT_NOISE,
     GOALS,
+    PERCEPTIONS,
     VARIANTS,
     EpisodeConfig,
     EpisodeConfigError,
@@ -70,6 +72,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco", help="physics engine")
     p.add_argument(
+        "--perception",
+        choices=PERCEPTIONS,
+        default="oracle",
+        help="oracle: ray casts at the true poses (the thesis's); depth: rendered depth and colour "
+        "images, no simulator names (docs/depth_perception.md); default oracle",
+    )
+    p.add_argument(
+        "--noise",
+        type=float,
+        default=DEFAULT_NOISE,
+        metavar="SIGMA_M",
+        help=f"depth noise sigma at 1 m [m] for --perception depth (default {DEFAULT_NOISE}; "
+        "0 = clean images)",
+    )
+    p.add_argument(
         "--json", action="store_true", help="print the record as JSON on stdout's last line"
     )
     p.add_argument(
@@ -104,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
             leaf=args.leaf,
             budget=args.budget,
             backend=args.backend,
+            perception=args.perception,
+            noise=args.noise,
             export_pddl=args.export_pddl,
             video=args.video,
             rerun=args.rerun,

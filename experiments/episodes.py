@@ -51,6 +51,12 @@ VARIANTS = ("semantic", "semantic+mbs0.05", "uniform")
 BACKEND_NAMES: tuple[str, ...] = BACKENDS
 
 
+#: Perceptions an episode can run with.
+PERCEPTIONS = ("oracle", "depth")
+#: Default depth noise [m at 1 m] of ``--perception depth`` (a structured-light camera).
+DEFAULT_NOISE = 0.002
+
+
 class EpisodeConfigError(SettingError):
     """An episode configuration field holds a value that is not allowed (``name`` is the field)."""
 
@@ -78,6 +84,9 @@ class EpisodeConfig:
         budget: wall-clock budget for the whole episode [s]; it also bounds
             the time spent inside planner calls.
         backend: physics engine, ``mujoco`` or ``pybullet``.
+        perception: ``oracle`` (ray casts at the true poses, the thesis's) or
+            ``depth`` (rendered depth and colour images, no simulator names).
+        noise: depth noise sigma at 1 m [m] for ``depth`` (0 = clean images).
         export_pddl: directory where the domain, every problem and every plan
             are written as PDDL; None = not written.
         video: file (``.mp4`` needs imageio-ffmpeg, else ``.gif``) with the
@@ -93,6 +102,8 @@ class EpisodeConfig:
     leaf: float | None = None
     budget: float = 120.0
     backend: str = "mujoco"
+    perception: str = "oracle"
+    noise: float = DEFAULT_NOISE
     export_pddl: str | Path | None = None
     video: str | Path | None = None
     rerun: str | Path | None = None
@@ -106,6 +117,16 @@ class EpisodeConfig:
             raise EpisodeConfigError(
                 "backend", self.backend, f"allowed: {', '.join(BACKEND_NAMES)}"
             )
+        if self.perception not in PERCEPTIONS:
+            raise EpisodeConfigError(
+                "perception", self.perception, f"allowed: {', '.join(PERCEPTIONS)}"
+            )
+        if (
+            isinstance(self.noise, bool)
+            or not isinstance(self.noise, (int, float))
+            or not 0 <= self.noise <= 0.05
+        ):
+            raise EpisodeConfigError("noise", self.noise, "a depth noise in [0, 0.05] m at 1 m")
         for name in ("difficulty", "seed"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int):
@@ -132,6 +153,21 @@ class EpisodeConfig:
     def partition_settings(self) -> PartitionSettings:
         """The settings every partition of this episode is built with."""
         return variant_settings(self.variant, self.leaf)
+
+
+def _world(config: EpisodeConfig, backend: Any, scene: Any) -> Any:
+    """The world the agent acts in: the backend seen through the configured perception."""
+    if config.perception == "depth":
+        from sim.perception.bodies import DepthSimWorld
+        from sim.perception.depth import DepthPerception
+        from sim.perception.sensor import SensorModel
+
+        sensor = SensorModel.with_noise(float(config.noise))
+        perception = DepthPerception(backend, scene.cameras, sensor=sensor, seed=config.seed)
+        return DepthSimWorld(backend, scene.cameras, perception)
+    from sim.world import SimWorld
+
+    return SimWorld(backend, scene.cameras)
 
 
 def check_outputs(config: EpisodeConfig) -> None:
@@ -221,6 +257,7 @@ class EpisodeResult:
         budget_s: the wall-clock budget [s].
         leaf: the leaf size the first partition used [m] (the effective one).
         leaf_requested: the leaf asked for [m]; None = automatic.
+        perception: ``oracle`` or ``depth``; noise: its depth noise [m at 1 m].
         partition_settings: every partition setting the episode used
             (``boxels.settings.PartitionSettings.to_dict``).
         senses: sense actions executed.
@@ -254,6 +291,8 @@ class EpisodeResult:
     budget_s: float = 0.0
     leaf: float | None = None
     leaf_requested: float | None = None
+    perception: str = "oracle"
+    noise: float = 0.0
     partition_settings: dict[str, Any] = field(default_factory=dict)
     senses: int = 0
     repartitions: int = 0
@@ -371,6 +410,8 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
         version=code_version(),
         budget_s=float(config.budget),
         leaf_requested=settings.leaf,
+        perception=config.perception,
+        noise=float(config.noise) if config.perception == "depth" else 0.0,
         partition_settings=settings.to_dict(),
     )
     backend = None
@@ -380,7 +421,6 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
         from planning.agent.loop import AgentConfig, SensePlanActAgent
         from sim.engines.registry import make_backend
         from sim.scenes import generate_scene
-        from sim.world import SimWorld
 
         check_outputs(config)  # an unwritable video or PDDL folder fails now, not at the end
         if scene is None:
@@ -397,7 +437,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
             from experiments.recording import RerunRecorder
 
             recording = RerunRecorder(backend, scene, config.rerun)
-        world = SimWorld(backend, scene.cameras)
+        world = _world(config, backend, scene)
         agent = SensePlanActAgent(
             recording.watch(world) if recording is not None else world,
             scene,

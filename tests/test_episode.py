@@ -309,3 +309,19 @@ def test_run_episode_with_an_unwritable_video_fails_before_planning(tmp_path):
     record = result.to_dict()
     assert type(record["exit_reason"]) is str and record["exit_reason"] == "error"
     assert json.loads(json.dumps(record))["exit_reason"] == "error"
+
+
+def test_perception_and_noise_are_checked_with_the_allowed_values():
+    with pytest.raises(EpisodeConfigError, match="allowed: oracle, depth"):
+        EpisodeConfig("holding", 2, 0, perception="lidar")
+    with pytest.raises(EpisodeConfigError, match=r"in \[0, 0.05\] m"):
+        EpisodeConfig("holding", 2, 0, perception="depth", noise=-0.001)
+
+
+@pytest.mark.slow
+def test_a_depth_perception_episode_records_its_perception():
+    result = run_episode(EpisodeConfig("holding", 2, 20, perception="depth"))
+    record = result.to_dict()
+    assert (record["perception"], record["noise"]) == ("depth", 0.002)
+    assert result.exit_reason is ExitReason.SUCCESS, result.message
+    assert record["plan"][-1].startswith("(pick ")
