@@ -104,3 +104,28 @@ def test_up_problem_holds_only_explicit_facts_and_writes_them(domain, tmp_path):
     text = (tmp_path / "p.pddl").read_text()
     for fact in sorted(tf.init)[:50]:
         assert f"({' '.join(fact)})" in text
+
+
+def test_a_stacked_object_still_blocks_the_views_its_boxel_blocks():
+    # find-and-tray-stack: the base cube on the tray sits at itself (obj_at_boxel b b);
+    # the partition's view facts name its object boxel, so they are moved onto it
+    scene = generate_scene("find-and-tray-stack", 3, 0)
+    base, tray = scene.goal["base"], scene.goal["tray"]
+    t = scene.object(tray)
+    b = scene.object(base)
+    top = t.pos[2] + t.size[2] / 2
+    on_tray = b.moved((t.pos[0], t.pos[1], top + b.size[2] / 2))
+    vis = scene.visible_only().with_objects(
+        [on_tray if o.name == base else o for o in scene.visible_only().objects]
+    )
+    part = build_partition(vis, "semantic")
+    hidden = {o.name: o.size for o in scene.objects if o.hidden}
+    belief = Belief.from_partition(part, vis, hidden=hidden, on={base: tray})
+    assert belief.location(base) == base
+    own = part.object_boxel(base).id
+    mine = [r for o, bx, r in part.blocks_view_at if o == base and bx == own]
+    live = set(belief.unknown_shadows)
+    tf = task_facts(belief, GoalSpec.from_dict(scene.goal))
+    moved = {f[3] for f in tf.init if f[0] == "blocks_view_at" and f[1:3] == (base, base)}
+    assert moved and moved == {r for r in mine if r in live}
+    assert not any(f[0] == "blocks_view_at" and f[1:3] == (base, own) for f in tf.init)

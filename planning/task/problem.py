@@ -180,14 +180,17 @@ def task_facts(
                 if ("on_surface", b.id) in init and belief.fits(name, b.id):
                     init.add(("boxel_fits", name, b.id))
         live = set(belief.unknown_shadows)
+        own = {bx.id: bx.object for bx in belief.partition.boxels if bx.kind == "object"}
         for o, b, r in belief.partition.blocks_view_at:
+            if r not in live or o not in belief.objects:
+                continue
+            where = belief.location(o)
             # o can only ever be where it is or in a cell `place` accepts for it
-            if (
-                r in live
-                and o in belief.objects
-                and (belief.location(o) == b or ("boxel_fits", o, b) in init)
-            ):
+            if where == b or ("boxel_fits", o, b) in init:
                 init.add(("blocks_view_at", o, b, r))
+            elif where == o and own.get(b) == o:
+                # a stacked object is at itself (obj_at_boxel o o): it blocks from there
+                init.add(("blocks_view_at", o, o, r))
     if belief.held is None:
         init.add(("handempty",))
     else:
