@@ -7,9 +7,9 @@ its own worker process under a wall-clock budget, appends every record to
 5.4-5.12) and prints Table 5.1.
 
 The defaults (3 goals x 3 variants x difficulties 2, 3, 4 x 8 seeds = 216
-cells, 120 s budget) take about 6-10 minutes on 2 cores (measured on the
-shared 2-core machine: 7 min 03 s at commit 767acf6, 9 min at 0.1.0's
-aa5db21; 1.8 to 2.5 s of wall time per cell with 2 workers). The thesis's
+cells, 120 s budget) take about 3-5 minutes on 2 cores (measured on the
+shared 2-core machine: 152 s at commit b935d60, 7 min 03 s at 767acf6, 9 min
+at 0.1.0's aa5db21; 0.7 to 1.4 s of wall time per cell with 2 workers). The thesis's
 full protocol is ``--seeds 30 --budget 1800`` (810 cells); on a cluster add
 ``--ray auto``.
 
@@ -88,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Run the thesis's headline evaluation (goals x variants x difficulties x seeds, one "
             "episode per cell) and write OUT/results.jsonl, OUT/report.md and OUT/figures/. "
-            "Defaults: about 6-10 minutes on 2 cores. The thesis's protocol: --seeds 30 --budget 1800."
+            "Defaults: about 3-5 minutes on 2 cores. The thesis's protocol: --seeds 30 --budget 1800."
         ),
         epilog=__doc__.split("Examples::", 1)[1] if "Examples::" in __doc__ else None,
         formatter_class=argparse.RawDescriptionHelpFormatter,

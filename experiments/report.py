@@ -157,11 +157,8 @@ def _compactness_table(records) -> str:
 def _replan_table(records) -> str:
     """Mean replans per episode by reason, per goal and variant (records that carry them)."""
     groups = group_by(records, "goal", "variant")
-    means = {
-        key: replan_reason_means(group)
-        for key, group in groups.items()
-        if replan_reason_means(group)
-    }
+    means = {key: replan_reason_means(group) for key, group in groups.items()}
+    means = {key: m for key, m in means.items() if m is not None}
     if not means:
         return "No record carries `replan_reasons` (made before they were recorded)."
     reasons = sorted({k for m in means.values() for k in m})
