@@ -478,7 +478,6 @@ class SceneSpec:
                     f"lies outside the workspace {list(self.workspace.lo)}..{list(self.workspace.hi)}",
                     list(o.pos),
                 )
-        _check_overlaps(self.objects)
         for cam in self.cameras:
             p = np.asarray(cam.pos)
             for o in self.objects:
@@ -501,6 +500,19 @@ class SceneSpec:
     @property
     def object_names(self) -> list[str]:
         return [o.name for o in self.objects]
+
+    def check_overlaps(self) -> None:
+        """Refuse objects that interpenetrate by more than 1 mm (a stack touching at a face is fine).
+
+        Scene documents (``from_dict``, ``load_scene``) and ground-truth scenes
+        handed to an episode are checked; a scene of *detections* is not, since
+        noisy detections of touching objects may overlap (the partition then
+        trims the later object boxel).
+
+        Raises:
+            SceneError: naming both objects and the depth of the overlap.
+        """
+        _check_overlaps(self.objects)
 
     def with_objects(self, objects: list[ObjectSpec] | tuple[ObjectSpec, ...]) -> SceneSpec:
         """The same scene with another object list (e.g. only the detected objects)."""
@@ -568,7 +580,7 @@ class SceneSpec:
             allowed = GOAL_KEYS[goal["kind"]]
             _known_keys(goal, allowed, "goal", strict)
             goal = {k: v for k, v in goal.items() if k in allowed}
-        return cls(
+        scene = cls(
             workspace=workspace,
             table_height=_num(_require(d, "table_height", ""), "table_height"),
             cameras=cameras,
@@ -577,6 +589,8 @@ class SceneSpec:
             seed=seed,
             difficulty=difficulty,
         )
+        scene.check_overlaps()
+        return scene
 
     @classmethod
     def from_json(cls, text: str, strict: bool = False) -> SceneSpec:

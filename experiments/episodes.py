@@ -427,6 +427,8 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
             scene = generate_scene(config.goal, config.difficulty, config.seed)
         elif scene.goal.get("kind") != config.goal:
             raise EpisodeConfigError("scene.goal", scene.goal, f"its kind must be {config.goal!r}")
+        else:
+            scene.check_overlaps()  # a constructed ground truth: objects must not interpenetrate
         result.goal_spec = dict(scene.goal)
         backend = make_backend(config.backend, scene)
         if config.video is not None:

@@ -55,7 +55,11 @@ def test_every_error_derives_from_the_root_and_only_the_bases_define_init():
         module = importlib.import_module(f"boxels.{info.name}")
         members = inspect.getmembers(module, inspect.isclass)
         classes += [
-            c for _, c in members if issubclass(c, Exception) and not issubclass(c, Warning)
+            c
+            for _, c in members
+            if issubclass(c, Exception)
+            and not issubclass(c, Warning)
+            and c.__module__.startswith("boxels")  # defined here, not imported (scipy's QhullError)
         ]
     assert classes
     for cls in set(classes):

@@ -17,7 +17,7 @@ def test_holding_episode_succeeds_on_depth_perception():
     scene = generate_scene("holding", 2, 0)
     with MujocoBackend(scene) as backend:
         world = DepthSimWorld(backend, scene.cameras)
-        agent = SensePlanActAgent(world, scene, AgentConfig(strategy="semantic"))
+        agent = SensePlanActAgent(world, scene, AgentConfig())
         report = agent.run(time.monotonic() + 120)
     assert report.exit_reason.value == "success", report.message
     # the agent only ever knew perceived names: goal names and colour-class names

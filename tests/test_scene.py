@@ -262,3 +262,17 @@ def test_camera_range_defaults_and_checks():
     d["cameras"][0].update(near=2.0, far=1.0)
     with pytest.raises(SceneError, match=r"cameras\[front\].far: must exceed near=2.0 m"):
         SceneSpec.from_dict(d)
+
+
+def test_a_scene_of_noisy_detections_may_overlap_but_a_document_may_not():
+    # detections of touching objects can overlap by a few millimetres of noise: the
+    # partition's input accepts them; scene documents and ground truths are checked
+    other = ObjectSpec("noisy", (0.05, 0.05, 0.05), (CUBE.pos[0] + 0.045, CUBE.pos[1], CUBE.pos[2]))
+    doc = _with_objects(CUBE, other)
+    with pytest.raises(SceneError, match="overlap by"):
+        SceneSpec.from_dict(doc)
+    base = SceneSpec.from_dict(_with_objects(CUBE))
+    detections = base.with_objects([CUBE, other])  # no error
+    assert [o.name for o in detections.objects] == [CUBE.name, "noisy"]
+    with pytest.raises(SceneError, match="overlap by"):
+        detections.check_overlaps()
