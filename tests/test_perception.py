@@ -157,3 +157,24 @@ def test_detections_do_not_carry_engine_round_off():
     assert _quantize(0.5 - 1e-14) == 0.5
     assert _quantize(-0.3) == -0.3
     assert str(_quantize(-1e-17)) == "0.0"
+
+
+def test_a_camera_sees_nothing_outside_its_view_frustum():
+    # issue 13, case 4, for the sensor: a camera looking away from the table neither
+    # detects the cube nor reports the region around it empty
+    import dataclasses
+
+    from boxels.scene import CameraSpec
+
+    scene = scenes.generate_scene("stack", 2, 0)
+    away = CameraSpec("front", (1.35, 0.0, 0.45), (2.5, 0.0, 0.45), fovy=56.0)
+    blind = dataclasses.replace(scene, cameras=(away,))
+    backend = MujocoBackend(blind)
+    assert perception.detect(backend) == []
+    cube = scene.objects[0]
+    lo, hi = cube.aabb()
+    lo, hi = lo - [0.05, 0.05, 0.0], hi + [0.05, 0.05, 0.05]
+    obs = perception.sense_region(backend, lo, hi, cube.name, known=set())
+    assert obs.status == perception.BLOCKED and obs.visible_fraction == 0.0
+    seeing = perception.sense_region(MujocoBackend(scene), lo, hi, cube.name, known=set())
+    assert seeing.status == perception.FOUND and seeing.visible_fraction > 0.5

@@ -1,8 +1,8 @@
 """Oracle perception through the backend's ray casts (thesis 4.4.3).
 
 An object is *detected* when some camera's ray to some corner of its box
-(aimed 1 mm inside the corner) reaches the object before any other object or
-the table: the oracle reads the object's true pose to know where its corners
+(aimed 1 mm inside the corner, and inside that camera's view frustum) reaches
+the object before any other object or the table: the oracle reads the object's true pose to know where its corners
 are, but only the camera's sightlines decide what is reported. Everything the
 planner learns about the world goes through :func:`detect` and
 :func:`sense_region`, never through the simulator's hidden state.
@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from boxels.frustum import ViewFrustum
 from boxels.scene import CORNER_SIGNS, CameraSpec, ObjectSpec, SceneSpec
 from sim.engines.base import PhysicsBackend
 from sim.errors import SimError
@@ -195,7 +196,7 @@ def _quantize(value: float) -> float:
 
 
 def detect(backend: PhysicsBackend, cameras=None) -> list[Detection]:
-    """Objects some camera sees (a ray to a corner reaches them first), in scene order.
+    """Objects some camera sees (a ray to a corner in its view frustum reaches them first), in scene order.
 
     Args:
         backend: the physics world.
@@ -217,10 +218,11 @@ def detect(backend: PhysicsBackend, cameras=None) -> list[Detection]:
     points = np.concatenate(aims)  # (8N, 3)
     seen = np.zeros(len(names), int)
     for cam in cams:
+        in_view = ViewFrustum.from_camera(cam).contains_points(points)  # (8N,)
         origins = np.repeat(np.asarray(cam.pos, float)[None], len(points), axis=0)
         hits = backend.ray_cast(origins, points)
         for i, hit in enumerate(hits):
-            if hit.body == names[i // 8]:
+            if in_view[i] and hit.body == names[i // 8]:
                 seen[i // 8] += 1
     out = []
     for i, name in enumerate(names):
@@ -354,15 +356,18 @@ def sense_region(
     seen = np.zeros(len(samples), bool)
     blockers: set[str] = set()
     for cam in cams:
+        # a camera sees only what lies in its view frustum (field of view, near, far)
+        in_view = ViewFrustum.from_camera(cam).contains_points(samples)
         origins = np.repeat(np.asarray(cam.pos, float)[None], len(samples), axis=0)
         hits = backend.ray_cast(origins, samples)
         for i, hit in enumerate(hits):
+            if not in_view[i]:
+                continue
             if hit.body is None or hit.fraction >= 1.0 - 1e-9 or hit.body in touching:
                 seen[i] = True
             elif hit.body in all_names:
                 blockers.add(hit.body)
-            else:  # the table in front of a sample below its top cannot happen; count as seen
-                seen[i] = True
+            # else the table (or another fixed body) is in the way: not seen
     visible_fraction = float(seen.mean()) if len(seen) else 1.0
     region = (tuple(float(v) for v in lo), tuple(float(v) for v in hi))
     revealed = tuple(d for d in inside if d.name != sought and d.name not in known)
