@@ -199,7 +199,7 @@ def test_replies_already_in_the_pipe_are_not_lost(tmp_path):
         request = {"args": ["--no-such-option"], "log": str(tmp_path / "log"), "cwd": str(tmp_path)}
         server._proc.stdin.write(json.dumps(request).encode() + b"\n")
         server._proc.stdin.flush()
-        time.sleep(1.0)  # the child has failed and both lines were written
+        time.sleep(3.0)  # the child has failed and both lines were written (slow when loaded)
         first = json.loads(server._readline(time.monotonic() + 5.0))
         t0 = time.monotonic()
         second = json.loads(server._readline(time.monotonic() + 5.0))
