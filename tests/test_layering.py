@@ -11,19 +11,26 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("boxels", "sim", "planning", "experiments")
-#: Modules users run (``python -m ...``): nothing else may import them.
+#: Modules users run (``python -m ...``) must be listed here, and nothing else may import them.
 CLI_MODULES = {
     "boxels.__main__",
     "sim.scenes.__main__",
+    "sim.perception.__main__",
+    "sim.perception.benchmark",
+    "sim.render",
+    "planning.task._fd_translate_server",  # run as a script by planning.task.fd_resident
     "experiments.episode",
     "experiments.headline",
     "experiments.sweep",
     "experiments.backends",
     "experiments.bench.__main__",
+    "experiments.bench.components",
+    "experiments.bench.partition",
+    "experiments.bench.planner",
+    "experiments.bench.world",
     "experiments.report",
     "experiments.compare",
     "experiments.media",
-    "sim.render",
 }
 #: package -> the project packages it may import.
 ALLOWED = {
@@ -83,6 +90,15 @@ def test_each_package_imports_only_the_layers_below_it():
         if dep.split(".")[0] not in ALLOWED[mod.split(".")[0]]
     ]
     assert bad == [], "\n".join(bad)
+
+
+def test_every_runnable_module_is_listed_as_a_cli():
+    runnable = {
+        name
+        for name, path in _modules().items()
+        if name.endswith("__main__") or '__name__ == "__main__"' in path.read_text()
+    }
+    assert runnable == CLI_MODULES
 
 
 def test_no_library_module_imports_a_cli_module():
