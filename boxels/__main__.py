@@ -23,6 +23,7 @@ import warnings
 from pathlib import Path
 
 from boxels.errors import BoxelError
+from boxels.examples import DEFAULT_WORKSPACE
 from boxels.output import check_writable
 from boxels.partition import (
     DEFAULT_FREE_MERGE,
@@ -33,7 +34,7 @@ from boxels.partition import (
     Partition,
     build_partition,
 )
-from boxels.scene import SceneSpec, SceneWarning, load_scene
+from boxels.scene import SceneSpec, SceneWarning, Workspace, load_scene
 from boxels.settings import DEFAULT_CELL_BUDGET, PartitionSettings
 
 EXIT_BAD_INPUT = 2
@@ -198,6 +199,34 @@ def _parser() -> argparse.ArgumentParser:
     _add_partition_options(r)
     _add_strict_option(r)
 
+    f = sub.add_parser(
+        "from-depth",
+        help="detections and a partition from one saved depth frame of a real camera",
+        description="Run the depth perception pipeline on a saved frame (DEPTH as float .npy in "
+        "metres or 16-bit .png in millimetres, intrinsics and camera pose in JSON, optional "
+        "colour image) and write {detections, partition, warnings} as JSON. Formats: "
+        "docs/depth_perception.md.",
+    )
+    f.add_argument("depth", type=Path, metavar="DEPTH", help="depth image (.npy metres or .png mm)")
+    f.add_argument(
+        "--intrinsics", type=Path, required=True, metavar="CAM.json", help="camera model JSON"
+    )
+    f.add_argument("--rgb", type=Path, default=None, metavar="RGB.png", help="colour image")
+    f.add_argument(
+        "--workspace",
+        type=_workspace,
+        default=DEFAULT_WORKSPACE,
+        metavar="X0,Y0,Z0,X1,Y1,Z1",
+        help="the workspace box [m] (default the generated scenes': 0.25,-0.35,0,0.8,0.35,0.4)",
+    )
+    f.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write the JSON here (default stdout)",
+    )
+
     d = sub.add_parser(
         "demo",
         help="build an example scene, partition it, draw it",
@@ -272,9 +301,22 @@ def _image_suffixes() -> tuple[str, ...]:
     return tuple(f".{t}" for t in sorted(FigureCanvasAgg.get_supported_filetypes()))
 
 
+def _workspace(text: str) -> Workspace:
+    """``x0,y0,z0,x1,y1,z1`` [m] as a workspace box (argparse type)."""
+    try:
+        values = [float(v) for v in text.split(",")]
+        if len(values) != 6:
+            raise ValueError(f"expected 6 numbers, got {len(values)}")
+        return Workspace(tuple(values[:3]), tuple(values[3:]))
+    except (ValueError, BoxelError) as exc:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: {exc} (give x0,y0,z0,x1,y1,z1 in metres)"
+        ) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
-    if args.debug:
+    if getattr(args, "debug", False):
         logging.basicConfig(
             level=logging.DEBUG, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr
         )
@@ -297,6 +339,18 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.out is not None:
             check_writable(args.out, _image_suffixes() if args.command == "render" else ())
+        if args.command == "from-depth":
+            from boxels.perceive import from_depth_files
+
+            doc = from_depth_files(args.depth, args.intrinsics, args.workspace, args.rgb)
+            text = json.dumps(doc)
+            if args.out is not None:
+                args.out.write_text(text + "\n")
+                counts = doc["partition"]["counts"]
+                print(f"{len(doc['detections'])} detection(s); boxels {counts}", file=sys.stderr)
+            else:
+                print(text)
+            return 0
         scene = _load(args)
         if args.command == "render" and args.camera is not None:
             names = [c.name for c in scene.cameras]

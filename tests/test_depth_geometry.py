@@ -282,3 +282,40 @@ def test_a_cube_on_the_tray_rests_on_it_and_the_tray_stays_whole():
     red = dets["red"]
     assert red.pos[2] - red.size[2] / 2 == pytest.approx(0.015, abs=0.004)  # on the tray
     assert red.size[2] == pytest.approx(0.05, abs=0.005)
+
+
+def test_from_depth_cli_writes_detections_and_partition(tmp_path, frame):
+    import json
+    import subprocess
+    import sys
+
+    np.save(tmp_path / "d.npy", np.where(np.isfinite(frame.depth), frame.depth, 0.0))
+    (tmp_path / "cam.json").write_text(json.dumps(frame.camera.to_dict()))
+    ws = ",".join(str(v) for v in (*WORKSPACE.lo, *WORKSPACE.hi))
+    base = [sys.executable, "-m", "boxels", "from-depth", str(tmp_path / "d.npy")]
+    run = subprocess.run(
+        [
+            *base,
+            "--intrinsics",
+            str(tmp_path / "cam.json"),
+            "--workspace",
+            ws,
+            "--out",
+            str(tmp_path / "p.json"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr
+    doc = json.loads((tmp_path / "p.json").read_text())
+    assert len(doc["detections"]) == 2 and doc["partition"]["counts"]["shadow"] > 0
+    assert "detection(s); boxels" in run.stderr
+    bad = subprocess.run(
+        [*base, "--intrinsics", str(tmp_path / "missing.json")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and bad.stderr.startswith("error: cannot read intrinsics")
+    assert "Traceback" not in bad.stderr
