@@ -29,6 +29,7 @@ from boxels.settings import PartitionSettings
 from experiments.errors import SettingError
 from planning.agent.report import ExitReason
 from sim.engines.registry import BACKENDS
+from sim.perception.sensor import SensorModel
 from sim.scenes import DIFFICULTY_RANGE
 
 __all__ = [
@@ -53,8 +54,8 @@ BACKEND_NAMES: tuple[str, ...] = BACKENDS
 
 #: Perceptions an episode can run with.
 PERCEPTIONS = ("oracle", "depth")
-#: Default depth noise [m at 1 m] of ``--perception depth`` (a structured-light camera).
-DEFAULT_NOISE = 0.002
+#: Default depth noise [m at 1 m] of ``--perception depth``: the sensor model's.
+DEFAULT_NOISE = SensorModel().sigma0
 
 
 class EpisodeConfigError(SettingError):

@@ -288,30 +288,24 @@ class LazySolver:
                                 optimistic[fact] = inst
         return tf, optimistic
 
+    def _new_placeholders(self, inst: _Instance) -> tuple[str, ...]:
+        """Fresh optimistic values for ``inst``'s outputs, as its sampler describes them."""
+        described = inst.stream.sampler.describe(tuple(self._input_value(n) for n in inst.inputs))
+        return tuple(
+            self.values.new(t, v, optimistic=True, producer=inst)
+            for (_, t), v in zip(inst.stream.outputs, described, strict=True)
+        )
+
     def _placeholders(self, inst: _Instance) -> tuple[str, ...]:
         round_ = inst.offer_round()
         outs = inst.offers.get(round_)
         if outs is None and inst.stream.shared_placeholders:
             outs = self.shared.get(inst.stream.name)
             if outs is None:
-                described = inst.stream.sampler.describe(
-                    tuple(self._input_value(n) for n in inst.inputs)
-                )
-                outs = tuple(
-                    self.values.new(t, v, optimistic=True, producer=inst)
-                    for (_, t), v in zip(inst.stream.outputs, described, strict=True)
-                )
-                self.shared[inst.stream.name] = outs
+                outs = self.shared[inst.stream.name] = self._new_placeholders(inst)
             inst.offers[round_] = outs
         if outs is None:
-            described = inst.stream.sampler.describe(
-                tuple(self._input_value(n) for n in inst.inputs)
-            )
-            outs = tuple(
-                self.values.new(t, v, optimistic=True, producer=inst)
-                for (_, t), v in zip(inst.stream.outputs, described, strict=True)
-            )
-            inst.offers[round_] = outs
+            outs = inst.offers[round_] = self._new_placeholders(inst)
         return outs
 
     # --- evaluation -----------------------------------------------------------------

@@ -30,6 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.engines.registry import BACKENDS
+from sim.perception.sensor import SensorModel
+
 __all__ = ["main"]
 
 
@@ -45,14 +48,13 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--noise",
         type=float,
-        default=0.002,
+        default=SensorModel().sigma0,
         metavar="SIGMA_M",
-        help="depth noise sigma at 1 m [m] (default 0.002; 0 = clean images, no dropout)",
+        help=f"depth noise sigma at 1 m [m] (default {SensorModel().sigma0}; 0 = clean images, "
+        "no dropout)",
     )
     p.add_argument("--seed", type=int, default=0, help="sensor noise seed (default 0)")
-    p.add_argument(
-        "--backend", choices=("mujoco", "pybullet"), default="mujoco", help="physics backend"
-    )
+    p.add_argument("--backend", choices=BACKENDS, default="mujoco", help="physics backend")
     p.add_argument(
         "--voxel", type=float, default=0.02, metavar="M", help="hidden-set voxel size [m]"
     )

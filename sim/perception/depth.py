@@ -40,7 +40,7 @@ from boxels.perceive import (
 )
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
 from sim.engines.base import PhysicsBackend
-from sim.perception.oracle import BLOCKED, EMPTY, FOUND, OCCUPIED, REVEALED, PerceptionError
+from sim.perception.oracle import BLOCKED, PerceptionError, sense_status
 from sim.perception.sensor import SensorModel
 from sim.perception.tracker import Tracker, goal_colours
 from sim.world import RegionReport
@@ -233,18 +233,7 @@ class DepthPerception:
                 blockers.add(obs.names[int(o)])
         visible_fraction = float(seen.mean()) if len(seen) else 1.0
         revealed = tuple(sorted(n for n in inside if n != sought and n not in known))
-        if sought is not None and sought in inside:
-            status = FOUND
-        elif not seen.all():
-            status = BLOCKED
-        elif revealed:
-            status = REVEALED
-        elif sought is None and inside:
-            status = FOUND
-        elif inside:
-            status = OCCUPIED
-        else:
-            status = EMPTY
+        status = sense_status(sought, inside, bool(seen.all()), bool(revealed))
         return RegionReport(
             status=status,
             revealed=revealed,

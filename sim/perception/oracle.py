@@ -16,6 +16,7 @@ it says so and names them.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,6 +40,7 @@ __all__ = [
     "detect",
     "detections_scene",
     "sense_region",
+    "sense_status",
 ]
 
 FOUND, EMPTY, REVEALED, BLOCKED, OCCUPIED = "found", "empty", "revealed", "blocked", "occupied"
@@ -282,6 +284,26 @@ def _overlap_fraction(det: Detection, lo: np.ndarray, hi: np.ndarray) -> float:
     return float(np.prod(inter)) / vol if vol > 0 else 0.0
 
 
+def sense_status(sought: str | None, inside: Iterable[str], all_seen: bool, revealed: bool) -> str:
+    """The sound rule every perception decides a look by.
+
+    Found when the sought object is in the region; otherwise blocked unless
+    every sample of the region was seen (a region is never empty unless seen);
+    then revealed (unknown objects there), found (nothing sought, something
+    there), occupied (only known objects) or empty.
+    """
+    inside = set(inside)
+    if sought is not None and sought in inside:
+        return FOUND
+    if not all_seen:
+        return BLOCKED
+    if revealed:
+        return REVEALED
+    if inside:
+        return FOUND if sought is None else OCCUPIED
+    return EMPTY
+
+
 def sense_region(
     backend: PhysicsBackend,
     box_lo,
@@ -372,18 +394,7 @@ def sense_region(
     region = (tuple(float(v) for v in lo), tuple(float(v) for v in hi))
     revealed = tuple(d for d in inside if d.name != sought and d.name not in known)
     blocked_by = tuple(sorted(blockers)) if not seen.all() else ()
-    if sought is not None and sought in inside_names:
-        status = FOUND
-    elif not seen.all():
-        status = BLOCKED
-    elif revealed:
-        status = REVEALED
-    elif sought is None and inside:
-        status = FOUND
-    elif inside:
-        status = OCCUPIED
-    else:
-        status = EMPTY
+    status = sense_status(sought, inside_names, bool(seen.all()), bool(revealed))
     return Observation(
         status=status,
         region=region,
