@@ -33,6 +33,7 @@ __all__ = [
     "SceneSpec",
     "ROLES",
     "GOAL_KINDS",
+    "SHAPES",
     "CORNER_SIGNS",
     "DEFAULT_NEAR",
     "DEFAULT_FAR",
@@ -56,7 +57,9 @@ CORNER_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz
 ROOT_KEYS = ("workspace", "table_height", "cameras", "objects", "goal", "seed", "difficulty")
 WORKSPACE_KEYS = ("lo", "hi")
 CAMERA_KEYS = ("name", "pos", "target", "fovy", "width", "height", "near", "far")
-OBJECT_KEYS = ("name", "size", "pos", "yaw", "movable", "role", "hidden")
+OBJECT_KEYS = ("name", "size", "pos", "yaw", "movable", "role", "hidden", "shape", "radius", "mesh")
+#: Object shapes a scene may hold; ``size`` is always the shape's bounding box.
+SHAPES = ("box", "cylinder", "mesh")
 GOAL_KEYS = {
     "holding": ("kind", "target"),
     "stack": ("kind", "on"),
@@ -279,7 +282,14 @@ class CameraSpec:
 
 @dataclass(frozen=True)
 class ObjectSpec:
-    """A box-shaped object: full extents ``size`` [m], centre ``pos`` [m], ``yaw`` [rad]."""
+    """An object: bounding-box extents ``size`` [m], centre ``pos`` [m], ``yaw`` [rad].
+
+    ``shape`` is ``box`` (the default), ``cylinder`` (upright; ``radius`` [m],
+    at most half the smaller footprint side, defaults to it) or ``mesh``
+    (``mesh`` names the mesh file, see ``docs/scene-and-partition.md``). For
+    every shape ``size`` is the full extent of the yaw-rotated bounding box's
+    local axes, so code that reads boxes keeps working: the box bounds the shape.
+    """
 
     name: str
     size: tuple[float, float, float]
@@ -288,6 +298,9 @@ class ObjectSpec:
     movable: bool = True
     role: str = "cube"
     hidden: bool = False
+    shape: str = "box"
+    radius: float | None = None
+    mesh: str | None = None
 
     def __post_init__(self) -> None:
         where = f"objects[{self.name}]"
@@ -308,6 +321,40 @@ class ObjectSpec:
         object.__setattr__(self, "size", size)
         object.__setattr__(self, "pos", pos)
         object.__setattr__(self, "yaw", yaw)
+        self._check_shape(where)
+
+    def _check_shape(self, where: str) -> None:
+        if self.shape not in SHAPES:
+            raise SceneError(
+                f"{where}.shape",
+                f"unknown shape {_show(self.shape)}; allowed: {', '.join(SHAPES)}",
+                self.shape,
+            )
+        if self.shape == "cylinder":
+            limit = min(self.size[0], self.size[1]) / 2.0
+            radius = limit if self.radius is None else _num(self.radius, f"{where}.radius")
+            if not 0 < radius <= limit + 1e-9:
+                raise SceneError(
+                    f"{where}.radius",
+                    f"a cylinder's radius must be in (0, {limit:g}] m (half its smaller footprint side), got {radius}",
+                    radius,
+                )
+            object.__setattr__(self, "radius", float(radius))
+        elif self.radius is not None:
+            raise SceneError(
+                f"{where}.radius", f"only cylinders have a radius, not {self.shape}s", self.radius
+            )
+        if self.shape == "mesh":
+            if not isinstance(self.mesh, str) or not self.mesh:
+                raise SceneError(
+                    f"{where}.mesh",
+                    f"a mesh object needs a mesh file name, got {_show(self.mesh)}",
+                    self.mesh,
+                )
+        elif self.mesh is not None:
+            raise SceneError(
+                f"{where}.mesh", f"only mesh objects name a mesh, not {self.shape}s", self.mesh
+            )
 
     @property
     def half_extents(self) -> np.ndarray:
@@ -343,7 +390,19 @@ class ObjectSpec:
             "movable": self.movable,
             "role": self.role,
             "hidden": self.hidden,
+            **self._shape_dict(),
         }
+
+    def _shape_dict(self) -> dict:
+        """The shape keys, written only for non-box shapes (box scenes read as before)."""
+        if self.shape == "box":
+            return {}
+        out: dict = {"shape": self.shape}
+        if self.radius is not None:
+            out["radius"] = self.radius
+        if self.mesh is not None:
+            out["mesh"] = self.mesh
+        return out
 
     @classmethod
     def from_dict(cls, d: Any, where: str, strict: bool = False) -> ObjectSpec:
@@ -370,6 +429,9 @@ class ObjectSpec:
             movable=movable,
             role=d.get("role", "cube"),
             hidden=hidden,
+            shape=d.get("shape", "box"),
+            radius=d.get("radius"),
+            mesh=d.get("mesh"),
         )
 
 

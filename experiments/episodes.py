@@ -30,7 +30,8 @@ from experiments.errors import SettingError
 from planning.agent.report import ExitReason
 from sim.engines.registry import BACKENDS
 from sim.perception.sensor import SensorModel
-from sim.scenes import DIFFICULTY_RANGE
+from sim.scenes import DEFAULT_FAMILY, FAMILIES, SceneGenerationError
+from sim.scenes import difficulty_range as family_difficulty_range
 
 __all__ = [
     "VARIANTS",
@@ -62,13 +63,15 @@ class EpisodeConfigError(SettingError):
     """An episode configuration field holds a value that is not allowed (``name`` is the field)."""
 
 
-def difficulty_range(goal: str) -> tuple[int, int]:
-    """The difficulties the scene generator accepts for ``goal``, ``(lowest, highest)``.
+def difficulty_range(goal: str, family: str = DEFAULT_FAMILY) -> tuple[int, int]:
+    """The difficulties ``family``'s generator accepts for ``goal``, ``(lowest, highest)``.
 
-    Read from :mod:`sim.scenes` (the generator owns the limits), not copied here.
+    Read from :mod:`sim.scenes` (the families own the limits), not copied here.
+
+    Raises:
+        SceneGenerationError: the family is unknown or has no such goal.
     """
-    lo, hi = DIFFICULTY_RANGE[goal]
-    return int(lo), int(hi)
+    return family_difficulty_range(family, goal)
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,8 @@ class EpisodeConfig:
         budget: wall-clock budget for the whole episode [s]; it also bounds
             the time spent inside planner calls.
         backend: physics engine, ``mujoco`` or ``pybullet``.
+        family: scene family (:data:`sim.scenes.FAMILIES`; ``thesis`` is the
+            thesis's table).
         perception: ``oracle`` (ray casts at the true poses, the thesis's) or
             ``depth`` (rendered depth and colour images, no simulator names).
         noise: depth noise sigma at 1 m [m] for ``depth`` (0 = clean images).
@@ -103,6 +108,7 @@ class EpisodeConfig:
     leaf: float | None = None
     budget: float = 120.0
     backend: str = "mujoco"
+    family: str = DEFAULT_FAMILY
     perception: str = "oracle"
     noise: float = DEFAULT_NOISE
     export_pddl: str | Path | None = None
@@ -132,10 +138,16 @@ class EpisodeConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int):
                 raise EpisodeConfigError(name, v, "must be an integer")
-        lo, hi = difficulty_range(self.goal)
+        if self.family not in FAMILIES:
+            raise EpisodeConfigError("family", self.family, f"allowed: {', '.join(FAMILIES)}")
+        try:
+            lo, hi = difficulty_range(self.goal, self.family)
+        except SceneGenerationError as exc:
+            raise EpisodeConfigError("goal", self.goal, str(exc)) from exc
         if not lo <= self.difficulty <= hi:
+            where = "" if self.family == DEFAULT_FAMILY else f" in family {self.family}"
             raise EpisodeConfigError(
-                "difficulty", self.difficulty, f"{self.goal} difficulties are {lo}-{hi}"
+                "difficulty", self.difficulty, f"{self.goal} difficulties{where} are {lo}-{hi}"
             )
         if self.seed < 0:
             raise EpisodeConfigError("seed", self.seed, "seeds are integers >= 0")
@@ -240,7 +252,7 @@ class EpisodeResult:
     """The record of one episode (the episode record of ``docs/usage.md``).
 
     Attributes:
-        goal, variant, difficulty, seed, backend: what was run.
+        goal, variant, difficulty, seed, backend, family: what was run.
         success: the physics check confirmed the goal.
         exit_reason: why the episode ended (:class:`ExitReason`; its string
             value in :meth:`to_dict`).
@@ -274,6 +286,7 @@ class EpisodeResult:
     difficulty: int
     seed: int
     backend: str
+    family: str = DEFAULT_FAMILY
     success: bool = False
     exit_reason: ExitReason = ExitReason.ERROR
     message: str = ""
@@ -408,6 +421,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
         difficulty=config.difficulty,
         seed=config.seed,
         backend=config.backend,
+        family=config.family,
         version=code_version(),
         budget_s=float(config.budget),
         leaf_requested=settings.leaf,
@@ -425,7 +439,9 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
 
         check_outputs(config)  # an unwritable video or PDDL folder fails now, not at the end
         if scene is None:
-            scene = generate_scene(config.goal, config.difficulty, config.seed)
+            scene = generate_scene(
+                config.goal, config.difficulty, config.seed, family=config.family
+            )
         elif scene.goal.get("kind") != config.goal:
             raise EpisodeConfigError("scene.goal", scene.goal, f"its kind must be {config.goal!r}")
         else:

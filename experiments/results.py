@@ -71,6 +71,8 @@ class Cell:
         arm: label of a sweep arm (for example ``"1cm"``); ``None`` outside sweeps.
         leaf_scale: multiple of the automatic leaf, for the sweep's ``1.5x``
             and ``2x`` arms; ``None`` otherwise.
+        family: scene family (``thesis`` unless a protocol asks for another).
+        perception: ``oracle`` or ``depth``.
     """
 
     goal: str
@@ -82,6 +84,8 @@ class Cell:
     backend: str = "mujoco"
     arm: str | None = None
     leaf_scale: float | None = None
+    family: str = "thesis"
+    perception: str = "oracle"
 
     def key(self) -> str:
         """Identity of the cell for resume: everything but the budget."""
@@ -94,6 +98,8 @@ class Cell:
             self.leaf,
             self.arm,
             self.leaf_scale,
+            self.family,
+            self.perception,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -116,13 +122,20 @@ def cell_key(
     leaf: float | None = None,
     arm: str | None = None,
     leaf_scale: float | None = None,
+    family: str = "thesis",
+    perception: str = "oracle",
 ) -> str:
     """Canonical key string of a cell, for example ``holding|semantic|d2|s0|mujoco``.
 
-    Leaf, arm and leaf scale appear only when set, so a headline cell's key
-    does not depend on sweep-only fields.
+    Leaf, arm and leaf scale appear only when set, and family and perception
+    only when not the defaults (``thesis``, ``oracle``), so a headline cell's
+    key does not depend on fields other protocols add.
     """
     parts = [str(goal), str(variant), f"d{int(difficulty)}", f"s{int(seed)}", str(backend)]
+    if family != "thesis":
+        parts.append(f"family={family}")
+    if perception != "oracle":
+        parts.append(f"perception={perception}")
     if leaf is not None:
         parts.append(f"leaf={float(leaf):g}")
     if leaf_scale is not None:
@@ -150,6 +163,8 @@ def record_key(record: Mapping[str, Any]) -> str:
         cell.get("leaf", record.get("leaf")),
         cell.get("arm", record.get("arm")),
         cell.get("leaf_scale", record.get("leaf_scale")),
+        cell.get("family", record.get("family", "thesis")),
+        cell.get("perception", record.get("perception", "oracle")),
     )
 
 

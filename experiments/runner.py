@@ -126,6 +126,8 @@ def episode_cell(cell: dict[str, Any]) -> dict[str, Any]:
         leaf=c.leaf,
         budget=c.budget,
         backend=c.backend,
+        family=c.family,
+        perception=c.perception,
         rerun=cell.get("rerun"),
     )
     return run_episode(config).to_dict()

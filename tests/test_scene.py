@@ -276,3 +276,31 @@ def test_a_scene_of_noisy_detections_may_overlap_but_a_document_may_not():
     assert [o.name for o in detections.objects] == [CUBE.name, "noisy"]
     with pytest.raises(SceneError, match="overlap by"):
         detections.check_overlaps()
+
+
+def test_shapes_round_trip_and_box_scenes_write_no_shape_keys():
+    cyl = ObjectSpec("c", (0.06, 0.06, 0.1), (0.5, 0.0, 0.05), shape="cylinder")
+    assert cyl.radius == pytest.approx(0.03)
+    assert ObjectSpec.from_dict(cyl.to_dict(), "objects[0]") == cyl
+    mesh = ObjectSpec("m", (0.05, 0.04, 0.03), (0.5, 0.1, 0.015), shape="mesh", mesh="duck.obj")
+    assert ObjectSpec.from_dict(mesh.to_dict(), "objects[1]") == mesh
+    box = ObjectSpec("b", (0.05, 0.05, 0.05), (0.5, -0.1, 0.025))
+    assert set(box.to_dict()) == {"name", "size", "pos", "yaw", "movable", "role", "hidden"}
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"shape": "cone"}, "objects[o].shape: unknown shape 'cone'; allowed: box, cylinder, mesh"),
+        (
+            {"shape": "cylinder", "radius": 0.05},
+            "objects[o].radius: a cylinder's radius must be in (0, 0.03] m",
+        ),
+        ({"shape": "mesh"}, "objects[o].mesh: a mesh object needs a mesh file name, got None"),
+        ({"radius": 0.02}, "objects[o].radius: only cylinders have a radius, not boxs"),
+    ],
+)
+def test_bad_shapes_name_the_field_and_what_is_allowed(kwargs, message):
+    with pytest.raises(SceneError) as err:
+        ObjectSpec("o", (0.06, 0.06, 0.1), (0.5, 0.0, 0.05), **kwargs)
+    assert str(err.value).startswith(message)

@@ -201,3 +201,17 @@ def test_scenes_cli_refuses_an_unwritable_out_before_generating(tmp_path):
     )
     assert proc.returncode == 2 and proc.stdout == ""
     assert "is not a directory" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_families_check_family_goal_and_difficulty_before_building():
+    from sim.scenes import FAMILIES, SceneGenerationError, generate_scene
+    from sim.scenes.generator import generate_scene as thesis_scene
+
+    assert "thesis" in FAMILIES
+    assert generate_scene("holding", 3, 5) == thesis_scene("holding", 3, 5)
+    with pytest.raises(SceneGenerationError, match="unknown scene family 'nope'; allowed: thesis"):
+        generate_scene("holding", 3, 5, family="nope")
+    with pytest.raises(
+        SceneGenerationError, match=r"in family thesis must be an integer in \[1, 6\], got 7"
+    ):
+        generate_scene("holding", 7, 5)
