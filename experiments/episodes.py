@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from boxels.errors import PartitionError
+from boxels.hand_camera import CAMERA_SETTINGS, parse_cameras
 from boxels.scene import GOAL_KINDS
 from boxels.settings import PartitionSettings
 from experiments.errors import SettingError
@@ -93,6 +94,10 @@ class EpisodeConfig:
         perception: ``oracle`` (ray casts at the true poses, the thesis's) or
             ``depth`` (rendered depth and colour images, no simulator names).
         noise: depth noise sigma at 1 m [m] for ``depth`` (0 = clean images).
+        cameras: ``front`` (the fixed camera, the thesis's), ``hand`` (the
+            wrist camera only) or ``front,hand`` (both; the planner chooses
+            between looking and moving occluders). The hand camera needs
+            oracle perception.
         export_pddl: directory where the domain, every problem and every plan
             are written as PDDL; None = not written.
         video: file (``.mp4`` needs imageio-ffmpeg, else ``.gif``) with the
@@ -111,6 +116,7 @@ class EpisodeConfig:
     family: str = DEFAULT_FAMILY
     perception: str = "oracle"
     noise: float = DEFAULT_NOISE
+    cameras: str = "front"
     export_pddl: str | Path | None = None
     video: str | Path | None = None
     rerun: str | Path | None = None
@@ -127,6 +133,14 @@ class EpisodeConfig:
         if self.perception not in PERCEPTIONS:
             raise EpisodeConfigError(
                 "perception", self.perception, f"allowed: {', '.join(PERCEPTIONS)}"
+            )
+        if self.cameras not in CAMERA_SETTINGS:
+            raise EpisodeConfigError(
+                "cameras", self.cameras, f"allowed: {', '.join(CAMERA_SETTINGS)}"
+            )
+        if "hand" in self.cameras and self.perception != "oracle":
+            raise EpisodeConfigError(
+                "cameras", self.cameras, "the hand camera works with --perception oracle only"
             )
         if (
             isinstance(self.noise, bool)
@@ -180,7 +194,8 @@ def _world(config: EpisodeConfig, backend: Any, scene: Any) -> Any:
         return DepthSimWorld(backend, scene.cameras, perception)
     from sim.world import SimWorld
 
-    return SimWorld(backend, scene.cameras)
+    fixed, hand = parse_cameras(config.cameras)
+    return SimWorld(backend, scene.cameras if fixed else (), hand_camera=hand)
 
 
 def check_outputs(config: EpisodeConfig) -> None:
@@ -273,7 +288,9 @@ class EpisodeResult:
         perception: ``oracle`` or ``depth``; noise: its depth noise [m at 1 m].
         partition_settings: every partition setting the episode used
             (``boxels.settings.PartitionSettings.to_dict``).
-        senses: sense actions executed.
+        cameras: the cameras the episode used (``front``, ``hand``, ``front,hand``).
+        senses: sense actions executed (the fixed camera).
+        looks: look actions executed (the hand camera).
         repartitions: partitions built after the first.
         replan_reasons: the planner calls after the first, counted by reason
             (``planning.agent.report.ReplanReason`` values; they sum to ``replans``).
@@ -308,7 +325,9 @@ class EpisodeResult:
     perception: str = "oracle"
     noise: float = 0.0
     partition_settings: dict[str, Any] = field(default_factory=dict)
+    cameras: str = "front"
     senses: int = 0
+    looks: int = 0
     repartitions: int = 0
     replan_reasons: dict[str, int] = field(default_factory=dict)
     fd_calls: int = 0
@@ -329,6 +348,7 @@ class EpisodeResult:
             head,
             f"  wall {self.wall_time_s:.2f} s, planning {self.planning_time_s:.2f} s in "
             f"{self.planner_calls} call(s) ({self.replans} replan(s)), {self.senses} sense(s), "
+            f"{self.looks} look(s), "
             f"{self.repartitions} re-partition(s)",
             f"  boxels: {c.get('object', 0)} object, {c.get('shadow', 0)} shadow, "
             f"{c.get('free_space', 0)} free; init facts {self.init_facts}; leaf {self.leaf}",
@@ -428,6 +448,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
         perception=config.perception,
         noise=float(config.noise) if config.perception == "depth" else 0.0,
         partition_settings=settings.to_dict(),
+        cameras=config.cameras,
     )
     backend = None
     recorder = None
@@ -463,6 +484,8 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
             AgentConfig(
                 partition=settings,
                 export_pddl=Path(config.export_pddl) if config.export_pddl else None,
+                hand_camera="hand" in config.cameras,
+                fixed_camera="front" in config.cameras,
             ),
             on_step=_hooks(
                 recorder.capture if recorder is not None else None,
@@ -484,6 +507,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
         result.plan = list(report.plan)
         result.leaf = report.leaf
         result.senses = report.senses
+        result.looks = report.looks
         result.repartitions = report.repartitions
         result.replan_reasons = dict(report.replan_reasons)
         result.fd_calls = report.fd_calls

@@ -17,9 +17,11 @@ from typing import Any
 
 import numpy as np
 
+from boxels.hand_camera import HAND_CAMERA
 from boxels.scene import CameraSpec, ObjectSpec
 from sim import checks
 from sim.engines.base import PhysicsBackend
+from sim.errors import SimError
 from sim.execution import (
     ExecutionResult,
     PickMotion,
@@ -29,7 +31,7 @@ from sim.execution import (
     execute_place,
     execute_stack,
 )
-from sim.perception.oracle import detect, sense_region
+from sim.perception.oracle import detect, quat_to_matrix, sense_region
 
 __all__ = ["RegionReport", "GoalReport", "OraclePerception", "SimWorld"]
 
@@ -71,15 +73,25 @@ class OraclePerception:
         self.backend = backend
         self.cameras = tuple(cameras)
 
-    def detect(self) -> list[ObjectSpec]:
-        """Objects some camera sees now, at their measured poses."""
-        return [d.to_object_spec() for d in detect(self.backend, self.cameras)]
+    def detect(self, cameras: Sequence[CameraSpec] | None = None) -> list[ObjectSpec]:
+        """Objects some camera (default: the perception's) sees now, at their measured poses."""
+        cams = self.cameras if cameras is None else tuple(cameras)
+        return [d.to_object_spec() for d in detect(self.backend, cams)] if cams else []
 
     def sense_region(
-        self, lo: Sequence[float], hi: Sequence[float], sought: str | None, known: set[str]
+        self,
+        lo: Sequence[float],
+        hi: Sequence[float],
+        sought: str | None,
+        known: set[str],
+        cameras: Sequence[CameraSpec] | None = None,
     ) -> RegionReport:
-        """Look into ``[lo, hi]`` [m] for ``sought`` (see :func:`sim.perception.oracle.sense_region`)."""
-        obs = sense_region(self.backend, lo, hi, sought, known=known, cameras=self.cameras)
+        """Look into ``[lo, hi]`` [m] for ``sought`` (see :func:`sim.perception.oracle.sense_region`).
+
+        ``cameras``: the cameras that look (default: the perception's).
+        """
+        cams = self.cameras if cameras is None else tuple(cameras)
+        obs = sense_region(self.backend, lo, hi, sought, known=known, cameras=cams)
         return RegionReport(
             status=obs.status,
             revealed=tuple(d.name for d in obs.revealed),
@@ -93,10 +105,14 @@ class SimWorld:
 
     Args:
         backend: the physics world.
-        cameras: the cameras perception looks through (the scene's).
+        cameras: the fixed cameras perception looks through (the scene's; may
+            be empty when the hand camera is the only one).
         perception: what detects objects and senses regions (anything with
             ``detect()`` and ``sense_region(lo, hi, sought, known)``); default
             :class:`OraclePerception` over ``backend`` and ``cameras``.
+        hand_camera: the wrist camera (:data:`boxels.hand_camera.HAND_CAMERA`):
+            :meth:`look_region` and :meth:`hand_detect` look through it where
+            the hand is; oracle perception only.
     """
 
     def __init__(
@@ -104,15 +120,41 @@ class SimWorld:
         backend: PhysicsBackend,
         cameras: Sequence[CameraSpec],
         perception: Any = None,
+        hand_camera: bool = False,
     ):
         self.backend = backend
         self.cameras = tuple(cameras)
         self.perception = perception or OraclePerception(backend, self.cameras)
+        self.hand_camera = hand_camera
+        if hand_camera and not isinstance(self.perception, OraclePerception):
+            raise SimError(
+                f"the hand camera works with oracle perception only, got "
+                f"{type(self.perception).__name__}"
+            )
 
     # -- perception --------------------------------------------------------------
+    def hand_camera_now(self) -> CameraSpec:
+        """The wrist camera where the hand is now (from the gripper site's pose)."""
+        pos, quat = self.backend.gripper_pose()
+        return HAND_CAMERA.camera_at_site(pos, quat_to_matrix(quat))
+
     def detect(self) -> list[ObjectSpec]:
-        """Objects some camera sees now, at their measured poses."""
+        """Objects some fixed camera sees now, at their measured poses."""
         return self.perception.detect()
+
+    def hand_detect(self) -> list[ObjectSpec]:
+        """Objects the hand camera sees now, at their measured poses."""
+        if not self.hand_camera:
+            raise SimError("hand_detect needs the hand camera (SimWorld(hand_camera=True))")
+        return self.perception.detect([self.hand_camera_now()])
+
+    def look_region(
+        self, lo: Sequence[float], hi: Sequence[float], sought: str | None, known: set[str]
+    ) -> RegionReport:
+        """Look into ``[lo, hi]`` [m] for ``sought`` through the hand camera where it is now."""
+        if not self.hand_camera:
+            raise SimError("look_region needs the hand camera (SimWorld(hand_camera=True))")
+        return self.perception.sense_region(lo, hi, sought, known, [self.hand_camera_now()])
 
     def sense_region(
         self, lo: Sequence[float], hi: Sequence[float], sought: str | None, known: set[str]

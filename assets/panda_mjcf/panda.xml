@@ -127,6 +127,8 @@
                       <geom class="visual" mesh="hand_white" material="white"/>
                       <geom class='collision' name='hand_c0' type='box' pos='0 0 0.02' size='0.0316 0.102 0.046'/>
                       <site name="gripper" pos="0 0 0.105" size="0.006" rgba="1 0.3 0.1 1" group="4"/>
+                      <!-- wrist RGB-D camera (RealSense D405 numbers; boxels/hand_camera.py holds the same mount) -->
+                      <camera name="hand" pos="0.05 0 0.04" xyaxes="0 1 0 0.939693 0 -0.342020" fovy="58"/>
                       <body name="left_finger" pos="0 0 0.0584" gravcomp="1">
                         <inertial mass="0.015" pos="0 0.01 0.025" diaginertia="2.375e-06 2.375e-06 7.5e-07"/>
                         <joint name="finger_joint1" class="finger"/>

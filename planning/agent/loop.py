@@ -48,18 +48,19 @@ from __future__ import annotations
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from boxels.geometry import AABB
+from boxels.hand_camera import HAND_CAMERA, unseeing_camera
 from boxels.scene import SceneSpec
 from boxels.settings import PartitionSettings
 from planning.agent.model import WorldModel
 from planning.agent.report import AgentReport, ExitReason, ReplanReason
-from planning.agent.world import ActionOutcome, SenseStatus, World
+from planning.agent.world import ActionOutcome, HandLook, SenseStatus, World
 from planning.errors import PlanningError
 from planning.motion.ik import ArmIK, IKConfig
 from planning.motion.kinematics import descent, lift_path
@@ -99,11 +100,18 @@ class AgentConfig:
             ``boxels.build_partition``.
         export_pddl: directory for the domain, problems and plans; None = off.
         max_planner_calls: safety bound on planner calls in one episode.
+        hand_camera: the world has a wrist camera: plan ``look`` actions
+            from view configurations (``World.look_region``) beside ``sense``.
+        fixed_camera: the world has the scene's fixed cameras to ``sense``
+            with; without them (``hand`` alone) every shadow is found by looking,
+            and what the hand camera sees from the start counts as looked.
     """
 
     partition: PartitionSettings = PartitionSettings()
     export_pddl: Path | None = None
     max_planner_calls: int = 60
+    hand_camera: bool = False
+    fixed_camera: bool = True
 
 
 class _Contradiction(Exception):
@@ -176,6 +184,14 @@ class SensePlanActAgent:
                 self.goal_spec,
             )
         self.config = config or AgentConfig()
+        if self.config.hand_camera and not isinstance(world, HandLook):
+            raise AgentError(
+                f"AgentConfig.hand_camera needs a world with look_region(); "
+                f"{type(world).__name__} has none",
+                type(world).__name__,
+            )
+        if not self.config.fixed_camera:  # the hand camera alone: no space starts seen
+            scene = replace(scene, cameras=(unseeing_camera(scene),))
         self.model = WorldModel(scene, self.config.partition)
         self.on_step = on_step
         self.report = AgentReport()
@@ -254,16 +270,32 @@ class SensePlanActAgent:
         """Build the planners, perceive, partition and build the first belief."""
         self.ik = ArmIK()
         export = str(self.config.export_pddl) if self.config.export_pddl else None
-        self.planner = TaskPlanner(PlannerConfig(export_pddl=export))
+        hand, fixed = self.config.hand_camera, self.config.fixed_camera
+        self.planner = TaskPlanner(
+            PlannerConfig(export_pddl=export, hand_camera=hand, fixed_camera=fixed)
+        )
         self._planner_config = PlannerConfig(
-            export_pddl=export and export + "/unprotected", protect_unknown_views=False
+            export_pddl=export and export + "/unprotected",
+            protect_unknown_views=False,
+            hand_camera=hand,
+            fixed_camera=fixed,
         )
         self._perceive()
+        if self.config.hand_camera and not self.config.fixed_camera:
+            ws = self.model.frame.workspace  # what the hand camera sees from the start
+            seen = self.model.visible_from(AABB(ws.lo, ws.hi), self._hand_camera())
+            self.model.looked.extend(seen)
         self.refresh()
         self._step(None)
 
+    def _hand_camera(self) -> Any:
+        """The wrist camera where the arm is now (the planner's kinematics)."""
+        return HAND_CAMERA.camera_at_site(*self.ik.forward(self.world.arm_q()))
+
     def _perceive(self) -> None:
         self.model.update(self.world.detect())
+        if self.config.hand_camera and not self.config.fixed_camera:
+            self.model.update(self.world.hand_detect())  # the only camera there is
 
     def refresh(self) -> None:
         """Re-partition if stale and rebuild the belief (see :meth:`WorldModel.refresh`)."""
@@ -398,7 +430,7 @@ class SensePlanActAgent:
             self._check_time(f"before {action}")
             self.report.plan.append(str(action))
             try:
-                if action.name == "sense":
+                if action.name in ("sense", "look"):
                     if not self._sense(action, plan[i + 1 :]):
                         self._replan_reason = self._replan_reason or self._sense_reason
                         held = self.model.held
@@ -451,24 +483,37 @@ class SensePlanActAgent:
         Empty, blocked, or another object revealed: the optimistic assumption
         failed; replan.
         """
-        self.report.senses += 1
+        look = action.name == "look"
+        if look:
+            self.report.looks += 1
+        else:
+            self.report.senses += 1
         self._sense_reason = ReplanReason.SENSE_BLOCKED
         model = self.model
         sought = action.object
         lo, hi = action.box
-        obs = self.world.sense_region(lo, hi, sought, set(model.known))
+        if look:  # the wrist camera, where the arm is now
+            camera = self._hand_camera()
+            obs = self.world.look_region(lo, hi, sought, set(model.known))
+            model.update(self.world.hand_detect())
+        else:
+            obs = self.world.sense_region(lo, hi, sought, set(model.known))
         self._perceive()
         revealed = sorted(model.take_revealed() | set(obs.revealed))
         region = AABB(lo, hi)
         if obs.status == SenseStatus.EMPTY and not revealed:  # every sightline arrived
             visible = [region]
+        elif look:  # what the wrist camera's frustum holds and no detected object hides
+            visible = model.visible_from(region, camera)
         else:  # only what no detected object hides now (revealed ones included)
             visible = model.visible_part(region)
         gained = sum(b.volume for b in visible)
         model.observe(visible)
+        if look:
+            model.looked.extend(visible)
         found = sought in model.known
         self._log(
-            f"sense {sought} in {action.boxel}: {obs.status}"
+            f"{action.name} {sought} in {action.boxel}: {obs.status}"
             + (
                 f"; {sought} seen at {np.round(model.known[sought].pos, 3).tolist()}"
                 if found

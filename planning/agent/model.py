@@ -86,6 +86,8 @@ class WorldModel:
         self.belief: Belief | None = None
         self.revealed: set[str] = set()
         self.bad_places: list[tuple[str, Any]] = []
+        #: boxes the hand camera saw (every look's visible part): no shadow covers them
+        self.looked: list[AABB] = []
         self._partition_key: Any = None
 
     # -- detections ----------------------------------------------------------------
@@ -132,11 +134,12 @@ class WorldModel:
         return obj.moved(tuple(np.asarray(obj.pos) + shift + np.sign(shift) * 1e-7))
 
     def _pose_key(self) -> tuple:
-        return tuple(
+        poses = tuple(
             (n, tuple(round(v, 3) for v in o.pos), round(o.yaw, 2))
             for n, o in sorted(self.known.items())
             if n != self.held
         )
+        return poses, len(self.looked)  # a look shrinks the shadows: re-partition
 
     # -- partition and belief --------------------------------------------------------
     def invalidate(self) -> None:
@@ -145,6 +148,23 @@ class WorldModel:
 
     def _partition(self, scene: SceneSpec, settings: PartitionSettings) -> Partition:
         return build_partition(scene, settings=settings)
+
+    def _looked_partition(self, scene: SceneSpec, settings: PartitionSettings) -> Partition:
+        """The partition whose shadows are what every view so far left unseen.
+
+        The fixed cameras' shadows minus every box a look of the hand camera
+        saw (at the time of that look, with the objects where they were then):
+        the intersection of the unseen sets of all the views taken.
+        """
+        partition = self._partition(scene, settings)
+        if not self.looked:
+            return partition
+        hidden = [
+            (piece, frozenset(b.occluders))
+            for b in partition.shadows
+            for piece in subtract_all(b.box, self.looked)
+        ]
+        return build_partition(scene, settings=settings, hidden=hidden)
 
     def refresh(self) -> str | None:
         """Re-partition if stale, then rebuild the belief from what is known now.
@@ -156,7 +176,7 @@ class WorldModel:
         why = None
         if self._pose_key() != self._partition_key:
             why = "initial" if self.partition is None else "stale"
-            partition = self._partition(self.detections_scene(), self.settings)
+            partition = self._looked_partition(self.detections_scene(), self.settings)
             self.partition = partition
             self._partition_key = self._pose_key()
             # Free space is seen by the camera and holds no detection: known empty.
@@ -227,6 +247,12 @@ class WorldModel:
     def visible_part(self, region: AABB, hidden: list[AABB] | None = None) -> list[AABB]:
         """Boxes of ``region`` that no detected object occupies or hides now."""
         return subtract_all(region, self.hidden_now() if hidden is None else hidden)
+
+    def visible_from(self, region: AABB, camera: Any) -> list[AABB]:
+        """Boxes of ``region`` that ``camera`` sees now: in its frustum, hidden by no detected object."""
+        scene = replace(self.detections_scene(include_held=True), cameras=(camera,))
+        fresh = self._partition(scene, self._semantic)
+        return subtract_all(region, [b.box for b in fresh.boxels if b.kind.value != "free_space"])
 
     def observe(self, boxes: list[AABB]) -> None:
         """Remember ``boxes`` as observed (they survive re-partitioning)."""

@@ -63,7 +63,8 @@ class AgentReport:
         init_facts: grounded initial facts of the first planner call.
         plan: executed actions, in order.
         leaf: leaf size of the first partition [m].
-        senses: sense actions executed.
+        senses: sense actions executed (the fixed camera).
+        looks: look actions executed (the hand camera).
         repartitions: partitions built after the first.
         events: observations, contradictions and replans, in order.
         final_state: physical snapshot at the end.
@@ -82,6 +83,7 @@ class AgentReport:
     plan: list[str] = field(default_factory=list)
     leaf: float | None = None
     senses: int = 0
+    looks: int = 0
     repartitions: int = 0
     events: list[str] = field(default_factory=list)
     final_state: dict[str, Any] = field(default_factory=dict)

@@ -30,6 +30,7 @@ from boxels.scene import ObjectSpec
 __all__ = [
     "SenseStatus",
     "RegionObservation",
+    "HandLook",
     "ActionOutcome",
     "GoalVerdict",
     "Perception",
@@ -128,6 +129,28 @@ class Perception(Protocol):
         known: set[str],
     ) -> RegionObservation:
         """Look into the box ``[lo, hi]`` [m] for ``sought``; ``known`` names the objects known."""
+        ...
+
+
+@runtime_checkable
+class HandLook(Protocol):
+    """A wrist camera: what looking into a box from where the arm is now shows.
+
+    Needed only when the agent plans looks (``AgentConfig.hand_camera``).
+    """
+
+    def look_region(
+        self,
+        lo: Sequence[float],
+        hi: Sequence[float],
+        sought: str | None,
+        known: set[str],
+    ) -> RegionObservation:
+        """As :meth:`Perception.sense_region`, through the hand camera at the arm's pose."""
+        ...
+
+    def hand_detect(self) -> list[ObjectSpec]:
+        """The objects the hand camera sees now, at their measured poses."""
         ...
 
 

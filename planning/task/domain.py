@@ -48,7 +48,7 @@ from unified_planning.model import InstantaneousAction, Variable
 
 __all__ = ["BoxelDomain", "ACTION_COSTS", "derived_blocks_view", "derived_view_clear"]
 
-ACTION_COSTS = {"sense": 1, "move": 1, "pick": 1, "place": 1, "stack": 2}
+ACTION_COSTS = {"sense": 1, "look": 1, "move": 1, "pick": 1, "place": 1, "stack": 2}
 
 # name -> parameter type names; the fluents of Listing A.1 (derived ones excluded)
 _FLUENTS: dict[str, tuple[str, ...]] = {
@@ -75,6 +75,8 @@ _FLUENTS: dict[str, tuple[str, ...]] = {
     "just_moved": (),
     "stack_kin": ("Obj", "Obj", "Grasp", "Config"),
     "grasp_blocked_by": ("Obj", "Boxel", "Obj", "Boxel"),
+    "view_config": ("Config", "Boxel"),
+    "view_clear_from": ("Config", "Boxel"),
 }
 
 
@@ -91,6 +93,8 @@ class BoxelDomain:
         fluents: fluent name -> UP fluent.
         actions: action name -> UP action.
         protect_unknown_views: whether ``place`` refuses view-blocking cells.
+        fixed_camera: whether there is a fixed camera to ``sense`` with
+            (without one the domain has no ``sense``; ``look`` remains).
     """
 
     env: Environment
@@ -98,9 +102,12 @@ class BoxelDomain:
     fluents: dict
     actions: dict
     protect_unknown_views: bool
+    fixed_camera: bool = True
 
     @classmethod
-    def build(cls, env: Environment, protect_unknown_views: bool = True) -> BoxelDomain:
+    def build(
+        cls, env: Environment, protect_unknown_views: bool = True, fixed_camera: bool = True
+    ) -> BoxelDomain:
         tm = env.type_manager
         boxel = tm.UserType("Boxel")
         types = {
@@ -119,8 +126,9 @@ class BoxelDomain:
             )
             for name, sig in _FLUENTS.items()
         }
-        dom = cls(env, types, fluents, {}, protect_unknown_views)
-        for make in (dom._sense, dom._move, dom._pick, dom._place, dom._stack):
+        dom = cls(env, types, fluents, {}, protect_unknown_views, fixed_camera)
+        makers = (dom._sense,) if fixed_camera else ()
+        for make in (*makers, dom._look, dom._move, dom._pick, dom._place, dom._stack):
             action = make()
             dom.actions[action.name] = action
         return dom
@@ -167,6 +175,34 @@ class BoxelDomain:
         a.add_effect(f["obj_at_boxel_KIF"](o, r), True)
         a.add_effect(f["obj_at_boxel"](o, r), True)  # optimistic: assume found
         a.add_effect(f["obj_pose_known"](o), True)
+        return a
+
+    def _look(self) -> InstantaneousAction:
+        """``look ?o ?r ?q``: the hand camera at view configuration ``q`` looks into ``r``.
+
+        ``view_config(q, r)`` (static, from the view stream): q's camera aims
+        into r, in range; ``view_clear_from(q, r)`` (certified where the plan
+        uses it): no object where the plan has put them is in the camera's
+        sightlines into r. The hand is empty, as for ``sense``.
+        """
+        f = self.fluents
+        em = self.env.expression_manager
+        a = self._action("look", o="Obj", region="Boxel", q="Config")
+        o, r, q = a.parameter("o"), a.parameter("region"), a.parameter("q")
+        for pre in (
+            f["is_shadow"](r),
+            f["at_config"](q),
+            f["view_config"](q, r),
+            f["view_clear_from"](q, r),
+            em.Not(f["obj_at_boxel_KIF"](o, r)),
+            em.Not(f["obj_pose_known"](o)),
+            f["handempty"](),
+        ):
+            a.add_precondition(pre)
+        a.add_effect(f["obj_at_boxel_KIF"](o, r), True)
+        a.add_effect(f["obj_at_boxel"](o, r), True)  # optimistic: assume found
+        a.add_effect(f["obj_pose_known"](o), True)
+        a.add_effect(f["just_moved"](), False)
         return a
 
     def _move(self) -> InstantaneousAction:

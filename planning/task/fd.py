@@ -247,7 +247,7 @@ class FastDownward:
         self.calls += 1
         start = time.perf_counter()
         try:
-            task = boxel_sas_task(tf, domain.protect_unknown_views)
+            task = boxel_sas_task(tf, domain.protect_unknown_views, domain.fixed_camera)
             res = self._engine.solve_sas(task.text, timeout=timeout)
         except Exception as e:  # bad names, an unknown alias, a server that will not start
             return FDResult(

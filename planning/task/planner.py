@@ -26,7 +26,7 @@ from planning.task.plan import PlanResult, PlanStatus
 from planning.task.problem import GoalSpec, task_facts
 from planning.task.scene import PlanningScene
 from planning.task.search import LazyConfig, LazySolver
-from planning.task.streams import thesis_streams
+from planning.task.streams import thesis_streams, view_streams
 
 __all__ = ["PlannerConfig", "TaskPlanner"]
 
@@ -48,6 +48,9 @@ class PlannerConfig:
         fd_translator: who grounds each task for the resident driver:
             ``"boxel"`` (default: our facts straight into SAS+) or
             ``"fast-downward"`` (FD's translator; see ``planning.task.fd.TRANSLATORS``).
+        fixed_camera: a fixed camera exists: plan ``sense`` actions.
+        hand_camera: also plan looks with the wrist camera (the view streams
+            and the ``look`` action).
         ik: IK settings; motion: motion-planning settings.
     """
 
@@ -60,6 +63,8 @@ class PlannerConfig:
     export_pddl: str | None = None
     fd_driver: str = "resident"
     fd_translator: str = "boxel"
+    hand_camera: bool = False
+    fixed_camera: bool = True
     ik: IKConfig = IKConfig()
     motion: MotionConfig = MotionConfig()
 
@@ -90,7 +95,7 @@ class TaskPlanner:
         self.config = config
         self.env = Environment()
         self.env.credits_stream = None
-        self.domain = BoxelDomain.build(self.env, config.protect_unknown_views)
+        self.domain = BoxelDomain.build(self.env, config.protect_unknown_views, config.fixed_camera)
         self.fd = FastDownward(
             self.env,
             FDConfig(
@@ -119,6 +124,8 @@ class TaskPlanner:
         )
         self._world = scene.world
         streams = thesis_streams(scene, set(goal.on), domain.protect_unknown_views)
+        if self.config.hand_camera:
+            streams += view_streams(scene)
         config = LazyConfig(self.config.eager, self.config.max_effort)
         return LazySolver(
             domain, base.copy(), streams, scene.initial_state(), q, self.fd, config, scene
@@ -170,7 +177,9 @@ class TaskPlanner:
             # Every cell an occluder could go to blocks some unknown shadow: allow it,
             # the shadow stays unknown (never declared empty) and can be cleared later.
             if self._relaxed is None:
-                self._relaxed = BoxelDomain.build(self.env, protect_unknown_views=False)
+                self._relaxed = BoxelDomain.build(
+                    self.env, protect_unknown_views=False, fixed_camera=self.config.fixed_camera
+                )
             relaxed = self._solve_once(self._relaxed, base, belief, goal, q, deadline)
             relaxed.planner_calls += result.planner_calls
             relaxed.init_facts = result.init_facts + relaxed.init_facts

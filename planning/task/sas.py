@@ -158,13 +158,16 @@ class _Builder:
         return "\n".join(out) + "\n"
 
 
-def boxel_sas_task(tf: TaskFacts, protect_unknown_views: bool = True) -> SasTask:
+def boxel_sas_task(
+    tf: TaskFacts, protect_unknown_views: bool = True, fixed_camera: bool = True
+) -> SasTask:
     """Ground ``tf`` over the Boxel domain (see the module doc) into a SAS+ task.
 
     Args:
         tf: objects, true initial facts and goal.
         protect_unknown_views: whether ``place`` keeps unknown shadows in view
             (:attr:`planning.task.domain.BoxelDomain.protect_unknown_views`).
+        fixed_camera: whether ``sense`` exists (a fixed camera to sense with).
 
     Raises:
         PlanningError: a name Fast Downward cannot carry (blank or with parentheses).
@@ -187,7 +190,7 @@ def boxel_sas_task(tf: TaskFacts, protect_unknown_views: bool = True) -> SasTask
     for _, o, cell, r in by_pred.get("blocks_view_at", ()):
         blockers.setdefault(r, []).append((o, cell))
     blocked: dict[str, int] = {}
-    for o in objs:
+    for o in objs if fixed_camera else ():
         if o in known:
             continue
         for _, r in by_pred.get("is_shadow", ()):
@@ -211,6 +214,32 @@ def boxel_sas_task(tf: TaskFacts, protect_unknown_views: bool = True) -> SasTask
                     (("obj_pose_known", o), T),
                 ],
                 derived_pre=[blocked[r]],
+            )
+
+    # look ?o ?r ?q: at a view configuration of r whose sightlines the plan keeps clear
+    clear_from = {(f[1], f[2]) for f in by_pred.get("view_clear_from", ())}
+    shadows = {f[1] for f in by_pred.get("is_shadow", ())}
+    for _, q, r in by_pred.get("view_config", ()):
+        if (q, r) not in clear_from or r not in shadows:
+            continue
+        for o in objs:
+            if o in known or ("obj_at_boxel_KIF", o, r) in init:
+                continue
+            b.op(
+                "look",
+                (o, r, q),
+                [
+                    (("at_config", q), T),
+                    (("obj_at_boxel_KIF", o, r), F),
+                    (("obj_pose_known", o), F),
+                    (("handempty",), T),
+                ],
+                [
+                    (("obj_at_boxel_KIF", o, r), T),
+                    (("obj_at_boxel", o, r), T),
+                    (("obj_pose_known", o), T),
+                    (("just_moved",), F),
+                ],
             )
 
     # move ?q1 ?q2 ?b ?t

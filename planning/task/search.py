@@ -457,7 +457,7 @@ class LazySolver:
                 self._implicate(inst.inputs)
 
     def _advance(self, state: PlanState, name: str, args: tuple[str, ...]) -> PlanState:
-        if name == "sense" and self.scene is not None and state.pose(args[0]) is None:
+        if name in ("sense", "look") and self.scene is not None and state.pose(args[0]) is None:
             spec = self.scene.assumed_spec(args[0], args[1])  # optimistic: found there
             return state.moved(args[0], spec.pos, spec.yaw)
         if name == "pick":
@@ -574,6 +574,8 @@ class LazySolver:
                     "config_for_boxel",
                     "stack_kin",
                     "valid_grasp",
+                    "view_config",
+                    "view_clear_from",
                 ):
                     final.init.add(fact)
             if name in ("pick", "place", "stack"):
@@ -587,6 +589,10 @@ class LazySolver:
             v = self.values.value
             if name == "sense":
                 out.append(PlannedAction(name, args, args[0], args[1], view_boxels.get(args[1])))
+            elif name == "look":
+                cfg = v[args[2]]
+                box = view_boxels.get(args[1])
+                out.append(PlannedAction(name, args, args[0], args[1], box, cfg.q))
             elif name == "move":
                 traj: TrajectoryValue = v[args[3]]
                 cfg: ConfigValue = v[args[1]]
@@ -628,7 +634,7 @@ def validate_plan(domain: BoxelDomain, result: PlanResult) -> bool:
     # UP 1.3's grounder builds actions in the global environment, so validate there.
     env = get_environment()
     env.credits_stream = None
-    domain = BoxelDomain.build(env, domain.protect_unknown_views)
+    domain = BoxelDomain.build(env, domain.protect_unknown_views, domain.fixed_camera)
     problem = to_up_problem(domain, result.facts)
     objs = {o.name: o for o in problem.all_objects}
     plan = SequentialPlan(

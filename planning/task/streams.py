@@ -28,11 +28,13 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
+from boxels.hand_camera import HAND_CAMERA
 from planning.belief import Belief
 from planning.errors import PlanningError
 from planning.motion.grasps import Grasp, sample_grasps
 from planning.motion.kinematics import compute_kin, compute_stack_kin
 from planning.motion.paths import plan_motion
+from planning.motion.views import sample_views, view_clear
 from planning.task.scene import ConfigValue, PlanningScene, PlanState, TrajectoryValue
 
 __all__ = [
@@ -45,6 +47,9 @@ __all__ = [
     "KinSampler",
     "StackKinSampler",
     "MotionSampler",
+    "ViewSampler",
+    "ViewClearTest",
+    "view_streams",
     "grasp_clear",
     "grasp_blocking_facts",
     "thesis_streams",
@@ -383,10 +388,12 @@ class MotionSampler(ContextSampler):
         if a.kind == "initial":
             if self.initially_held is not None:
                 return b.object == self.initially_held and b.kind in ("place", "stack")
-            return b.kind == "pick"
+            return b.kind in ("pick", "view")
         if a.kind == "pick":
             return b.object == a.object and b.kind in ("place", "stack")
-        return b.kind == "pick" and b.object != a.object
+        if a.kind == "view":  # a look leaves the hand empty: pick, or look elsewhere
+            return b.kind == "pick" or (b.kind == "view" and b.boxel != a.boxel)
+        return (b.kind == "pick" and b.object != a.object) or b.kind == "view"
 
     def describe(self, inputs: tuple) -> tuple:
         return (TrajectoryValue(),)
@@ -402,11 +409,11 @@ class MotionSampler(ContextSampler):
         objects = self.scene.specs
         if a.kind == "initial" and self.initially_held is not None:
             return {("place", self.initially_held), ("stack", self.initially_held)}
-        if a.kind == "initial":
-            return {("pick", o) for o in objects}
+        if a.kind in ("initial", "view"):
+            return {("pick", o) for o in objects} | {("view", None)}
         if a.kind == "pick":
             return {("place", a.object), ("stack", a.object)}
-        return {("pick", o) for o in objects if o != a.object}
+        return {("pick", o) for o in objects if o != a.object} | {("view", None)}
 
     def sample(self, inputs: tuple, state: PlanState, attempt: int) -> tuple | None:
         a, b = inputs
@@ -443,6 +450,110 @@ class MotionSampler(ContextSampler):
         if not res.ok:
             return None
         return (TrajectoryValue(res.trajectory, res.direct),)
+
+
+class ViewSampler(ContextFreeSampler):
+    """``sample-view``: arm configurations whose hand camera sees all of shadow ``r``.
+
+    Relevant for the table-level shadows a hidden object may still be in (the
+    ones a pick could follow a look into). The camera's sightlines are
+    checked against the known objects where the belief has them; where the
+    plan has moved them is ``test-view-clear``'s business.
+    """
+
+    def __init__(self, scene: PlanningScene):
+        self.scene = scene
+        belief = scene.belief
+        self.targets = {r for h in belief.hidden for r in scene.pickable.get(h, ())}
+
+    def relevant(self, inputs: tuple) -> bool:
+        return inputs[0] in self.targets
+
+    def describe(self, inputs: tuple) -> tuple:
+        return (ConfigValue("view", None, inputs[0]),)
+
+    def samples(self, inputs: tuple) -> Iterator[tuple | None]:
+        (region,) = inputs
+        scene = self.scene
+        r = scene.belief.boxels[region]
+        known = [
+            scene.specs[n]
+            for n, ob in scene.belief.objects.items()
+            if ob.pose_known and n != scene.belief.held
+        ]
+        table = scene.belief.partition.table_height
+        views = sample_views(scene.ik, scene.world, r.lo, r.hi, known, table)
+        while True:
+            scene.apply_state(scene.initial_state())  # other samplers move the boxes meanwhile
+            with scene.world.context():
+                view = next(views, None)
+            if view is None:
+                return
+            yield (ConfigValue("view", None, region, view.q),)
+
+
+class ViewClearTest(ContextSampler):
+    """``test-view-clear``: the view ``q`` of ``r`` is clear where the plan has put the objects.
+
+    No outputs; certifies ``view_clear_from(q, r)`` in the plan state that uses it.
+    """
+
+    max_attempts = 1  # geometry only: the same state gives the same answer
+
+    def __init__(self, scene: PlanningScene):
+        self.scene = scene
+
+    def index_key(self, index: int, value) -> tuple | None:
+        return (value.kind,) if index == 0 and isinstance(value, ConfigValue) else None
+
+    def wanted_keys(self, index: int, bound: tuple) -> set[tuple] | None:
+        return {("view",)} if index == 0 else None
+
+    def narrow(self, index: int, bound: tuple) -> list[str] | None:
+        return [bound[0].boxel] if index == 1 else None
+
+    def relevant(self, inputs: tuple) -> bool:
+        q, region = inputs
+        return q.kind == "view" and q.boxel == region
+
+    def describe(self, inputs: tuple) -> tuple:
+        return ()
+
+    def sample(self, inputs: tuple, state: PlanState, attempt: int) -> tuple | None:
+        q, region = inputs
+        if q.q is None:
+            return None
+        scene = self.scene
+        r = scene.belief.boxels[region]
+        others = [scene.spec_in(n, state) for n, _, _ in state.poses]
+        camera = HAND_CAMERA.camera_at_site(*scene.ik.forward(q.q))
+        table = scene.belief.partition.table_height
+        return () if view_clear(camera, r.lo, r.hi, others, table) else None
+
+
+def view_streams(scene: PlanningScene) -> tuple[Stream, ...]:
+    """The hand camera's streams: ``sample-view`` (configurations) and ``test-view-clear``."""
+    return (
+        Stream(
+            "sample-view",
+            inputs=(("?r", "Boxel"),),
+            domain=(Atom("is_shadow", ("?r",)),),
+            outputs=(("?q", "Config"),),
+            certified=(
+                Atom("view_config", ("?q", "?r")),
+                Atom("config_for_boxel", ("?q", "?r")),
+            ),
+            sampler=ViewSampler(scene),
+        ),
+        Stream(
+            "test-view-clear",
+            inputs=(("?q", "Config"), ("?r", "Boxel")),
+            domain=(Atom("view_config", ("?q", "?r")),),
+            outputs=(),
+            certified=(Atom("view_clear_from", ("?q", "?r")),),
+            sampler=ViewClearTest(scene),
+        ),
+    )
 
 
 def thesis_streams(
