@@ -21,6 +21,7 @@ import argparse
 import json
 import sys
 
+from boxels.hand_camera import CAMERA_SETTINGS
 from experiments.episodes import (
     BACKEND_NAMES,
     DEFAULT_NOISE,
@@ -71,6 +72,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="wall-clock budget (default 120)",
     )
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco", help="physics engine")
+    p.add_argument(
+        "--cameras",
+        choices=CAMERA_SETTINGS,
+        default="front",
+        help="front: the fixed camera (the thesis's); hand: the wrist camera only; front,hand: "
+        "both, the planner chooses between looking with the hand camera and moving occluders "
+        "(oracle perception only); default front",
+    )
     p.add_argument(
         "--perception",
         choices=PERCEPTIONS,
@@ -123,6 +132,7 @@ def main(argv: list[str] | None = None) -> int:
             backend=args.backend,
             perception=args.perception,
             noise=args.noise,
+            cameras=args.cameras,
             export_pddl=args.export_pddl,
             video=args.video,
             rerun=args.rerun,

@@ -33,6 +33,7 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
+from boxels.hand_camera import CAMERA_SETTINGS
 from experiments.cli_args import (
     FlagError,
     add_runner_flags,
@@ -64,6 +65,7 @@ def headline_cells(
     seeds: Sequence[int],
     budget: float,
     backend: str = "mujoco",
+    cameras: str = "front",
 ) -> list[Cell]:
     """The protocol's cells, seed-major so a partial run covers every (goal, variant).
 
@@ -71,9 +73,10 @@ def headline_cells(
         goals, variants, difficulties, seeds: the axes.
         budget: wall-clock budget per episode [s].
         backend: physics backend.
+        cameras: ``front``, ``hand`` or ``front,hand``.
     """
     return [
-        Cell(goal, difficulty, seed, variant, budget=budget, backend=backend)
+        Cell(goal, difficulty, seed, variant, budget=budget, backend=backend, cameras=cameras)
         for seed in seeds
         for difficulty in difficulties
         for goal in goals
@@ -122,6 +125,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"wall-clock budget per episode (default {DEFAULT_BUDGET_S:g}; thesis 1800)",
     )
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco", help="physics backend")
+    p.add_argument(
+        "--cameras",
+        choices=CAMERA_SETTINGS,
+        default="front",
+        help="front (the fixed camera, default), hand (the wrist camera only) or front,hand",
+    )
     add_runner_flags(p, DEFAULT_OUT, EPISODE.spec)
     add_rerun_flags(p)
     p.add_argument("--no-report", action="store_true", help="do not rebuild the report at the end")
@@ -143,7 +152,9 @@ def cells_from_args(args: argparse.Namespace) -> list[Cell]:
     check_cell_count(args.seeds, goals, variants, difficulties, seeds)
     check_budget(args.budget)
     check_runner_flags(args)
-    cells = headline_cells(goals, variants, difficulties, seeds, args.budget, args.backend)
+    cells = headline_cells(
+        goals, variants, difficulties, seeds, args.budget, args.backend, args.cameras
+    )
     return with_recordings(cells, args)
 
 

@@ -73,6 +73,7 @@ class Cell:
             and ``2x`` arms; ``None`` otherwise.
         family: scene family (``thesis`` unless a protocol asks for another).
         perception: ``oracle`` or ``depth``.
+        cameras: ``front``, ``hand`` or ``front,hand`` (see ``EpisodeConfig.cameras``).
     """
 
     goal: str
@@ -86,6 +87,7 @@ class Cell:
     leaf_scale: float | None = None
     family: str = "thesis"
     perception: str = "oracle"
+    cameras: str = "front"
 
     def key(self) -> str:
         """Identity of the cell for resume: everything but the budget."""
@@ -100,6 +102,7 @@ class Cell:
             self.leaf_scale,
             self.family,
             self.perception,
+            self.cameras,
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -124,11 +127,12 @@ def cell_key(
     leaf_scale: float | None = None,
     family: str = "thesis",
     perception: str = "oracle",
+    cameras: str = "front",
 ) -> str:
     """Canonical key string of a cell, for example ``holding|semantic|d2|s0|mujoco``.
 
-    Leaf, arm and leaf scale appear only when set, and family and perception
-    only when not the defaults (``thesis``, ``oracle``), so a headline cell's
+    Leaf, arm and leaf scale appear only when set, and family, perception and
+    cameras only when not the defaults (``thesis``, ``oracle``, ``front``), so a headline cell's
     key does not depend on fields other protocols add.
     """
     parts = [str(goal), str(variant), f"d{int(difficulty)}", f"s{int(seed)}", str(backend)]
@@ -136,6 +140,8 @@ def cell_key(
         parts.append(f"family={family}")
     if perception != "oracle":
         parts.append(f"perception={perception}")
+    if cameras != "front":
+        parts.append(f"cameras={cameras}")
     if leaf is not None:
         parts.append(f"leaf={float(leaf):g}")
     if leaf_scale is not None:
@@ -165,6 +171,7 @@ def record_key(record: Mapping[str, Any]) -> str:
         cell.get("leaf_scale", record.get("leaf_scale")),
         cell.get("family", record.get("family", "thesis")),
         cell.get("perception", record.get("perception", "oracle")),
+        cell.get("cameras", record.get("cameras", "front")),
     )
 
 

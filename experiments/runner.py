@@ -128,6 +128,7 @@ def episode_cell(cell: dict[str, Any]) -> dict[str, Any]:
         backend=c.backend,
         family=c.family,
         perception=c.perception,
+        cameras=c.cameras,
         rerun=cell.get("rerun"),
     )
     return run_episode(config).to_dict()

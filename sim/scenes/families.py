@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from boxels.scene import GOAL_KINDS, CameraSpec, SceneSpec, Workspace
-from sim.scenes import generator
+from sim.scenes import generator, immovable
 from sim.scenes.generator import SceneGenerationError
 
 __all__ = [
@@ -80,8 +80,17 @@ THESIS = SceneFamily(
     build=_thesis,
 )
 
+IMMOVABLE = SceneFamily(
+    name="immovable",
+    description="cubes hidden behind occluders fixed to the table or too wide to grasp: "
+    "only the hand camera finds them",
+    difficulties=dict(immovable.DIFFICULTY_RANGE),
+    difficulty_meaning={"holding": "occluders", "find-and-tray-stack": "occluders"},
+    build=immovable.build_immovable,
+)
+
 #: The families, by name; the first is the default.
-FAMILIES: dict[str, SceneFamily] = {f.name: f for f in (THESIS,)}
+FAMILIES: dict[str, SceneFamily] = {f.name: f for f in (THESIS, IMMOVABLE)}
 DEFAULT_FAMILY = "thesis"
 
 
