@@ -26,12 +26,13 @@ import math
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from boxels.frustum import ViewFrustum
 from boxels.hand_camera import HAND_CAMERA, HandCamera
 from boxels.scene import CameraSpec, ObjectSpec
-from planning.motion.collision import CollisionWorld
+from planning.motion.collision import ARM_JOINTS, PANDA_XML, CollisionWorld, stub_visual_meshes
 from planning.motion.ik import ArmIK
 
 __all__ = [
@@ -40,6 +41,7 @@ __all__ = [
     "sightlines_clear",
     "view_candidates",
     "sample_views",
+    "SelfCollision",
 ]
 
 #: Distances from the region's centre to the camera [m], nearest first.
@@ -65,6 +67,35 @@ class View:
 
     q: np.ndarray
     camera: CameraSpec
+
+
+class SelfCollision:
+    """Whether an arm configuration makes the robot touch itself (the belief's world does not check it).
+
+    Top-down grasps never fold the arm onto itself; views from the side can
+    (``link1`` against ``link6``), and the physics then stops the arm.
+    The robot file's collision geoms with its own exclusions, fingers closed.
+    """
+
+    def __init__(self, robot_xml=PANDA_XML):
+        spec = mujoco.MjSpec.from_file(str(robot_xml))
+        stub_visual_meshes(spec)
+        for group in (spec.actuators, spec.tendons, spec.equalities, spec.sensors):
+            for el in list(group):
+                spec.delete(el)
+        for joint in list(spec.joints):
+            if joint.name not in ARM_JOINTS:
+                spec.delete(joint)
+        for key in list(spec.keys):
+            spec.delete(key)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+
+    def touches(self, q) -> bool:
+        """True when the robot at ``q`` (7,) [rad] touches itself."""
+        self.data.qpos[:] = np.asarray(q, float)
+        mujoco.mj_forward(self.model, self.data)
+        return self.data.ncon > 0
 
 
 def region_samples(lo, hi, table_height: float, spacing: float = 0.02, max_per_axis: int = 7):
@@ -150,13 +181,16 @@ def sample_views(
     table_height: float,
     camera: HandCamera = HAND_CAMERA,
     max_solves: int = MAX_IK_SOLVES,
+    self_collision: SelfCollision | None = None,
 ) -> Iterator[View]:
     """Collision-free arm configurations whose hand camera sees all of ``[lo, hi]``.
 
     ``world`` must hold the objects where the view is taken (no attachment:
     looks are made with an empty hand). At most ``max_solves`` IK solves in
     all: a region no reachable camera pose sees costs a bounded time.
+    ``self_collision`` (default: a new one) rejects arms folded onto themselves.
     """
+    self_collision = self_collision or SelfCollision()
     solves = 0
     for pos, forward in view_candidates(lo, hi, obstacles, table_height, camera):
         side = np.cross(forward, (0.0, 0.0, 1.0))
@@ -170,7 +204,7 @@ def sample_views(
                     return
                 solves += 1
                 res = ik.solve(site, rot, seed, seed_index=i)
-                if res.success and world.check(res.q):
+                if res.success and world.check(res.q) and not self_collision.touches(res.q):
                     fk_pos, fk_rot = ik.forward(res.q)
                     yield View(res.q.copy(), camera.camera_at_site(fk_pos, fk_rot))
                     break

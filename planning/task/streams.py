@@ -34,7 +34,7 @@ from planning.errors import PlanningError
 from planning.motion.grasps import Grasp, sample_grasps
 from planning.motion.kinematics import compute_kin, compute_stack_kin
 from planning.motion.paths import plan_motion
-from planning.motion.views import sample_views, view_clear
+from planning.motion.views import SelfCollision, sample_views, view_clear
 from planning.task.scene import ConfigValue, PlanningScene, PlanState, TrajectoryValue
 
 __all__ = [
@@ -465,6 +465,7 @@ class ViewSampler(ContextFreeSampler):
         self.scene = scene
         belief = scene.belief
         self.targets = {r for h in belief.hidden for r in scene.pickable.get(h, ())}
+        self._self_collision: SelfCollision | None = None  # built on first need (~ms)
 
     def relevant(self, inputs: tuple) -> bool:
         return inputs[0] in self.targets
@@ -482,7 +483,11 @@ class ViewSampler(ContextFreeSampler):
             if ob.pose_known and n != scene.belief.held
         ]
         table = scene.belief.partition.table_height
-        views = sample_views(scene.ik, scene.world, r.lo, r.hi, known, table)
+        if self._self_collision is None:
+            self._self_collision = SelfCollision()
+        views = sample_views(
+            scene.ik, scene.world, r.lo, r.hi, known, table, self_collision=self._self_collision
+        )
         while True:
             scene.apply_state(scene.initial_state())  # other samplers move the boxes meanwhile
             with scene.world.context():
