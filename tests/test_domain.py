@@ -42,8 +42,8 @@ def world():
 
 
 def test_names_and_costs_follow_the_thesis(domain):
-    assert set(domain.actions) == {"sense", "move", "pick", "place", "stack"}
-    assert ACTION_COSTS == {"sense": 1, "move": 1, "pick": 1, "place": 1, "stack": 2}
+    assert set(domain.actions) == {"sense", "look", "move", "pick", "place", "stack"}
+    assert ACTION_COSTS == {"sense": 1, "look": 1, "move": 1, "pick": 1, "place": 1, "stack": 2}
     for name in (
         "obj_at_boxel",
         "obj_at_boxel_KIF",
