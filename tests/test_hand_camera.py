@@ -249,3 +249,20 @@ def test_sim_world_looks_through_the_hand_camera():
             SimWorld(be, scene.cameras).look_region(lo, hi, None, set())
     finally:
         be.close()
+
+
+def test_the_clis_take_cameras(capsys):
+    from experiments.episode import main as episode_main
+    from experiments.headline import build_parser, cells_from_args
+
+    args = build_parser().parse_args(
+        "--cameras front,hand --goals holding --variants semantic --seeds 1 --difficulties 2".split()
+    )
+    assert [c.key() for c in cells_from_args(args)] == [
+        "holding|semantic|d2|s0|mujoco|cameras=front,hand"
+    ]
+    argv = "--goal holding --difficulty 2 --seed 0 --cameras hand --perception depth".split()
+    assert episode_main(argv) == 2
+    assert capsys.readouterr().err.strip() == (
+        "error: --cameras: 'hand' is not allowed; the hand camera works with --perception oracle only"
+    )
