@@ -31,6 +31,16 @@ Differences, each for a reason:
   o b`` needs ``x`` gone from ``c`` first. Without it the planner learns
   "occluder in the fingers' way" one failed motion at a time and can spend
   seconds proposing the same blocked pick with fresh samples.
+* ``look ?o ?r ?q`` (beyond the thesis, which leaves a hand camera as future
+  work): the wrist camera at view configuration ``q`` looks into shadow
+  ``r``, with ``sense``'s optimistic effects, cost 1. Its gates are named as
+  the thesis names its stream facts: ``view_config(q, r)`` (static, from the
+  ``sample-view`` stream: q's camera aims into r, in range, past the known
+  objects) and ``view_clear_from(q, r)`` (from ``test-view-clear``, in the
+  plan state that uses it: no object where the plan put it is on the
+  sightlines). A move to ``q`` and the look cost 2, uncovering the view for
+  ``sense`` at least 5, so the planner looks when it can. Built without a
+  fixed camera (``fixed_camera=False``) the domain has no ``sense``.
 * ``just_moved`` (bookkeeping): no two moves in a row. A detour through a
   configuration no action uses is never needed, and without the rule the
   planner routes around a failed motion through unused configurations,

@@ -12,7 +12,8 @@ changes, and its grounding is simple enough to do directly from our facts:
 * ``move``, ``pick``, ``place`` and ``stack`` are grounded from their static
   stream facts (``motion`` with ``config_for_boxel``, ``kin_solution``,
   ``stack_kin``); ``sense`` (with an empty hand) from the shadows and the
-  objects whose pose is unknown. Preconditions that can never hold are dropped with their action:
+  objects whose pose is unknown; ``look`` from the ``view_config`` facts whose
+  ``view_clear_from`` holds. Preconditions that can never hold are dropped with their action:
   ``obj_pose_known`` and ``obj_at_boxel_KIF`` are only ever added, so an
   object known at the start stays known.
 * ``view_clear(r)`` becomes a derived variable ``blocked(r)``, true when some
