@@ -220,13 +220,44 @@ def _between_fingers(backend: PhysicsBackend, obj: str) -> tuple[bool, np.ndarra
     not off to the side (site x within half the object)."""
     off = grasp_offset(backend, obj)
     size = backend.object_size(obj)
-    half_min = float(np.min(size[:2])) / 2
+    if _points_down(backend):
+        half_min = float(np.min(size[:2])) / 2
+        ok = (
+            abs(off[1]) < backend.gripper_opening() / 2
+            and abs(off[0]) < half_min
+            and abs(off[2]) < float(size[2]) / 2 + 0.01
+        )
+        return bool(ok), off
+    # a side grasp: gripper x is about vertical, z horizontal into the object
+    rot = quat_to_matrix(backend.gripper_pose()[1])
+    vertical = abs(float(rot[2, 0])) * float(size[2]) / 2 + 0.01
     ok = (
         abs(off[1]) < backend.gripper_opening() / 2
-        and abs(off[0]) < half_min
-        and abs(off[2]) < float(size[2]) / 2 + 0.01
+        and abs(off[0]) < max(vertical, float(np.min(size[:2])) / 2)
+        and abs(off[2]) < float(np.max(size[:2])) / 2 + 0.01
     )
     return bool(ok), off
+
+
+def _points_down(backend: PhysicsBackend) -> bool:
+    """Whether the gripper's approach axis points about straight down (a top grasp)."""
+    return float(quat_to_matrix(backend.gripper_pose()[1])[2, 2]) < -0.9
+
+
+def _grasp_width(backend: PhysicsBackend, obj: str) -> float:
+    """The closed finger gap a grasp of ``obj`` should leave [m].
+
+    A box held top-down or from a side: its smaller horizontal side (the one
+    that fits); a cylinder: its diameter; a mesh: the gap is its local width,
+    unknown here, so only fully closed fingers (< 5 mm) count as a miss.
+    """
+    spec = backend.scene.object(obj)
+    shape = getattr(spec, "shape", "box")
+    if shape == "cylinder":
+        return 2.0 * float(spec.radius)
+    if shape == "mesh":
+        return 0.015
+    return float(np.min(backend.object_size(obj)[:2]))
 
 
 # --- primitives -----------------------------------------------------------------------------
@@ -312,7 +343,7 @@ def execute_pick(
         _run(backend, lift, speeds.contact, reports, contacts)
         return result(False, "not_between_fingers", offset=off.tolist())
     opening = backend.close_gripper()
-    width = float(np.min(backend.object_size(obj)[:2]))
+    width = _grasp_width(backend, obj)
     if opening < width - 0.01:  # fingers closed past the object: they missed it
         backend.open_gripper()
         _run(backend, lift, speeds.contact, reports, contacts)

@@ -130,14 +130,24 @@ class SimWorld:
     def move(self, path: np.ndarray) -> ExecutionResult:
         return execute_move(self.backend, path)
 
-    def pick(self, obj: str, approach: np.ndarray, descend: np.ndarray) -> ExecutionResult:
-        return execute_pick(self.backend, obj, PickMotion(approach, descend))
+    def pick(
+        self, obj: str, approach: np.ndarray, descend: np.ndarray, lift: np.ndarray | None = None
+    ) -> ExecutionResult:
+        return execute_pick(self.backend, obj, PickMotion(approach, descend, lift))
 
-    def place(self, approach: np.ndarray, descend: np.ndarray) -> ExecutionResult:
-        return execute_place(self.backend, PlaceMotion(approach, descend))
+    def place(
+        self, approach: np.ndarray, descend: np.ndarray, retreat: np.ndarray | None = None
+    ) -> ExecutionResult:
+        return execute_place(self.backend, PlaceMotion(approach, descend, retreat))
 
-    def stack(self, support: str, approach: np.ndarray, descend: np.ndarray) -> ExecutionResult:
-        return execute_stack(self.backend, support, PlaceMotion(approach, descend))
+    def stack(
+        self,
+        support: str,
+        approach: np.ndarray,
+        descend: np.ndarray,
+        retreat: np.ndarray | None = None,
+    ) -> ExecutionResult:
+        return execute_stack(self.backend, support, PlaceMotion(approach, descend, retreat))
 
     # -- goal check --------------------------------------------------------------
     def goal_holds(self, goal: dict[str, Any]) -> GoalReport:

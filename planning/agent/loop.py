@@ -62,7 +62,7 @@ from planning.agent.report import AgentReport, ExitReason, ReplanReason
 from planning.agent.world import ActionOutcome, SenseStatus, World
 from planning.errors import PlanningError
 from planning.motion.ik import ArmIK, IKConfig
-from planning.motion.kinematics import descent, lift_path
+from planning.motion.kinematics import descent, lift_path, way_out
 from planning.task.plan import PlanStatus
 from planning.task.planner import PlannerConfig, TaskPlanner
 from planning.task.scene import PlanningScene
@@ -537,10 +537,22 @@ class SensePlanActAgent:
             )
         raise _Contradiction(f"{action}: {reason}", ReplanReason.EXECUTION_FAILED)
 
+    def _way_out(self, action: Any, down: np.ndarray) -> dict[str, np.ndarray]:
+        """The side grasp's way out (lift or retreat) as a keyword, {} for the descent reversed."""
+        if action.solution is None or action.solution.way_out is None:
+            return {}
+        out = way_out(self.ik, action.solution, down[-1])
+        if out is None:
+            out = way_out(self._tolerant_ik(), action.solution, down[-1])
+        if out is None:
+            self._failed(action, "no straight way out after the side grasp")
+        key = "lift" if action.name == "pick" else "retreat"
+        return {key: out}
+
     def _pick(self, action: Any) -> None:
         name = action.object
         down = self._descent(action)
-        res = self.world.pick(name, self.world.arm_q()[None], down)
+        res = self.world.pick(name, self.world.arm_q()[None], down, **self._way_out(action, down))
         if res.success:
             self.model.held = name
             self.model.held_grasp = action.grasp
@@ -551,12 +563,13 @@ class SensePlanActAgent:
         name = action.object
         down = self._descent(action)
         approach = self.world.arm_q()[None]
+        out = self._way_out(action, down)
         if action.name == "stack":
             support = action.args[1]
-            res = self.world.stack(support, approach, down)
+            res = self.world.stack(support, approach, down, **out)
         else:
             support = None
-            res = self.world.place(approach, down)
+            res = self.world.place(approach, down, **out)
         if self.world.held_object() is not None:  # still attached: nothing sound to do next
             raise _EpisodeEnd(
                 ExitReason.RELEASE_FAILED, f"{name} still in the gripper after {action}"

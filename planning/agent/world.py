@@ -147,15 +147,27 @@ class Executor(Protocol):
         """Follow joint waypoints (N, 7) [rad] from about the current configuration."""
         ...
 
-    def pick(self, obj: str, approach: np.ndarray, descend: np.ndarray) -> ActionOutcome:
-        """Open, follow ``approach``, descend to ``obj``, close, lift."""
+    def pick(
+        self, obj: str, approach: np.ndarray, descend: np.ndarray, lift: np.ndarray | None = None
+    ) -> ActionOutcome:
+        """Open, follow ``approach``, descend to ``obj``, close, lift (``lift``, or
+        ``descend`` reversed when None; the loop passes it only for side grasps)."""
         ...
 
-    def place(self, approach: np.ndarray, descend: np.ndarray) -> ActionOutcome:
-        """Carry the held object along ``approach``, descend, release on the table."""
+    def place(
+        self, approach: np.ndarray, descend: np.ndarray, retreat: np.ndarray | None = None
+    ) -> ActionOutcome:
+        """Carry the held object along ``approach``, descend, release on the table, retreat
+        (``retreat``, or ``descend`` reversed when None)."""
         ...
 
-    def stack(self, support: str, approach: np.ndarray, descend: np.ndarray) -> ActionOutcome:
+    def stack(
+        self,
+        support: str,
+        approach: np.ndarray,
+        descend: np.ndarray,
+        retreat: np.ndarray | None = None,
+    ) -> ActionOutcome:
         """As :meth:`place`, releasing the held object on top of ``support``."""
         ...
 

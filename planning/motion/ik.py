@@ -51,6 +51,16 @@ SEED_PERTURBATIONS = np.array(
 )
 """Fixed offsets [rad] added to the steered home seed (row 0: the seed itself)."""
 
+SIDE_SEED_OFFSETS = np.array(
+    [
+        [0.0, d2, 0.0, d4, 0.0, d6, 0.0]
+        for d4 in (0.0, 0.6, 1.0)
+        for d6 in (0.0, -0.8, -1.2, -1.57)
+        for d2 in (0.0, 0.4)
+    ]
+)
+"""Offsets [rad] from home of the seeds for horizontal approaches (elbow, wrist, shoulder)."""
+
 
 _SEED_TABLES: dict[tuple, np.ndarray] = {}
 """Seed tables by (model file, its mtime, IKConfig): a memo of a deterministic
@@ -381,6 +391,55 @@ class ArmIK:
                 continue
             found.append(res.q)
             yield res
+
+    def side_seeds(self, position: Sequence[float]) -> np.ndarray:
+        """Seeds for a target whose approach axis is not straight down, shape (k, 7) [rad].
+
+        Home turned toward the target (joint 1 at its azimuth) with the elbow
+        and wrist bent so the hand points forward, in a few variants.
+        """
+        phi = math.atan2(float(position[1]), float(position[0]))
+        seeds = np.repeat(self.home[None], len(SIDE_SEED_OFFSETS), axis=0) + SIDE_SEED_OFFSETS
+        seeds[:, 0] = np.clip(phi, self.lower[0], self.upper[0])
+        return np.clip(seeds, self.lower + 1e-3, self.upper - 1e-3)
+
+    def solutions_at(
+        self, position: Sequence[float], rotation: np.ndarray, *, max_solutions: int = 3
+    ) -> Iterator[IKResult]:
+        """Distinct successful solutions for any gripper pose, seed by seed.
+
+        A top-down rotation (approach axis straight down) goes through
+        :meth:`solutions` with its closing yaw; any other pose is solved from
+        :meth:`side_seeds` (``max_iters`` 40), at most ``max_solutions``.
+
+        Args:
+            position: target grasp-point position [m], shape (3,).
+            rotation: target gripper rotation, shape (3, 3) (columns: site x, y, z).
+        """
+        pos = np.asarray(position, dtype=float)
+        rot = np.asarray(rotation, dtype=float)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)) or rot.shape != (3, 3):
+            raise IKError(
+                f"target must be 3 finite numbers [m] and a (3, 3) rotation, got {position!r}",
+                position,
+            )
+        closing_yaw = math.atan2(rot[1, 1], rot[0, 1])
+        if rot[2, 2] < -1.0 + 1e-9:
+            yield from self.solutions(pos, closing_yaw)
+            return
+        # a tilted downward approach starts from the top-down seeds, a horizontal one from its own
+        seeds = self.seeds(pos, closing_yaw) if rot[2, 2] < -0.7 else self.side_seeds(pos)
+        found: list[np.ndarray] = []
+        for i, seed in enumerate(seeds):
+            res = self.solve(pos, rot, seed, i, max_iters=40)
+            if not res.success:
+                continue
+            if any(np.max(np.abs(res.q - f)) < self.config.distinct_tol for f in found):
+                continue
+            found.append(res.q)
+            yield res
+            if len(found) >= max_solutions:
+                return
 
 
 # -- placements ---------------------------------------------------------------------

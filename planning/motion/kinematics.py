@@ -52,6 +52,7 @@ __all__ = [
     "compute_stack_kin",
     "descent",
     "lift_path",
+    "way_out",
     "placement_on_boxel",
     "placement_on_support",
 ]
@@ -77,6 +78,11 @@ class KinSolution:
         attachment: the held object once this grasp is closed (carried to a
             place/stack configuration; carried away from a pick after it).
         support: the support object of a stack, else None.
+        way_in: grasp-point corners from the approach pose to contact [m]
+            (top grasps: the two ends of the straight descent; side grasps
+            also the corner below the pre-grasp pose or above the placement).
+        way_out: corners of the way out after closing (a pick) or releasing
+            (a place or stack) [m], or None when it is ``way_in`` reversed.
     """
 
     q: np.ndarray
@@ -91,6 +97,8 @@ class KinSolution:
     exclude: frozenset[str]
     attachment: Attachment
     support: str | None = None
+    way_in: tuple[np.ndarray, ...] = ()
+    way_out: tuple[np.ndarray, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -160,7 +168,13 @@ def _kin_solutions(
     rot = grasp.rotation(placed)
     attachment = Attachment.from_grasp(obj, grasp)
     exclude = frozenset({obj.name}) if kind == "pick" else frozenset()
-    for res in ik.solutions(approach, closing):
+    if kind == "pick":
+        way_in, way_out = grasp.pick_points(placed), grasp.lift_points(placed)
+    else:
+        way_in, way_out = grasp.place_points(placed), grasp.retreat_points(placed)
+    ways = (tuple(way_in), None if way_out is None else tuple(way_out))
+    found = ik.solutions(approach, closing) if grasp.is_top else ik.solutions_at(approach, rot)
+    for res in found:
         yield KinSolution(
             res.q,
             kind,
@@ -174,6 +188,7 @@ def _kin_solutions(
             exclude,
             attachment,
             support,
+            *ways,
         )
 
 
@@ -254,12 +269,12 @@ def descent(
         step: spacing of the waypoints along the line [m].
         max_joint_jump: largest allowed joint change between waypoints [rad].
     """
-    a, c = solution.approach_pos, solution.contact_pos
-    n = max(1, math.ceil(float(np.linalg.norm(c - a)) / step))
+    corners = solution.way_in or (solution.approach_pos, solution.contact_pos)
+    targets = _line_targets(corners, step)
+    n = len(targets)
     waypoints = [solution.q.copy()]
     q = solution.q
-    for i in range(1, n + 1):
-        target = a + (c - a) * (i / n)
+    for i, target in enumerate(targets, start=1):
         res = ik.solve(target, solution.rotation, q)
         if not res.success:
             return Descent(
@@ -290,6 +305,50 @@ def descent(
                         False, None, path[: k + 1], f"collision at waypoint {k}/{n}", pair
                     )
     return Descent(True, q.copy(), path)
+
+
+def _line_targets(corners: Sequence[np.ndarray], step: float) -> list[np.ndarray]:
+    """Points every <= ``step`` [m] along the polyline through ``corners``, the first corner left out.
+
+    A two-corner polyline gives exactly the straight descent's points.
+    """
+    out: list[np.ndarray] = []
+    for a, c in zip(corners[:-1], corners[1:], strict=True):
+        a, c = np.asarray(a, dtype=float), np.asarray(c, dtype=float)
+        length = float(np.linalg.norm(c - a))
+        if length < 1e-9 and out:
+            continue
+        n = max(1, math.ceil(length / step))
+        out.extend(a + (c - a) * (i / n) for i in range(1, n + 1))
+    return out
+
+
+def way_out(
+    ik: ArmIK,
+    solution: KinSolution,
+    contact_q: Sequence[float],
+    *,
+    step: float = 0.01,
+    max_joint_jump: float = 0.25,
+) -> np.ndarray | None:
+    """Waypoints (N, 7) [rad] of the way out after closing or releasing, from ``contact_q``.
+
+    A side grasp lifts the object (after a pick) or backs the open hand out
+    (after a place) along ``solution.way_out``, ending at the approach pose;
+    None when the way out is the descent reversed (top grasps) or IK fails on
+    it (the caller then reverses the descent).
+    """
+    if solution.way_out is None:
+        return None
+    q = np.asarray(contact_q, dtype=float)
+    waypoints = [q.copy()]
+    for target in _line_targets(solution.way_out, step):
+        res = ik.solve(target, solution.rotation, q)
+        if not res.success or np.max(np.abs(res.q - q)) > max_joint_jump:
+            return None
+        q = res.q
+        waypoints.append(q)
+    return np.array(waypoints[1:]) if len(waypoints) > 1 else None
 
 
 def lift_path(

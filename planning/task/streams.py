@@ -30,7 +30,7 @@ from dataclasses import dataclass, replace
 
 from planning.belief import Belief
 from planning.errors import PlanningError
-from planning.motion.grasps import Grasp, sample_grasps
+from planning.motion.grasps import Grasp, grasp_blocked, sample_grasps
 from planning.motion.kinematics import compute_kin, compute_stack_kin
 from planning.motion.paths import plan_motion
 from planning.task.scene import ConfigValue, PlanningScene, PlanState, TrajectoryValue
@@ -223,14 +223,16 @@ class GraspSampler(ContextFreeSampler):
 
 
 def _same_grasp(a: Grasp, b: Grasp) -> bool:
-    return abs(a.yaw_in_object - b.yaw_in_object) < 1e-9 and abs(a.depth - b.depth) < 1e-9
+    return a.same_as(b)
 
 
 def grasp_clear(scene: PlanningScene, obj: str, grasp: Grasp, state: PlanState) -> bool:
-    """Whether ``grasp``'s open fingers clear the neighbours where ``state`` puts them."""
+    """Whether ``grasp``'s open hand clears the neighbours where ``state`` puts them."""
     spec = scene.spec_in(obj, state)
     others = [scene.spec_in(n, state) for n, _, _ in state.poses if n != obj]
-    return any(_same_grasp(grasp, g) for g in sample_grasps(spec, others))
+    if grasp.is_top and spec.shape == "box":
+        return any(_same_grasp(grasp, g) for g in sample_grasps(spec, others, side=False))
+    return not grasp_blocked(grasp, spec, others)
 
 
 # Neighbours farther apart than this (gap between their footprints' circles [m])
