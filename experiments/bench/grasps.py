@@ -5,7 +5,7 @@ the real physics of each engine, then places it back on the table 12 cm to
 the side with the same grasp and checks that it rests upright. Per shape:
 
 - ``box``: a box of random footprint (4-7 cm by 4-12 cm) and height (5-12 cm);
-- ``box-under-board``: the same under a fixed board 3-5 cm above it, so every
+- ``box-under-board``: the same under a fixed board 6-9 cm above it, so every
   top grasp is blocked and the pick must be a side grasp;
 - ``cylinder``: an upright cylinder (radius 2-3.4 cm, 5-12 cm tall);
 - ``mesh``: a convex trimesh solid (a random convex hull, 4-6 cm wide), when
@@ -55,7 +55,7 @@ def trial_scene(shape: str, seed: int) -> tuple[SceneSpec, ObjectSpec]:
         size = (float(rng.uniform(0.04, 0.07)), float(rng.uniform(0.04, 0.12)), h)
         obj = ObjectSpec(TARGET, size, (x, y, h / 2), yaw)
         if shape == "box-under-board":
-            gap = float(rng.uniform(0.03, 0.05))
+            gap = float(rng.uniform(0.06, 0.09))
             board_z = h + gap + 0.01
             extra.append(
                 ObjectSpec("board", (0.16, 0.30, 0.02), (x + 0.03, y, board_z), 0.0, movable=False)

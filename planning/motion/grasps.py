@@ -39,6 +39,7 @@ Example:
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -91,8 +92,13 @@ SIDE_BACKOFF = 0.08
 """Distance back along the approach of a side grasp's pre-grasp pose [m]."""
 SIDE_LIFT = 0.03
 """Height of a side grasp's pre-grasp pose above the grasp point [m] (the lift after closing)."""
+SIDE_LIFTS = (SIDE_LIFT, 0.015)
+"""Lifts tried, in order: a lower one fits under a board that blocks the first [m]."""
 SIDE_SITE_MIN = HAND_HALF_WIDTH + 0.006
-"""Lowest side grasp point above the object's bottom [m]: the hand clears the support."""
+"""Lowest horizontal side grasp point above the object's bottom [m]: the hand clears the support."""
+SIDE_PITCHES = (math.radians(35.0), 0.0, math.radians(55.0))
+"""Downward pitches of side approaches, in order [rad]: the Panda's wrist (link 6) cannot go
+low enough for a horizontal hand a few cm above the table, so a pitched approach comes first."""
 SIDE_MAX_ANGLE = math.radians(75.0)
 """Largest angle between a side approach and the reach direction from the robot base [rad]."""
 GRASP_KINDS = ("top", "side", "antipodal")
@@ -509,17 +515,28 @@ def _cylinder_top_candidates(
     return [(_wrap(rel0 + d), width, depth, 0) for d in deltas]
 
 
-def _side_height(obj: ObjectSpec) -> float | None:
+def _low_reach(pitch: float) -> float:
+    """How far the open hand reaches below its grasp point at an approach pitched down ``pitch`` [m]."""
+    c, sn = math.cos(pitch), math.sin(pitch)
+    fingertip = FINGERTIP_BELOW_SITE * sn + FINGER_WIDTH / 2 * c
+    hand = -HAND_ABOVE_SITE * sn + HAND_HALF_WIDTH * c
+    return max(fingertip, hand)
+
+
+def _side_height(obj: ObjectSpec, pitch: float = 0.0) -> float | None:
     """Grasp-point height above the object's centre for a side grasp, or None if too short.
 
-    Mid-height when the hand clears the support there, else as low as it clears;
-    the finger pads stay on the object.
+    Pitched approaches: mid-height when the hand clears the support there, else
+    as low as it clears; a horizontal one: as high as the finger pads stay on
+    the object (the Panda's wrist hangs below a horizontal hand).
     """
     half = obj.size[2] / 2.0
-    lo = -half + SIDE_SITE_MIN
+    lo = -half + _low_reach(pitch) + 0.006
     hi = half - FINGER_WIDTH / 2.0
     if lo > hi + 1e-12:
         return None
+    if pitch == 0.0:  # a horizontal hand: as high as the pads allow, to keep the wrist off the table
+        return hi
     return min(max(0.0, lo), hi)
 
 
@@ -537,9 +554,6 @@ def side_grasps(obj: ObjectSpec) -> list[Grasp]:
     horizontally, the grasp point mid-height where the hand clears the
     support. For each approach two hand rolls (the fingers swapped).
     """
-    z = _side_height(obj)
-    if z is None:
-        return []
     reach = _reach_yaw(obj)
     cands: list[
         tuple[float, float, float, float]
@@ -569,15 +583,19 @@ def side_grasps(obj: ObjectSpec) -> list[Grasp]:
             cands.append((off, rel, across, min(along / 2.0, MAX_GRASP_DEPTH)))
     cands.sort(key=lambda c: (round(c[0], 6), round(c[2], 4), c[1]))
     out = []
-    for _, ayaw, width, depth in cands:
-        a = np.array([math.cos(ayaw), math.sin(ayaw), 0.0])
+    for (_, ayaw, width, depth), pitch, lift in itertools.product(cands, SIDE_PITCHES, SIDE_LIFTS):
+        z = _side_height(obj, pitch)
+        if z is None:
+            continue
+        h = np.array([math.cos(ayaw), math.sin(ayaw), 0.0])
+        a = math.cos(pitch) * h - np.array([0.0, 0.0, math.sin(pitch)])
         if obj.shape == "cylinder":
             near = -float(obj.radius)
         else:
-            near = -(obj.size[0] if abs(a[0]) > 0.5 else obj.size[1]) / 2.0
-        contact = a * (near + depth) + np.array([0.0, 0.0, z])
+            near = -(obj.size[0] if abs(h[0]) > 0.5 else obj.size[1]) / 2.0
+        contact = h * (near + depth) + np.array([0.0, 0.0, z])
         for roll in (1.0, -1.0):
-            closing = roll * np.array([-a[1], a[0], 0.0])
+            closing = roll * np.array([-h[1], h[0], 0.0])
             out.append(
                 Grasp(
                     obj.name,
@@ -590,7 +608,7 @@ def side_grasps(obj: ObjectSpec) -> list[Grasp]:
                     tuple(a),
                     tuple(closing),
                     tuple(contact),
-                    SIDE_LIFT,
+                    lift,
                 )
             )
     return out
