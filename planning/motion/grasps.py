@@ -535,7 +535,9 @@ def _side_height(obj: ObjectSpec, pitch: float = 0.0) -> float | None:
     hi = half - FINGER_WIDTH / 2.0
     if lo > hi + 1e-12:
         return None
-    if pitch == 0.0:  # a horizontal hand: as high as the pads allow, to keep the wrist off the table
+    if (
+        pitch == 0.0
+    ):  # a horizontal hand: as high as the pads allow, to keep the wrist off the table
         return hi
     return min(max(0.0, lo), hi)
 
@@ -700,8 +702,8 @@ def _ranked(g: Grasp, rank: int) -> Grasp:
 # --- antipodal grasps on meshes ------------------------------------------------------------
 
 
-def _ray_hits(mesh, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-    """Farthest hit distance of each ray along ``dirs`` with the mesh's triangles, NaN if none.
+def _ray_hits(mesh, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Farthest hit distance (NaN if none) and its triangle (-1) of each ray with the mesh.
 
     Moller-Trumbore over all (ray, triangle) pairs in numpy (meshes here are
     small); the farthest hit is where a ray into a convex-ish body leaves it.
@@ -709,6 +711,7 @@ def _ray_hits(mesh, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
     tri = np.asarray(mesh.triangles, dtype=float)  # (T, 3, 3)
     v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
     out = np.full(len(origins), np.nan)
+    faces = np.full(len(origins), -1)
     for i, (o, d) in enumerate(zip(origins, dirs, strict=True)):
         p = np.cross(d, e2)
         det = np.einsum("ij,ij->i", e1, p)
@@ -721,8 +724,9 @@ def _ray_hits(mesh, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
         t = np.einsum("ij,ij->i", e2, q) * inv
         hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-6)
         if hit.any():
-            out[i] = float(t[hit].max())
-    return out
+            k = int(np.flatnonzero(hit)[np.argmax(t[hit])])
+            out[i], faces[i] = float(t[k]), k
+    return out, faces
 
 
 def antipodal_grasps(
@@ -761,20 +765,18 @@ def antipodal_grasps(
         raise GraspError(f"mu must be a number > 0, got {mu!r}", mu)
     pts, faces = trimesh.sample.sample_surface(mesh, n_samples, seed=seed)
     normals = np.asarray(mesh.face_normals)[faces]
-    dist = _ray_hits(mesh, pts - 1e-5 * normals, -normals)
+    dist, hit_faces = _ray_hits(mesh, pts - 1e-5 * normals, -normals)
     cone = math.atan(mu)
     bottom = -obj.size[2] / 2.0
     verts = np.asarray(mesh.vertices, dtype=float)
     reach = _reach_yaw(obj)
     scored: list[tuple[float, Grasp]] = []
-    for p, n, t in zip(pts, normals, dist, strict=True):
+    for p, n, t, hit in zip(pts, normals, dist, hit_faces, strict=True):
         if not math.isfinite(t) or t > FINGER_OPENING - FIT_MARGIN or t < 0.005:
             continue
         q = p - t * n
         d = (q - p) / t  # closing line, from p to q
-        # normal at q: the face of the farthest hit, approximated by the nearest face normal
-        _, _, tri = trimesh.proximity.closest_point(mesh, q[None])
-        nq = np.asarray(mesh.face_normals)[int(tri[0])]
+        nq = np.asarray(mesh.face_normals)[int(hit)]  # the face the ray leaves through
         a_p = math.acos(min(1.0, max(-1.0, float(-n @ d))))
         a_q = math.acos(min(1.0, max(-1.0, float(nq @ d))))
         if a_p > cone or a_q > cone:
