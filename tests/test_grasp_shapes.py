@@ -152,5 +152,5 @@ def test_friction_cone_rejects_a_wedge():
 
 def test_a_mesh_object_needs_its_mesh():
     obj, _ = _mesh_object()
-    with pytest.raises(GraspError, match="mesh object 'm' \\('prism'\\) needs its mesh"):
+    with pytest.raises(GraspError, match="mesh object 'm' \\('prism'\\) has no mesh to grasp: "):
         next(sample_grasps(obj))

@@ -25,6 +25,7 @@ CLI_MODULES = {
     "experiments.backends",
     "experiments.bench.__main__",
     "experiments.bench.components",
+    "experiments.bench.grasps",
     "experiments.bench.partition",
     "experiments.bench.planner",
     "experiments.bench.world",

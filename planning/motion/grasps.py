@@ -39,6 +39,7 @@ Example:
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 from collections.abc import Iterator, Sequence
@@ -60,6 +61,7 @@ __all__ = [
     "GraspError",
     "antipodal_grasps",
     "grasp_blocked",
+    "object_mesh",
     "gripper_rotation",
     "preferred_closing_yaw",
     "sample_grasps",
@@ -661,7 +663,7 @@ def sample_grasps(
         preferred_yaw: world closing yaw to prefer for top grasps [rad];
             default :func:`preferred_closing_yaw` of the object's position.
         mesh: a ``trimesh.Trimesh`` of a mesh object in its object frame
-            (centred on its bounding box); required for ``shape == "mesh"``.
+            (centred on its bounding box); default :func:`object_mesh`.
         side: also offer side grasps when no top grasp is clear.
 
     Yields:
@@ -672,9 +674,7 @@ def sample_grasps(
     rank = 0
     if obj.shape == "mesh":
         if mesh is None:
-            raise GraspError(
-                f"mesh object {obj.name!r} ({obj.mesh!r}) needs its mesh to sample grasps", obj.mesh
-            )
+            mesh = object_mesh(obj)
         for g in antipodal_grasps(obj, mesh):
             if not grasp_blocked(g, obj, obstacles):
                 yield _ranked(g, rank)
@@ -700,6 +700,32 @@ def _ranked(g: Grasp, rank: int) -> Grasp:
 
 
 # --- antipodal grasps on meshes ------------------------------------------------------------
+
+
+@functools.lru_cache(maxsize=64)
+def _catalogue_mesh(name: str, size: tuple[float, float, float]):
+    import trimesh
+
+    from boxels import shapes  # the mesh catalogue (how ``mesh`` names resolve to files)
+
+    verts, faces = shapes.local_mesh(
+        ObjectSpec("m", size, (0.0, 0.0, 0.0), shape="mesh", mesh=name)
+    )
+    return trimesh.Trimesh(verts, faces, process=False)
+
+
+def object_mesh(obj: ObjectSpec):
+    """A mesh object's ``trimesh.Trimesh`` in its object frame, from the mesh catalogue.
+
+    Raises:
+        GraspError: the catalogue (``boxels.shapes``) is missing or does not know the mesh.
+    """
+    try:
+        return _catalogue_mesh(obj.mesh, tuple(float(v) for v in obj.size))
+    except (ImportError, ValueError) as e:
+        raise GraspError(
+            f"mesh object {obj.name!r} ({obj.mesh!r}) has no mesh to grasp: {e}", obj.mesh
+        ) from e
 
 
 def _ray_hits(mesh, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
