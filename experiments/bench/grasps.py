@@ -8,8 +8,9 @@ the side with the same grasp and checks that it rests upright. Per shape:
 - ``box-under-board``: the same under a fixed board 6-9 cm above it, so every
   top grasp is blocked and the pick must be a side grasp;
 - ``cylinder``: an upright cylinder (radius 2-3.4 cm, 5-12 cm tall);
-- ``mesh``: a convex trimesh solid (a random convex hull, 4-6 cm wide), when
-  the engines can load meshes (skipped otherwise).
+- ``mesh``: a convex solid of the mesh catalogue (``boxels.meshes``, one per
+  seed in turn) stretched to 4-6 cm wide, 5-12 cm tall, grasped antipodally;
+  skipped where the catalogue is missing.
 
 Each trial draws a position on the reachable table and a yaw from its seed.
 Printed: success rates of the pick and of the pick-and-place, the grasp kinds
@@ -65,26 +66,22 @@ def trial_scene(shape: str, seed: int) -> tuple[SceneSpec, ObjectSpec]:
         obj = ObjectSpec(TARGET, (2 * r, 2 * r, h), (x, y, h / 2), yaw, shape="cylinder", radius=r)
     elif shape == "mesh":
         w = float(rng.uniform(0.04, 0.06))
-        obj = ObjectSpec(TARGET, (w, w, h), (x, y, h / 2), yaw, shape="mesh", mesh="hull")
+        names = _catalogue()
+        name = names[seed % len(names)] if names else "hull"
+        obj = ObjectSpec(TARGET, (w, w, h), (x, y, h / 2), yaw, shape="mesh", mesh=name)
     else:
         raise ValueError(f"unknown shape {shape!r}; allowed: {', '.join(SHAPES)}")
     base = scenes.generate_scene("holding", 1, 0)
     return base.with_objects([obj, *extra]), obj
 
 
-def _trial_mesh(obj: ObjectSpec, seed: int):
-    """A random convex solid stretched to ``obj``'s bounding box, in its object frame."""
-    import trimesh
-
-    rng = np.random.default_rng(seed + 1000)
-    pts = rng.normal(size=(24, 3))
-    pts /= np.linalg.norm(pts, axis=1, keepdims=True)
-    hull = trimesh.convex.convex_hull(pts)
-    lo, hi = hull.bounds
-    hull.apply_translation(-(lo + hi) / 2)
-    hull.apply_scale(1.0)
-    hull.vertices = hull.vertices / (hi - lo) * np.asarray(obj.size)
-    return hull
+def _catalogue() -> tuple[str, ...]:
+    """The mesh catalogue's names, or () where the engines cannot load meshes yet."""
+    try:
+        from boxels.meshes import mesh_catalogue
+    except ImportError:
+        return ()
+    return mesh_catalogue()
 
 
 def pick_and_place(backend, obj: ObjectSpec, ik: ArmIK, *, mesh=None) -> dict:
@@ -163,7 +160,17 @@ def run(backends: list[str], shapes: list[str], poses: int, progress=None) -> di
             t = time.perf_counter()
             for seed in range(poses):
                 scene, obj = trial_scene(shape, seed)
-                mesh = _trial_mesh(obj, seed) if shape == "mesh" else None
+                if shape == "mesh" and not _catalogue():
+                    recs.append(
+                        {
+                            "pick": False,
+                            "place": False,
+                            "kind": None,
+                            "reason": "skipped: no mesh catalogue",
+                        }
+                    )
+                    continue
+                mesh = None  # a mesh object's mesh comes from the catalogue
                 try:
                     backend = make_backend(name, scene)
                 except Exception as e:  # an engine that cannot load this shape yet
