@@ -98,9 +98,11 @@ SIDE_LIFTS = (SIDE_LIFT, 0.015)
 """Lifts tried, in order: a lower one fits under a board that blocks the first [m]."""
 SIDE_SITE_MIN = HAND_HALF_WIDTH + 0.006
 """Lowest horizontal side grasp point above the object's bottom [m]: the hand clears the support."""
-SIDE_PITCHES = (math.radians(35.0), 0.0, math.radians(55.0))
-"""Downward pitches of side approaches, in order [rad]: the Panda's wrist (link 6) cannot go
-low enough for a horizontal hand a few cm above the table, so a pitched approach comes first."""
+SIDE_PITCHES = (math.radians(35.0), math.radians(55.0))
+"""Downward pitches of side approaches besides horizontal, in order [rad]."""
+SIDE_FLAT_HEIGHT = 0.07
+"""Lowest grasp point above the object's bottom [m] at which a horizontal approach comes first:
+lower, the Panda's wrist (link 6, below a horizontal hand) meets the table, so pitched ones lead."""
 SIDE_MAX_ANGLE = math.radians(75.0)
 """Largest angle between a side approach and the reach direction from the robot base [rad]."""
 GRASP_KINDS = ("top", "side", "antipodal")
@@ -587,7 +589,10 @@ def side_grasps(obj: ObjectSpec) -> list[Grasp]:
             cands.append((off, rel, across, min(along / 2.0, MAX_GRASP_DEPTH)))
     cands.sort(key=lambda c: (round(c[0], 6), round(c[2], 4), c[1]))
     out = []
-    for (_, ayaw, width, depth), pitch, lift in itertools.product(cands, SIDE_PITCHES, SIDE_LIFTS):
+    flat = _side_height(obj, 0.0)
+    high = flat is not None and flat + obj.size[2] / 2.0 >= SIDE_FLAT_HEIGHT
+    pitches = (0.0, *SIDE_PITCHES) if high else (*SIDE_PITCHES, 0.0)
+    for (_, ayaw, width, depth), pitch, lift in itertools.product(cands, pitches, SIDE_LIFTS):
         z = _side_height(obj, pitch)
         if z is None:
             continue

@@ -60,6 +60,8 @@ SIDE_SEED_OFFSETS = np.array(
     ]
 )
 """Offsets [rad] from home of the seeds for horizontal approaches (elbow, wrist, shoulder)."""
+LIMIT_CLEARANCE = 0.1
+"""Least distance [rad] from every joint limit of a solution for a non-top-down pose."""
 
 
 _SEED_TABLES: dict[tuple, np.ndarray] = {}
@@ -327,6 +329,7 @@ class ArmIK:
         seed: Sequence[float],
         seed_index: int = 0,
         max_iters: int | None = None,
+        posture: Sequence[float] | None = None,
     ) -> IKResult:
         """Solve from one seed.
 
@@ -336,7 +339,16 @@ class ArmIK:
             seed: starting configuration (7,) [rad].
             seed_index: recorded in the result.
             max_iters: overrides ``config.max_iters``.
+            posture: the posture task's target for this solve (default home);
+                following a path, the previous waypoint keeps the solver from
+                being pulled off target far from home.
         """
+        if posture is not None:
+            self.posture_task.set_target(np.asarray(posture, dtype=float))
+            try:
+                return self.solve(position, rotation, seed, seed_index, max_iters)
+            finally:
+                self.posture_task.set_target(self.home)
         cfg = self.config
         n_iters = cfg.max_iters if max_iters is None else max_iters
         pos = np.asarray(position, dtype=float)
@@ -434,6 +446,10 @@ class ArmIK:
             res = self.solve(pos, rot, seed, i, max_iters=40)
             if not res.success:
                 continue
+            if np.any(res.q < self.lower + LIMIT_CLEARANCE) or np.any(
+                res.q > self.upper - LIMIT_CLEARANCE
+            ):
+                continue  # a joint at its limit cannot follow the way in
             if any(np.max(np.abs(res.q - f)) < self.config.distinct_tol for f in found):
                 continue
             found.append(res.q)

@@ -274,8 +274,15 @@ def descent(
     n = len(targets)
     waypoints = [solution.q.copy()]
     q = solution.q
+    follow = not solution.grasp.is_top  # posture at the previous waypoint (top: home, as before)
     for i, target in enumerate(targets, start=1):
-        res = ik.solve(target, solution.rotation, q)
+        res = ik.solve(
+            target,
+            solution.rotation,
+            q,
+            max_iters=60 if follow else None,
+            posture=q if follow else None,
+        )
         if not res.success:
             return Descent(
                 False,
@@ -343,7 +350,7 @@ def way_out(
     q = np.asarray(contact_q, dtype=float)
     waypoints = [q.copy()]
     for target in _line_targets(solution.way_out, step):
-        res = ik.solve(target, solution.rotation, q)
+        res = ik.solve(target, solution.rotation, q, posture=q)
         if not res.success or np.max(np.abs(res.q - q)) > max_joint_jump:
             return None
         q = res.q

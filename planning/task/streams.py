@@ -28,10 +28,12 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from planning.belief import Belief
 from planning.errors import PlanningError
 from planning.motion.grasps import Grasp, grasp_blocked, sample_grasps
-from planning.motion.kinematics import compute_kin, compute_stack_kin
+from planning.motion.kinematics import compute_kin, compute_stack_kin, descent, way_out
 from planning.motion.paths import plan_motion
 from planning.task.scene import ConfigValue, PlanningScene, PlanState, TrajectoryValue
 
@@ -216,10 +218,20 @@ class GraspSampler(ContextFreeSampler):
             ]
         clear = list(sample_grasps(spec, others))
         for grasp in clear:
-            yield (grasp,)
+            if self._reachable(spec, grasp, bool(others)):
+                yield (grasp,)
         for grasp in sample_grasps(spec):
             if not any(_same_grasp(grasp, c) for c in clear):
-                yield (grasp,)
+                if self._reachable(spec, grasp, bool(others)):
+                    yield (grasp,)
+
+    def _reachable(self, spec, grasp: Grasp, known: bool) -> bool:
+        """Top grasps: always offered. Side and antipodal ones only when the arm can take them
+        where the object is (an IK solution whose ways in and out solve, clear of the table):
+        many are not, and each offer costs the lazy search an effort level."""
+        if grasp.is_top or not known:
+            return True
+        return any(_ways_solve(self.scene, sol) for sol in compute_kin(self.scene.ik, spec, grasp))
 
 
 def _same_grasp(a: Grasp, b: Grasp) -> bool:
@@ -315,7 +327,31 @@ class KinSampler(ContextFreeSampler):
         if kind == "pick":
             box = None  # the object where it is (or is assumed)
         for sol in compute_kin(self.scene.ik, spec, grasp, box):
+            if not grasp.is_top and not _ways_solve(self.scene, sol):
+                yield None  # this branch cannot follow the side grasp's bent way in or out
+                continue
             yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
+
+
+def _ways_solve(scene: PlanningScene, sol) -> bool:
+    """Whether IK follows a non-top grasp's way in from ``sol.q`` and its way out, clear of the table.
+
+    A top grasp's straight descent is checked where it is executed; a side
+    grasp's bent ways fail more often (and the wrist, low beside the hand,
+    can meet the table), and a plan through one that cannot be followed fails
+    at execution time, so they are checked here, against the table and the
+    arm itself (the objects move with the plan: ``plan-motion`` checks them).
+    """
+    down = descent(scene.ik, sol)
+    if not down.ok:
+        return False
+    out = way_out(scene.ik, sol, down.waypoints[-1])
+    if sol.way_out is not None and out is None:
+        return False
+    world = scene.world
+    path = down.waypoints if out is None else np.vstack([down.waypoints, out])
+    with world.context(exclude=sorted(world.objects)), world.margin(0.0):
+        return all(world.check(q) for q in path)
 
 
 class StackKinSampler(ContextSampler):
@@ -357,6 +393,8 @@ class StackKinSampler(ContextSampler):
             return None  # support held or unknown
         support_spec = self.scene.spec_in(support, state)
         for sol in compute_stack_kin(self.scene.ik, self.scene.specs[obj], support_spec, grasp):
+            if not grasp.is_top and not _ways_solve(self.scene, sol):
+                continue
             return (ConfigValue("stack", obj, support, sol.q, sol),)
         return None
 
