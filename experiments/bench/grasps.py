@@ -8,6 +8,7 @@ the side with the same grasp and checks that it rests upright. Per shape:
 - ``box-under-board``: the same under a fixed board 6-9 cm above it, so every
   top grasp is blocked and the pick must be a side grasp;
 - ``cylinder``: an upright cylinder (radius 2-3.4 cm, 5-12 cm tall);
+- ``cylinder-under-board``: the same under the board (side grasps);
 - ``mesh``: a convex solid of the mesh catalogue (``boxels.meshes``, one per
   seed in turn) stretched to 4-6 cm wide, 5-12 cm tall, grasped antipodally;
   skipped where the catalogue is missing.
@@ -41,7 +42,7 @@ from sim import checks, scenes  # noqa: E402
 from sim.engines.registry import make_backend  # noqa: E402
 from sim.execution import PickMotion, PlaceMotion, execute_move, execute_pick, execute_place  # noqa: E402
 
-SHAPES = ("box", "box-under-board", "cylinder", "mesh")
+SHAPES = ("box", "box-under-board", "cylinder", "cylinder-under-board", "mesh")
 TARGET = "target"
 
 
@@ -55,13 +56,8 @@ def trial_scene(shape: str, seed: int) -> tuple[SceneSpec, ObjectSpec]:
     if shape in ("box", "box-under-board"):
         size = (float(rng.uniform(0.04, 0.07)), float(rng.uniform(0.04, 0.12)), h)
         obj = ObjectSpec(TARGET, size, (x, y, h / 2), yaw)
-        if shape == "box-under-board":
-            gap = float(rng.uniform(0.06, 0.09))
-            board_z = h + gap + 0.01
-            extra.append(
-                ObjectSpec("board", (0.16, 0.30, 0.02), (x + 0.03, y, board_z), 0.0, movable=False)
-            )
-    elif shape == "cylinder":
+
+    elif shape in ("cylinder", "cylinder-under-board"):
         r = float(rng.uniform(0.02, 0.034))
         obj = ObjectSpec(TARGET, (2 * r, 2 * r, h), (x, y, h / 2), yaw, shape="cylinder", radius=r)
     elif shape == "mesh":
@@ -71,6 +67,11 @@ def trial_scene(shape: str, seed: int) -> tuple[SceneSpec, ObjectSpec]:
         obj = ObjectSpec(TARGET, (w, w, h), (x, y, h / 2), yaw, shape="mesh", mesh=name)
     else:
         raise ValueError(f"unknown shape {shape!r}; allowed: {', '.join(SHAPES)}")
+    if shape.endswith("-under-board"):
+        board_z = h + float(rng.uniform(0.06, 0.09)) + 0.01
+        extra.append(
+            ObjectSpec("board", (0.16, 0.30, 0.02), (x + 0.03, y, board_z), 0.0, movable=False)
+        )
     base = scenes.generate_scene("holding", 1, 0)
     return base.with_objects([obj, *extra]), obj
 
@@ -209,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--shapes", nargs="+", default=list(SHAPES), choices=SHAPES)
     p.add_argument("--json", action="store_true", help="print the figures as JSON on stdout")
+    p.add_argument("--out", help="also write the figures as JSON to this file")
     args = p.parse_args(argv)
     if args.poses < 1:
         p.error(f"--poses must be >= 1, got {args.poses}")
@@ -218,6 +220,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{rec['kind']} {rec['reason']}", file=sys.stderr, flush=True)  # fmt: skip
 
     res = run(args.backends, args.shapes, args.poses, progress)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(res, f, indent=2)
     if args.json:
         print(json.dumps(res, indent=2))
     else:
