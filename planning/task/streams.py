@@ -229,9 +229,7 @@ class GraspSampler(ContextFreeSampler):
         """Top grasps: always offered. Side and antipodal ones only when the arm can take them
         where the object is (an IK solution whose ways in and out solve, clear of the table):
         many are not, and each offer costs the lazy search an effort level."""
-        if grasp.is_top or not known:
-            return True
-        return any(_ways_solve(self.scene, sol) for sol in compute_kin(self.scene.ik, spec, grasp))
+        return grasp.is_top or not known or _reachable_grasp(self.scene, spec, grasp)
 
 
 def _same_grasp(a: Grasp, b: Grasp) -> bool:
@@ -276,12 +274,23 @@ def grasp_blocking_facts(scene: PlanningScene, state: PlanState) -> set[tuple[st
             for x, (cell_x, spec_x) in placed.items()
             if x != o and _gap(spec_o, spec_x) < _FINGER_REACH_M
         ]
-        if not near or next(sample_grasps(spec_o), None) is None:
+        if not near or not _has_usable_grasp(scene, spec_o, []):
             continue
         for x, cell_x, spec_x in near:
-            if next(sample_grasps(spec_o, [spec_x]), None) is None:
+            if not _has_usable_grasp(scene, spec_o, [spec_x]):
                 out.add(("grasp_blocked_by", o, cell_o, x, cell_x))
     return out
+
+
+def _has_usable_grasp(scene: PlanningScene, spec, obstacles) -> bool:
+    """Whether ``spec`` has a grasp clear of ``obstacles`` that ``sample-grasp`` would offer
+    (a top grasp, or a side/antipodal one the arm can take where the object is)."""
+    return any(g.is_top or _reachable_grasp(scene, spec, g) for g in sample_grasps(spec, obstacles))
+
+
+def _reachable_grasp(scene: PlanningScene, spec, grasp: Grasp) -> bool:
+    """An IK solution of ``grasp`` at ``spec``'s pose whose ways in and out solve, off the table."""
+    return any(_ways_solve(scene, sol) for sol in compute_kin(scene.ik, spec, grasp))
 
 
 def _gap(a, b) -> float:
