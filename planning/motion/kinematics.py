@@ -74,7 +74,9 @@ class KinSolution:
         contact_pos: grasp-point position at contact [m], shape (3,).
         rotation: gripper rotation (3, 3) for both poses.
         exclude: world objects motion planning must ignore at this
-            configuration (the target at a pick, where contact is intended).
+            configuration (the target at a top-grasp pick, whose approach
+            pose is right above it; nothing for side grasps, approached from
+            beside the target).
         attachment: the held object once this grasp is closed (carried to a
             place/stack configuration; carried away from a pick after it).
         support: the support object of a stack, else None.
@@ -167,7 +169,9 @@ def _kin_solutions(
     closing = grasp.closing_yaw(placed)
     rot = grasp.rotation(placed)
     attachment = Attachment.from_grasp(obj, grasp)
-    exclude = frozenset({obj.name}) if kind == "pick" else frozenset()
+    # a top grasp's approach pose is right over the target (motion may graze it); a side
+    # grasp's is beside it, so motion planning keeps the target as an obstacle
+    exclude = frozenset({obj.name}) if kind == "pick" and grasp.is_top else frozenset()
     if kind == "pick":
         way_in, way_out = grasp.pick_points(placed), grasp.lift_points(placed)
     else:
@@ -299,7 +303,7 @@ def descent(
     path = np.array(waypoints)
     if world is not None:
         if solution.kind == "pick":
-            ctx = world.context(exclude=solution.exclude)
+            ctx = world.context(exclude=solution.exclude | {solution.object_name})
             checked = path
         else:
             ctx = world.context(attachment=solution.attachment, exclude=solution.exclude)
