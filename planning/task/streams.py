@@ -216,13 +216,14 @@ class GraspSampler(ContextFreeSampler):
                 for n, s in self.scene.specs.items()
                 if n != obj and self.scene.belief.objects[n].pose_known
             ]
+        known = self.scene.belief.objects[obj].pose_known
         clear = list(sample_grasps(spec, others))
         for grasp in clear:
-            if self._reachable(spec, grasp, bool(others)):
+            if self._reachable(spec, grasp, known):
                 yield (grasp,)
         for grasp in sample_grasps(spec):
             if not any(_same_grasp(grasp, c) for c in clear):
-                if self._reachable(spec, grasp, bool(others)):
+                if self._reachable(spec, grasp, known):
                     yield (grasp,)
 
     def _reachable(self, spec, grasp: Grasp, known: bool) -> bool:
