@@ -421,8 +421,11 @@ class ArmIK:
         """Distinct successful solutions for any gripper pose, seed by seed.
 
         A top-down rotation (approach axis straight down) goes through
-        :meth:`solutions` with its closing yaw; any other pose is solved from
-        :meth:`side_seeds` (``max_iters`` 40), at most ``max_solutions``.
+        :meth:`solutions` with its closing yaw; one tilted less than ~45 deg
+        from straight down starts from the same seeds, a horizontal or pitched
+        one from :meth:`side_seeds` (``max_iters`` 40); at most
+        ``max_solutions``, each at least :data:`LIMIT_CLEARANCE` inside every
+        joint limit.
 
         Args:
             position: target grasp-point position [m], shape (3,).
