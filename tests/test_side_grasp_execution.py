@@ -45,3 +45,30 @@ def test_an_episode_holds_a_target_under_a_board_by_a_side_grasp(engine):
     res = run_episode(EpisodeConfig("holding", 1, 0, backend=engine), scene)
     assert (res.success, res.exit_reason) == (True, "success"), res.message
     assert res.plan == ["(move q0 q3 b1 t1)", "(pick target b1 g1 q3)"]
+
+
+def _engines_load_shapes() -> bool:
+    try:
+        import boxels.shapes  # noqa: F401  (the mesh catalogue: both engines load every shape)
+    except ImportError:
+        return False
+    return True
+
+
+@pytest.mark.skipif(
+    not _engines_load_shapes(),
+    reason="needs engines that load cylinders and meshes (boxels.shapes)",
+)
+@pytest.mark.parametrize("engine", ["mujoco", "pybullet"])
+@pytest.mark.parametrize(
+    ("shape", "seed", "kind"),
+    [("cylinder", 0, "top"), ("cylinder-under-board", 1, "side"), ("mesh", 1, "antipodal")],
+)
+def test_cylinders_and_meshes_are_picked_and_placed(engine, shape, seed, kind, ik):
+    scene, obj = trial_scene(shape, seed)
+    backend = make_backend(engine, scene)
+    try:
+        rec = pick_and_place(backend, obj, ik)
+        assert rec == {"pick": True, "place": True, "kind": kind, "reason": ""}
+    finally:
+        backend.close()
