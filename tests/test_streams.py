@@ -173,3 +173,32 @@ def test_a_planning_scene_reuses_a_world_with_the_same_boxes(setup):
     grown.objects = dict(belief.objects)
     grown.add_object("extra", (0.05, 0.05, 0.05), pos=(0.5, 0.3, 0.025))
     assert PlanningScene(grown, world=ps.world).world is not ps.world  # a new box: rebuilt
+
+
+def test_a_target_under_a_board_is_offered_reachable_side_grasps_only():
+    import dataclasses
+
+    from boxels.scene import ObjectSpec
+    from planning.task.streams import grasp_blocking_facts
+
+    target = ObjectSpec("target", (0.09, 0.05, 0.08), (0.52, 0.08, 0.04), 0.1, role="target")
+    board = ObjectSpec(
+        "board", (0.16, 0.30, 0.02), (0.55, 0.08, 0.16), 0.0, movable=False, role="occluder"
+    )
+    scene = dataclasses.replace(
+        generate_scene("holding", 1, 0).with_objects([target, board]),
+        goal={"kind": "holding", "target": "target"},
+    )
+    belief = Belief.from_partition(build_partition(scene, "semantic"), scene, hidden={})
+    ps = PlanningScene(belief)
+    sampler = thesis_streams(ps, set())[0].sampler
+    offered = [s[0] for s in sampler.samples(("target",)) if s is not None]
+    kinds = [g.kind for g in offered]
+    n_side = kinds.count("side")
+    # reachable side grasps first; then the top grasps the board blocks (a neighbour might move)
+    assert n_side >= 1 and kinds == ["side"] * n_side + ["top"] * (len(kinds) - n_side)
+    assert not any(grasp_clear(ps, "target", g, ps.initial_state()) for g in offered[n_side:])
+    first = offered[0]
+    assert first.approach == pytest.approx((1.0, 0.0, 0.0)), "horizontal: the box is 8 cm tall"
+    assert grasp_clear(ps, "target", first, ps.initial_state())
+    assert grasp_blocking_facts(ps, ps.initial_state()) == set()  # the board is not movable
