@@ -13,8 +13,10 @@ rows close enough that a straight joint-space line between them is safe):
 - pick (:class:`PickMotion`): ``approach`` from the current configuration to
   the pre-grasp (gripper open, above the object, z-axis down); ``descend``
   from the pre-grasp to the grasp configuration (the grasp site at the grasp
-  point, a straight-line Cartesian descent sampled densely); ``lift`` from the
-  grasp back up (default: ``descend`` reversed).
+  point, a straight-line Cartesian descent sampled densely; for a side grasp
+  the hand points sideways and comes in along its approach axis); ``lift``
+  from the grasp back up (default: ``descend`` reversed; a side grasp lifts
+  and backs out instead of dragging the object back along the table).
 - place / stack (:class:`PlaceMotion`): ``approach`` carrying the object to
   the pre-place pose, ``descend`` to where the object's bottom meets its
   support (ideally 2-5 mm above it: the object drops onto it), ``retreat`` up
