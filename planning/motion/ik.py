@@ -51,6 +51,18 @@ SEED_PERTURBATIONS = np.array(
 )
 """Fixed offsets [rad] added to the steered home seed (row 0: the seed itself)."""
 
+SIDE_SEED_OFFSETS = np.array(
+    [
+        [0.0, d2, 0.0, d4, 0.0, d6, 0.0]
+        for d4 in (0.0, 0.6, 1.0)
+        for d6 in (0.0, -0.8, -1.2, -1.57)
+        for d2 in (0.0, 0.4)
+    ]
+)
+"""Offsets [rad] from home of the seeds for horizontal approaches (elbow, wrist, shoulder)."""
+LIMIT_CLEARANCE = 0.1
+"""Least distance [rad] from every joint limit of a solution for a non-top-down pose."""
+
 
 _SEED_TABLES: dict[tuple, np.ndarray] = {}
 """Seed tables by (model file, its mtime, IKConfig): a memo of a deterministic
@@ -317,6 +329,7 @@ class ArmIK:
         seed: Sequence[float],
         seed_index: int = 0,
         max_iters: int | None = None,
+        posture: Sequence[float] | None = None,
     ) -> IKResult:
         """Solve from one seed.
 
@@ -326,7 +339,16 @@ class ArmIK:
             seed: starting configuration (7,) [rad].
             seed_index: recorded in the result.
             max_iters: overrides ``config.max_iters``.
+            posture: the posture task's target for this solve (default home);
+                following a path, the previous waypoint keeps the solver from
+                being pulled off target far from home.
         """
+        if posture is not None:
+            self.posture_task.set_target(np.asarray(posture, dtype=float))
+            try:
+                return self.solve(position, rotation, seed, seed_index, max_iters)
+            finally:
+                self.posture_task.set_target(self.home)
         cfg = self.config
         n_iters = cfg.max_iters if max_iters is None else max_iters
         pos = np.asarray(position, dtype=float)
@@ -381,6 +403,62 @@ class ArmIK:
                 continue
             found.append(res.q)
             yield res
+
+    def side_seeds(self, position: Sequence[float]) -> np.ndarray:
+        """Seeds for a target whose approach axis is not straight down, shape (k, 7) [rad].
+
+        Home turned toward the target (joint 1 at its azimuth) with the elbow
+        and wrist bent so the hand points forward, in a few variants.
+        """
+        phi = math.atan2(float(position[1]), float(position[0]))
+        seeds = np.repeat(self.home[None], len(SIDE_SEED_OFFSETS), axis=0) + SIDE_SEED_OFFSETS
+        seeds[:, 0] = np.clip(phi, self.lower[0], self.upper[0])
+        return np.clip(seeds, self.lower + 1e-3, self.upper - 1e-3)
+
+    def solutions_at(
+        self, position: Sequence[float], rotation: np.ndarray, *, max_solutions: int = 3
+    ) -> Iterator[IKResult]:
+        """Distinct successful solutions for any gripper pose, seed by seed.
+
+        A top-down rotation (approach axis straight down) goes through
+        :meth:`solutions` with its closing yaw; one tilted less than ~45 deg
+        from straight down starts from the same seeds, a horizontal or pitched
+        one from :meth:`side_seeds` (``max_iters`` 40); at most
+        ``max_solutions``, each at least :data:`LIMIT_CLEARANCE` inside every
+        joint limit.
+
+        Args:
+            position: target grasp-point position [m], shape (3,).
+            rotation: target gripper rotation, shape (3, 3) (columns: site x, y, z).
+        """
+        pos = np.asarray(position, dtype=float)
+        rot = np.asarray(rotation, dtype=float)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)) or rot.shape != (3, 3):
+            raise IKError(
+                f"target must be 3 finite numbers [m] and a (3, 3) rotation, got {position!r}",
+                position,
+            )
+        closing_yaw = math.atan2(rot[1, 1], rot[0, 1])
+        if rot[2, 2] < -1.0 + 1e-9:
+            yield from self.solutions(pos, closing_yaw)
+            return
+        # a tilted downward approach starts from the top-down seeds, a horizontal one from its own
+        seeds = self.seeds(pos, closing_yaw) if rot[2, 2] < -0.7 else self.side_seeds(pos)
+        found: list[np.ndarray] = []
+        for i, seed in enumerate(seeds):
+            res = self.solve(pos, rot, seed, i, max_iters=40)
+            if not res.success:
+                continue
+            if np.any(res.q < self.lower + LIMIT_CLEARANCE) or np.any(
+                res.q > self.upper - LIMIT_CLEARANCE
+            ):
+                continue  # a joint at its limit cannot follow the way in
+            if any(np.max(np.abs(res.q - f)) < self.config.distinct_tol for f in found):
+                continue
+            found.append(res.q)
+            yield res
+            if len(found) >= max_solutions:
+                return
 
 
 # -- placements ---------------------------------------------------------------------

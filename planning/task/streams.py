@@ -28,11 +28,13 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
+import numpy as np
+
 from boxels.hand_camera import HAND_CAMERA
 from planning.belief import Belief
 from planning.errors import PlanningError
-from planning.motion.grasps import Grasp, sample_grasps
-from planning.motion.kinematics import compute_kin, compute_stack_kin
+from planning.motion.grasps import Grasp, grasp_blocked, sample_grasps
+from planning.motion.kinematics import compute_kin, compute_stack_kin, descent, way_out
 from planning.motion.paths import plan_motion
 from planning.motion.views import SelfCollision, sample_views, view_clear
 from planning.task.scene import ConfigValue, PlanningScene, PlanState, TrajectoryValue
@@ -219,23 +221,34 @@ class GraspSampler(ContextFreeSampler):
                 for n, s in self.scene.specs.items()
                 if n != obj and self.scene.belief.objects[n].pose_known
             ]
+        known = self.scene.belief.objects[obj].pose_known
         clear = list(sample_grasps(spec, others))
         for grasp in clear:
-            yield (grasp,)
+            if self._reachable(spec, grasp, known):
+                yield (grasp,)
         for grasp in sample_grasps(spec):
             if not any(_same_grasp(grasp, c) for c in clear):
-                yield (grasp,)
+                if self._reachable(spec, grasp, known):
+                    yield (grasp,)
+
+    def _reachable(self, spec, grasp: Grasp, known: bool) -> bool:
+        """Top grasps: always offered. Side and antipodal ones only when the arm can take them
+        where the object is (an IK solution whose ways in and out solve, clear of the table):
+        many are not, and each offer costs the lazy search an effort level."""
+        return grasp.is_top or not known or _reachable_grasp(self.scene, spec, grasp)
 
 
 def _same_grasp(a: Grasp, b: Grasp) -> bool:
-    return abs(a.yaw_in_object - b.yaw_in_object) < 1e-9 and abs(a.depth - b.depth) < 1e-9
+    return a.same_as(b)
 
 
 def grasp_clear(scene: PlanningScene, obj: str, grasp: Grasp, state: PlanState) -> bool:
-    """Whether ``grasp``'s open fingers clear the neighbours where ``state`` puts them."""
+    """Whether ``grasp``'s open hand clears the neighbours where ``state`` puts them."""
     spec = scene.spec_in(obj, state)
     others = [scene.spec_in(n, state) for n, _, _ in state.poses if n != obj]
-    return any(_same_grasp(grasp, g) for g in sample_grasps(spec, others))
+    if grasp.is_top and spec.shape == "box":
+        return any(_same_grasp(grasp, g) for g in sample_grasps(spec, others, side=False))
+    return not grasp_blocked(grasp, spec, others)
 
 
 # Neighbours farther apart than this (gap between their footprints' circles [m])
@@ -267,12 +280,23 @@ def grasp_blocking_facts(scene: PlanningScene, state: PlanState) -> set[tuple[st
             for x, (cell_x, spec_x) in placed.items()
             if x != o and _gap(spec_o, spec_x) < _FINGER_REACH_M
         ]
-        if not near or next(sample_grasps(spec_o), None) is None:
+        if not near or not _has_usable_grasp(scene, spec_o, []):
             continue
         for x, cell_x, spec_x in near:
-            if next(sample_grasps(spec_o, [spec_x]), None) is None:
+            if not _has_usable_grasp(scene, spec_o, [spec_x]):
                 out.add(("grasp_blocked_by", o, cell_o, x, cell_x))
     return out
+
+
+def _has_usable_grasp(scene: PlanningScene, spec, obstacles) -> bool:
+    """Whether ``spec`` has a grasp clear of ``obstacles`` that ``sample-grasp`` would offer
+    (a top grasp, or a side/antipodal one the arm can take where the object is)."""
+    return any(g.is_top or _reachable_grasp(scene, spec, g) for g in sample_grasps(spec, obstacles))
+
+
+def _reachable_grasp(scene: PlanningScene, spec, grasp: Grasp) -> bool:
+    """An IK solution of ``grasp`` at ``spec``'s pose whose ways in and out solve, off the table."""
+    return any(_ways_solve(scene, sol) for sol in compute_kin(scene.ik, spec, grasp))
 
 
 def _gap(a, b) -> float:
@@ -318,7 +342,31 @@ class KinSampler(ContextFreeSampler):
         if kind == "pick":
             box = None  # the object where it is (or is assumed)
         for sol in compute_kin(self.scene.ik, spec, grasp, box):
+            if not grasp.is_top and not _ways_solve(self.scene, sol):
+                yield None  # this branch cannot follow the side grasp's bent way in or out
+                continue
             yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
+
+
+def _ways_solve(scene: PlanningScene, sol) -> bool:
+    """Whether IK follows a non-top grasp's way in from ``sol.q`` and its way out, clear of the table.
+
+    A top grasp's straight descent is checked where it is executed; a side
+    grasp's bent ways fail more often (and the wrist, low beside the hand,
+    can meet the table), and a plan through one that cannot be followed fails
+    at execution time, so they are checked here, against the table and the
+    arm itself (the objects move with the plan: ``plan-motion`` checks them).
+    """
+    down = descent(scene.ik, sol)
+    if not down.ok:
+        return False
+    out = way_out(scene.ik, sol, down.waypoints[-1])
+    if sol.way_out is not None and out is None:
+        return False
+    world = scene.world
+    path = down.waypoints if out is None else np.vstack([down.waypoints, out])
+    with world.context(exclude=sorted(world.objects)), world.margin(0.0):
+        return all(world.check(q) for q in path)
 
 
 class StackKinSampler(ContextSampler):
@@ -360,6 +408,8 @@ class StackKinSampler(ContextSampler):
             return None  # support held or unknown
         support_spec = self.scene.spec_in(support, state)
         for sol in compute_stack_kin(self.scene.ik, self.scene.specs[obj], support_spec, grasp):
+            if not grasp.is_top and not _ways_solve(self.scene, sol):
+                continue
             return (ConfigValue("stack", obj, support, sol.q, sol),)
         return None
 
