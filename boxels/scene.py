@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from boxels.errors import BoxelError, SceneError
+from boxels.meshes import mesh_catalogue, resolve_mesh
 
 __all__ = [
     "BoxelError",
@@ -349,6 +350,13 @@ class ObjectSpec:
                 raise SceneError(
                     f"{where}.mesh",
                     f"a mesh object needs a mesh file name, got {_show(self.mesh)}",
+                    self.mesh,
+                )
+            if resolve_mesh(self.mesh) is None:
+                raise SceneError(
+                    f"{where}.mesh",
+                    f"unknown mesh {_show(self.mesh)}; catalogue: {', '.join(mesh_catalogue())} "
+                    "(or the path of an .obj file)",
                     self.mesh,
                 )
         elif self.mesh is not None:

@@ -282,7 +282,7 @@ def test_shapes_round_trip_and_box_scenes_write_no_shape_keys():
     cyl = ObjectSpec("c", (0.06, 0.06, 0.1), (0.5, 0.0, 0.05), shape="cylinder")
     assert cyl.radius == pytest.approx(0.03)
     assert ObjectSpec.from_dict(cyl.to_dict(), "objects[0]") == cyl
-    mesh = ObjectSpec("m", (0.05, 0.04, 0.03), (0.5, 0.1, 0.015), shape="mesh", mesh="duck.obj")
+    mesh = ObjectSpec("m", (0.05, 0.04, 0.03), (0.5, 0.1, 0.015), shape="mesh", mesh="hex_prism")
     assert ObjectSpec.from_dict(mesh.to_dict(), "objects[1]") == mesh
     box = ObjectSpec("b", (0.05, 0.05, 0.05), (0.5, -0.1, 0.025))
     assert set(box.to_dict()) == {"name", "size", "pos", "yaw", "movable", "role", "hidden"}
@@ -298,6 +298,12 @@ def test_shapes_round_trip_and_box_scenes_write_no_shape_keys():
         ),
         ({"shape": "mesh"}, "objects[o].mesh: a mesh object needs a mesh file name, got None"),
         ({"radius": 0.02}, "objects[o].radius: only cylinders have a radius, not boxs"),
+        (
+            {"shape": "mesh", "mesh": "duck"},
+            "objects[o].mesh: unknown mesh 'duck'; catalogue: bottle, chamfered_block, cup, "
+            "dome, hex_prism, oct_prism, pent_prism, tapered_block, wedge (or the path of an "
+            ".obj file)",
+        ),
     ],
 )
 def test_bad_shapes_name_the_field_and_what_is_allowed(kwargs, message):

@@ -2,7 +2,8 @@
 
 Built with :class:`mujoco.MjSpec` from ``assets/panda_mjcf/scene.xml`` (robot,
 then scene), then the task: each scene object becomes a body named after it
-with one box geom of the same name (movable objects get a free joint; the tray
+with one geom of the same name and the object's shape (box, cylinder,
+convex mesh; ``boxels.shapes``) (movable objects get a free joint; the tray
 is static), plus one inactive weld ``grasp_<name>`` from the hand to every
 movable object. ``attach`` switches that weld on at the current relative pose
 (the thesis's constraint grasp); ``detach`` switches it off.
@@ -23,7 +24,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
-from boxels.scene import CameraSpec, SceneSpec  # noqa: E402
+from boxels import shapes  # noqa: E402
+from boxels.scene import CameraSpec, ObjectSpec, SceneSpec  # noqa: E402
 from sim.engines import panda  # noqa: E402
 from sim.engines.base import (  # noqa: E402
     CameraImages,
@@ -64,6 +66,26 @@ def camera_xyaxes(pos, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
 
 def _yaw_quat(yaw: float) -> list[float]:
     return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def _shape_geom(spec: mujoco.MjSpec, geom, obj: ObjectSpec) -> None:
+    """Give ``geom`` the object's true shape: a box, an upright cylinder, or its convex mesh
+    (vertices in the body frame, the bounding box centred; MuJoCo takes the mass from the volume)."""
+    if obj.shape == "cylinder":
+        geom.type = mujoco.mjtGeom.mjGEOM_CYLINDER
+        geom.size = [obj.radius, obj.size[2] / 2, 0.0]
+    elif obj.shape == "mesh":
+        verts, faces = shapes.local_mesh(obj)
+        spec.add_mesh(
+            name=f"{obj.name}_mesh",
+            uservert=verts.reshape(-1).tolist(),
+            userface=faces.reshape(-1).tolist(),
+        )
+        geom.type = mujoco.mjtGeom.mjGEOM_MESH
+        geom.meshname = f"{obj.name}_mesh"
+    else:
+        geom.type = mujoco.mjtGeom.mjGEOM_BOX
+        geom.size = list(obj.half_extents)
 
 
 class MujocoBackend(PhysicsBackend):
@@ -130,13 +152,12 @@ class MujocoBackend(PhysicsBackend):
                 body.add_freejoint(name=f"{obj.name}_free")
             geom = body.add_geom(
                 name=obj.name,
-                type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=list(obj.half_extents),
                 rgba=list(ROLE_COLOURS.get(obj.role, (0.6, 0.6, 0.6, 1.0))),
                 group=panda.WORLD_GEOM_GROUP,
                 friction=[1.0, 0.005, 0.0001],
                 condim=4,
             )
+            _shape_geom(spec, geom, obj)
             geom.density = OBJECT_DENSITY
             if obj.movable:
                 spec.add_equality(

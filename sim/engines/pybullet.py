@@ -3,7 +3,9 @@
 The same :class:`~boxels.scene.SceneSpec` that builds the MuJoCo world builds
 this one: a static table whose top is the plane ``z = table_height``, the
 Panda of pybullet_data's ``franka_panda/panda.urdf`` fixed at the origin, and
-one box body per scene object (named after it). Each instance owns its own
+one body per scene object (named after it) of the object's shape (a box, an
+upright cylinder or a convex mesh, ``boxels.shapes``; mass from its volume,
+inertial frame at the bounding box's centre). Each instance owns its own
 DIRECT physics client, so several worlds can live in one process and none
 touches PyBullet's global default client.
 
@@ -25,6 +27,7 @@ import pybullet
 import pybullet_data
 from pybullet_utils.bullet_client import BulletClient
 
+from boxels import shapes
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
 from sim.engines.base import (
     CameraImages,
@@ -211,6 +214,7 @@ class PyBulletBackend(PhysicsBackend):
         )
         self._closed = False
         self._box_half_extents: dict[int, np.ndarray] = {}  # body -> half sizes [m]
+        self._true_shapes: dict[int, ObjectSpec] = {}  # cylinder and mesh bodies
         self._table = self._build_table()
         self._robot = self._load_robot()
         self._objects: dict[str, int] = {}
@@ -310,13 +314,16 @@ class PyBulletBackend(PhysicsBackend):
         return robot
 
     def _build_object(self, obj: ObjectSpec) -> int:
-        half = list(obj.half_extents)
-        shape = self._pb.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half)
         colour = list(ROLE_COLOURS.get(obj.role, (0.6, 0.6, 0.6, 1.0)))
-        visual = self._pb.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=colour)
-        mass = self.options.object_density * float(np.prod(obj.size)) if obj.movable else 0.0
+        shape, visual = self._shape_of(obj, colour)
+        volume = shapes.shape_volume(obj)
+        mass = self.options.object_density * volume if obj.movable else 0.0
+        # the inertial frame stays at the bounding box's centre (object_pose reads the base frame)
         body = self._pb.createMultiBody(mass, shape, visual, list(obj.pos), yaw_to_xyzw(obj.yaw))
-        self._box_half_extents[body] = np.asarray(half, float)
+        if obj.shape != "box":
+            self._true_shapes[body] = obj
+        if obj.shape == "box":
+            self._box_half_extents[body] = obj.half_extents
         self._pb.changeDynamics(
             body,
             -1,
@@ -330,6 +337,34 @@ class PyBulletBackend(PhysicsBackend):
         return body
 
     # -- low-level state ---------------------------------------------------------
+    def _shape_of(self, obj: ObjectSpec, colour: list[float]) -> tuple[int, int]:
+        """Collision and visual shapes of the object's true shape (box, cylinder, convex mesh)."""
+        pb = self._pb
+        if obj.shape == "cylinder":
+            h = float(obj.size[2])
+            return (
+                pb.createCollisionShape(pybullet.GEOM_CYLINDER, radius=obj.radius, height=h),
+                pb.createVisualShape(
+                    pybullet.GEOM_CYLINDER, radius=obj.radius, length=h, rgbaColor=colour
+                ),
+            )
+        if obj.shape == "mesh":
+            verts, faces = shapes.local_mesh(obj)
+            return (
+                pb.createCollisionShape(pybullet.GEOM_MESH, vertices=verts.tolist()),
+                pb.createVisualShape(
+                    pybullet.GEOM_MESH,
+                    vertices=verts.tolist(),
+                    indices=faces.reshape(-1).tolist(),
+                    rgbaColor=colour,
+                ),
+            )
+        half = list(obj.half_extents)
+        return (
+            pb.createCollisionShape(pybullet.GEOM_BOX, halfExtents=half),
+            pb.createVisualShape(pybullet.GEOM_BOX, halfExtents=half, rgbaColor=colour),
+        )
+
     def _check_open(self) -> None:
         if self._closed:
             raise SimError("this PyBulletBackend was closed; build a new one")
@@ -771,6 +806,8 @@ class PyBulletBackend(PhysicsBackend):
             exact = self._box_entry_fractions(int(body), o[rows], e[rows])
             ok = np.isfinite(exact)
             fractions[rows[ok]] = exact[ok]
+        if self._true_shapes:
+            self._exact_true_shapes(o, e, bodies, fractions)
         return [
             RayHit(None, 1.0)
             if b < 0
@@ -778,13 +815,34 @@ class PyBulletBackend(PhysicsBackend):
             for b, f in zip(bodies, fractions, strict=True)
         ]
 
+    def _exact_true_shapes(self, o, e, bodies: np.ndarray, fractions: np.ndarray) -> None:
+        """Bullet's convex cast misjudges rays grazing a cylinder or mesh by up to ~1 mm: there
+        the first hit is decided by the exact tests against every object and the table."""
+        doubtful = np.zeros(len(o), bool)
+        for body in self._true_shapes:
+            exact = self._box_entry_fractions(body, o, e)
+            doubtful |= (bodies == body) & ~np.isfinite(exact)  # a hit beside the true shape
+            doubtful |= np.isfinite(exact) & (bodies != body) & (exact < fractions)
+        rows = np.flatnonzero(doubtful)
+        if not len(rows):
+            return
+        candidates = [*self._box_half_extents, *self._true_shapes]
+        table = np.stack([self._box_entry_fractions(b, o[rows], e[rows]) for b in candidates])
+        first = np.argmin(table, axis=0)
+        best = table[first, np.arange(len(rows))]
+        hit = np.isfinite(best)
+        bodies[rows] = np.where(hit, np.asarray(candidates)[first], -1)
+        fractions[rows] = np.where(hit, best, 1.0)
+
     def _box_entry_fractions(self, body: int, origins: np.ndarray, ends: np.ndarray) -> np.ndarray:
-        """Exact entry fraction of each segment into a box body (inf where it misses)."""
+        """Exact entry fraction of each segment into an object or table body (inf where it misses)."""
         half = self._box_half_extents.get(body)
-        if half is None:
+        if half is None and body not in self._true_shapes:
             return np.full(len(origins), np.inf)
         pos, quat = self._pb.getBasePositionAndOrientation(body)
         rot = np.array(self._pb.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        if half is None:  # a cylinder or a mesh: the exact test against its true shape
+            return shapes.entry_fractions(self._true_shapes[body], origins, ends, pos, rot)
         local_o = (origins - np.asarray(pos)) @ rot  # (N, 3) in the box frame
         local_d = (ends - origins) @ rot
         with np.errstate(divide="ignore", invalid="ignore"):
