@@ -33,6 +33,7 @@ from experiments.episodes import (
     run_episode,
 )
 from planning.agent.report import ExitReason
+from sim.scenes import DEFAULT_FAMILY, FAMILIES
 
 __all__ = ["build_parser", "main"]
 
@@ -55,6 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="occluder count (holding, find-and-tray-stack) or tower height (stack), e.g. 2, 3, 4",
     )
     p.add_argument("--seed", type=int, required=True, help="scene seed (same seed, same scene)")
+    p.add_argument("--family", choices=list(FAMILIES), default=DEFAULT_FAMILY, help="scene family")
     p.add_argument(
         "--variant",
         choices=VARIANTS,
@@ -117,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
             goal=args.goal,
             difficulty=args.difficulty,
             seed=args.seed,
+            family=args.family,
             variant=args.variant,
             leaf=args.leaf,
             budget=args.budget,

@@ -1,9 +1,12 @@
 """Oracle perception through the backend's ray casts (thesis 4.4.3).
 
-An object is *detected* when some camera's ray to some corner of its box
-(aimed 1 mm inside the corner, and inside that camera's view frustum) reaches
-the object before any other object or the table: the oracle reads the object's true pose to know where its corners
-are, but only the camera's sightlines decide what is reported. Everything the
+An object is *detected* when some camera's ray to some point of its true
+surface (1 mm inside a box's corner, a cylinder's rim or a mesh's vertex,
+:func:`boxels.shapes.local_aim_points`; inside that camera's view frustum)
+reaches the object before any other object or the table: the oracle reads the
+object's true pose and shape to know where to aim, but only the camera's
+sightlines (the engine's ray casts against the true shapes) decide what is
+reported. Detections report the bounding box and the shape. Everything the
 planner learns about the world goes through :func:`detect` and
 :func:`sense_region`, never through the simulator's hidden state.
 
@@ -21,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from boxels import shapes
 from boxels.frustum import ViewFrustum
 from boxels.scene import CORNER_SIGNS, CameraSpec, ObjectSpec, SceneSpec
 from sim.engines.base import PhysicsBackend
@@ -65,8 +69,11 @@ class Detection:
         pos: box centre (3,) [m].
         quat: orientation (4,) wxyz.
         yaw: rotation about world z [rad] (of the box's x axis).
-        visible_corners: number of (camera, corner) sightlines that reached it.
+        visible_corners: number of (camera, aim point) sightlines that reached it
+            (aim points: a box's 8 corners, a cylinder's rims, a mesh's vertices).
         movable: False for fixed objects (the tray).
+        shape, radius, mesh: the object's shape (``boxels.shapes``); ``size``
+            and ``pos`` are its bounding box.
     """
 
     name: str
@@ -76,6 +83,9 @@ class Detection:
     yaw: float
     visible_corners: int
     movable: bool = True
+    shape: str = "box"
+    radius: float | None = None
+    mesh: str | None = None
 
     def to_object_spec(self) -> ObjectSpec:
         """As a scene object (role ``cube``/``tray``; ground-truth roles are not perceived)."""
@@ -86,6 +96,9 @@ class Detection:
             yaw=self.yaw,
             movable=self.movable,
             role="cube" if self.movable else "tray",
+            shape=self.shape,
+            radius=self.radius,
+            mesh=self.mesh,
         )
 
     def aabb(self) -> tuple[np.ndarray, np.ndarray]:
@@ -210,27 +223,31 @@ def detect(backend: PhysicsBackend, cameras=None) -> list[Detection]:
     """
     cams = _cameras_of(backend, cameras)
     names = backend.object_names()
-    aims, poses = [], {}
-    for name in names:
+    aims, owners, poses = [], [], {}
+    for i, name in enumerate(names):
         pos, quat = backend.object_pose(name)
         poses[name] = (pos, quat)
-        aims.append(corner_aims(backend.object_size(name) / 2, pos, quat))
+        points = _object_aims(backend, name, pos, quat)
+        aims.append(points)
+        owners.append(np.full(len(points), i))
     if not names:
         return []
-    points = np.concatenate(aims)  # (8N, 3)
+    points = np.concatenate(aims)  # (K, 3): 8 per box
+    owner = np.concatenate(owners)
     seen = np.zeros(len(names), int)
     for cam in cams:
-        in_view = ViewFrustum.from_camera(cam).contains_points(points)  # (8N,)
+        in_view = ViewFrustum.from_camera(cam).contains_points(points)  # (K,)
         origins = np.repeat(np.asarray(cam.pos, float)[None], len(points), axis=0)
         hits = backend.ray_cast(origins, points)
         for i, hit in enumerate(hits):
-            if in_view[i] and hit.body == names[i // 8]:
-                seen[i // 8] += 1
+            if in_view[i] and hit.body == names[owner[i]]:
+                seen[owner[i]] += 1
     out = []
     for i, name in enumerate(names):
         if seen[i] == 0:
             continue
         pos, quat = poses[name]
+        spec = _scene_object(backend, name)
         out.append(
             Detection(
                 name=name,
@@ -240,9 +257,27 @@ def detect(backend: PhysicsBackend, cameras=None) -> list[Detection]:
                 yaw=_quantize(_yaw_of(quat)),
                 visible_corners=int(seen[i]),
                 movable=backend.object_movable(name),
+                shape=spec.shape if spec else "box",
+                radius=spec.radius if spec else None,
+                mesh=spec.mesh if spec else None,
             )
         )
     return out
+
+
+def _scene_object(backend: PhysicsBackend, name: str) -> ObjectSpec | None:
+    try:
+        return backend.scene.object(name)
+    except KeyError:
+        return None
+
+
+def _object_aims(backend: PhysicsBackend, name: str, pos: np.ndarray, quat: np.ndarray):
+    """Sightline targets on an object's true surface: a box's corners, a cylinder's rims, a mesh's vertices."""
+    spec = _scene_object(backend, name)
+    if spec is None or spec.shape == "box":
+        return corner_aims(backend.object_size(name) / 2, pos, quat)
+    return shapes.aim_points(spec, pos, quat_to_matrix(quat), inset=_CORNER_INSET)
 
 
 def detections_scene(

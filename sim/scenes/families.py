@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from boxels.scene import GOAL_KINDS, CameraSpec, SceneSpec, Workspace
-from sim.scenes import generator
+from sim.scenes import generator, mixed
 from sim.scenes.generator import SceneGenerationError
 
 __all__ = [
@@ -80,8 +80,16 @@ THESIS = SceneFamily(
     build=_thesis,
 )
 
+MIXED = SceneFamily(
+    name="mixed",
+    description="the thesis's layouts with mixed shapes: boxes of any aspect, cylinders, meshes",
+    difficulties=dict(generator.DIFFICULTY_RANGE),
+    difficulty_meaning=THESIS.difficulty_meaning,
+    build=mixed.generate_mixed_scene,
+)
+
 #: The families, by name; the first is the default.
-FAMILIES: dict[str, SceneFamily] = {f.name: f for f in (THESIS,)}
+FAMILIES: dict[str, SceneFamily] = {f.name: f for f in (THESIS, MIXED)}
 DEFAULT_FAMILY = "thesis"
 
 

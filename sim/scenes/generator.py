@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from boxels import shapes
 from boxels.scene import GOAL_KINDS, CameraSpec, ObjectSpec, SceneSpec, Workspace
 from sim.errors import SimError
 
@@ -91,7 +92,7 @@ class SceneGenerationError(SimError, ValueError):
 def segment_box_fractions(
     origins: np.ndarray, ends: np.ndarray, boxes: list[ObjectSpec]
 ) -> np.ndarray:
-    """Entry fraction of each segment into each yawed box (slab test).
+    """Entry fraction of each segment into each yawed object's true shape (boxes: slab test).
 
     Args:
         origins: (N, 3) segment starts [m].
@@ -107,6 +108,9 @@ def segment_box_fractions(
     out = np.full((len(origins), len(boxes)), np.inf)
     d_world = ends - origins  # (N, 3)
     for j, box in enumerate(boxes):
+        if box.shape != "box":  # the true shape (cylinder, mesh): boxels.shapes
+            out[:, j] = shapes.entry_fractions(box, origins, ends)
+            continue
         c, s = math.cos(box.yaw), math.sin(box.yaw)
         rot_t = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # world -> box
         o = (origins - np.asarray(box.pos)) @ rot_t.T
@@ -129,6 +133,8 @@ def segment_box_fractions(
 
 
 def _aim_points(obj: ObjectSpec) -> np.ndarray:
+    if obj.shape != "box":  # points on the true surface (cylinder rims, mesh vertices)
+        return shapes.aim_points(obj, inset=_CORNER_INSET)
     centre = np.asarray(obj.pos)
     corners = obj.corners()
     direction = centre - corners
@@ -139,35 +145,38 @@ def _aim_points(obj: ObjectSpec) -> np.ndarray:
 def corner_visibility(
     obj: ObjectSpec, others: list[ObjectSpec], cameras: tuple[CameraSpec, ...] | list[CameraSpec]
 ) -> np.ndarray:
-    """Which (camera, corner) sightlines reach ``obj`` unobstructed.
+    """Which (camera, aim point) sightlines reach ``obj`` unobstructed.
 
-    A sightline is the segment from the camera to a point 1 mm inside a corner;
-    it is clear when no other object's box is entered before ``obj``'s own.
+    A sightline is the segment from the camera to a point 1 mm inside the
+    true surface (a box's corner, a cylinder's rim, a mesh's vertex:
+    :func:`boxels.shapes.local_aim_points`); it is clear when no other
+    object's true shape is entered before ``obj``'s own.
 
     Returns:
-        (n_cameras, 8) bool.
+        (n_cameras, k) bool; k = 8 for a box.
     """
     aims = _aim_points(obj)
+    k = len(aims)
     boxes = [obj] + [o for o in others if o.name != obj.name]
-    vis = np.zeros((len(cameras), 8), bool)
+    vis = np.zeros((len(cameras), k), bool)
     for i, cam in enumerate(cameras):
-        origins = np.repeat(np.asarray(cam.pos, float)[None], 8, axis=0)
+        origins = np.repeat(np.asarray(cam.pos, float)[None], k, axis=0)
         frac = segment_box_fractions(origins, aims, boxes)
         own = frac[:, 0]
         blocked = (
-            np.any(frac[:, 1:] < own[:, None], axis=1) if len(boxes) > 1 else np.zeros(8, bool)
+            np.any(frac[:, 1:] < own[:, None], axis=1) if len(boxes) > 1 else np.zeros(k, bool)
         )
         vis[i] = np.isfinite(own) & ~blocked
     return vis
 
 
 def is_hidden(obj: ObjectSpec, others, cameras) -> bool:
-    """True when every camera's sightline to every corner of ``obj`` is blocked by another object."""
+    """True when every camera's sightline to every aim point of ``obj`` is blocked by another object."""
     return not corner_visibility(obj, others, cameras).any()
 
 
 def in_plain_view(obj: ObjectSpec, others, cameras) -> bool:
-    """True when some camera sees all 8 corners of ``obj`` unobstructed by other objects."""
+    """True when some camera sees all aim points of ``obj`` (a box's 8 corners) unobstructed by other objects."""
     return bool(corner_visibility(obj, others, cameras).all(axis=1).any())
 
 
