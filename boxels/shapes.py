@@ -119,7 +119,8 @@ def local_aim_points(obj: ObjectSpec, inset: float = _INSET) -> np.ndarray:
 
     Box: its 8 corners; cylinder: :data:`RIM_POINTS` on each rim; mesh: its
     hull vertices (at most 24, spread by farthest-point thinning). Each is
-    moved ``inset`` towards the centre, so a ray to it surely reaches the shape.
+    moved ``inset`` towards the centre (a mesh's: its vertices' mean), so a
+    ray to it surely reaches the shape.
     """
     half = np.asarray(obj.size) / 2.0
     if obj.shape == "cylinder":
@@ -133,8 +134,10 @@ def local_aim_points(obj: ObjectSpec, inset: float = _INSET) -> np.ndarray:
         pts = _thin(verts, _MAX_MESH_AIMS)
     else:
         pts = CORNER_SIGNS * half
-    norm = np.linalg.norm(pts, axis=1, keepdims=True)
-    return pts - inset * pts / np.where(norm > 0, norm, 1.0)
+    # towards an interior point (a wedge's box centre lies on its slope): the vertices' mean
+    towards = pts - pts.mean(axis=0) if obj.shape == "mesh" else pts
+    norm = np.linalg.norm(towards, axis=1, keepdims=True)
+    return pts - inset * towards / np.where(norm > 0, norm, 1.0)
 
 
 def _thin(points: np.ndarray, k: int) -> np.ndarray:

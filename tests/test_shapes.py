@@ -1,0 +1,219 @@
+"""Object shapes (issue 15): the mesh catalogue, true-shape geometry, both engines, perception."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from boxels import shapes
+from boxels.boxel import BoxelKind
+from boxels.meshes import mesh_catalogue, resolve_mesh
+from boxels.partition import build_partition
+from boxels.scene import ObjectSpec, SceneSpec
+from sim.engines.mujoco import MujocoBackend
+from sim.engines.pybullet import PyBulletBackend
+from sim.perception.oracle import detect, detections_scene
+from sim.scenes import DEFAULT_CAMERA, DEFAULT_WORKSPACE, generate_scene, is_hidden
+
+CATALOGUE = (
+    "bottle",
+    "chamfered_block",
+    "cup",
+    "dome",
+    "hex_prism",
+    "oct_prism",
+    "pent_prism",
+    "tapered_block",
+    "wedge",
+)
+ENGINES = {"mujoco": MujocoBackend, "pybullet": PyBulletBackend}
+
+
+def _scene(objects) -> SceneSpec:
+    return SceneSpec(DEFAULT_WORKSPACE, 0.0, (DEFAULT_CAMERA,), tuple(objects))
+
+
+def _on_table(name, size, xy, yaw=0.0, **shape) -> ObjectSpec:
+    return ObjectSpec(name, size, (xy[0], xy[1], size[2] / 2), yaw, **shape)
+
+
+# a row of every shape: cylinder, every catalogue mesh, boxes of 1:3 footprint 3 and 20 cm tall
+SHAPED = [
+    _on_table("cyl", (0.06, 0.06, 0.1), (0.40, -0.30), 0.3, shape="cylinder"),
+    _on_table("thin", (0.05, 0.05, 0.08), (0.40, -0.18), shape="cylinder", radius=0.02),
+    *[
+        _on_table(name, (0.07, 0.06, 0.08), (0.52 + 0.12 * (i // 5), -0.30 + 0.12 * (i % 5)), 0.4 * i, shape="mesh", mesh=name)
+        for i, name in enumerate(CATALOGUE)
+    ],
+    _on_table("flat", (0.12, 0.04, 0.03), (0.40, 0.06), 0.7),
+    _on_table("tall", (0.04, 0.12, 0.20), (0.40, 0.22), -0.5),
+]  # fmt: skip
+
+
+def test_the_catalogue_is_convex_in_the_unit_box_and_scales_to_any_size():
+    assert mesh_catalogue() == CATALOGUE
+    for name in CATALOGUE:
+        verts, faces = shapes.unit_mesh(name)
+        assert verts.min(axis=0) == pytest.approx([-0.5] * 3)
+        assert verts.max(axis=0) == pytest.approx([0.5] * 3)
+        obj = _on_table("m", (0.07, 0.05, 0.09), (0.5, 0.0), shape="mesh", mesh=name)
+        local, _ = shapes.local_mesh(obj)
+        assert np.ptp(local, axis=0) == pytest.approx(obj.size)
+        planes = shapes._planes(obj)
+        assert np.all(local @ planes[:, :3].T + planes[:, 3] <= 1e-9)  # convex: on every side
+        # outward triangles: the divergence theorem gives the hull's volume
+        a, b, c = local[faces[:, 0]], local[faces[:, 1]], local[faces[:, 2]]
+        volume = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6
+        assert volume == pytest.approx(shapes.shape_volume(obj), rel=1e-9)
+    assert resolve_mesh(str(resolve_mesh("cup"))) == resolve_mesh("cup")  # a path works too
+    assert resolve_mesh("cup.stl") is None
+
+
+@pytest.mark.parametrize("obj", [*SHAPED[:11], SHAPED[-1]], ids=lambda o: o.name)
+def test_entry_fractions_enter_the_true_shape_and_misses_miss_it(obj):
+    rng = np.random.default_rng(1)
+    centre, size = np.asarray(obj.pos), np.asarray(obj.size)
+    origins = np.asarray(DEFAULT_CAMERA.pos) + rng.normal(0, 0.05, (200, 3))
+    ends = centre + (rng.random((200, 3)) - 0.5) * size * 1.6
+    frac = shapes.entry_fractions(obj, origins, ends)
+    hit = np.isfinite(frac)
+    assert 40 < hit.sum() < 190
+
+    def inside_at(t, rows):
+        p = origins[rows] + t[:, None] * (ends[rows] - origins[rows]) - centre
+        return _inside_local(obj, p @ shapes.yaw_matrix(obj.yaw))
+
+    rows = np.flatnonzero(hit)
+    assert inside_at(frac[rows] + 1e-6, rows).all()  # just past the entry: inside
+    assert not inside_at(frac[rows] - 1e-6, rows).any()  # just before it: outside
+    t = np.linspace(0.0, 1.0, 801)
+    misses = np.flatnonzero(~hit)
+    assert not inside_at(np.tile(t, len(misses)), np.repeat(misses, len(t))).any()
+
+
+def _inside_local(obj, p):
+    half = np.asarray(obj.size) / 2
+    if obj.shape == "cylinder":
+        return (np.hypot(p[:, 0], p[:, 1]) <= obj.radius) & (np.abs(p[:, 2]) <= half[2])
+    if obj.shape == "mesh":
+        planes = shapes._planes(obj)
+        return np.all(p @ planes[:, :3].T + planes[:, 3] <= 0, axis=1)
+    return np.all(np.abs(p) <= half, axis=1)
+
+
+def test_aim_points_lie_inside_the_true_shape():
+    for obj in SHAPED:
+        aims = shapes.local_aim_points(obj)
+        if obj.shape == "mesh":
+            assert len(aims) == min(24, len(shapes.local_mesh(obj)[0]))
+        else:
+            assert len(aims) == {"box": 8, "cylinder": 24}[obj.shape]
+        assert _inside_local(obj, aims).all(), obj.name
+
+
+@pytest.mark.parametrize("engine", sorted(ENGINES))
+def test_every_shape_loads_rests_at_its_size_weighs_its_volume_and_renders(engine):
+    scene = _scene(SHAPED)
+    with ENGINES[engine](scene) as backend:
+        backend.settle(1.0)
+        for obj in SHAPED:
+            pos, quat = backend.object_pose(obj.name)
+            assert pos == pytest.approx(obj.pos, abs=1.5e-3), obj.name  # rests at its bbox centre
+            assert abs(quat[3] - math.sin(obj.yaw / 2)) < 2e-3, obj.name  # still upright, same yaw
+        if engine == "mujoco":
+            for obj in SHAPED:
+                mass = backend.model.body_mass[backend.model.body(obj.name).id]
+                assert mass == pytest.approx(600.0 * shapes.shape_volume(obj), rel=1e-6)
+        else:
+            for obj in SHAPED:
+                mass = backend._pb.getDynamicsInfo(backend._objects[obj.name], -1)[0]
+                assert mass == pytest.approx(600.0 * shapes.shape_volume(obj), rel=1e-6)
+        images = backend.render("front")
+        truth = _first_hits(scene)
+        for i, obj in enumerate(SHAPED):
+            drawn = images.segmentation == i
+            expected = truth == i
+            assert expected.sum() > 30, obj.name
+            agree = (drawn & expected).sum() / max(drawn.sum(), expected.sum())
+            assert agree > 0.8, (obj.name, agree)  # TinyRenderer tessellates cylinders
+
+
+def _first_hits(scene: SceneSpec) -> np.ndarray:
+    """Which object each pixel's ray meets first, by the exact true-shape test (-1: none)."""
+    cam = scene.cameras[0]
+    right, up, forward = cam.frame()
+    tx, ty = cam.tan_half_fov
+    u = (2 * (np.arange(cam.width) + 0.5) / cam.width - 1) * tx
+    v = (1 - 2 * (np.arange(cam.height) + 0.5) / cam.height) * ty
+    uu, vv = np.meshgrid(u, v)
+    dirs = (uu[..., None] * right + vv[..., None] * up + forward).reshape(-1, 3)
+    origins = np.repeat(np.asarray(cam.pos)[None], len(dirs), axis=0)
+    ends = origins + 3.0 * dirs
+    table = np.where(dirs[:, 2] < 0, (scene.table_height - cam.pos[2]) / (3.0 * dirs[:, 2]), np.inf)
+    fr = np.stack([shapes.entry_fractions(o, origins, ends) for o in scene.objects] + [table])
+    first = np.argmin(fr, axis=0)
+    first[first == len(scene.objects)] = -1
+    first[~np.isfinite(fr.min(axis=0))] = -1
+    return first.reshape(cam.height, cam.width)
+
+
+@pytest.mark.parametrize("engine", sorted(ENGINES))
+def test_oracle_aims_at_the_true_surface_and_reports_bbox_and_shape(engine):
+    # a cylinder whose bounding-box corners peek out beside an occluder, but whose
+    # true surface is hidden behind it, is not detected; the occluder is, with its shape
+    occ = _on_table("occ", (0.07, 0.07, 0.1), (0.55, 0.0), shape="cylinder")
+    scene = _scene([occ])
+    cam = np.asarray(DEFAULT_CAMERA.pos)
+    u = np.asarray(occ.pos[:2]) - cam[:2]
+    u /= np.linalg.norm(u)
+    xy = np.asarray(occ.pos[:2]) + u * 0.075
+    size = (0.066, 0.066, 0.05)
+    hid = _on_table("hid", size, tuple(xy), math.pi / 4, shape="cylinder", radius=0.033)
+    scene = _scene([occ, hid])
+    assert is_hidden(hid, [occ], scene.cameras)
+    as_box = _on_table("hid", size, tuple(xy), math.pi / 4)  # its corners stick out
+    assert not is_hidden(as_box, [occ], scene.cameras)
+    with ENGINES[engine](scene) as backend:
+        found = detect(backend)
+        assert [d.name for d in found] == ["occ"]
+        assert (found[0].shape, found[0].radius, found[0].size) == ("cylinder", 0.035, occ.size)
+        spec = detections_scene(backend).objects[0]
+        assert (spec.shape, spec.radius) == ("cylinder", 0.035)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_shadows_of_mixed_shapes_hold_every_point_hidden_behind_or_inside_them(seed):
+    scene = generate_scene("holding", 4, seed, family="mixed")
+    with MujocoBackend(scene) as backend:
+        seen = detections_scene(backend)
+    assert {o.name for o in seen.objects} == {o.name for o in scene.objects if not o.hidden}
+    part = build_partition(seen)
+    rng = np.random.default_rng(seed)
+    cam = np.asarray(DEFAULT_CAMERA.pos)
+    pts = []
+    for o in seen.objects:  # rays from the camera through the true shape, and beyond it
+        inner = shapes.aim_points(o, inset=0.0)
+        w = rng.dirichlet(np.ones(len(inner)), 600)
+        q = w @ inner  # points inside the (convex) shape
+        pts += [q, cam + (1 + 2 * rng.random((600, 1))) * (q - cam)]
+    pts = np.vstack(pts)
+    ws = seen.workspace
+    pts = pts[np.all((pts >= ws.lo) & (pts <= ws.hi), axis=1) & (pts[:, 2] > 0)]
+    hidden = np.zeros(len(pts), bool)
+    for o in seen.objects:
+        frac = shapes.entry_fractions(o, np.repeat(cam[None], len(pts), axis=0), pts)
+        hidden |= np.isfinite(frac)
+    assert hidden.sum() > 1000
+    boxes = [b for b in part.boxels if b.kind in (BoxelKind.SHADOW, BoxelKind.OBJECT)]
+    lo = np.array([b.lo for b in boxes])
+    hi = np.array([b.hi for b in boxes])
+    h = pts[hidden]
+    inside = (h[:, None] >= lo[None] - 1e-12) & (h[:, None] <= hi[None] + 1e-12)
+    assert inside.all(axis=2).any(axis=1).all()
+    for o in scene.objects:  # and the hidden objects' true surfaces lie in them
+        if o.hidden:  # (an object boxel is a turned occluder's AABB: it may hold some)
+            a = shapes.aim_points(o)
+            inside = (a[:, None] >= lo[None] - 1e-12) & (a[:, None] <= hi[None] + 1e-12)
+            assert inside.all(axis=2).any(axis=1).all(), o.name
