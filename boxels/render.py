@@ -3,7 +3,8 @@
 Colours follow the thesis's figures: OBJECT boxels red, SHADOW boxels grey,
 FREE_SPACE boxels cyan wireframes. Objects flagged ``hidden`` in the scene
 (ground truth the partition did not get) are drawn in blue, so one can see
-that they lie inside shadows.
+that they lie inside shadows. Objects are drawn in their true shape (a
+cylinder's circle and rims, a mesh's hull edges; ``boxels.shapes.outline``).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from boxels import shapes
 from boxels.boxel import BoxelKind
 from boxels.geometry import AABB
 from boxels.partition import Partition
@@ -76,6 +78,8 @@ def _project_segments(cam: CameraSpec, segs: np.ndarray, near: float = 1e-3) -> 
 
 
 def _footprint(o: ObjectSpec) -> np.ndarray:
+    if o.shape != "box":  # a cylinder's circle, a mesh's hull from above
+        return shapes.footprint(o)
     c = o.corners()
     bottom = c[c[:, 2] <= o.pos[2]]
     centre = bottom[:, :2].mean(axis=0)
@@ -173,9 +177,7 @@ def render_partition(
         for seg in _project_segments(cam, box_edges(b.box)):
             ax_cam.plot(seg[:, 0], seg[:, 1], color=colour, lw=lw)
     for o in scene.objects:
-        c = o.corners()
-        segs = np.array([[c[a], c[b]] for a, b in _EDGES])
-        for seg in _project_segments(cam, segs):
+        for seg in _project_segments(cam, shapes.outline(o)):
             ax_cam.plot(
                 seg[:, 0],
                 seg[:, 1],

@@ -227,3 +227,54 @@ def _planes_range(o, d, planes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     far = np.min(np.where(leaving, t, np.inf), axis=1)
     parallel_out = np.any((den == 0) & (num > 0), axis=1)
     return np.where(parallel_out, np.inf, near), far
+
+
+# --- outlines for pictures -------------------------------------------------------
+
+
+def outline(obj: ObjectSpec, pos=None, rot=None) -> np.ndarray:
+    """Segments (k, 2, 3) [m] that draw the true shape: a box's 12 edges, a cylinder's
+    rims and 4 sides, a mesh's feature edges (where its faces meet at an angle)."""
+    half = np.asarray(obj.size) / 2.0
+    if obj.shape == "cylinder":
+        a = 2 * math.pi * np.arange(24) / 24
+        ring = np.column_stack([obj.radius * np.cos(a), obj.radius * np.sin(a)])
+        segs = []
+        for z in (-half[2], half[2]):
+            pts = np.column_stack([ring, np.full(24, z)])
+            segs += [[pts[i], pts[(i + 1) % 24]] for i in range(24)]
+        for i in range(0, 24, 6):
+            segs.append([[*ring[i], -half[2]], [*ring[i], half[2]]])
+        local = np.asarray(segs, float)
+    elif obj.shape == "mesh":
+        local = _feature_edges(*local_mesh(obj))
+    else:
+        corners = CORNER_SIGNS * half
+        pairs = [(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1]
+        local = np.array([[corners[a], corners[b]] for a, b in pairs])
+    p = np.asarray(obj.pos if pos is None else pos, float)
+    r = yaw_matrix(obj.yaw) if rot is None else np.asarray(rot, float)
+    return local @ r.T + p
+
+
+def _feature_edges(verts: np.ndarray, faces: np.ndarray, angle: float = 1e-3) -> np.ndarray:
+    normal = np.cross(
+        verts[faces[:, 1]] - verts[faces[:, 0]], verts[faces[:, 2]] - verts[faces[:, 0]]
+    )
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    sides: dict[tuple[int, int], list[int]] = {}
+    for f, tri in enumerate(faces):
+        for i in range(3):
+            a, b = int(tri[i]), int(tri[(i + 1) % 3])
+            sides.setdefault((min(a, b), max(a, b)), []).append(f)
+    keep = [
+        e for e, fs in sides.items() if len(fs) != 2 or normal[fs[0]] @ normal[fs[1]] < 1 - angle
+    ]
+    return np.array([[verts[a], verts[b]] for a, b in sorted(keep)])
+
+
+def footprint(obj: ObjectSpec) -> np.ndarray:
+    """The true shape's outline seen from above, a convex polygon (m, 2) [m], counter-clockwise."""
+    pts = outline(obj)[:, 0, :2]
+    hull = ConvexHull(pts)
+    return pts[hull.vertices]

@@ -51,7 +51,7 @@ def _partition_boxes(scene_seen: SceneSpec, strategy: str):
 
 
 def _draw_boxes(ax, cam: CameraSpec, boxes, scene: SceneSpec) -> None:
-    from boxels.geometry import AABB
+    from boxels import shapes
     from boxels.render import _project_segments, box_edges
 
     order = {"free_space": 0, "shadow": 1, "object": 2}
@@ -61,9 +61,8 @@ def _draw_boxes(ax, cam: CameraSpec, boxes, scene: SceneSpec) -> None:
         for seg in _project_segments(cam, box_edges(box)):
             ax.plot(seg[:, 0], seg[:, 1], color=_KIND_COLOURS[kind], lw=width, alpha=alpha)
     for o in scene.objects:
-        if o.hidden:
-            lo, hi = o.aabb()
-            for seg in _project_segments(cam, box_edges(AABB(tuple(lo), tuple(hi)))):
+        if o.hidden:  # the true shape's outline (boxels.shapes.outline)
+            for seg in _project_segments(cam, shapes.outline(o)):
                 ax.plot(seg[:, 0], seg[:, 1], color=_HIDDEN, lw=1.2, ls="--")
 
 
