@@ -217,3 +217,49 @@ def test_shadows_of_mixed_shapes_hold_every_point_hidden_behind_or_inside_them(s
             a = shapes.aim_points(o)
             inside = (a[:, None] >= lo[None] - 1e-12) & (a[:, None] <= hi[None] + 1e-12)
             assert inside.all(axis=2).any(axis=1).all(), o.name
+
+
+MIXED_CASES = [(g, 4, s) for g in ("holding", "find-and-tray-stack", "stack") for s in (0, 1)]
+
+
+@pytest.mark.parametrize("case", MIXED_CASES, ids=lambda c: f"{c[0]}-{c[2]}")
+def test_mixed_scenes_are_seeded_apart_graspable_and_hidden_by_true_shapes(case):
+    from sim.scenes import FAMILIES, difficulty_range
+    from sim.scenes.generator import _footprint_gap
+
+    assert list(FAMILIES) == ["thesis", "mixed"]
+    assert difficulty_range("mixed", case[0]) == difficulty_range("thesis", case[0])
+    scene = generate_scene(*case, family="mixed")
+    assert scene.to_json() == generate_scene(*case, family="mixed").to_json()
+    assert scene.to_json() != generate_scene(*case).to_json()
+    scene.check_overlaps()
+    movable = [o for o in scene.objects if o.movable]
+    assert all(min(o.size[:2]) <= 0.074 for o in movable)  # a face pair fits the fingers
+    assert all(o.pos[2] == pytest.approx(o.size[2] / 2) for o in scene.objects)
+    for i, a in enumerate(scene.objects):
+        for b in scene.objects[i + 1 :]:
+            assert _footprint_gap(a, b) > 0.0, (a.name, b.name)
+        others = [o for o in scene.objects if o.name != a.name]
+        assert is_hidden(a, others, scene.cameras) == a.hidden, a.name
+    if case[0] == "stack":
+        assert {o.shape for o in scene.objects} == {"box"}
+    else:
+        hidden = [o for o in scene.objects if o.hidden]
+        assert {o.shape for o in hidden} <= {"box", "cylinder"}
+        assert {o.role for o in hidden} <= {"hidden", "target"}
+
+
+def test_mixed_occluders_mix_boxes_of_any_aspect_cylinders_and_flat_topped_meshes():
+    from sim.scenes.mixed import OCCLUDER_MESHES
+
+    occluders = [
+        o
+        for s in range(6)
+        for o in generate_scene("holding", 6, s, family="mixed").objects
+        if o.role == "occluder"
+    ]
+    shapes_seen = {o.shape for o in occluders}
+    assert shapes_seen == {"box", "cylinder", "mesh"}
+    assert {o.mesh for o in occluders if o.shape == "mesh"} <= set(OCCLUDER_MESHES)
+    aspects = [max(o.size[:2]) / min(o.size[:2]) for o in occluders if o.shape == "box"]
+    assert min(aspects) < 1.5 and 2.2 < max(aspects) <= 3.0 + 1e-9
