@@ -263,3 +263,19 @@ def test_mixed_occluders_mix_boxes_of_any_aspect_cylinders_and_flat_topped_meshe
     assert {o.mesh for o in occluders if o.shape == "mesh"} <= set(OCCLUDER_MESHES)
     aspects = [max(o.size[:2]) / min(o.size[:2]) for o in occluders if o.shape == "box"]
     assert min(aspects) < 1.5 and 2.2 < max(aspects) <= 3.0 + 1e-9
+
+
+def test_boxes_of_any_aspect_and_every_shape_partition_truly_and_offer_top_grasps():
+    from partition_checks import check_conservative, check_true_partition
+
+    from planning.motion.grasps import sample_grasps
+
+    scene = _scene(SHAPED)
+    part = build_partition(scene)
+    check_true_partition(part, scene)
+    check_conservative(part, scene, n=3000)
+    for name, width in (("flat", 0.04), ("tall", 0.04), ("cyl", 0.06), ("hex_prism", 0.06)):
+        obj = next(o for o in SHAPED if o.name == name)
+        grasps = list(sample_grasps(obj))
+        assert grasps and grasps[0].width == pytest.approx(width), name
+        assert all(g.width <= 0.074 for g in grasps)
