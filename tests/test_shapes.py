@@ -279,3 +279,19 @@ def test_boxes_of_any_aspect_and_every_shape_partition_truly_and_offer_top_grasp
         grasps = list(sample_grasps(obj))
         assert grasps and grasps[0].width == pytest.approx(width), name
         assert all(g.width <= 0.074 for g in grasps)
+
+
+def test_a_toppled_object_is_believed_as_a_box_that_holds_it():
+    from sim.perception.oracle import Detection
+
+    half_turn = (math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0)  # 90 deg about x
+    lying = Detection("c", (0.06, 0.06, 0.1), (0.5, 0.0, 0.03), half_turn, 0.0, 8, shape="cylinder", radius=0.03)  # fmt: skip
+    spec = lying.to_object_spec()
+    assert (spec.shape, spec.radius, spec.mesh) == ("box", None, None)
+    assert spec.size == pytest.approx((0.06, 0.1, 0.06))
+    assert spec.yaw == pytest.approx(0.0)
+    lean = (math.cos(math.pi / 8), math.sin(math.pi / 8), 0.0, 0.0)  # 45 deg about x
+    spec = Detection("b", (0.05, 0.05, 0.05), (0.5, 0.0, 0.035), lean, 0.0, 8).to_object_spec()
+    assert spec.size == pytest.approx((0.05, 0.05 * math.sqrt(2), 0.05 * math.sqrt(2)))
+    upright = Detection("u", (0.05, 0.04, 0.03), (0.5, 0.0, 0.015), (1.0, 0, 0, 0), 0.0, 8, shape="mesh", mesh="cup")  # fmt: skip
+    assert upright.to_object_spec() == ObjectSpec("u", (0.05, 0.04, 0.03), (0.5, 0.0, 0.015), shape="mesh", mesh="cup")  # fmt: skip

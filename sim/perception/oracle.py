@@ -49,6 +49,7 @@ __all__ = [
 
 FOUND, EMPTY, REVEALED, BLOCKED, OCCUPIED = "found", "empty", "revealed", "blocked", "occupied"
 _CORNER_INSET = 1e-3  # [m]
+_UPRIGHT_COS = math.cos(math.radians(10.0))  # a body axis this close to vertical stands upright
 
 
 class PerceptionError(SimError, ValueError):
@@ -88,17 +89,36 @@ class Detection:
     mesh: str | None = None
 
     def to_object_spec(self) -> ObjectSpec:
-        """As a scene object (role ``cube``/``tray``; ground-truth roles are not perceived)."""
+        """As a scene object (role ``cube``/``tray``; ground-truth roles are not perceived).
+
+        A scene object turns about z only, so a toppled object is reported by
+        a box that holds it: resting on another face (a body axis within 10
+        deg of vertical), the box with its extents permuted (a fallen cylinder
+        or mesh becomes that box); leaning, its axis-aligned bounding box.
+        """
+        size, yaw, shape = self.size, self.yaw, self.shape
+        rot = quat_to_matrix(self.quat)
+        k = int(np.argmax(np.abs(rot[2])))
+        if k != 2 or abs(rot[2, 2]) < _UPRIGHT_COS:
+            shape = "box"
+            if abs(rot[2, k]) >= _UPRIGHT_COS:  # on another face: that axis is its height
+                i, j = (a for a in range(3) if a != k)
+                size = (self.size[i], self.size[j], self.size[k])
+                yaw = _quantize(math.atan2(rot[1, i], rot[0, i]))
+            else:
+                lo, hi = self.aabb()
+                size, yaw = tuple(float(v) for v in hi - lo), 0.0
+        upright = shape == self.shape
         return ObjectSpec(
             name=self.name,
-            size=self.size,
+            size=size,
             pos=self.pos,
-            yaw=self.yaw,
+            yaw=yaw,
             movable=self.movable,
             role="cube" if self.movable else "tray",
-            shape=self.shape,
-            radius=self.radius,
-            mesh=self.mesh,
+            shape=shape,
+            radius=self.radius if upright else None,
+            mesh=self.mesh if upright else None,
         )
 
     def aabb(self) -> tuple[np.ndarray, np.ndarray]:
