@@ -78,6 +78,8 @@ class ObjectBelief:
         is_tray: whether it is the tray (a support, never picked).
         boxel: id of its OBJECT boxel in the current partition; None while
             hidden, held, or stacked (a stacked object's boxel is itself).
+        shape: ``box``, ``cylinder`` or ``mesh`` as perceived (``size`` is its
+            bounding box either way); radius and mesh as in ``boxels.scene.ObjectSpec``.
     """
 
     name: str
@@ -87,6 +89,9 @@ class ObjectBelief:
     movable: bool = True
     is_tray: bool = False
     boxel: str | None = None
+    shape: str = "box"
+    radius: float | None = None
+    mesh: str | None = None
 
     @property
     def pose_known(self) -> bool:
@@ -101,6 +106,9 @@ class ObjectBelief:
             "movable": self.movable,
             "is_tray": self.is_tray,
             "boxel": self.boxel,
+            "shape": self.shape,
+            "radius": self.radius,
+            "mesh": self.mesh,
         }
 
     @classmethod
@@ -114,6 +122,9 @@ class ObjectBelief:
             movable=bool(d.get("movable", True)),
             is_tray=bool(d.get("is_tray", False)),
             boxel=d.get("boxel"),
+            shape=str(d.get("shape", "box")),
+            radius=None if d.get("radius") is None else float(d["radius"]),
+            mesh=d.get("mesh"),
         )
 
 
@@ -243,6 +254,9 @@ class Belief:
                 yaw=float(spec.yaw),
                 movable=bool(spec.movable) and spec.role != "tray",
                 is_tray=spec.role == "tray",
+                shape=getattr(spec, "shape", "box"),
+                radius=getattr(spec, "radius", None),
+                mesh=getattr(spec, "mesh", None),
             )
         for name, size in (hidden or {}).items():
             if name in objects:

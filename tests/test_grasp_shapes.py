@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,9 +118,12 @@ def test_a_fat_cylinder_has_no_grasp():
     assert list(sample_grasps(fat)) == []
 
 
-def _mesh_object(size=(0.05, 0.04, 0.07)):
-    obj = ObjectSpec("m", size, (0.5, 0.05, size[2] / 2), 0.2, shape="mesh", mesh="prism")
+def _mesh_object(size=(0.05, 0.04, 0.07), folder=None):
+    """A box-shaped mesh object, its mesh written as an .obj file (a user's own mesh)."""
     mesh = trimesh.creation.box(extents=size)
+    path = Path(folder or tempfile.mkdtemp()) / "prism.obj"
+    mesh.export(path)
+    obj = ObjectSpec("m", size, (0.5, 0.05, size[2] / 2), 0.2, shape="mesh", mesh=str(path))
     return obj, mesh
 
 
@@ -150,7 +155,10 @@ def test_friction_cone_rejects_a_wedge():
     assert all(abs(g.closing[1]) == pytest.approx(1.0, abs=1e-6) for g in tight)
 
 
-def test_a_mesh_object_needs_its_mesh():
-    obj, _ = _mesh_object()
-    with pytest.raises(GraspError, match="mesh object 'm' \\('prism'\\) has no mesh to grasp: "):
+def test_a_mesh_object_needs_its_mesh(tmp_path):
+    obj, _ = _mesh_object(folder=tmp_path)
+    Path(obj.mesh).unlink()  # the file went away after the scene was read
+    with pytest.raises(
+        GraspError, match="mesh object 'm' \\('.*prism.obj'\\) has no mesh to grasp: "
+    ):
         next(sample_grasps(obj))

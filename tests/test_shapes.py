@@ -227,7 +227,7 @@ def test_mixed_scenes_are_seeded_apart_graspable_and_hidden_by_true_shapes(case)
     from sim.scenes import FAMILIES, difficulty_range
     from sim.scenes.generator import _footprint_gap
 
-    assert list(FAMILIES) == ["thesis", "mixed"]
+    assert {"thesis", "mixed"} <= set(FAMILIES)
     assert difficulty_range("mixed", case[0]) == difficulty_range("thesis", case[0])
     scene = generate_scene(*case, family="mixed")
     assert scene.to_json() == generate_scene(*case, family="mixed").to_json()
@@ -274,11 +274,16 @@ def test_boxes_of_any_aspect_and_every_shape_partition_truly_and_offer_top_grasp
     part = build_partition(scene)
     check_true_partition(part, scene)
     check_conservative(part, scene, n=3000)
-    for name, width in (("flat", 0.04), ("tall", 0.04), ("cyl", 0.06), ("hex_prism", 0.06)):
+    for name, width in (("flat", 0.04), ("tall", 0.04), ("cyl", 0.06)):
         obj = next(o for o in SHAPED if o.name == name)
         grasps = list(sample_grasps(obj))
         assert grasps and grasps[0].width == pytest.approx(width), name
         assert all(g.width <= 0.074 for g in grasps)
+    # a mesh is grasped antipodally, across two faces of the hull, not across its bounding box
+    hexagon = next(o for o in SHAPED if o.name == "hex_prism")
+    grasps = list(sample_grasps(hexagon))
+    assert grasps and grasps[0].kind == "antipodal"
+    assert grasps[0].width < 0.06 and all(g.width <= 0.074 for g in grasps)
 
 
 def test_a_toppled_object_is_believed_as_a_box_that_holds_it():

@@ -140,6 +140,9 @@ class PlanningScene:
                 ob.yaw,
                 movable=ob.movable,
                 role="tray" if ob.is_tray else "cube",
+                shape=ob.shape,
+                radius=ob.radius,
+                mesh=ob.mesh,
             )
         self.ik = ik or ArmIK(config=ik_config)
         table = belief.partition.table_height
