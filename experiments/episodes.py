@@ -53,8 +53,8 @@ VARIANTS = ("semantic", "semantic+mbs0.05", "uniform")
 BACKEND_NAMES: tuple[str, ...] = BACKENDS
 
 
-#: Perceptions an episode can run with.
-PERCEPTIONS = ("oracle", "depth")
+#: Perceptions an episode can run with (``clairvoyant``: the true scene, the stress baseline).
+PERCEPTIONS = ("oracle", "depth", "clairvoyant")
 #: Default depth noise [m at 1 m] of ``--perception depth``: the sensor model's.
 DEFAULT_NOISE = SensorModel().sigma0
 
@@ -90,8 +90,10 @@ class EpisodeConfig:
         backend: physics engine, ``mujoco`` or ``pybullet``.
         family: scene family (:data:`sim.scenes.FAMILIES`; ``thesis`` is the
             thesis's table).
-        perception: ``oracle`` (ray casts at the true poses, the thesis's) or
-            ``depth`` (rendered depth and colour images, no simulator names).
+        perception: ``oracle`` (ray casts at the true poses, the thesis's),
+            ``depth`` (rendered depth and colour images, no simulator names) or
+            ``clairvoyant`` (every object at its true pose, no shadows: the
+            stress protocol's baseline, :mod:`sim.perception.clairvoyant`).
         noise: depth noise sigma at 1 m [m] for ``depth`` (0 = clean images).
         export_pddl: directory where the domain, every problem and every plan
             are written as PDDL; None = not written.
@@ -180,6 +182,10 @@ def _world(config: EpisodeConfig, backend: Any, scene: Any) -> Any:
         return DepthSimWorld(backend, scene.cameras, perception)
     from sim.world import SimWorld
 
+    if config.perception == "clairvoyant":
+        from sim.perception.clairvoyant import ClairvoyantPerception
+
+        return SimWorld(backend, scene.cameras, ClairvoyantPerception(backend))
     return SimWorld(backend, scene.cameras)
 
 

@@ -109,6 +109,11 @@ class SimWorld:
         self.cameras = tuple(cameras)
         self.perception = perception or OraclePerception(backend, self.cameras)
 
+    @property
+    def sees_everything(self) -> bool:
+        """True when the perception sees all of the world (the clairvoyant baseline)."""
+        return getattr(self.perception, "sees_everything", False) is True
+
     # -- perception --------------------------------------------------------------
     def detect(self) -> list[ObjectSpec]:
         """Objects some camera sees now, at their measured poses."""

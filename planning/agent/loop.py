@@ -59,7 +59,7 @@ from boxels.scene import SceneSpec
 from boxels.settings import PartitionSettings
 from planning.agent.model import WorldModel
 from planning.agent.report import AgentReport, ExitReason, ReplanReason
-from planning.agent.world import ActionOutcome, SenseStatus, World
+from planning.agent.world import ActionOutcome, SenseStatus, World, sees_everything
 from planning.errors import PlanningError
 from planning.motion.ik import ArmIK, IKConfig
 from planning.motion.kinematics import descent, lift_path
@@ -176,7 +176,9 @@ class SensePlanActAgent:
                 self.goal_spec,
             )
         self.config = config or AgentConfig()
-        self.model = WorldModel(scene, self.config.partition)
+        self.model = WorldModel(
+            scene, self.config.partition, sees_everything=sees_everything(world)
+        )
         self.on_step = on_step
         self.report = AgentReport()
         #: counted senses per region box ((lo, hi) rounded to 1 mm)

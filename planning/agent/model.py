@@ -70,10 +70,20 @@ class WorldModel:
         frame: the scene without its objects (workspace, table, cameras, goal).
         settings: how partitions are built (carried unchanged to the octree);
             default ``PartitionSettings()`` (semantic, automatic leaf).
+        sees_everything: the world's perception sees all space (a clairvoyant
+            baseline, ``planning.agent.world.sees_everything``): partitions
+            then have no shadows.
     """
 
-    def __init__(self, frame: SceneSpec, settings: PartitionSettings | None = None):
+    def __init__(
+        self,
+        frame: SceneSpec,
+        settings: PartitionSettings | None = None,
+        *,
+        sees_everything: bool = False,
+    ):
         self.frame = frame.with_objects([])
+        self.sees_everything = sees_everything
         settings = settings or PartitionSettings()
         self.settings = settings
         # what objects occupy or hide is always measured on the semantic partition
@@ -144,7 +154,10 @@ class WorldModel:
         self._partition_key = None
 
     def _partition(self, scene: SceneSpec, settings: PartitionSettings) -> Partition:
-        return build_partition(scene, settings=settings)
+        # nothing is hidden from a perception that sees everything: no shadows
+        return build_partition(
+            scene, settings=settings, hidden=[] if self.sees_everything else None
+        )
 
     def refresh(self) -> str | None:
         """Re-partition if stale, then rebuild the belief from what is known now.

@@ -36,6 +36,7 @@ __all__ = [
     "Executor",
     "GoalCheck",
     "World",
+    "sees_everything",
 ]
 
 
@@ -176,3 +177,13 @@ class GoalCheck(Protocol):
 @runtime_checkable
 class World(Perception, Executor, GoalCheck, Protocol):
     """Everything the sense-plan-act loop asks of a world."""
+
+
+def sees_everything(world: object) -> bool:
+    """Whether ``world`` declares ``sees_everything = True``: its perception hides nothing.
+
+    Only a clairvoyant baseline (the true scene, hidden objects included)
+    declares it; the agent then partitions without shadows. A world that
+    does not declare it is treated as seeing only what its cameras see.
+    """
+    return getattr(world, "sees_everything", False) is True
