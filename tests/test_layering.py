@@ -22,6 +22,7 @@ CLI_MODULES = {
     "experiments.episode",
     "experiments.headline",
     "experiments.sweep",
+    "experiments.stress",
     "experiments.backends",
     "experiments.bench.__main__",
     "experiments.bench.components",
