@@ -354,7 +354,7 @@ def build_stress_report(
     ]
     lines += [f"![{f.stem}]({os.path.relpath(f, out_dir)})" for f in figures]
     data = {
-        "source": str(source),
+        "source": source.name,
         "threshold": threshold,
         "records": len(records),
         "corrupt_lines": [str(c) for c in loaded.corrupt],

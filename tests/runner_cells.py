@@ -95,3 +95,12 @@ def temp_making_sleeper_cell(cell: dict[str, Any]) -> dict[str, Any]:
     Path(cell["arm"]).write_text("\n".join(made))
     time.sleep(30)
     return {}
+
+
+def ladder_cell(cell: dict[str, Any]) -> dict[str, Any]:
+    """record_cell's record, succeeding when seed + difficulty < 3 (success falls as a ladder climbs)."""
+    record = record_cell(cell)
+    record["success"] = cell["seed"] + cell["difficulty"] < 3
+    record["exit_reason"] = "success" if record["success"] else "no_plan_found"
+    record["family"] = cell["family"]
+    return record
