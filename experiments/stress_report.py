@@ -215,22 +215,17 @@ def figure_family(family: str, rows: Sequence[StepRow], threshold: float, path: 
         ax_s.plot(
             xs, [100 * r.success_rate for r in steps], "o-", color=colour, label=f"{goal} (n={n})"
         )
-        timed = [(r.difficulty, r.mean_planning_time_s, r.p90_planning_time_s) for r in steps]
-        timed = [t for t in timed if t[1] is not None]
-        if timed:
+        timed = [r for r in steps if r.mean_planning_time_s is not None]
+        for kind, style in (("mean", "o-"), ("p90", "--")):
             ax_t.plot(
-                [d for d, _, _ in timed],
-                [m for _, m, _ in timed],
-                "o-",
+                [r.difficulty for r in timed],
+                [
+                    r.mean_planning_time_s if kind == "mean" else r.p90_planning_time_s
+                    for r in timed
+                ],
+                style,
                 color=colour,
-                label=f"{goal} mean",
-            )
-            ax_t.plot(
-                [d for d, _, _ in timed],
-                [p for _, _, p in timed],
-                "--",
-                color=colour,
-                label=f"{goal} p90",
+                label=f"{goal} {kind}",
             )
     ax_s.axhline(
         100 * threshold, color="0.5", lw=1, ls=":", label=f"threshold {100 * threshold:g} %"

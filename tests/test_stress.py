@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import pytest
 
@@ -22,8 +19,6 @@ from experiments.price import (
 from experiments.results import load_results
 from experiments.stress_report import build_stress_report, fit_exponent, step_rows
 
-TESTS_DIR = Path(__file__).resolve().parent
-ROOT = TESTS_DIR.parent
 HOLDING = Ladder("thesis", "holding", 1, 6)
 
 
@@ -34,18 +29,6 @@ def _main(capsys, *args: str) -> subprocess.CompletedProcess:
     code = main(list(args))
     captured = capsys.readouterr()
     return subprocess.CompletedProcess(args, code, captured.out, captured.err)
-
-
-def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(TESTS_DIR)]))
-    return subprocess.run(
-        [sys.executable, "-m", "experiments.stress", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=env,
-        cwd=ROOT,
-    )
 
 
 # --- ladder logic ------------------------------------------------------------------------
@@ -335,23 +318,24 @@ def test_the_report_survives_corrupt_lines_and_says_so(tmp_path):
     assert (tmp_path / "figures" / "stress_thesis.png").stat().st_size > 2000
 
 
-def test_the_report_of_no_records_is_written_and_says_so(tmp_path):
+def test_the_report_of_no_records_is_written_and_says_so(capsys, tmp_path):
     files = build_stress_report(tmp_path)
     text = files.report.read_text()
     assert files.records == 0 and "**No valid record to report**" in text
     assert "No ladder has records." in text and "No family has records." in text
-    assert _run("--report-only", str(tmp_path)).returncode == 1
+    assert _main(capsys, "--report-only", str(tmp_path)).returncode == 1
 
 
 # --- end to end -----------------------------------------------------------------------------
 
 
 @pytest.mark.slow
-def test_a_real_stress_run_records_both_runs_and_their_price(tmp_path):
+def test_a_real_stress_run_records_both_runs_and_their_price(capsys, tmp_path):
     out = tmp_path / "real"
-    done = _run(
+    done = _main(
+        capsys,
         "--families", "thesis", "--goals", "holding", "--seeds", "1", "--max-difficulty", "2",
-        "--budget", "60", "--workers", "1", "--out", str(out), "--no-progress", timeout=300,
+        "--budget", "60", "--workers", "1", "--out", str(out), "--no-progress",
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     records = load_results(out).records
