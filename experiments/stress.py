@@ -24,7 +24,7 @@ Examples::
     python -m experiments.stress --families thesis --goals holding --seeds 4 --workers 1
     python -m experiments.stress --families thesis --seeds 30 --budget 1800 --ray auto
     python -m experiments.stress --resume            # continue an interrupted run
-    python -m experiments.stress --report-only out/stress
+    python -m experiments.stress_report out/stress   # rebuild the report
 """
 
 from __future__ import annotations
@@ -50,10 +50,9 @@ from experiments.cli_args import (
 from experiments.episodes import BACKEND_NAMES, GOALS, difficulty_range
 from experiments.errors import ExperimentError
 from experiments.ladder import STRESS, Ladder, LadderResult, run_ladders
-from experiments.report import ReportError
 from experiments.results import Cell, load_results
 from experiments.runner import RunSummary
-from experiments.stress_report import DEFAULT_THRESHOLD, build_stress_report
+from experiments.stress_report import DEFAULT_THRESHOLD, build_stress_report, check_threshold
 from sim.scenes import FAMILIES
 
 DEFAULT_SEEDS = 8
@@ -112,17 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco", help="physics backend")
     add_runner_flags(p, DEFAULT_OUT, STRESS.spec)
     p.add_argument("--dry-run", action="store_true", help="list the ladders and exit")
-    p.add_argument(
-        "--report-only", metavar="OUT", default=None, help="only rebuild the report of OUT"
-    )
     return p
-
-
-def check_threshold(threshold: float) -> float:
-    """``--threshold`` as given, when it is a success rate in (0, 1]."""
-    if not (0 < threshold <= 1):
-        raise FlagError("--threshold", threshold, "a success rate in (0, 1], e.g. 0.5")
-    return threshold
 
 
 def ladders_from_args(args: argparse.Namespace) -> list[Ladder]:
@@ -158,19 +147,6 @@ def ladders_from_args(args: argparse.Namespace) -> list[Ladder]:
             for lad in ladders
         ]
     return ladders
-
-
-def _report_only(out: str, threshold: float) -> int:
-    if not Path(out).is_dir():
-        print(f"error: {out!r} is not a directory holding results.jsonl", file=sys.stderr)
-        return 1
-    try:
-        files = build_stress_report(out, threshold)
-    except ReportError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    print(f"wrote {files.report} ({files.records} record(s)) and {len(files.figures)} figure(s)")
-    return 0 if files.records else 1
 
 
 def write_summary(
@@ -216,8 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     """CLI entry point.
 
     Returns:
-        0 when the run finished, 1 for ``--report-only`` without a record, 2 on
-        bad arguments or an unusable output or cluster, 130/143 when stopped
+        0 when the run finished, 2 on bad arguments or an unusable output or cluster, 130/143 when stopped
         (records so far are kept; rerun with ``--resume``).
     """
     args = build_parser().parse_args(argv)
@@ -226,8 +201,6 @@ def main(argv: list[str] | None = None) -> int:
     except FlagError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if args.report_only:
-        return _report_only(args.report_only, args.threshold)
     seeds = parse_seeds("--seeds", args.seeds)
     if args.dry_run:
         for lad in ladders:

@@ -1,4 +1,6 @@
-"""Report of a stress run: ``OUT/report.md``, ``OUT/report.json`` and one figure per family.
+"""Report of a stress run: ``python -m experiments.stress_report OUT [--threshold T]``.
+
+Writes ``OUT/report.md``, ``OUT/report.json`` and one figure per family.
 
 Rebuilt from ``OUT/results.jsonl`` alone (one record per cell key, the last
 one written; :mod:`experiments.ladder` writes them). Per family, goal and
@@ -16,9 +18,11 @@ and listed, empty data gives empty tables and figures that say "no data".
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import os
+import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from experiments.aggregate import GOAL_ORDER, group_by, mean_or_none, ordered
+from experiments.cli_args import FlagError
 from experiments.figures import draw_or_explain, no_data_figure, pyplot, save_figure
 from experiments.price import step_price
 from experiments.report import ReportError, ReportFiles, fmt_num, fmt_pct
@@ -41,6 +46,7 @@ __all__ = [
     "fell_below",
     "fit_exponent",
     "build_stress_report",
+    "check_threshold",
 ]
 
 #: Success rate below which a ladder stops (the issue's 50 %).
@@ -391,3 +397,55 @@ def _episode_entry(record: dict[str, Any]) -> dict[str, Any]:
         "price_of_not_knowing": price.ratio,
         "price_status": str(price.status),
     }
+
+
+def check_threshold(threshold: float) -> float:
+    """``--threshold`` as given, when it is a success rate in (0, 1] (NaN is not)."""
+    if not (0 < threshold <= 1):
+        raise FlagError("--threshold", threshold, "a success rate in (0, 1], e.g. 0.5")
+    return threshold
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """CLI of the stress report."""
+    parser = argparse.ArgumentParser(
+        prog="python -m experiments.stress_report",
+        description="Rebuild OUT/report.md, OUT/report.json and OUT/figures/stress_*.png of a "
+        "stress run from OUT/results.jsonl.",
+        epilog="Example: python -m experiments.stress_report out/stress --threshold 0.8",
+    )
+    parser.add_argument("out", help="output directory holding results.jsonl")
+    parser.add_argument(
+        "--threshold",
+        type=float,
+        default=DEFAULT_THRESHOLD,
+        help=f"success rate the ladders are judged by, in (0, 1] (default {DEFAULT_THRESHOLD:g})",
+    )
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point; 0 with records, 1 without a valid record (the report is written anyway), 2 bad flags."""
+    args = build_parser().parse_args(argv)
+    try:
+        check_threshold(args.threshold)
+    except FlagError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if not Path(args.out).is_dir():  # a typo must not create a folder with an empty report
+        print(f"error: {args.out!r} is not a directory holding results.jsonl", file=sys.stderr)
+        return 1
+    try:
+        files = build_stress_report(args.out, args.threshold)
+    except ReportError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(
+        f"wrote {files.report} ({files.records} record(s), {files.skipped_lines} line(s) "
+        f"skipped) and {len(files.figures)} figure(s)"
+    )
+    return 0 if files.records else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -23,6 +23,7 @@ CLI_MODULES = {
     "experiments.headline",
     "experiments.sweep",
     "experiments.stress",
+    "experiments.stress_report",
     "experiments.backends",
     "experiments.bench.__main__",
     "experiments.bench.components",

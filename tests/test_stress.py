@@ -74,16 +74,9 @@ def test_the_cli_climbs_until_success_falls_below_the_threshold(capsys, tmp_path
     assert "- thesis / holding: success first fell below 50 % at difficulty 3" in text
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ladders"][0]["fell_below"] == 3 and summary["rounds"] == 3
-    higher = _main(
-        capsys,
-        "--report-only",
-        str(out),
-        "--threshold",
-        "0.6",
-        "--cell-fn",
-        "runner_cells:ladder_cell",
-    )
-    assert higher.returncode == 0, higher.stderr
+    from experiments.stress_report import main as report_main
+
+    assert report_main([str(out), "--threshold", "0.6"]) == 0
     assert "fell below 60 % at difficulty 2" in (out / "report.md").read_text()
 
 
@@ -323,7 +316,11 @@ def test_the_report_of_no_records_is_written_and_says_so(capsys, tmp_path):
     text = files.report.read_text()
     assert files.records == 0 and "**No valid record to report**" in text
     assert "No ladder has records." in text and "No family has records." in text
-    assert _main(capsys, "--report-only", str(tmp_path)).returncode == 1
+    from experiments.stress_report import main as report_main
+
+    assert report_main([str(tmp_path)]) == 1
+    assert report_main([str(tmp_path / "typo")]) == 1 and not (tmp_path / "typo").exists()
+    assert report_main([str(tmp_path), "--threshold", "2"]) == 2
 
 
 # --- end to end -----------------------------------------------------------------------------
