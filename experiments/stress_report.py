@@ -281,6 +281,22 @@ def _ladder_lines(rows: Sequence[StepRow], threshold: float) -> list[str]:
     return lines or ["No ladder has records."]
 
 
+def _price_lines(records: Sequence[dict[str, Any]], rows: Sequence[StepRow]) -> list[str]:
+    """Per family and goal: the mean price over every priced episode, and the worst step."""
+    lines = []
+    keyed = [{**r, "_family": record_family(r)} for r in records]
+    for (family, goal), group in sorted(group_by(keyed, "_family", "goal").items()):
+        price = step_price(group)
+        priced = [r for r in rows if (r.family, r.goal) == (family, goal) and r.price is not None]
+        worst = max(priced, key=lambda r: r.price, default=None)
+        lines.append(
+            f"- {family} / {goal}: {fmt_num(price.mean)} over {price.n} episode(s) with a price"
+            + (f"; worst at difficulty {worst.difficulty} ({worst.price:.2f})" if worst else "")
+            + (f"; without a price: {price.explained()}" if price.explained() else "")
+        )
+    return lines or ["No episode has records."]
+
+
 def _exponent_lines(exponents: Sequence[Exponent]) -> list[str]:
     lines = []
     for e in exponents:
@@ -342,6 +358,7 @@ def build_stress_report(
         lines += [f"- {c}" for c in loaded.corrupt] + [""]
     lines += ["## Where success fell below the threshold", "", *_ladder_lines(rows, threshold), ""]
     lines += ["## Per step", "", _step_table(rows), ""]
+    lines += ["## Price of not knowing", "", *_price_lines(records, rows), ""]
     lines += [
         "## Planning time vs object count",
         "",
