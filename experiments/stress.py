@@ -14,8 +14,9 @@ round, ``--ray``. Then ``OUT/report.md``, ``OUT/report.json`` and
 A stress cell runs two episodes of ``--budget`` each, so its hard kill comes
 ``--grace`` seconds after twice the budget.
 
-The defaults (every registered family and its goals, 8 seeds, 60 s budget)
-took 13 min on the thesis family alone with 1 worker (docs/results/stress/).
+The defaults are every registered family and its goals, 8 seeds, 60 s
+budget; the thesis family alone (120 cells) took 34 min with 1 worker on a
+2-core machine loaded about sixfold (docs/results/stress/thesis/).
 A run at the thesis's scale: ``--seeds 30 --budget 1800``.
 
 Examples::
