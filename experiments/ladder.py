@@ -18,16 +18,18 @@ action counts added (:mod:`experiments.price`).
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from experiments.cell_process import CellFunction
+from experiments.cell_process import CellFunction, failure_record
 from experiments.episodes import package_version
 from experiments.output import plan_resume
 from experiments.price import manipulation_actions, record_price
 from experiments.results import Cell
-from experiments.runner import EPISODE_PRELOAD, RunSummary, episode_cell
+from experiments.runner import EPISODE_PRELOAD, RunSummary, episode_config
+from planning.agent.report import ExitReason
 
 __all__ = [
     "STRESS",
@@ -232,28 +234,38 @@ def clairvoyant_summary(record: Mapping[str, Any]) -> dict[str, Any]:
 def stress_cell(cell: dict[str, Any]) -> dict[str, Any]:
     """Cell function of the stress protocol: the real episode, then the clairvoyant one.
 
-    Both run the same scene, planner and budget (the cell's); the hard kill of
-    a stress cell allows for both (see ``experiments.stress``).
+    The scene is generated once and both runs act in it, with the same
+    planner and budget (the cell's); the hard kill of a stress cell allows for
+    both (see ``experiments.stress``). A scene that cannot be generated gives
+    an ``error`` record at once, without a clairvoyant run.
 
     Returns:
         The real run's episode record plus ``scene_objects`` (objects of the
         ground-truth scene), ``manipulation_actions``, ``clairvoyant``
-        (:func:`clairvoyant_summary`), ``price_of_not_knowing`` (a ratio or
-        None) and ``price_status`` (``experiments.price.PriceStatus``).
+        (:func:`clairvoyant_summary`, or None), ``price_of_not_knowing`` (a
+        ratio or None) and ``price_status`` (``experiments.price.PriceStatus``).
     """
-    from sim.scenes import generate_scene
+    from experiments.episodes import run_episode
+    from sim.scenes import SceneGenerationError, generate_scene
 
-    c = Cell.from_dict(cell)
-    record = episode_cell(cell)
-    seer = episode_cell(dataclasses.replace(c, perception=CLAIRVOYANT).to_dict())
+    config = episode_config(cell)
+    started = time.monotonic()
     try:
-        record["scene_objects"] = len(
-            generate_scene(c.goal, c.difficulty, c.seed, family=c.family).objects
+        scene = generate_scene(config.goal, config.difficulty, config.seed, family=config.family)
+    except SceneGenerationError as exc:  # the episode would fail the same way, twice
+        record = failure_record(
+            Cell.from_dict(cell),
+            ExitReason.ERROR,
+            f"SceneGenerationError: {exc}",
+            time.monotonic() - started,
         )
-    except Exception:  # the episode already recorded why the scene failed
-        record["scene_objects"] = None
-    record["manipulation_actions"] = manipulation_actions(record.get("plan"))
-    record["clairvoyant"] = clairvoyant_summary(seer)
+        record.update(scene_objects=None, manipulation_actions=0, clairvoyant=None)
+    else:
+        record = run_episode(config, scene).to_dict()
+        seer = run_episode(dataclasses.replace(config, perception=CLAIRVOYANT, rerun=None), scene)
+        record["scene_objects"] = len(scene.objects)
+        record["manipulation_actions"] = manipulation_actions(record.get("plan"))
+        record["clairvoyant"] = clairvoyant_summary(seer.to_dict())
     price = record_price(record)
     record["price_of_not_knowing"] = price.ratio
     record["price_status"] = str(price.status)

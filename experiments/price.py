@@ -48,7 +48,8 @@ class PriceStatus(StrEnum):
     ``clairvoyant_failed``: the real run succeeded, the clairvoyant one did not.
     ``clairvoyant_zero``: the clairvoyant run succeeded without a manipulation
     action (the goal held at the start): no ratio.
-    ``no_clairvoyant``: the record carries no clairvoyant run (a killed cell).
+    ``no_clairvoyant``: the record carries no clairvoyant run (a killed cell,
+    or a scene that could not be generated).
     """
 
     OK = "ok"

@@ -75,6 +75,7 @@ __all__ = [
     "EPISODE",
     "STOP_EXIT_CODES",
     "episode_cell",
+    "episode_config",
     "RunSummary",
     "prepare_output",
     "run_cells",
@@ -104,21 +105,18 @@ EPISODE_PRELOAD: tuple[str, ...] = (
 EPISODE = CellFunction(EPISODE_CELL, EPISODE_PRELOAD)
 
 
-def episode_cell(cell: dict[str, Any]) -> dict[str, Any]:
-    """Cell function of the headline: run one episode and return its record.
+def episode_config(cell: dict[str, Any]) -> Any:
+    """The :class:`~experiments.episodes.EpisodeConfig` a cell dict asks for.
 
     Args:
         cell: a :class:`~experiments.results.Cell` as a dict; a ``rerun`` key
             (:class:`experiments.rerun_cells.RecordedCell`) names a Rerun
             recording to write.
-
-    Returns:
-        ``run_episode(config).to_dict()``.
     """
-    from experiments.episodes import EpisodeConfig, run_episode
+    from experiments.episodes import EpisodeConfig
 
     c = Cell.from_dict(cell)
-    config = EpisodeConfig(
+    return EpisodeConfig(
         goal=c.goal,
         difficulty=c.difficulty,
         seed=c.seed,
@@ -130,7 +128,20 @@ def episode_cell(cell: dict[str, Any]) -> dict[str, Any]:
         perception=c.perception,
         rerun=cell.get("rerun"),
     )
-    return run_episode(config).to_dict()
+
+
+def episode_cell(cell: dict[str, Any]) -> dict[str, Any]:
+    """Cell function of the headline: run one episode and return its record.
+
+    Args:
+        cell: a cell dict (see :func:`episode_config`).
+
+    Returns:
+        ``run_episode(episode_config(cell)).to_dict()``.
+    """
+    from experiments.episodes import run_episode
+
+    return run_episode(episode_config(cell)).to_dict()
 
 
 # ---------------------------------------------------------------------------

@@ -212,6 +212,24 @@ def test_clairvoyance_sees_hidden_objects_and_its_partition_has_no_shadows():
         backend.close()
 
 
+def test_a_scene_that_cannot_be_generated_is_one_error_without_a_clairvoyant_run(monkeypatch):
+    from experiments.ladder import stress_cell
+    from experiments.results import Cell
+    from sim.scenes import FAMILIES, SceneFamily, SceneGenerationError
+
+    def build(goal, difficulty, seed, workspace, cameras):
+        raise SceneGenerationError(f"no valid {goal} scene for seed {seed}", seed)
+
+    family = SceneFamily("broken", "never builds", {"holding": (1, 2)}, {"holding": "n"}, build)
+    monkeypatch.setitem(FAMILIES, "broken", family)
+    record = stress_cell(Cell("holding", 2, 7, family="broken").to_dict())
+    assert record["exit_reason"] == "error" and record["success"] is False
+    assert record["message"] == "SceneGenerationError: no valid holding scene for seed 7"
+    assert record["clairvoyant"] is None and record["scene_objects"] is None
+    assert (record["price_status"], record["price_of_not_knowing"]) == ("no_clairvoyant", None)
+    assert record["key"] == "holding|semantic|d2|s7|mujoco|family=broken"
+
+
 # --- flags ----------------------------------------------------------------------------------
 
 
