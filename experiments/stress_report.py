@@ -30,11 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from experiments.aggregate import GOAL_ORDER, group_by, mean_or_none, ordered
+from experiments.aggregate import GOAL_ORDER, exit_reason_counts, group_by, mean_or_none, ordered
 from experiments.cli_args import FlagError
 from experiments.figures import draw_or_explain, no_data_figure, pyplot, save_figure
 from experiments.price import step_price
-from experiments.report import ReportError, ReportFiles, fmt_num, fmt_pct
+from experiments.report import ReportError, ReportFiles, _errors_section, fmt_num, fmt_pct
 from experiments.results import RESULTS_FILENAME, load_results
 
 __all__ = [
@@ -297,6 +297,17 @@ def _price_lines(records: Sequence[dict[str, Any]], rows: Sequence[StepRow]) -> 
     return lines or ["No episode has records."]
 
 
+def _exit_reason_lines(records: Sequence[dict[str, Any]]) -> list[str]:
+    """Per family and goal, the real runs' exit reasons counted; then the error messages."""
+    keyed = [{**r, "_family": record_family(r)} for r in records]
+    lines = [
+        f"- {family} / {goal}: "
+        + ", ".join(f"{n} {reason}" for reason, n in exit_reason_counts(group).most_common())
+        for (family, goal), group in sorted(group_by(keyed, "_family", "goal").items())
+    ]
+    return [*lines, "", _errors_section(records)] if lines else ["No episode has records."]
+
+
 def _exponent_lines(exponents: Sequence[Exponent]) -> list[str]:
     lines = []
     for e in exponents:
@@ -358,6 +369,7 @@ def build_stress_report(
         lines += [f"- {c}" for c in loaded.corrupt] + [""]
     lines += ["## Where success fell below the threshold", "", *_ladder_lines(rows, threshold), ""]
     lines += ["## Per step", "", _step_table(rows), ""]
+    lines += ["## Exit reasons (real runs)", "", *_exit_reason_lines(records), ""]
     lines += ["## Price of not knowing", "", *_price_lines(records, rows), ""]
     lines += [
         "## Planning time vs object count",

@@ -328,6 +328,7 @@ def test_the_report_survives_corrupt_lines_and_says_so(tmp_path):
         "- thesis / holding: 3.00 over 1 episode(s) with a price; worst at difficulty 1 (3.00); "
         "without a price: 1 real_failed" in text
     )
+    assert "- thesis / holding: 1 success, 1 timed_out\n\nNo episode ended in `error`." in text
     data = json.loads((tmp_path / "report.json").read_text())
     assert [e["price_status"] for e in data["episodes"]] == ["ok", "real_failed"]
     assert (tmp_path / "figures" / "stress_thesis.png").stat().st_size > 2000
