@@ -126,6 +126,7 @@ def episode_config(cell: dict[str, Any]) -> Any:
         backend=c.backend,
         family=c.family,
         perception=c.perception,
+        cameras=c.cameras,
         rerun=cell.get("rerun"),
     )
 

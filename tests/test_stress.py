@@ -18,6 +18,7 @@ from experiments.price import (
 )
 from experiments.results import load_results
 from experiments.stress_report import build_stress_report, fit_exponent, step_rows
+from sim.scenes import FAMILIES
 
 HOLDING = Ladder("thesis", "holding", 1, 6)
 
@@ -64,8 +65,8 @@ def test_the_cli_climbs_until_success_falls_below_the_threshold(capsys, tmp_path
     # ladder_cell succeeds when seed + difficulty < 3: seeds 0,1 give 100, 50, 0 % at d1-d3
     out = tmp_path / "run"
     done = _main(capsys,
-        "--goals", "holding", "--seeds", "2", "--out", str(out), "--no-progress",
-        "--cell-fn", "runner_cells:ladder_cell",
+        "--families", "thesis", "--goals", "holding", "--seeds", "2", "--out", str(out),
+        "--no-progress", "--cell-fn", "runner_cells:ladder_cell",
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert "thesis/holding: d1 2/2 d2 1/2 d3 0/2; below threshold at d3" in done.stdout
@@ -83,8 +84,8 @@ def test_the_cli_climbs_until_success_falls_below_the_threshold(capsys, tmp_path
 def test_every_ladder_climbs_in_the_same_rounds_and_stops_at_the_cap(capsys, tmp_path):
     out = tmp_path / "run"
     done = _main(capsys,
-        "--seeds", "1", "--max-difficulty", "2", "--out", str(out), "--no-progress",
-        "--cell-fn", "runner_cells:ladder_cell",
+        "--families", "thesis", "--seeds", "1", "--max-difficulty", "2", "--out", str(out),
+        "--no-progress", "--cell-fn", "runner_cells:ladder_cell",
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert "thesis/holding: d1 1/1 d2 1/1; top reached" in done.stdout
@@ -97,7 +98,8 @@ def test_every_ladder_climbs_in_the_same_rounds_and_stops_at_the_cap(capsys, tmp
 
 def test_resume_reads_finished_steps_from_the_file_and_runs_only_new_ones(capsys, tmp_path):
     out = tmp_path / "run"
-    flags = ("--goals", "holding", "--seeds", "2", "--out", str(out), "--no-progress")
+    flags = ("--families", "thesis", "--goals", "holding", "--seeds", "2", "--out", str(out))
+    flags += ("--no-progress",)
     first = _main(capsys, *flags, "--max-difficulty", "2", "--cell-fn", "runner_cells:ladder_cell")
     assert first.returncode == 0, first.stderr
     before = (out / "results.jsonl").read_text()
@@ -236,7 +238,10 @@ def test_a_scene_that_cannot_be_generated_is_one_error_without_a_clairvoyant_run
 @pytest.mark.parametrize(
     ("flags", "expected"),
     [
-        (("--families", "thesis,moon"), "--families: 'moon' is not allowed; valid values: thesis"),
+        (
+            ("--families", "thesis,moon"),
+            f"--families: 'moon' is not allowed; valid values: {', '.join(FAMILIES)}",
+        ),
         (
             ("--goals", "fly"),
             "--goals: 'fly' is not allowed; valid values: holding, stack, find-and-tray-stack",
@@ -246,7 +251,7 @@ def test_a_scene_that_cannot_be_generated_is_one_error_without_a_clairvoyant_run
         (("--threshold", "1.5"), "--threshold: 1.5 is not allowed; a success rate in (0, 1]"),
         (("--threshold", "nan"), "--threshold: nan is not allowed; a success rate in (0, 1]"),
         (
-            ("--max-difficulty", "1"),
+            ("--families", "thesis", "--max-difficulty", "1"),
             "--max-difficulty: 1 is not allowed; an integer >= 2, so every ladder has a step "
             "(lowest steps: thesis/holding 1, thesis/stack 2, thesis/find-and-tray-stack 1)",
         ),
@@ -266,7 +271,8 @@ def test_bad_flags_fail_in_one_line_before_any_cell_runs(capsys, tmp_path, flags
 
 def test_a_finished_run_is_not_overwritten_without_resume(capsys, tmp_path):
     out = tmp_path / "run"
-    flags = ("--goals", "stack", "--seeds", "1", "--max-difficulty", "2", "--out", str(out))
+    flags = ("--families", "thesis", "--goals", "stack", "--seeds", "1", "--max-difficulty", "2")
+    flags += ("--out", str(out))
     cell_fn = ("--cell-fn", "runner_cells:ladder_cell", "--no-progress")
     assert _main(capsys, *flags, *cell_fn).returncode == 0
     again = _main(capsys, *flags, *cell_fn)
