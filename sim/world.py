@@ -132,6 +132,11 @@ class SimWorld:
                 f"{type(self.perception).__name__}"
             )
 
+    @property
+    def sees_everything(self) -> bool:
+        """True when the perception sees all of the world (the clairvoyant baseline)."""
+        return getattr(self.perception, "sees_everything", False) is True
+
     # -- perception --------------------------------------------------------------
     def hand_camera_now(self) -> CameraSpec:
         """The wrist camera where the hand is now (from the gripper site's pose)."""

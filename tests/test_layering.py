@@ -22,6 +22,8 @@ CLI_MODULES = {
     "experiments.episode",
     "experiments.headline",
     "experiments.sweep",
+    "experiments.stress",
+    "experiments.stress_report",
     "experiments.backends",
     "experiments.bench.__main__",
     "experiments.bench.components",

@@ -60,7 +60,7 @@ from boxels.scene import SceneSpec
 from boxels.settings import PartitionSettings
 from planning.agent.model import WorldModel
 from planning.agent.report import AgentReport, ExitReason, ReplanReason
-from planning.agent.world import ActionOutcome, HandLook, SenseStatus, World
+from planning.agent.world import ActionOutcome, HandLook, SenseStatus, World, sees_everything
 from planning.errors import PlanningError
 from planning.motion.ik import ArmIK, IKConfig
 from planning.motion.kinematics import descent, lift_path, way_out
@@ -192,7 +192,9 @@ class SensePlanActAgent:
             )
         if not self.config.fixed_camera:  # the hand camera alone: no space starts seen
             scene = replace(scene, cameras=(unseeing_camera(scene),))
-        self.model = WorldModel(scene, self.config.partition)
+        self.model = WorldModel(
+            scene, self.config.partition, sees_everything=sees_everything(world)
+        )
         self.on_step = on_step
         self.report = AgentReport()
         #: counted senses per region box ((lo, hi) rounded to 1 mm)
