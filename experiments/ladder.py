@@ -75,11 +75,24 @@ class Ladder:
 
 
 def ladder_cells(
-    ladder: Ladder, difficulty: int, seeds: Sequence[int], budget: float, backend: str = "mujoco"
+    ladder: Ladder,
+    difficulty: int,
+    seeds: Sequence[int],
+    budget: float,
+    backend: str = "mujoco",
+    cameras: str = "front",
 ) -> list[Cell]:
     """The cells of one step: the seeds at one difficulty (variant ``semantic``, oracle view)."""
     return [
-        Cell(ladder.goal, difficulty, seed, budget=budget, backend=backend, family=ladder.family)
+        Cell(
+            ladder.goal,
+            difficulty,
+            seed,
+            budget=budget,
+            backend=backend,
+            family=ladder.family,
+            cameras=cameras,
+        )
         for seed in seeds
     ]
 
@@ -149,6 +162,7 @@ def run_ladders(
     load_records: Callable[[], list[dict[str, Any]]],
     *,
     backend: str = "mujoco",
+    cameras: str = "front",
     resume: bool = False,
 ) -> tuple[list[LadderResult], list[RunSummary]]:
     """Climb every ladder in rounds: each round runs every unfinished ladder's next step.
@@ -161,6 +175,7 @@ def run_ladders(
         run_step: runs a round's cells (the runner, see :data:`StepRunner`).
         load_records: the results file's records, one per key (latest).
         backend: physics backend.
+        cameras: the real runs' cameras (``front``, ``hand``, ``front,hand``).
         resume: steps whose every record stands (the runner's resume rule)
             are read from the file instead of run.
 
@@ -172,7 +187,7 @@ def run_ladders(
     summaries: list[RunSummary] = []
     while True:
         pending = _advance_recorded(
-            results, seeds, budget, threshold, backend, resume, load_records
+            results, seeds, budget, threshold, (backend, cameras), resume, load_records
         )
         if not pending:
             return results, summaries
@@ -187,7 +202,7 @@ def run_ladders(
             _record_step(result, step_cells, by_key, threshold)
 
 
-def _advance_recorded(results, seeds, budget, threshold, backend, resume, load_records):
+def _advance_recorded(results, seeds, budget, threshold, where, resume, load_records):
     """Take every step already in the file (on resume); the next step of each unfinished ladder."""
     records = load_records() if resume else []
     by_key = {r.get("key"): r for r in records}
@@ -195,7 +210,7 @@ def _advance_recorded(results, seeds, budget, threshold, backend, resume, load_r
     pending = []
     for result in results:
         while (d := next_difficulty(result.ladder, result.steps, threshold)) is not None:
-            step_cells = ladder_cells(result.ladder, d, seeds, budget, backend)
+            step_cells = ladder_cells(result.ladder, d, seeds, budget, *where)
             if resume and plan_resume(records, step_cells, version).done == {
                 c.key() for c in step_cells
             }:
@@ -262,7 +277,10 @@ def stress_cell(cell: dict[str, Any]) -> dict[str, Any]:
         record.update(scene_objects=None, manipulation_actions=0, clairvoyant=None)
     else:
         record = run_episode(config, scene).to_dict()
-        seer = run_episode(dataclasses.replace(config, perception=CLAIRVOYANT, rerun=None), scene)
+        # the clairvoyant run sees everything from the start: no camera to move
+        seer = run_episode(
+            dataclasses.replace(config, perception=CLAIRVOYANT, cameras="front", rerun=None), scene
+        )
         record["scene_objects"] = len(scene.objects)
         record["manipulation_actions"] = manipulation_actions(record.get("plan"))
         record["clairvoyant"] = clairvoyant_summary(seer.to_dict())

@@ -39,6 +39,7 @@ from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
 
+from boxels.hand_camera import CAMERA_SETTINGS
 from experiments.cli_args import (
     FlagError,
     add_runner_flags,
@@ -110,6 +111,13 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"success rate below which a ladder stops, in (0, 1] (default {DEFAULT_THRESHOLD:g})",
     )
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco", help="physics backend")
+    p.add_argument(
+        "--cameras",
+        choices=CAMERA_SETTINGS,
+        default="front",
+        help="the real runs' cameras: front (default), hand or front,hand "
+        "(the clairvoyant run needs none)",
+    )
     add_runner_flags(p, DEFAULT_OUT, STRESS.spec)
     p.add_argument("--dry-run", action="store_true", help="list the ladders and exit")
     return p
@@ -240,6 +248,7 @@ def main(argv: list[str] | None = None) -> int:
             run_step,
             lambda: load_results(out).latest(),
             backend=args.backend,
+            cameras=args.cameras,
             resume=args.resume,
         )
     except ExperimentError as exc:

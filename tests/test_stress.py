@@ -59,6 +59,10 @@ def test_step_cells_are_the_seeds_at_one_difficulty_of_the_family():
         "stack|semantic|d3|s5|mujoco",
     ]
     assert {(c.family, c.perception, c.budget) for c in cells} == {("thesis", "oracle", 30.0)}
+    looking = ladder_cells(Ladder("immovable", "holding", 1, 4), 2, [1], 30.0, cameras="front,hand")
+    assert [c.key() for c in looking] == [
+        "holding|semantic|d2|s1|mujoco|family=immovable|cameras=front,hand"
+    ]
 
 
 def test_the_cli_climbs_until_success_falls_below_the_threshold(capsys, tmp_path):
