@@ -44,7 +44,9 @@ __all__ = [
     "save_scene",
 ]
 
-ROLES = ("occluder", "target", "hidden", "visible", "tray", "cube")
+#: ``distractor``: clutter that hides nothing in particular; ``fixture``: a fixed part of the
+#: world the robot knows a priori (a map), such as a shelf's boards and walls.
+ROLES = ("occluder", "target", "hidden", "visible", "tray", "cube", "distractor", "fixture")
 GOAL_KINDS = ("holding", "stack", "find-and-tray-stack")
 #: Signs of a box's 8 corners from its centre, (8, 3), in the order of ``ObjectSpec.corners``.
 DEFAULT_NEAR = 0.05  # [m] nearest depth a camera sees

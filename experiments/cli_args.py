@@ -16,6 +16,7 @@ from experiments.episodes import difficulty_range
 from experiments.errors import SettingError
 from experiments.results import Cell
 from experiments.runner import RunSummary, run_cells
+from sim.scenes import DEFAULT_FAMILY, FAMILIES
 
 __all__ = [
     "MAX_VALUES",
@@ -24,6 +25,7 @@ __all__ = [
     "parse_choices",
     "parse_ints",
     "parse_seeds",
+    "check_family_goals",
     "check_difficulties",
     "check_cell_count",
     "check_budget",
@@ -110,18 +112,38 @@ def parse_seeds(option: str, text: str) -> tuple[int, ...]:
     return seeds
 
 
-def check_difficulties(
-    option: str, text: str, difficulties: Sequence[int], goals: Sequence[str]
-) -> None:
-    """Every difficulty must suit every goal (the limits are :mod:`sim.scenes`'s).
+def check_family_goals(family: str, goals: Sequence[str]) -> None:
+    """Every goal must be one the scene family builds.
 
     Raises:
-        FlagError: naming each goal's valid range.
+        FlagError: ``--goals``, naming the family's goals (or ``--family``, naming the families).
     """
-    ranges = {goal: difficulty_range(goal) for goal in goals}
+    if family not in FAMILIES:
+        raise FlagError("--family", family, f"valid values: {', '.join(FAMILIES)}")
+    offered = tuple(FAMILIES[family].difficulties)
+    for goal in goals:
+        if goal not in offered:
+            raise FlagError("--goals", goal, f"family {family} builds: {', '.join(offered)}")
+
+
+def check_difficulties(
+    option: str,
+    text: str,
+    difficulties: Sequence[int],
+    goals: Sequence[str],
+    family: str = DEFAULT_FAMILY,
+) -> None:
+    """Every difficulty must suit every goal of ``family`` (the limits are :mod:`sim.scenes`'s).
+
+    Raises:
+        FlagError: naming each goal's valid range (or the goals the family builds).
+    """
+    check_family_goals(family, goals)
+    ranges = {goal: difficulty_range(goal, family) for goal in goals}
     if any(not lo <= d <= hi for lo, hi in ranges.values() for d in difficulties):
         valid = ", ".join(f"{goal} {lo}-{hi}" for goal, (lo, hi) in ranges.items())
-        raise FlagError(option, text, f"valid difficulties: {valid}")
+        where = "" if family == DEFAULT_FAMILY else f" in family {family}"
+        raise FlagError(option, text, f"valid difficulties{where}: {valid}")
 
 
 def check_cell_count(text: str, *axes: Sequence[object]) -> None:

@@ -10,6 +10,7 @@ Examples::
 
     python -m experiments.episode --goal holding --difficulty 2 --seed 0
     python -m experiments.episode --goal stack --difficulty 4 --seed 3 --json
+    python -m experiments.episode --family tower --goal stack --difficulty 8 --seed 0
     python -m experiments.episode --goal find-and-tray-stack --difficulty 3 --seed 1 \\
         --variant uniform --budget 60 --video out/ep.gif
     python -m experiments.episode --goal holding --difficulty 2 --seed 0 --rerun out/ep.rrd
@@ -33,6 +34,8 @@ from experiments.episodes import (
     run_episode,
 )
 from planning.agent.report import ExitReason
+from sim.scenes import DEFAULT_FAMILY, FAMILIES
+from sim.scenes.families import ranges_text
 
 __all__ = ["build_parser", "main"]
 
@@ -49,10 +52,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--goal", required=True, choices=GOALS, help="what the robot must achieve")
     p.add_argument(
+        "--family",
+        default=DEFAULT_FAMILY,
+        help=f"scene family: {', '.join(FAMILIES)} (default {DEFAULT_FAMILY})",
+    )
+    p.add_argument(
         "--difficulty",
         type=int,
         required=True,
-        help="occluder count (holding, find-and-tray-stack) or tower height (stack), e.g. 2, 3, 4",
+        help="occluder count (holding, find-and-tray-stack) or tower height (stack), e.g. 2, 3, "
+        "4; per family: " + "; ".join(f"{name}: {ranges_text(name)}" for name in FAMILIES),
     )
     p.add_argument("--seed", type=int, required=True, help="scene seed (same seed, same scene)")
     p.add_argument(
@@ -117,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
             goal=args.goal,
             difficulty=args.difficulty,
             seed=args.seed,
+            family=args.family,
             variant=args.variant,
             leaf=args.leaf,
             budget=args.budget,

@@ -19,6 +19,7 @@ Examples::
     python -m experiments.headline --goals holding --variants semantic,uniform --seeds 5
     python -m experiments.headline --seeds 30 --budget 1800 --out out/full --ray auto
     python -m experiments.headline --resume          # continue an interrupted run
+    python -m experiments.headline --family clutter --difficulties 8,12 --seeds 8
     python -m experiments.headline --rerun-dir out/rrd --rerun-cells holding:2:0   # record cells
 """
 
@@ -50,6 +51,8 @@ from experiments.errors import ExperimentError
 from experiments.rerun_cells import add_rerun_flags, with_recordings
 from experiments.results import Cell
 from experiments.runner import EPISODE, RunSummary
+from sim.scenes import DEFAULT_FAMILY, FAMILIES
+from sim.scenes.families import ranges_text
 
 DEFAULT_DIFFICULTIES = (2, 3, 4)
 DEFAULT_SEEDS = 8
@@ -64,6 +67,7 @@ def headline_cells(
     seeds: Sequence[int],
     budget: float,
     backend: str = "mujoco",
+    family: str = DEFAULT_FAMILY,
 ) -> list[Cell]:
     """The protocol's cells, seed-major so a partial run covers every (goal, variant).
 
@@ -71,9 +75,10 @@ def headline_cells(
         goals, variants, difficulties, seeds: the axes.
         budget: wall-clock budget per episode [s].
         backend: physics backend.
+        family: the scene family of every cell (one family per run).
     """
     return [
-        Cell(goal, difficulty, seed, variant, budget=budget, backend=backend)
+        Cell(goal, difficulty, seed, variant, budget=budget, backend=backend, family=family)
         for seed in seeds
         for difficulty in difficulties
         for goal in goals
@@ -94,9 +99,15 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
+        "--family",
+        default=DEFAULT_FAMILY,
+        help=f"scene family of every cell, one per run: {', '.join(FAMILIES)} "
+        f"(default {DEFAULT_FAMILY}; see python -m sim.scenes generate --help)",
+    )
+    p.add_argument(
         "--goals",
-        default=",".join(GOALS),
-        help=f"comma list of goals (default all: {','.join(GOALS)})",
+        default=None,
+        help=f"comma list of goals (default: all the family builds; thesis: {','.join(GOALS)})",
     )
     p.add_argument(
         "--variants",
@@ -106,8 +117,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--difficulties",
         default=",".join(map(str, DEFAULT_DIFFICULTIES)),
-        help="comma list or range of difficulties: occluders (holding 1-6, find-and-tray-stack "
-        "1-5) or tower height (stack 2-5); default 2,3,4",
+        help="comma list or range of difficulties: occluders (thesis: holding 1-6, "
+        "find-and-tray-stack 1-5) or tower height (thesis: stack 2-5), per family ("
+        + "; ".join(f"{name}: {ranges_text(name)}" for name in FAMILIES)
+        + "); default 2,3,4",
     )
     p.add_argument(
         "--seeds",
@@ -135,15 +148,20 @@ def cells_from_args(args: argparse.Namespace) -> list[Cell]:
     Raises:
         FlagError: the first bad flag, with what is valid.
     """
-    goals = parse_choices("--goals", args.goals, GOALS)
+    if args.family not in FAMILIES:
+        raise FlagError("--family", args.family, f"valid values: {', '.join(FAMILIES)}")
+    family_goals = tuple(FAMILIES[args.family].difficulties)
+    goals = parse_choices("--goals", args.goals or ",".join(family_goals), GOALS)
     variants = parse_choices("--variants", args.variants, VARIANTS)
     difficulties = parse_ints("--difficulties", args.difficulties)
-    check_difficulties("--difficulties", args.difficulties, difficulties, goals)
+    check_difficulties("--difficulties", args.difficulties, difficulties, goals, args.family)
     seeds = parse_seeds("--seeds", args.seeds)
     check_cell_count(args.seeds, goals, variants, difficulties, seeds)
     check_budget(args.budget)
     check_runner_flags(args)
-    cells = headline_cells(goals, variants, difficulties, seeds, args.budget, args.backend)
+    cells = headline_cells(
+        goals, variants, difficulties, seeds, args.budget, args.backend, args.family
+    )
     return with_recordings(cells, args)
 
 
@@ -155,6 +173,7 @@ def write_summary(out: Path, summary: RunSummary, args: argparse.Namespace) -> P
     records = load_results(out).latest()
     data = {
         "command": " ".join(["python -m experiments.headline", *sys.argv[1:]]),
+        "family": args.family,
         "wall_time_s": round(summary.wall_time_s, 2),
         "workers": args.workers or (None if args.ray else os.cpu_count()),
         "ray": args.ray,
@@ -194,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     out = Path(args.out)
     print(
-        f"headline: {len(cells)} cells, budget {args.budget:g} s, "
+        f"headline: family {args.family}, {len(cells)} cells, budget {args.budget:g} s, "
         f"{'ray ' + args.ray if args.ray else f'{args.workers or os.cpu_count()} worker(s)'}, "
         f"results in {out / 'results.jsonl'}",
         file=sys.stderr,

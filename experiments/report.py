@@ -204,8 +204,12 @@ def render_report(
     )
     walls = [r["wall_time_s"] for r in records if r.get("wall_time_s") is not None]
     versions = sorted({str(r.get("version")) for r in records if r.get("version")})
+    families = sorted({str(r.get("family") or "thesis") for r in records}) or ["thesis"]
     parts = [
         "# Headline results",
+        "",
+        f"Scene family: {', '.join(families)}"
+        + (" (the thesis's scenes)." if families == ["thesis"] else "."),
         "",
         f"Recomputed from `{source.name}` ({len(records)} cell record(s), one per cell key) by "
         "`python -m experiments.report`. Budgets per episode: "

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 from boxels.scene import GOAL_KINDS, CameraSpec, SceneSpec  # noqa: E402
 from sim.engines.mujoco import MujocoBackend  # noqa: E402
 from sim.perception import oracle as perception  # noqa: E402
-from sim.scenes import generate_scene  # noqa: E402
+from sim.scenes import DEFAULT_FAMILY, FAMILIES, generate_scene  # noqa: E402
 
 __all__ = ["OBLIQUE_CAMERA", "render_scene_figure", "main"]
 
@@ -171,6 +171,11 @@ def main(argv: list[str] | None = None) -> int:
         "plus the fixed camera's RGB and depth.",
     )
     parser.add_argument("--goal", required=True, choices=GOAL_KINDS)
+    parser.add_argument(
+        "--family",
+        default=DEFAULT_FAMILY,
+        help=f"scene family: {', '.join(FAMILIES)} (default {DEFAULT_FAMILY})",
+    )
     parser.add_argument("--difficulty", required=True, type=int)
     parser.add_argument("--seed", required=True, type=int)
     parser.add_argument("--out", required=True, help="output image (.png, .pdf, .svg)")
@@ -187,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --out: {exc}", file=sys.stderr)
         return 2
     try:
-        scene = generate_scene(args.goal, args.difficulty, args.seed)
+        scene = generate_scene(args.goal, args.difficulty, args.seed, family=args.family)
     except SceneGenerationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,4 +1,4 @@
-"""``python -m sim.scenes generate --goal G --difficulty D --seed S [--out FILE]``."""
+"""``python -m sim.scenes generate [--family F] --goal G --difficulty D --seed S [--out FILE]``."""
 
 from __future__ import annotations
 
@@ -8,11 +8,19 @@ import sys
 from boxels.errors import OutputError
 from boxels.output import check_writable
 from boxels.scene import GOAL_KINDS, save_scene
-from sim.scenes.generator import DIFFICULTY_RANGE, SceneGenerationError, generate_scene
+from sim.scenes.families import (
+    DEFAULT_FAMILY,
+    FAMILIES,
+    SceneGenerationError,
+    generate_scene,
+    ranges_text,
+)
 
 
-def _ranges() -> str:
-    return "; ".join(f"{g} {lo}-{hi}" for g, (lo, hi) in DIFFICULTY_RANGE.items())
+def _families_help() -> str:
+    return "; ".join(
+        f"{f.name} ({f.description}): {ranges_text(f.name)}" for f in FAMILIES.values()
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,12 +32,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     sub = parser.add_subparsers(dest="command", required=True)
     gen = sub.add_parser("generate", help="generate one scene")
+    gen.add_argument(
+        "--family",
+        default=DEFAULT_FAMILY,
+        help=f"scene family (default {DEFAULT_FAMILY}): {_families_help()}",
+    )
     gen.add_argument("--goal", required=True, choices=GOAL_KINDS)
     gen.add_argument(
         "--difficulty",
         required=True,
         type=int,
-        help=f"occluders (search goals) or tower height (stack): {_ranges()}",
+        help="occluders (search goals), back-row objects (shelf) or tower height (stack), "
+        "within the family's range (see --family)",
     )
     gen.add_argument("--seed", required=True, type=int, help="a non-negative integer")
     gen.add_argument("--out", help="also write the JSON to this file")
@@ -41,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: --out: {exc}", file=sys.stderr)
             return 2
     try:
-        scene = generate_scene(args.goal, args.difficulty, args.seed)
+        scene = generate_scene(args.goal, args.difficulty, args.seed, family=args.family)
     except SceneGenerationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from boxels.scene import GOAL_KINDS, CameraSpec, SceneSpec, Workspace
-from sim.scenes import generator
+from sim.scenes import clutter, generator, tower
 from sim.scenes.generator import SceneGenerationError
 
 __all__ = [
@@ -80,8 +80,25 @@ THESIS = SceneFamily(
     build=_thesis,
 )
 
+CLUTTER = SceneFamily(
+    name="clutter",
+    description="up to 12 occluders and 24 boxes of 1:1-1:3 footprints on a wider table; "
+    "cubes hidden behind one or two layers; some occluders too wide for a top grasp",
+    difficulties=dict(clutter.DIFFICULTIES),
+    difficulty_meaning={"holding": "occluders", "find-and-tray-stack": "occluders"},
+    build=clutter.build_clutter,
+)
+
+TOWER = SceneFamily(
+    name="tower",
+    description="towers of 2-8 blocks, of equal or decreasing size",
+    difficulties=dict(tower.DIFFICULTIES),
+    difficulty_meaning={"stack": "tower height"},
+    build=tower.build_tower,
+)
+
 #: The families, by name; the first is the default.
-FAMILIES: dict[str, SceneFamily] = {f.name: f for f in (THESIS,)}
+FAMILIES: dict[str, SceneFamily] = {f.name: f for f in (THESIS, CLUTTER, TOWER)}
 DEFAULT_FAMILY = "thesis"
 
 
