@@ -63,12 +63,14 @@ def auto_leaf(scene: SceneSpec) -> float:
 
     An object's footprint is that of its OBJECT boxel: the larger horizontal
     side of its (yaw-rotated) AABB, so 5 cm cubes at yaw 0 give the thesis's
-    6 cm leaf. With no detected objects: ``DEFAULT_AUTO_LEAF``.
+    6 cm leaf. Fixtures (role ``fixture``: a shelf's boards and walls) are
+    never placed, so they do not count. With no other objects: ``DEFAULT_AUTO_LEAF``.
     """
-    if not scene.objects:
+    objects = [o for o in scene.objects if o.role != "fixture"]
+    if not objects:
         return DEFAULT_AUTO_LEAF
     sides = []
-    for o in scene.objects:
+    for o in objects:
         lo, hi = o.aabb()
         sides.append(float(max(hi[0] - lo[0], hi[1] - lo[1])))
     return max(sides) + AUTO_MARGIN

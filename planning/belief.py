@@ -299,9 +299,29 @@ class Belief:
         return cached[1]
 
     def surface_ids(self) -> frozenset[str]:
-        """Ids of the boxels whose floor is the table top."""
+        """Ids of the boxels whose floor is the table top or a fixed object's top face.
+
+        A fixed object (not movable, not a tray, square to the axes: a shelf
+        board) holds up what stands on it: a boxel whose floor lies on its top
+        face, inside its footprint, is a surface. Scenes without fixed objects
+        have the table's boxels only.
+        """
+        cached = self.__dict__.get("_surface")
+        if cached is not None and cached[0] is self.partition:
+            return cached[1]
         th = self.partition.table_height
-        return frozenset(b.id for b in self.partition.boxels if on_surface(b.box, th))
+        tops = [
+            (o.pos[2] + o.size[2] / 2, _footprint(o))
+            for o in self.objects.values()
+            if not o.movable and not o.is_tray and o.pose_known and _square(o.yaw)
+        ]
+        ids = frozenset(
+            b.id
+            for b in self.partition.boxels
+            if on_surface(b.box, th) or any(_rests_on(b.box, z, fp) for z, fp in tops)
+        )
+        self.__dict__["_surface"] = (self.partition, ids)
+        return ids
 
     def fits(self, obj: str, boxel: str) -> bool:
         """Whether ``obj`` (any yaw aligned to the axes) fits inside ``boxel``'s extents.
@@ -476,3 +496,31 @@ class Belief:
             belief.held_grasp = Grasp(**d["held_grasp"])
         belief._check_names()
         return belief
+
+
+_SURFACE_TOL = 1e-6  # [m] a boxel's floor on a fixed top face
+
+
+def _square(yaw: float) -> bool:
+    """True when ``yaw`` is a multiple of pi/2 (the footprint is an axis-aligned box)."""
+    q = yaw / (math.pi / 2)
+    return abs(q - round(q)) < 1e-6
+
+
+def _footprint(o: ObjectBelief) -> tuple[float, float, float, float]:
+    sx, sy = o.size[0], o.size[1]
+    if round(o.yaw / (math.pi / 2)) % 2:
+        sx, sy = sy, sx
+    return (o.pos[0] - sx / 2, o.pos[1] - sy / 2, o.pos[0] + sx / 2, o.pos[1] + sy / 2)
+
+
+def _rests_on(box: Any, z: float, fp: tuple[float, float, float, float]) -> bool:
+    """True when ``box``'s floor lies at ``z`` inside footprint ``fp``."""
+    t = _SURFACE_TOL
+    return (
+        abs(box.lo[2] - z) <= t
+        and box.lo[0] >= fp[0] - t
+        and box.lo[1] >= fp[1] - t
+        and box.hi[0] <= fp[2] + t
+        and box.hi[1] <= fp[3] + t
+    )

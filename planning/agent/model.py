@@ -67,7 +67,8 @@ class WorldModel:
     """Known objects, partition and belief of one episode.
 
     Args:
-        frame: the scene without its objects (workspace, table, cameras, goal).
+        frame: the scene (workspace, table, cameras, goal); of its objects only the
+            fixtures (role ``fixture``, not movable: the robot's map) are read.
         settings: how partitions are built (carried unchanged to the octree);
             default ``PartitionSettings()`` (semantic, automatic leaf).
     """
@@ -78,7 +79,11 @@ class WorldModel:
         self.settings = settings
         # what objects occupy or hide is always measured on the semantic partition
         self._semantic = replace(settings, strategy="semantic")
-        self.known: dict[str, ObjectSpec] = {}
+        # fixtures (a shelf's boards and walls) are known a priori, as a map: they are in the
+        # partition, cast shadows and bound motions even where no camera sees them
+        self.known: dict[str, ObjectSpec] = {
+            o.name: o for o in frame.objects if o.role == "fixture" and not o.movable
+        }
         self.sought = sought_objects(frame.goal)
         self.held: str | None = None
         self.held_grasp: Any = None
@@ -92,6 +97,8 @@ class WorldModel:
     def update(self, detections: list[ObjectSpec]) -> None:
         """Take in what perception reports now (visible objects only)."""
         for spec in detections:
+            if self.known.get(spec.name, spec).role == "fixture":
+                continue  # the map's pose of a fixture stands
             if spec.name not in self.known and self.partition is not None:
                 self.revealed.add(spec.name)
             self.known[spec.name] = spec

@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from boxels.scene import GOAL_KINDS, CameraSpec, SceneSpec, Workspace
-from sim.scenes import clutter, generator, tower
+from sim.scenes import clutter, generator, shelf, tower
 from sim.scenes.generator import SceneGenerationError
 
 __all__ = [
@@ -89,6 +89,15 @@ CLUTTER = SceneFamily(
     build=clutter.build_clutter,
 )
 
+SHELF = SceneFamily(
+    name="shelf",
+    description="a two-level open shelf (fixtures) facing the camera; cubes in the back row, "
+    "hidden by tall boxes in front; the lower level needs side grasps",
+    difficulties=dict(shelf.DIFFICULTIES),
+    difficulty_meaning={"holding": "back-row objects", "find-and-tray-stack": "back-row objects"},
+    build=shelf.build_shelf,
+)
+
 TOWER = SceneFamily(
     name="tower",
     description="towers of 2-8 blocks, of equal or decreasing size",
@@ -98,7 +107,7 @@ TOWER = SceneFamily(
 )
 
 #: The families, by name; the first is the default.
-FAMILIES: dict[str, SceneFamily] = {f.name: f for f in (THESIS, CLUTTER, TOWER)}
+FAMILIES: dict[str, SceneFamily] = {f.name: f for f in (THESIS, CLUTTER, SHELF, TOWER)}
 DEFAULT_FAMILY = "thesis"
 
 
