@@ -170,9 +170,12 @@ def _hide_one(rng, layout: _Layout, occ: int, deep: bool, name: str, role: str):
             placed = [host]
         cube = _place_hidden(rng, layout, placed[0], name, role)
         if cube is not None and deep:
-            without_host = [o for o in layout.objects if o.name != placed[0].name]
-            if not is_hidden(cube, without_host, layout.cameras):
-                cube = None
+            # two layers: hidden with either the host or the front one taken away
+            for gone in placed:
+                others = [o for o in layout.objects if o.name != gone.name]
+                if not is_hidden(cube, others, layout.cameras):
+                    cube = None
+                    break
         if cube is not None:
             layout.objects.append(cube)
             return [*placed, cube]
