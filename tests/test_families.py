@@ -17,12 +17,14 @@ from sim.scenes import (
     FAMILIES,
     REACH_RADIUS,
     SceneGenerationError,
+    clutter,
     corner_visibility,
     difficulty_range,
     generate_scene,
     is_hidden,
+    shelf,
+    tower,
 )
-from sim.scenes import clutter, shelf, tower
 
 SEEDS = range(4)
 

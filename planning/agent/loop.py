@@ -294,10 +294,13 @@ class SensePlanActAgent:
         ``PROTECTED_CALL_S``, is retried once with that protection off (sound
         either way: a blocked view is only ever a reason to replan).
         """
-        cap = min(self.deadline, time.monotonic() + PROTECTED_CALL_S)
+        # with no shadow unknown the protection refuses nothing: no cap, no retry from scratch
+        unknown = bool(self.belief.unknown_shadows) if self.belief is not None else True
+        cap = min(self.deadline, time.monotonic() + PROTECTED_CALL_S) if unknown else self.deadline
         result = self._solve(self.planner, cap)
-        retry = result.status is PlanStatus.NO_PLAN or (
-            result.status is PlanStatus.TIMED_OUT and cap < self.deadline
+        retry = unknown and (
+            result.status is PlanStatus.NO_PLAN
+            or (result.status is PlanStatus.TIMED_OUT and cap < self.deadline)
         )
         if retry and time.monotonic() < self.deadline:
             self._log(

@@ -4,7 +4,9 @@
 tower of all of them, bottom block on the table. Half the seeds use 5 cm
 cubes (the thesis's block); the other half use blocks of decreasing size,
 edges drawn from ``DECREASING_EDGE`` and stacked largest first, so each block
-sits wholly on the one below.
+sits wholly on the one below. The tower rises on the block farthest from the
+robot base, so the forearm reaching for the other blocks does not sweep over
+it (at 6 blocks, a tower in the middle was knocked by links 5-6).
 
 The workspace and camera are taller than the thesis's so that an 8-block tower
 (at most 8 x 6 cm = 0.48 m) stays inside the workspace and inside the camera's
@@ -15,15 +17,18 @@ lie 0.42-0.70 m from the base, the top below 0.5 m: the arm reaches about
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from boxels.scene import CameraSpec, SceneSpec, Workspace
+from boxels.scene import CameraSpec, ObjectSpec, SceneSpec, Workspace
 from sim.scenes.generator import (
     STACK_SIZE,
     TABLE_HEIGHT,
     SceneGenerationError,
     _Layout,
     _place_free,
+    in_plain_view,
 )
 
 __all__ = [
@@ -45,6 +50,20 @@ DECREASING_EDGE = (0.04, 0.06)
 _MAX_ATTEMPTS = 400
 
 
+def _resized(objects: list[ObjectSpec], order: list[str], edges: list[float]) -> list[ObjectSpec]:
+    """The blocks with ``edges[k]`` given to ``order[k]``, each still resting on the table."""
+    edge_of = dict(zip(order, edges, strict=True))
+    out = []
+    for o in objects:
+        e = edge_of[o.name]
+        out.append(
+            ObjectSpec(
+                o.name, (e, e, e), (o.pos[0], o.pos[1], TABLE_HEIGHT + e / 2), o.yaw, role=o.role
+            )
+        )
+    return out
+
+
 def build_tower(
     goal: str,
     difficulty: int,
@@ -61,19 +80,29 @@ def build_tower(
         edges = sorted((float(e) for e in rng.uniform(*DECREASING_EDGE, difficulty)), reverse=True)
     else:
         edges = [STACK_SIZE] * difficulty
+    # blocks are laid out at the largest edge, so shrinking one later keeps every clearance
+    layout_edge = max(edges)
     for attempt in range(_MAX_ATTEMPTS):
         layout = _Layout(workspace, cameras, [])
         names = []
-        for i, edge in enumerate(edges):
-            cube = _place_free(rng, layout, f"cube{i}", (edge,) * 3, "cube", plain_view=True)
+        for i in range(difficulty):
+            cube = _place_free(rng, layout, f"cube{i}", (layout_edge,) * 3, "cube", plain_view=True)
             if cube is None:
                 break
             layout.objects.append(cube)
             names.append(cube.name)
         if len(names) < difficulty:
             continue
-        # equal cubes stack in a random order; decreasing ones largest first (cube0 is largest)
-        order = names if decreasing else [names[i] for i in rng.permutation(len(names))]
+        # the tower rises on the block farthest from the robot, so the forearm reaching for
+        # the others does not sweep over it; the rest stack in a random order (decreasing:
+        # largest first, the blocks' edges handed out by size along that order)
+        far = max(layout.objects, key=lambda o: math.hypot(*o.pos[:2])).name
+        rest = [n for n in names if n != far]
+        order = [far] + [rest[i] for i in rng.permutation(len(rest))]
+        if decreasing:
+            layout.objects = _resized(layout.objects, order, edges)
+            if not all(in_plain_view(o, layout.objects, cameras) for o in layout.objects):
+                continue
         on = [[order[i + 1], order[i]] for i in range(len(order) - 1)]
         scene = SceneSpec(
             workspace=workspace,
