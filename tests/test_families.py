@@ -255,8 +255,9 @@ def test_episode_cli_refuses_out_of_range_family_values(capsys):
     assert main(["--family", "tower", "--goal", "holding", "--difficulty", "3", "--seed", "0"]) == 2
     assert "family 'tower' has no holding scenes; its goals: stack" in capsys.readouterr().err
     assert main(["--family", "x", "--goal", "holding", "--difficulty", "3", "--seed", "0"]) == 2
-    assert "--family: 'x' is not allowed; allowed: thesis, clutter, shelf, tower, mixed, immovable" in (
-        capsys.readouterr().err
+    assert (
+        "--family: 'x' is not allowed; allowed: thesis, clutter, shelf, tower, mixed, immovable"
+        in (capsys.readouterr().err)
     )
 
 
@@ -276,8 +277,9 @@ def test_headline_cli_family(capsys):
         "error: --goals: 'holding' is not allowed; family tower builds: stack\n"
     )
     assert main(["--family", "moon", "--dry-run"]) == 2
-    assert "--family: 'moon' is not allowed; valid values: thesis, clutter, shelf, tower, mixed, immovable" in (
-        capsys.readouterr().err
+    assert (
+        "--family: 'moon' is not allowed; valid values: thesis, clutter, shelf, tower, mixed, immovable"
+        in (capsys.readouterr().err)
     )
     # the thesis's default protocol is unchanged
     assert main(["--dry-run"]) == 0
