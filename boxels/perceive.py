@@ -85,11 +85,17 @@ _BORDER = 2  # [px] a segment this close to the image border may be cut by it
 
 @dataclass(frozen=True)
 class DepthFrame:
-    """One camera's frame: its model, depth (H, W) [m, 0 = no return], colour (H, W, 3) or None."""
+    """One camera's frame: its model, depth (H, W) [m, 0 = no return], colour (H, W, 3) or None.
+
+    ``robot`` (H, W) bool, optional, marks the pixels that image the robot
+    itself (a self-filter from its joint angles): they are never objects, and
+    what lies behind them stays hidden.
+    """
 
     camera: CameraModel
     depth: np.ndarray = field(repr=False)
     rgb: np.ndarray | None = field(default=None, repr=False)
+    robot: np.ndarray | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -181,6 +187,13 @@ def _frame_segments(
         is_table = valid & (np.abs(heights) < np.where(valid, tau, 0.0))
         above = valid & (heights >= np.where(valid, tau, 0.0))
     inws = above & inside_workspace(points, workspace, 0.01)
+    if frame.robot is not None:
+        if np.shape(frame.robot) != depth.shape:
+            raise DepthError(
+                f"robot mask has shape {np.shape(frame.robot)}; expected {depth.shape}",
+                np.shape(frame.robot),
+            )
+        inws &= ~np.asarray(frame.robot, bool)
     label, conf, names = colour_labels(frame.rgb, depth.shape, where=inws)
     n_object = len(PALETTE) if frame.rgb is not None else 1
     objectish = (label >= 0) & (label < n_object)

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from boxels.cloud import BoxDetection
+from boxels.cloud import BoxDetection, inside_workspace
 from boxels.depth import CameraModel, points_seen
 from boxels.geometry import AABB
 from boxels.partition import Partition
@@ -41,6 +41,7 @@ from boxels.perceive import (
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
 from sim.engines.base import PhysicsBackend
 from sim.perception.oracle import BLOCKED, PerceptionError, sense_status
+from sim.perception.self_filter import RobotSelfFilter
 from sim.perception.sensor import SensorModel
 from sim.perception.tracker import Tracker, goal_colours
 from sim.world import RegionReport
@@ -139,18 +140,24 @@ class DepthPerception:
         self.rng = np.random.default_rng(seed)
         colours = goal_colours if goal_colours is not None else _goal_colours(self.scene, backend)
         self.tracker = Tracker(colours)
+        self.self_filter = RobotSelfFilter(base_z=self.scene.table_height)
         self.last: DepthObservation | None = None
         #: proprioception hook: (held object's name, grasp point [m]) or None
         self.holding: Callable[[], tuple[str, np.ndarray] | None] | None = None
 
     # -- looking ---------------------------------------------------------------------
     def frames(self) -> list[DepthFrame]:
-        """Render every camera (depth + colour) and apply the sensor model."""
+        """Render every camera (depth + colour), apply the sensor model, mark the robot's pixels."""
         out = []
+        self.self_filter.pose_from(self.backend)
+        ws = self.scene.workspace
         for cam, model in zip(self.cameras, self.models, strict=True):
             images = self.backend.render(cam.name, rgb=True, segmentation=False)
             depth = self.sensor.apply(images.depth, self.rng)
-            out.append(DepthFrame(model, depth, images.rgb))
+            points = model.back_project(np.where(np.isfinite(depth), depth, 0.0))
+            near_ws = (depth > 0) & np.isfinite(depth) & inside_workspace(points, ws, 0.02)
+            robot = self.self_filter.contains(points, near_ws)
+            out.append(DepthFrame(model, depth, images.rgb, robot))
         return out
 
     def observe(self, frames: list[DepthFrame] | None = None) -> DepthObservation:
