@@ -15,6 +15,7 @@ from typing import Any
 
 GOAL_ORDER = ("holding", "stack", "find-and-tray-stack")
 VARIANT_ORDER = ("semantic", "semantic+mbs0.05", "uniform")
+PERCEPTION_ORDER = ("oracle", "depth")
 COUNT_KINDS = ("object", "shadow", "free_space")
 
 #: Thesis Table 5.1 (90 episodes per row, 1800 s budget): (success rate, mean
@@ -59,6 +60,7 @@ class TableRow:
         thesis_success_rate, thesis_planning_time_s: the thesis's values, or None.
         success_ratio: ours / thesis success rate, or None.
         time_ratio: ours / thesis planning time, or None.
+        perception: the perception that produced the records (``oracle``, ``depth``).
     """
 
     goal: str
@@ -71,6 +73,7 @@ class TableRow:
     thesis_planning_time_s: float | None
     success_ratio: float | None
     time_ratio: float | None
+    perception: str = "oracle"
 
 
 def group_by(records: Iterable[dict[str, Any]], *fields: str) -> dict[tuple, list[dict[str, Any]]]:
@@ -82,33 +85,36 @@ def group_by(records: Iterable[dict[str, Any]], *fields: str) -> dict[tuple, lis
 
 
 def table_5_1(records: Sequence[dict[str, Any]]) -> list[TableRow]:
-    """Table 5.1 rows, in the thesis's goal order then variant order."""
-    groups = group_by(records, "goal", "variant")
+    """Table 5.1 rows, in the thesis's goal order then variant order, one per perception."""
+    with_perception = [{**r, "perception": r.get("perception") or "oracle"} for r in records]
+    groups = group_by(with_perception, "goal", "variant", "perception")
     rows = []
-    for goal in ordered((g for g, _ in groups), GOAL_ORDER):
-        for variant in ordered((v for g, v in groups if g == goal), VARIANT_ORDER):
-            group = groups[(goal, variant)]
-            wins = [r for r in group if r["success"]]
-            rate = len(wins) / len(group)
-            mean_time = mean_or_none(r.get("planning_time_s") for r in wins)
-            thesis = THESIS_TABLE_5_1.get((goal, variant))
-            rows.append(
-                TableRow(
-                    goal=goal,
-                    variant=variant,
-                    n=len(group),
-                    successes=len(wins),
-                    success_rate=rate,
-                    mean_planning_time_s=mean_time,
-                    thesis_success_rate=thesis[0] if thesis else None,
-                    thesis_planning_time_s=thesis[1] if thesis else None,
-                    success_ratio=rate / thesis[0] if thesis else None,
-                    time_ratio=(mean_time / thesis[1])
-                    if thesis and mean_time is not None
-                    else None,
-                )
-            )
+    for goal in ordered((g for g, _, _ in groups), GOAL_ORDER):
+        for variant in ordered((v for g, v, _ in groups if g == goal), VARIANT_ORDER):
+            seen = (p for g, v, p in groups if (g, v) == (goal, variant))
+            for perception in ordered(seen, PERCEPTION_ORDER):
+                rows.append(_row(goal, variant, perception, groups[(goal, variant, perception)]))
     return rows
+
+
+def _row(goal: str, variant: str, perception: str, group: list[dict[str, Any]]) -> TableRow:
+    wins = [r for r in group if r["success"]]
+    rate = len(wins) / len(group)
+    mean_time = mean_or_none(r.get("planning_time_s") for r in wins)
+    thesis = THESIS_TABLE_5_1.get((goal, variant))
+    return TableRow(
+        goal=goal,
+        variant=variant,
+        n=len(group),
+        successes=len(wins),
+        success_rate=rate,
+        mean_planning_time_s=mean_time,
+        thesis_success_rate=thesis[0] if thesis else None,
+        thesis_planning_time_s=thesis[1] if thesis else None,
+        success_ratio=rate / thesis[0] if thesis else None,
+        time_ratio=(mean_time / thesis[1]) if thesis and mean_time is not None else None,
+        perception=perception,
+    )
 
 
 def success_by_difficulty(

@@ -45,7 +45,7 @@ from experiments.cli_args import (
     parse_seeds,
     run_cells_from_args,
 )
-from experiments.episodes import BACKEND_NAMES, GOALS, VARIANTS
+from experiments.episodes import BACKEND_NAMES, GOALS, PERCEPTIONS, VARIANTS
 from experiments.errors import ExperimentError
 from experiments.rerun_cells import add_rerun_flags, with_recordings
 from experiments.results import Cell
@@ -64,6 +64,7 @@ def headline_cells(
     seeds: Sequence[int],
     budget: float,
     backend: str = "mujoco",
+    perception: str = "oracle",
 ) -> list[Cell]:
     """The protocol's cells, seed-major so a partial run covers every (goal, variant).
 
@@ -71,9 +72,10 @@ def headline_cells(
         goals, variants, difficulties, seeds: the axes.
         budget: wall-clock budget per episode [s].
         backend: physics backend.
+        perception: ``oracle`` or ``depth`` (see ``experiments.episode --perception``).
     """
     return [
-        Cell(goal, difficulty, seed, variant, budget=budget, backend=backend)
+        Cell(goal, difficulty, seed, variant, budget=budget, backend=backend, perception=perception)
         for seed in seeds
         for difficulty in difficulties
         for goal in goals
@@ -122,6 +124,13 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"wall-clock budget per episode (default {DEFAULT_BUDGET_S:g}; thesis 1800)",
     )
     p.add_argument("--backend", choices=BACKEND_NAMES, default="mujoco", help="physics backend")
+    p.add_argument(
+        "--perception",
+        choices=PERCEPTIONS,
+        default="oracle",
+        help="oracle: ray casts at the true poses (the thesis's); depth: rendered depth and "
+        "colour images (docs/depth_perception.md); default oracle",
+    )
     add_runner_flags(p, DEFAULT_OUT, EPISODE.spec)
     add_rerun_flags(p)
     p.add_argument("--no-report", action="store_true", help="do not rebuild the report at the end")
@@ -143,7 +152,9 @@ def cells_from_args(args: argparse.Namespace) -> list[Cell]:
     check_cell_count(args.seeds, goals, variants, difficulties, seeds)
     check_budget(args.budget)
     check_runner_flags(args)
-    cells = headline_cells(goals, variants, difficulties, seeds, args.budget, args.backend)
+    cells = headline_cells(
+        goals, variants, difficulties, seeds, args.budget, args.backend, args.perception
+    )
     return with_recordings(cells, args)
 
 

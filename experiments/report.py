@@ -77,15 +77,20 @@ def fmt_num(value: float | None, digits: int = 2) -> str:
 
 
 def render_table_5_1(rows: Sequence[TableRow]) -> str:
-    """Table 5.1 as a markdown table."""
+    """Table 5.1 as a markdown table (a perception column when any row is not the oracle's)."""
+    by_perception = any(row.perception != "oracle" for row in rows)
+    head = "| goal | variant | perception |" if by_perception else "| goal | variant |"
     lines = [
-        "| goal | variant | n | success | thesis success | ratio | mean plan time [s] "
+        f"{head} n | success | thesis success | ratio | mean plan time [s] "
         "(successes) | thesis plan time [s] | ratio |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|" + ("---|" if by_perception else "") + "---:|---:|---:|---:|---:|---:|---:|",
     ]
     for row in rows:
+        label = f"| {row.goal} | {row.variant} |" + (
+            f" {row.perception} |" if by_perception else ""
+        )
         lines.append(
-            f"| {row.goal} | {row.variant} | {row.n} | {fmt_pct(row.success_rate)} "
+            f"{label} {row.n} | {fmt_pct(row.success_rate)} "
             f"({row.successes}/{row.n}) | {fmt_pct(row.thesis_success_rate)} | "
             f"{fmt_num(row.success_ratio)} | {fmt_num(row.mean_planning_time_s)} | "
             f"{fmt_num(row.thesis_planning_time_s)} | {fmt_num(row.time_ratio, 3)} |"

@@ -16,7 +16,7 @@ from experiments.aggregate import (
     success_by_difficulty,
     table_5_1,
 )
-from experiments.report import build_report
+from experiments.report import build_report, render_table_5_1
 from experiments.results import load_results
 
 
@@ -86,6 +86,24 @@ def test_table_5_1_numbers_are_exact():
         and stack.mean_planning_time_s is None
         and stack.time_ratio is None
     )
+
+
+def test_table_5_1_has_one_row_per_perception_and_a_perception_column_only_then():
+    depth = [
+        {
+            **_rec("holding", "semantic", 2, 0, False, 1.0, 3.0, "no_plan_found"),
+            "perception": "depth",
+        },
+        {**_rec("holding", "semantic", 2, 1, True, 3.0, 6.0), "perception": "depth"},
+    ]
+    rows = table_5_1(RECORDS + depth)
+    assert [(r.goal, r.variant, r.perception, r.n, r.successes) for r in rows[:2]] == [
+        ("holding", "semantic", "oracle", 4, 3),
+        ("holding", "semantic", "depth", 2, 1),
+    ]
+    text = render_table_5_1(rows)
+    assert "| holding | semantic | depth | 2 | 50.0 % (1/2) | 65.6 % |" in text
+    assert "| perception |" not in render_table_5_1(table_5_1(RECORDS))
 
 
 def test_per_difficulty_counts_and_solve_rate_and_compactness():

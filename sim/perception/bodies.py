@@ -55,7 +55,7 @@ class DepthSimWorld(SimWorld):
 
     # -- names -----------------------------------------------------------------------
     def body_of(self, name: str) -> str:
-        """The body a perceived name stands for: nearest to its last seen footprint centre.
+        """The body a perceived name stands for: nearest to its last seen box centre.
 
         Raises:
             KeyError: no object was perceived under that name.
@@ -68,8 +68,14 @@ class DepthSimWorld(SimWorld):
             return held
         # the held body hangs over its destination: never mistake it for the support there
         bodies = [b for b in self.backend.object_names() if b != held]
-        xy = [self.backend.object_pose(b)[0][:2] for b in bodies]
-        k = int(np.argmin([math.dist(p, track.xy) for p in xy]))
+        seen = track.smoothed or track.last
+        if seen is not None and math.dist(seen.pos[:2], track.xy) < 0.01:
+            # nearest box centre in 3-D: a cube on the tray or on another cube shares its xy
+            where = np.asarray(seen.pos, float)
+            k = int(np.argmin([math.dist(self.backend.object_pose(b)[0], where) for b in bodies]))
+        else:  # put down by the robot since it was last seen: only its xy is known
+            xy = [self.backend.object_pose(b)[0][:2] for b in bodies]
+            k = int(np.argmin([math.dist(p, track.xy) for p in xy]))
         self._body_to_name[bodies[k]] = name
         return bodies[k]
 
