@@ -36,6 +36,7 @@ __all__ = [
     "NON_OBJECT_COLOURS",
     "COLOUR_ROLES",
     "MAX_FOOTPRINT",
+    "MAX_HEIGHT",
     "TablePlane",
     "BoxDetection",
     "fit_table",
@@ -81,6 +82,10 @@ MAX_FOOTPRINT = {
     "grey": 0.125,
     "green": 0.061,
 }
+#: Tallest object of each colour class [m], 5 mm over what the scenes make (cubes
+#: 4-5.6 cm): a segment of one of these classes taller than this is a tower of
+#: several (identical cubes stacked show no depth or colour edge between them).
+MAX_HEIGHT = {"cyan": 0.061, "blue": 0.061, "red": 0.061, "green": 0.061}
 UNKNOWN = "unknown"
 _MAX_CHROMA_DIST = 0.06  # a pixel farther than this from every class is unlabelled
 _MIN_BRIGHTNESS = 0.08  # sum(rgb) / 3 below this: too dark for a colour

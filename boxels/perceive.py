@@ -31,7 +31,7 @@ import json
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +40,7 @@ from scipy.spatial import cKDTree
 
 from boxels.cloud import (
     MAX_FOOTPRINT,
+    MAX_HEIGHT,
     PALETTE,
     UNKNOWN,
     BoxDetection,
@@ -307,6 +308,70 @@ def _join_pieces(groups: list[list[_Segment]]) -> list[list[_Segment]]:
     return out
 
 
+def _split_layers(group: list[_Segment], table: TablePlane) -> list[list[_Segment]]:
+    """A segment group of a class taller than the class allows, cut into equal layers.
+
+    Identical cubes stacked into a tower show no depth or colour edge between
+    them; a tower of ``n`` is ``n`` layers of equal height (the stack goal's
+    cubes share one size). Other groups are returned whole.
+    """
+    limit = MAX_HEIGHT.get(group[0].colour)
+    if limit is None:
+        return [group]
+    heights = [table.height(seg.points) for seg in group]
+    every = np.concatenate(heights)
+    top = float(np.percentile(every, 98))
+    n = math.ceil(top / limit) if top > limit else 1
+    if n < 2:
+        return [group]
+    edges = np.linspace(0.0, top, n + 1)
+    edges[0], edges[-1] = -np.inf, np.inf
+    layers = []
+    for i in range(n):
+        layer = []
+        for seg, h in zip(group, heights, strict=True):
+            sel = (h >= edges[i]) & (h < edges[i + 1])
+            if sel.any():
+                layer.append(replace(seg, pixels=seg.pixels[sel], points=seg.points[sel]))
+        if layer:
+            layers.append(layer)
+    return layers
+
+
+def _towers_footprints(final: list[tuple[BoxDetection, Any]]) -> list[tuple[BoxDetection, Any]]:
+    """Identical cubes in a tower share the footprint of the one on top.
+
+    A cube with another of its class (:data:`boxels.cloud.MAX_HEIGHT`) resting
+    on it shows only its sides: its top face is covered, so its own points
+    fit a skewed footprint. It takes the footprint of the cube on it (whose
+    top face is seen), from the top of the tower down.
+    """
+    dets = [d for d, _ in final]
+    order = sorted(range(len(dets)), key=lambda i: -dets[i].pos[2])
+    for i in order:
+        d = dets[i]
+        if d.colour not in MAX_HEIGHT:
+            continue
+        top = d.pos[2] + d.size[2] / 2
+        above = [
+            j
+            for j, u in enumerate(dets)
+            if j != i
+            and u.colour == d.colour
+            and abs(u.pos[2] - u.size[2] / 2 - top) < 0.01
+            and math.dist(u.pos[:2], d.pos[:2]) < max(d.size[:2]) / 2 + 0.02
+        ]
+        if above:
+            u = dets[min(above, key=lambda j: math.dist(dets[j].pos[:2], d.pos[:2]))]
+            dets[i] = replace(
+                d,
+                pos=(u.pos[0], u.pos[1], d.pos[2]),
+                size=(u.size[0], u.size[1], d.size[2]),
+                yaw=u.yaw,
+            )
+    return [(d, g) for d, (_, g) in zip(dets, final, strict=True)]
+
+
 def _rests_on(
     det: BoxDetection, low: float, others: list[tuple[BoxDetection, float]], reach: float = 0.02
 ) -> float:
@@ -363,7 +428,8 @@ def perceive_frames(
         tables.append(is_table)
     t2 = time.perf_counter()
     fitted: list[tuple[BoxDetection, float, float, list[_Segment]]] = []
-    for group in _join_pieces(_fuse(segments)):
+    groups = [layer for g in _join_pieces(_fuse(segments)) for layer in _split_layers(g, table)]
+    for group in groups:
         if all(s.cut for s in group):
             c = np.median(np.vstack([s.points for s in group]), axis=0)
             cam = frames[group[0].camera].camera.name
@@ -410,6 +476,7 @@ def perceive_frames(
                 det.points,
             )
         final.append((det, group))
+    final = _towers_footprints(final)
     final.sort(key=lambda dg: (dg[0].colour, round(dg[0].pos[0], 3), round(dg[0].pos[1], 3)))
     detections = [d for d, _ in final]
     owners = [np.full(d.shape, -1, int) for d in depths]

@@ -14,8 +14,10 @@ never sees these names.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -23,9 +25,20 @@ from boxels.scene import CameraSpec
 from sim.engines.base import PhysicsBackend
 from sim.execution import ExecutionResult
 from sim.perception.depth import DepthPerception
-from sim.world import SimWorld
+from sim.world import GoalReport, SimWorld
 
 __all__ = ["DepthSimWorld"]
+
+
+def _renamed(goal: dict[str, Any], names: Mapping[str, str]) -> dict[str, Any]:
+    """The goal with its object names replaced as ``names`` says (others kept)."""
+    out = dict(goal)
+    for key in ("target", "base", "tray"):
+        if isinstance(goal.get(key), str):
+            out[key] = names.get(goal[key], goal[key])
+    if goal.get("on"):
+        out["on"] = [[names.get(a, a), names.get(b, b)] for a, b in goal["on"]]
+    return out
 
 
 class DepthSimWorld(SimWorld):
@@ -101,6 +114,38 @@ class DepthSimWorld(SimWorld):
             disturbed=tuple(self.name_of(d) for d in res.disturbed),
             held=self.name_of(res.held),
         )
+
+    def goal_holds(self, goal: dict[str, Any]) -> GoalReport:
+        """The physical check, on the bodies the robot knows as the goal's interchangeable names.
+
+        Objects the goal cannot tell apart (several goal names of one colour
+        class, like the identical cubes of a stack goal: which cubes form the
+        tower is immaterial) are checked as the bodies perception saw under
+        those names; every other goal name is checked as the simulator's own
+        body of that name, so a wrong identity still fails.
+        """
+        bodies = self.interchangeable_bodies()
+        report = super().goal_holds(_renamed(goal, bodies))
+        if not bodies:
+            return report
+        pairs = ", ".join(f"{n}={b}" for n, b in sorted(bodies.items()))
+        return GoalReport(report.ok, f"{report.reason} (as perceived: {pairs})".strip())
+
+    def interchangeable_bodies(self) -> dict[str, str]:
+        """Goal name -> body for goal objects that share their colour class with another one."""
+        colours = self.perception.tracker.colours
+        counts = Counter(colours.values())
+        out = {}
+        for name, colour in colours.items():
+            if counts[colour] < 2 or name not in self.backend.object_names():
+                continue
+            try:
+                body = self.body_of(name)
+            except KeyError:
+                continue
+            if self.backend.scene.object(body).role == self.backend.scene.object(name).role:
+                out[name] = body
+        return out
 
     def _maybe(self, body: str) -> str:
         return self.name_of(body) if body in self.backend.object_names() else body

@@ -101,6 +101,8 @@ class Track:
         smoothed: the running mean of its detections since it last moved
             (what :meth:`Tracker.estimate` reports).
         still: frames averaged into ``smoothed``.
+        z: last box-centre height [m], or None: same-coloured cubes in a
+            tower share their xy and are told apart by it.
     """
 
     name: str
@@ -110,10 +112,12 @@ class Track:
     last: BoxDetection | None = field(default=None, repr=False)
     smoothed: BoxDetection | None = field(default=None, repr=False)
     still: int = 0
+    z: float | None = None
 
     def observe(self, det: BoxDetection) -> None:
         """Take a new detection: average it in while the object stays put, else restart."""
         self.xy = np.asarray(det.pos[:2], float)
+        self.z = float(det.pos[2])
         self.seen += 1
         self.last = det
         prev = self.smoothed
@@ -178,10 +182,11 @@ class Tracker:
                 return name
 
     def moved(self, name: str, xy: Sequence[float]) -> None:
-        """The robot put ``name`` down near ``xy`` [m]: expect it there from now on."""
+        """The robot put ``name`` down near ``xy`` [m] (x, y, or x, y, z of its centre)."""
         for t in self.tracks:
             if t.name == name:
                 t.xy = np.asarray(xy[:2], float)
+                t.z = float(xy[2]) if len(xy) > 2 else None
                 t.smoothed, t.still = None, 0
 
     def estimate(self, name: str) -> BoxDetection | None:
@@ -239,6 +244,11 @@ class Tracker:
                 det_xy = np.array([detections[i].pos[:2] for i in idx])
                 trk_xy = np.array([t.xy for t in tracks])
                 cost = np.linalg.norm(det_xy[:, None] - trk_xy[None], axis=-1)
+                # height tells apart same-coloured cubes of a tower (same xy)
+                det_z = np.array([detections[i].pos[2] for i in idx])
+                trk_z = np.array([np.nan if t.z is None else t.z for t in tracks])
+                dz = np.nan_to_num(np.abs(det_z[:, None] - trk_z[None]), nan=0.0)
+                cost = np.hypot(cost, dz)
                 rows, cols = linear_sum_assignment(cost)
                 single = len(tracks) == 1 and len(idx) == 1
                 for r, c in zip(rows, cols, strict=True):
