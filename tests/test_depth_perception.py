@@ -152,3 +152,67 @@ def test_depth_world_acts_on_perceived_names():
         assert world.body_of("tray") == "tray"
         with pytest.raises(KeyError, match="no perceived object named 'occ0'"):
             world.body_of("occ0")
+
+
+def test_a_tower_of_identical_cubes_comes_apart_into_its_cubes():
+    scene = generate_scene("stack", 3, 0)
+    with MujocoBackend(scene) as backend:
+        names = [o.name for o in scene.objects if o.role == "cube"]
+        base = np.array(scene.object(names[0]).pos)
+        for k, name in enumerate(names):  # stack them all on the first one
+            backend.set_object_pose(name, base + (0, 0, 0.05 * k), np.array([1.0, 0, 0, 0]))
+        perception = DepthPerception(backend, sensor=SensorModel.with_noise(0.0))
+        dets = sorted(perception.observe().perception.detections, key=lambda d: d.pos[2])
+    assert [d.colour for d in dets] == ["green"] * 3
+    assert [d.pos[2] for d in dets] == pytest.approx([0.025, 0.075, 0.125], abs=0.004)
+    for d in dets:  # every cube, top face hidden or not, has the tower's footprint
+        assert math.dist(d.pos[:2], base[:2]) < 0.005
+        assert all(abs(s - 0.05) < 0.006 for s in d.size)
+
+
+def test_the_goal_check_of_identical_cubes_uses_the_perceived_names():
+    from sim.perception.bodies import DepthSimWorld
+
+    scene = generate_scene("stack", 2, 0)
+    ((top, bottom),) = scene.goal["on"]
+    with MujocoBackend(scene) as backend:
+        world = DepthSimWorld(backend, scene.cameras)
+        world.detect()
+        # identical cubes: perception named them the other way round (first sight)
+        tracks = {t.name: t for t in world.perception.tracker.tracks}
+        tracks[top].name, tracks[bottom].name = bottom, top
+        where = np.array(backend.object_pose(bottom)[0])
+        backend.set_object_pose(top, where + (0, 0, 0.05), np.array([1.0, 0, 0, 0]))
+        backend.settle(0.3)
+        for t in tracks.values():  # where the robot would have put them (bottom named top)
+            t.xy = where[:2]
+        tracks[bottom].z, tracks[top].z = where[2], where[2] + 0.05
+        world.detect()
+        # the body `top` stands on `bottom`: perceived, that is `bottom` on `top`
+        assert world.goal_holds({"kind": "stack", "on": [[top, bottom]]}).ok is False
+        report = world.goal_holds({"kind": "stack", "on": [[bottom, top]]})
+        assert report.ok, report.reason
+        pairs = ", ".join(sorted([f"{bottom}={top}", f"{top}={bottom}"]))
+        assert report.reason.endswith(f"(as perceived: {pairs})")
+
+
+def test_the_robot_is_never_an_object_even_over_the_grey_tray():
+    from sim.engines.pybullet import PyBulletBackend
+    from sim.perception.self_filter import RobotSelfFilter
+
+    scene = generate_scene("find-and-tray-stack", 2, 0)
+    # the arm right above the tray, the gripper 14 cm over the table (after a stack)
+    q = np.array([0.510, 0.201, 0.0, -2.342, 0.0, 2.543, 1.281])
+    with PyBulletBackend(scene) as backend:
+        backend.set_arm_q(q)
+        filt = RobotSelfFilter()
+        filt.pose_from(backend)
+        grasp = backend.gripper_pose()[0]
+        assert filt.contains(np.array([grasp + (0, 0, 0.08), (0.45, 0.25, 0.01)])).tolist() == [
+            True,
+            False,
+        ]
+        perception = DepthPerception(backend)
+        dets = perception.observe().perception.detections
+    tray = [d for d in dets if d.colour == "grey"]
+    assert len(tray) == 1 and tray[0].size[2] < 0.025

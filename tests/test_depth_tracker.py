@@ -70,3 +70,17 @@ def test_no_track_is_born_in_the_hand():
     ]  # the hand splits it
     assert tracker.update(pieces, held=(a, grasp)) == [a, a]
     assert [t.name for t in tracker.tracks] == [a]
+
+
+def test_cubes_of_one_colour_in_a_tower_are_told_apart_by_height():
+    tracker = Tracker({"cube0": "green", "cube1": "green"})
+    low, high = _det("green", 0.5, 0.0, 0.025), _det("green", 0.7, 0.1, 0.025)
+    assert tracker.update([low, high]) == ["cube1", "cube0"]  # larger x first
+    tracker.moved("cube1", (0.7, 0.1))  # the robot put cube1 on cube0
+    tower = [
+        BoxDetection((0.7, 0.1, 0.075), (0.05, 0.05, 0.05), 0.0, "green", 0.9, 100),
+        BoxDetection((0.7, 0.1, 0.025), (0.05, 0.05, 0.05), 0.0, "green", 0.9, 100),
+    ]
+    assert tracker.update(tower) == ["cube1", "cube0"]
+    # seen again in the other order: still the top one is cube1
+    assert tracker.update(tower[::-1]) == ["cube0", "cube1"]

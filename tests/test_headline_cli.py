@@ -43,6 +43,15 @@ def test_default_protocol_is_216_cells_over_every_goal_variant_difficulty():
     assert cells[0].budget == 120.0 and cells[0].backend == "mujoco"
 
 
+def test_perception_flag_puts_the_perception_in_every_cell():
+    done = _run("--dry-run", "--perception", "depth", "--variants", "semantic", "--seeds", "1")
+    assert done.returncode == 0, done.stderr
+    keys = done.stdout.split()
+    assert len(keys) == 9 and keys[0] == "holding|semantic|d2|s0|mujoco|perception=depth"
+    cells = headline_cells(["stack"], ["semantic"], [2], [0], 120.0, perception="depth")
+    assert cells[0].perception == "depth"
+
+
 def test_full_protocol_flags_give_810_cells():
     done = _run("--dry-run", "--seeds", "30", "--budget", "1800")
     assert done.returncode == 0 and len(done.stdout.split()) == 810
