@@ -320,11 +320,12 @@ def _split_layers(group: list[_Segment], table: TablePlane) -> list[list[_Segmen
         return [group]
     heights = [table.height(seg.points) for seg in group]
     every = np.concatenate(heights)
-    top = float(np.percentile(every, 98))
-    n = math.ceil(top / limit) if top > limit else 1
+    # measured from its own lowest point: a cube on the tray stands higher, not taller
+    low, top = float(np.percentile(every, 2)), float(np.percentile(every, 98))
+    n = math.ceil((top - low) / limit) if top - low > limit else 1
     if n < 2:
         return [group]
-    edges = np.linspace(0.0, top, n + 1)
+    edges = np.linspace(low, top, n + 1)
     edges[0], edges[-1] = -np.inf, np.inf
     layers = []
     for i in range(n):

@@ -165,6 +165,7 @@ def test_a_tower_of_identical_cubes_comes_apart_into_its_cubes():
         dets = sorted(perception.observe().perception.detections, key=lambda d: d.pos[2])
     assert [d.colour for d in dets] == ["green"] * 3
     assert [d.pos[2] for d in dets] == pytest.approx([0.025, 0.075, 0.125], abs=0.004)
+    assert len(dets) == 3
     for d in dets:  # every cube, top face hidden or not, has the tower's footprint
         assert math.dist(d.pos[:2], base[:2]) < 0.005
         assert all(abs(s - 0.05) < 0.006 for s in d.size)
