@@ -15,6 +15,7 @@ SUITES = {
     "world": "experiments.bench.world",
     "components": "experiments.bench.components",
     "planner": "experiments.bench.planner",
+    "perception": "experiments.bench.perception",
 }
 
 

@@ -155,7 +155,13 @@ class DepthPerception:
             images = self.backend.render(cam.name, rgb=True, segmentation=False)
             depth = self.sensor.apply(images.depth, self.rng)
             points = model.back_project(np.where(np.isfinite(depth), depth, 0.0))
-            near_ws = (depth > 0) & np.isfinite(depth) & inside_workspace(points, ws, 0.02)
+            # only what stands above the floor can be taken for an object
+            near_ws = (
+                (depth > 0)
+                & np.isfinite(depth)
+                & (points[..., 2] > ws.lo[2] + 0.003)
+                & inside_workspace(points, ws, 0.02)
+            )
             robot = self.self_filter.contains(points, near_ws)
             out.append(DepthFrame(model, depth, images.rgb, robot))
         return out
