@@ -21,6 +21,7 @@ unseen (never ``empty`` unless every sample was seen), then ``revealed``,
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -142,6 +143,7 @@ class DepthPerception:
         self.tracker = Tracker(colours)
         self.self_filter = RobotSelfFilter(base_z=self.scene.table_height)
         self.last: DepthObservation | None = None
+        self._robot_s = 0.0  # [s] the self-filter of the last frames()
         #: proprioception hook: (held object's name, grasp point [m]) or None
         self.holding: Callable[[], tuple[str, np.ndarray] | None] | None = None
 
@@ -149,6 +151,7 @@ class DepthPerception:
     def frames(self) -> list[DepthFrame]:
         """Render every camera (depth + colour), apply the sensor model, mark the robot's pixels."""
         out = []
+        self._robot_s = 0.0
         self.self_filter.pose_from(self.backend)
         ws = self.scene.workspace
         for cam, model in zip(self.cameras, self.models, strict=True):
@@ -162,14 +165,18 @@ class DepthPerception:
                 & (points[..., 2] > ws.lo[2] + 0.003)
                 & inside_workspace(points, ws, 0.02)
             )
+            t0 = time.perf_counter()
             robot = self.self_filter.contains(points, near_ws)
+            self._robot_s += time.perf_counter() - t0
             out.append(DepthFrame(model, depth, images.rgb, robot))
         return out
 
     def observe(self, frames: list[DepthFrame] | None = None) -> DepthObservation:
         """Look once: frames, pipeline, tracker names."""
+        self._robot_s = 0.0
         frames = self.frames() if frames is None else frames
         perception = perceive_frames(frames, self.scene.workspace, self.config)
+        perception.timings["robot"] = self._robot_s  # the self-filter, in frames()
         held = self.holding() if self.holding is not None else None
         names = self.tracker.update(perception.detections, held)
         self.last = DepthObservation(frames, perception, names, held[0] if held else None)
