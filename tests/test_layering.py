@@ -26,6 +26,7 @@ CLI_MODULES = {
     "experiments.bench.__main__",
     "experiments.bench.components",
     "experiments.bench.partition",
+    "experiments.bench.perception",
     "experiments.bench.planner",
     "experiments.bench.world",
     "experiments.report",
