@@ -84,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--cameras",
         choices=CAMERA_SETTINGS,
+        metavar="|".join(CAMERA_SETTINGS),
         default="front",
         help="front: the fixed camera (the thesis's); hand: the wrist camera only; front,hand: "
         "both, the planner chooses between looking with the hand camera and moving occluders "

@@ -47,7 +47,7 @@ from experiments.cli_args import (
     parse_seeds,
     run_cells_from_args,
 )
-from experiments.episodes import BACKEND_NAMES, GOALS, VARIANTS
+from experiments.episodes import BACKEND_NAMES, GOALS, PERCEPTIONS, VARIANTS
 from experiments.errors import ExperimentError
 from experiments.rerun_cells import add_rerun_flags, with_recordings
 from experiments.results import Cell
@@ -70,6 +70,7 @@ def headline_cells(
     backend: str = "mujoco",
     cameras: str = "front",
     family: str = DEFAULT_FAMILY,
+    perception: str = "oracle",
 ) -> list[Cell]:
     """The protocol's cells, seed-major so a partial run covers every (goal, variant).
 
@@ -79,6 +80,7 @@ def headline_cells(
         backend: physics backend.
         cameras: ``front``, ``hand`` or ``front,hand``.
         family: the scene family of every cell (one family per run).
+        perception: ``oracle`` or ``depth`` (see ``experiments.episode --perception``).
     """
     return [
         Cell(
@@ -90,6 +92,7 @@ def headline_cells(
             backend=backend,
             cameras=cameras,
             family=family,
+            perception=perception,
         )
         for seed in seeds
         for difficulty in difficulties
@@ -150,8 +153,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--cameras",
         choices=CAMERA_SETTINGS,
+        metavar="|".join(CAMERA_SETTINGS),
         default="front",
         help="front (the fixed camera, default), hand (the wrist camera only) or front,hand",
+    )
+    p.add_argument(
+        "--perception",
+        choices=PERCEPTIONS,
+        default="oracle",
+        help="oracle: ray casts at the true poses (the thesis's); depth: rendered depth and "
+        "colour images (docs/depth_perception.md); clairvoyant: every object at its true "
+        "pose and no unknown space (the stress protocol's baseline); default oracle",
     )
     add_runner_flags(p, DEFAULT_OUT, EPISODE.spec)
     add_rerun_flags(p)
@@ -178,7 +190,15 @@ def cells_from_args(args: argparse.Namespace) -> list[Cell]:
     check_budget(args.budget)
     check_runner_flags(args)
     cells = headline_cells(
-        goals, variants, difficulties, seeds, args.budget, args.backend, args.cameras, args.family
+        goals,
+        variants,
+        difficulties,
+        seeds,
+        args.budget,
+        args.backend,
+        args.cameras,
+        args.family,
+        args.perception,
     )
     return with_recordings(cells, args)
 

@@ -114,6 +114,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--cameras",
         choices=CAMERA_SETTINGS,
+        metavar="|".join(CAMERA_SETTINGS),
         default="front",
         help="the real runs' cameras: front (default), hand or front,hand "
         "(the clairvoyant run needs none)",

@@ -29,6 +29,7 @@ CLI_MODULES = {
     "experiments.bench.components",
     "experiments.bench.grasps",
     "experiments.bench.partition",
+    "experiments.bench.perception",
     "experiments.bench.planner",
     "experiments.bench.world",
     "experiments.report",

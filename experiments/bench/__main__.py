@@ -16,6 +16,7 @@ SUITES = {
     "components": "experiments.bench.components",
     "planner": "experiments.bench.planner",
     "grasps": "experiments.bench.grasps",
+    "perception": "experiments.bench.perception",
 }
 
 

@@ -21,12 +21,13 @@ unseen (never ``empty`` unless every sample was seen), then ``revealed``,
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from boxels.cloud import BoxDetection
+from boxels.cloud import BoxDetection, inside_workspace
 from boxels.depth import CameraModel, points_seen
 from boxels.geometry import AABB
 from boxels.partition import Partition
@@ -41,6 +42,7 @@ from boxels.perceive import (
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
 from sim.engines.base import PhysicsBackend
 from sim.perception.oracle import BLOCKED, PerceptionError, sense_status
+from sim.perception.self_filter import RobotSelfFilter
 from sim.perception.sensor import SensorModel
 from sim.perception.tracker import Tracker, goal_colours
 from sim.world import RegionReport
@@ -139,24 +141,42 @@ class DepthPerception:
         self.rng = np.random.default_rng(seed)
         colours = goal_colours if goal_colours is not None else _goal_colours(self.scene, backend)
         self.tracker = Tracker(colours)
+        self.self_filter = RobotSelfFilter(base_z=self.scene.table_height)
         self.last: DepthObservation | None = None
+        self._robot_s = 0.0  # [s] the self-filter of the last frames()
         #: proprioception hook: (held object's name, grasp point [m]) or None
         self.holding: Callable[[], tuple[str, np.ndarray] | None] | None = None
 
     # -- looking ---------------------------------------------------------------------
     def frames(self) -> list[DepthFrame]:
-        """Render every camera (depth + colour) and apply the sensor model."""
+        """Render every camera (depth + colour), apply the sensor model, mark the robot's pixels."""
         out = []
+        self._robot_s = 0.0
+        self.self_filter.pose_from(self.backend)
+        ws = self.scene.workspace
         for cam, model in zip(self.cameras, self.models, strict=True):
             images = self.backend.render(cam.name, rgb=True, segmentation=False)
             depth = self.sensor.apply(images.depth, self.rng)
-            out.append(DepthFrame(model, depth, images.rgb))
+            points = model.back_project(np.where(np.isfinite(depth), depth, 0.0))
+            # only what stands above the floor can be taken for an object
+            near_ws = (
+                (depth > 0)
+                & np.isfinite(depth)
+                & (points[..., 2] > ws.lo[2] + 0.003)
+                & inside_workspace(points, ws, 0.02)
+            )
+            t0 = time.perf_counter()
+            robot = self.self_filter.contains(points, near_ws)
+            self._robot_s += time.perf_counter() - t0
+            out.append(DepthFrame(model, depth, images.rgb, robot))
         return out
 
     def observe(self, frames: list[DepthFrame] | None = None) -> DepthObservation:
         """Look once: frames, pipeline, tracker names."""
+        self._robot_s = 0.0
         frames = self.frames() if frames is None else frames
         perception = perceive_frames(frames, self.scene.workspace, self.config)
+        perception.timings["robot"] = self._robot_s  # the self-filter, in frames()
         held = self.holding() if self.holding is not None else None
         names = self.tracker.update(perception.detections, held)
         self.last = DepthObservation(frames, perception, names, held[0] if held else None)
