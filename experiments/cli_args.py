@@ -15,7 +15,7 @@ from experiments.cell_process import DEFAULT_GRACE_S, CellFunction
 from experiments.episodes import difficulty_range
 from experiments.errors import SettingError
 from experiments.results import Cell
-from experiments.runner import RunSummary, run_cells
+from experiments.runner import RunSummary, episode_config, run_cells
 from sim.scenes import DEFAULT_FAMILY, FAMILIES
 
 __all__ = [
@@ -212,6 +212,20 @@ def add_runner_flags(p: argparse.ArgumentParser, default_out: str, cell_spec: st
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     p.add_argument("--cell-fn", default=cell_spec, help=argparse.SUPPRESS)  # for tests
+
+
+def check_cell_settings(cells: Sequence[Cell]) -> None:
+    """Settings that only clash together (``--cameras hand`` with ``--perception depth``, say)
+    are refused here, before any cell runs, as the episode itself would refuse them.
+
+    Raises:
+        FlagError: naming the flag of the clashing field and what is allowed.
+    """
+    for cell in cells[:1]:  # every cell of a run shares these settings
+        try:
+            episode_config(cell.to_dict())
+        except SettingError as exc:
+            raise FlagError(f"--{exc.name.replace('_', '-')}", exc.value, exc.allowed) from exc
 
 
 def check_runner_flags(args: argparse.Namespace) -> None:

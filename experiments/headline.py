@@ -40,6 +40,7 @@ from experiments.cli_args import (
     add_runner_flags,
     check_budget,
     check_cell_count,
+    check_cell_settings,
     check_difficulties,
     check_runner_flags,
     parse_choices,
@@ -200,6 +201,7 @@ def cells_from_args(args: argparse.Namespace) -> list[Cell]:
         args.family,
         args.perception,
     )
+    check_cell_settings(cells)
     return with_recordings(cells, args)
 
 

@@ -182,3 +182,21 @@ def test_a_target_that_is_nowhere_ends_search_exhausted_after_every_shadow_is_se
     assert agent.belief.unknown_shadows == [] and agent.belief.hidden == ["ghost"]
     assert sum(r.replan_reasons.values()) == r.planner_calls - 1
     assert set(r.replan_reasons) <= {"sense_empty", "sense_blocked", "unprotected_retry"}
+
+
+def test_an_agent_without_any_camera_or_a_hand_camera_the_world_lacks_is_refused():
+    import pytest
+
+    from planning.agent.loop import AgentConfig
+    from planning.errors import PlanningError
+
+    world = FakeWorld([cube("tgt", 0.5, 0.0, 0.045)])
+    goal = {"kind": "holding", "target": "tgt"}
+    with pytest.raises(
+        PlanningError, match="AgentConfig needs a sensor: fixed_camera, hand_camera"
+    ):
+        SensePlanActAgent(world, frame(goal), AgentConfig(fixed_camera=False))
+    with pytest.raises(
+        PlanningError, match="AgentConfig.hand_camera needs a world with look_region"
+    ):
+        SensePlanActAgent(world, frame(goal), AgentConfig(hand_camera=True))

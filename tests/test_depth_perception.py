@@ -217,3 +217,19 @@ def test_the_robot_is_never_an_object_even_over_the_grey_tray():
         dets = perception.observe().perception.detections
     tray = [d for d in dets if d.colour == "grey"]
     assert len(tray) == 1 and tray[0].size[2] < 0.025
+
+
+def test_only_objects_of_one_role_shape_and_size_count_as_interchangeable():
+    from boxels.scene import ObjectSpec
+    from sim.perception.bodies import _same_kind
+
+    cube = ObjectSpec("c0", (0.05, 0.05, 0.05), (0.5, 0.0, 0.025))
+    assert _same_kind(cube, ObjectSpec("c1", (0.05, 0.0505, 0.05), (0.6, 0.0, 0.025)))
+    # a tower of decreasing blocks: a 4 cm block on a 6 cm one is not the same tower upside down
+    assert not _same_kind(cube, ObjectSpec("c2", (0.04, 0.04, 0.04), (0.6, 0.0, 0.02)))
+    assert not _same_kind(
+        cube, ObjectSpec("c3", (0.05, 0.05, 0.05), (0.6, 0.1, 0.025), shape="cylinder")
+    )
+    assert not _same_kind(
+        cube, ObjectSpec("t", (0.05, 0.05, 0.05), (0.6, 0.2, 0.025), role="target")
+    )

@@ -90,12 +90,19 @@ def test_full_protocol_flags_give_810_cells():
             "--seeds: '0-999999999' is not allowed; at most 100000 values (this gives 1000000000)",
         ),
         ("--seeds", "50000", "at most 100000 cells per run; these flags give 1350000"),
+        # settings that clash only together are refused before any cell runs, not in each cell
+        (
+            "--cameras",
+            "hand --perception depth",
+            "--cameras: 'hand' is not allowed; the hand camera works with --perception oracle only",
+        ),
     ],
 )
 def test_bad_values_list_what_is_valid_and_run_nothing(tmp_path, flag, value, expected):
     out = tmp_path / "out"
     started = time.monotonic()
-    done = _run(f"{flag}={value}", "--out", str(out), "--cell-fn", "runner_cells:record_cell")
+    flags = f"{flag}={value}".split(" ")
+    done = _run(*flags, "--out", str(out), "--cell-fn", "runner_cells:record_cell")
     assert done.returncode == 2
     assert expected in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1  # one line naming the valid range

@@ -47,18 +47,6 @@ def test_an_episode_holds_a_target_under_a_board_by_a_side_grasp(engine):
     assert res.plan == ["(move q0 q3 b1 t1)", "(pick target b1 g1 q3)"]
 
 
-def _engines_load_shapes() -> bool:
-    try:
-        import boxels.shapes  # noqa: F401  (the mesh catalogue: both engines load every shape)
-    except ImportError:
-        return False
-    return True
-
-
-@pytest.mark.skipif(
-    not _engines_load_shapes(),
-    reason="needs engines that load cylinders and meshes (boxels.shapes)",
-)
 @pytest.mark.parametrize("engine", ["mujoco", "pybullet"])
 @pytest.mark.parametrize(
     ("shape", "seed", "kind"),

@@ -184,7 +184,13 @@ class SensePlanActAgent:
                 self.goal_spec,
             )
         self.config = config or AgentConfig()
-        if self.config.hand_camera and not isinstance(world, HandLook):
+        if not (self.config.hand_camera or self.config.fixed_camera):
+            raise AgentError(
+                "AgentConfig needs a sensor: fixed_camera, hand_camera or both", self.config
+            )
+        if self.config.hand_camera and (
+            not isinstance(world, HandLook) or getattr(world, "hand_camera", True) is False
+        ):
             raise AgentError(
                 f"AgentConfig.hand_camera needs a world with look_region(); "
                 f"{type(world).__name__} has none",

@@ -132,7 +132,12 @@ class DepthSimWorld(SimWorld):
         return GoalReport(report.ok, f"{report.reason} (as perceived: {pairs})".strip())
 
     def interchangeable_bodies(self) -> dict[str, str]:
-        """Goal name -> body for goal objects that share their colour class with another one."""
+        """Goal name -> body for goal objects that share their colour class with another one.
+
+        Only truly interchangeable objects swap: the same role, shape and size
+        (within 1 mm), so a tower of blocks of different sizes is checked by
+        the simulator's own names; and only as a one-to-one renaming.
+        """
         colours = self.perception.tracker.colours
         counts = Counter(colours.values())
         out = {}
@@ -143,8 +148,11 @@ class DepthSimWorld(SimWorld):
                 body = self.body_of(name)
             except KeyError:
                 continue
-            if self.backend.scene.object(body).role == self.backend.scene.object(name).role:
+            if _same_kind(self.backend.scene.object(body), self.backend.scene.object(name)):
                 out[name] = body
+        # a swap is only a renaming when it is one-to-one
+        if len(set(out.values())) != len(out):
+            return {}
         return out
 
     def _maybe(self, body: str) -> str:
@@ -174,3 +182,12 @@ class DepthSimWorld(SimWorld):
         if name is not None and self.backend.held_object() is None:
             self.perception.tracker.moved(name, self.backend.gripper_pose()[0][:2])
         return self._translate(res)
+
+
+def _same_kind(a, b) -> bool:
+    """Objects no goal can tell apart: same role, shape and size (1 mm)."""
+    return (
+        a.role == b.role
+        and a.shape == b.shape
+        and bool(np.allclose(sorted(a.size), sorted(b.size), atol=1e-3))
+    )
