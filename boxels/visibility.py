@@ -30,6 +30,7 @@ __all__ = [
     "SEPARATION_TOL",
     "corridor_axes",
     "corridor_intersects",
+    "corridors_intersect",
     "blocks_view_facts",
     "boxel_fits",
     "on_surface",
@@ -37,6 +38,7 @@ __all__ = [
 
 SEPARATION_TOL = 1e-9  # [m]
 _EYE = np.eye(3)
+_CORNER_HI = np.array([[(k >> 2) & 1, (k >> 1) & 1, k & 1] for k in range(8)], dtype=bool)
 
 
 def corridor_axes(camera: Sequence[float], region: AABB) -> np.ndarray:
@@ -79,6 +81,61 @@ def corridor_intersects(
     degenerate = norms < 1e-12  # e.g. an axis parallel to a direction: no information
     separated = ((c_proj + radius <= h_min + tol) | (c_proj - radius >= h_max - tol)) & ~degenerate
     return ~separated.any(axis=1)
+
+
+def corridors_intersect(
+    camera: Sequence[float],
+    region_lo: np.ndarray,
+    region_hi: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    chunk: int = 64,
+) -> np.ndarray:
+    """:func:`corridor_intersects` for many regions at once (same arithmetic, same answers).
+
+    Args:
+        camera: camera position [m], shape (3,).
+        region_lo, region_hi: the viewed regions, shape (S, 3) [m].
+        lo, hi: candidate boxes, shape (n, 3) [m].
+        chunk: regions per numpy batch (bounds memory at ``chunk * n * 27`` floats).
+
+    Returns:
+        bool (S, n): True when box j and the corridor to region k share positive volume.
+    """
+    cam = np.asarray(camera, float)
+    r_lo = np.asarray(region_lo, float).reshape(-1, 3)
+    r_hi = np.asarray(region_hi, float).reshape(-1, 3)
+    lo = np.asarray(lo, float).reshape(-1, 3)
+    hi = np.asarray(hi, float).reshape(-1, 3)
+    out = np.zeros((len(r_lo), len(lo)), bool)
+    if len(lo) == 0 or len(r_lo) == 0:
+        return out
+    centre = (lo + hi) / 2.0
+    half = (hi - lo) / 2.0
+    for s in range(0, len(r_lo), chunk):
+        corners = np.where(_CORNER_HI[None], r_hi[s : s + chunk, None], r_lo[s : s + chunk, None])
+        m = len(corners)
+        d = corners - cam  # (m, 8, 3)
+        zero = np.zeros(d.shape[:2])
+        ex = np.stack([zero, -d[..., 2], d[..., 1]], axis=2)
+        ey = np.stack([d[..., 2], zero, -d[..., 0]], axis=2)
+        ez = np.stack([-d[..., 1], d[..., 0], zero], axis=2)
+        axes = np.concatenate([np.broadcast_to(_EYE, (m, 3, 3)), ex, ey, ez], axis=1)  # (m, 27, 3)
+        axes_t = np.ascontiguousarray(axes.transpose(0, 2, 1))  # (m, 3, 27)
+        verts = np.concatenate([corners, np.broadcast_to(cam, (m, 1, 3))], axis=1)  # (m, 9, 3)
+        proj = verts @ axes_t  # (m, 9, 27)
+        h_min, h_max = proj.min(axis=1), proj.max(axis=1)  # (m, 27)
+        c_proj = np.matmul(centre[None], axes_t)  # (m, n, 27)
+        radius = np.matmul(half[None], np.abs(axes_t))  # (m, n, 27)
+        norms = np.linalg.norm(axes, axis=2)  # (m, 27)
+        tol = SEPARATION_TOL * np.where(norms > 0, norms, 1.0)
+        degenerate = norms < 1e-12
+        separated = (
+            (c_proj + radius <= (h_min + tol)[:, None])
+            | (c_proj - radius >= (h_max - tol)[:, None])
+        ) & ~degenerate[:, None]
+        out[s : s + chunk] = ~separated.any(axis=2)
+    return out
 
 
 def blocks_view_facts(
@@ -127,6 +184,7 @@ def blocks_view_facts(
     """
     obj_boxels = [b for b in boxels if b.kind is BoxelKind.OBJECT]
     free = [b for b in boxels if b.kind is BoxelKind.FREE_SPACE]
+    shadows = [b for b in boxels if b.kind is BoxelKind.SHADOW]
     o_lo = np.array([b.box.lo for b in obj_boxels]).reshape(-1, 3)
     o_hi = np.array([b.box.hi for b in obj_boxels]).reshape(-1, 3)
     f_lo = np.array([b.box.lo for b in free]).reshape(-1, 3)
@@ -145,28 +203,39 @@ def blocks_view_facts(
             on_table = np.abs(f_lo[:, 2] - table_height) <= 1e-9
             top[on_table, 2] = np.minimum(top[on_table, 2], table_height + h)
         reach[h] = top
+    if not shadows:
+        return []
+    s_lo = np.array([r.box.lo for r in shadows])
+    s_hi = np.array([r.box.hi for r in shadows])
+    # every camera's corridor to every shadow against every object boxel at once: (cams, S, n)
+    cams = [np.asarray(c, float) for c in cameras]
+    obj_hits = np.stack([corridors_intersect(c, s_lo, s_hi, o_lo, o_hi) for c in cams])
+    counts = obj_hits.sum(axis=2)  # (cams, S)
+    names = camera_names or [None] * len(cams)
+    if len(names) != len(cams):
+        raise ValueError(f"camera_names: need one name per camera ({len(cams)}), got {len(names)}")
+    designated = np.empty(len(shadows), int)
+    for k, r in enumerate(shadows):
+        looking = [i for i, name in enumerate(names) if name not in r.out_of_view]
+        cand = looking or list(range(len(cams)))
+        designated[k] = min(cand, key=lambda i: counts[i, k])  # ties: the first camera
     facts: set[tuple[str, str, str]] = set()
-    for r in boxels:
-        if r.kind is not BoxelKind.SHADOW:
-            continue
-        looking = [
-            cam
-            for cam, name in zip(cameras, camera_names or [None] * len(cameras), strict=True)
-            if name not in r.out_of_view
-        ]
-        best = None
-        for cam in looking or cameras:
-            hit = corridor_intersects(cam, r.box, o_lo, o_hi)
-            if best is None or hit.sum() < best[0].sum():
-                best = (hit, cam)
-        obj_hit, cam = best
+    obj_names = [b.object for b in obj_boxels]
+    for k, r in enumerate(shadows):
+        hit = obj_hits[designated[k], k]
         blockers = set(r.occluders)
-        blockers.update(b.object for b, h in zip(obj_boxels, obj_hit, strict=True) if h)
+        blockers.update(obj_names[j] for j in np.flatnonzero(hit))
         facts.update((b.object, b.id, r.id) for b in obj_boxels if b.object in blockers)
-        for h, names in by_height.items():
-            for b, meets in zip(free, corridor_intersects(cam, r.box, f_lo, reach[h]), strict=True):
-                if meets:
-                    facts.update((o, b.id, r.id) for o in names)
+    free_ids = [b.id for b in free]
+    for i, cam in enumerate(cams):
+        rows = np.flatnonzero(designated == i)
+        if not len(rows) or not len(free):
+            continue
+        for h, movers in by_height.items():
+            meets = corridors_intersect(cam, s_lo[rows], s_hi[rows], f_lo, reach[h])
+            for k, j in zip(*np.nonzero(meets), strict=True):
+                rid, bid = shadows[rows[k]].id, free_ids[j]
+                facts.update((o, bid, rid) for o in movers)
     return sorted(facts)
 
 

@@ -186,3 +186,74 @@ def test_placed_objects_that_block_are_listed():
                     assert (mover.name, b.id, r.id) in facts
                     checked += 1
     assert checked > 0
+
+
+def _blocks_view_facts_per_shadow(boxels, objects, cameras, table_height, camera_names):
+    """The per-shadow loop that blocks_view_facts replaced (the reference for equality)."""
+    obj_boxels = [b for b in boxels if b.kind is BoxelKind.OBJECT]
+    free = [b for b in boxels if b.kind is BoxelKind.FREE_SPACE]
+    o_lo = np.array([b.box.lo for b in obj_boxels]).reshape(-1, 3)
+    o_hi = np.array([b.box.hi for b in obj_boxels]).reshape(-1, 3)
+    f_lo = np.array([b.box.lo for b in free]).reshape(-1, 3)
+    f_hi = np.array([b.box.hi for b in free]).reshape(-1, 3)
+    by_height = {}
+    for o in objects:
+        if o.movable:
+            by_height.setdefault(float(o.size[2]), []).append(o.name)
+    reach = {}
+    for h in by_height:
+        top = f_hi.copy()
+        on_table = np.abs(f_lo[:, 2] - table_height) <= 1e-9
+        top[on_table, 2] = np.minimum(top[on_table, 2], table_height + h)
+        reach[h] = top
+    facts = set()
+    for r in boxels:
+        if r.kind is not BoxelKind.SHADOW:
+            continue
+        looking = [c for c, n in zip(cameras, camera_names, strict=True) if n not in r.out_of_view]
+        best = None
+        for cam in looking or cameras:
+            hit = corridor_intersects(cam, r.box, o_lo, o_hi)
+            if best is None or hit.sum() < best[0].sum():
+                best = (hit, cam)
+        obj_hit, cam = best
+        blockers = set(r.occluders)
+        blockers.update(b.object for b, h in zip(obj_boxels, obj_hit, strict=True) if h)
+        facts.update((b.object, b.id, r.id) for b in obj_boxels if b.object in blockers)
+        for h, names in by_height.items():
+            for b, meets in zip(free, corridor_intersects(cam, r.box, f_lo, reach[h]), strict=True):
+                if meets:
+                    facts.update((o, b.id, r.id) for o in names)
+    return sorted(facts)
+
+
+@pytest.mark.parametrize(
+    ("family", "goal", "difficulty", "seed", "two_cameras"),
+    [
+        ("thesis", "holding", 6, 0, False),
+        ("thesis", "find-and-tray-stack", 5, 2, False),
+        ("thesis", "holding", 4, 1, True),
+        ("clutter", "holding", 12, 0, False),
+        ("clutter", "holding", 8, 3, True),
+    ],
+)
+def test_batched_facts_equal_the_per_shadow_loop(family, goal, difficulty, seed, two_cameras):
+    from sim.scenes.families import generate_scene
+
+    scene = generate_scene(goal, difficulty, seed, family=family)
+    if two_cameras:  # a second camera from the left: shadows differ per camera (out_of_view)
+        side = CameraSpec("left", (0.5, 0.9, 0.6), (0.5, 0.2, 0.0), fovy=20)
+        scene = SceneSpec.from_dict(
+            {**scene.to_dict(), "cameras": [*[c.to_dict() for c in scene.cameras], side.to_dict()]}
+        )
+    detected = scene.visible_only()
+    p = build_partition(detected)
+    cams = [c.pos for c in detected.cameras]
+    names = [c.name for c in detected.cameras]
+    ref = _blocks_view_facts_per_shadow(
+        p.boxels, detected.objects, cams, detected.table_height, names
+    )
+    assert list(p.blocks_view_at) == ref
+    assert len(ref) > 100
+    if two_cameras:
+        assert any(r.out_of_view for r in p.shadows)
