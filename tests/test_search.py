@@ -238,3 +238,85 @@ def test_replanning_while_holding_carries_on_with_the_held_grasp(planner):
     placed = [a for a in res.plan if a.name in ("place", "stack")]
     assert placed[0].object == pick.object and placed[0].grasp == pick.grasp
     assert res.plan[-1].name == "pick" and res.plan[-1].object == scene.goal["target"]
+
+
+def _reference_problem(solver, level):
+    """The fixpoint of _problem before it skipped unchanged streams (for equality)."""
+    tf = solver.base.copy()
+    for name, t in solver.values.type.items():
+        if (
+            name != solver.q0
+            and not solver.values.optimistic(name)
+            and name not in solver.values.contextual
+        ):
+            tf.add_object(t, name)
+    optimistic, seen, changed = {}, set(), True
+    while changed:
+        changed = False
+        for stream in solver.streams:
+            for inputs in list(solver._bindings(stream, tf.objects, tf.init)):
+                if (stream.name, inputs) in seen:
+                    continue
+                seen.add((stream.name, inputs))
+                changed = True
+                inst = solver._instance(stream, inputs)
+                if not stream.context_dependent:
+                    for outs in inst.results:
+                        tf.extend(stream.certified_facts(inputs, outs))
+                if inst.offering(level):
+                    outs = solver._placeholders(inst)
+                    for (_, t), n in zip(stream.outputs, outs, strict=True):
+                        if n not in tf.objects[t]:
+                            tf.add_object(t, n)
+                    for fact in stream.certified_facts(inputs, outs):
+                        if fact not in tf.init:
+                            tf.init.add(fact)
+                            optimistic[fact] = inst
+    return tf, optimistic
+
+
+class _CheckedSolver(LazySolver):
+    """Checks every problem handed to Fast Downward against the reference fixpoint."""
+
+    checked = 0
+
+    def _problem(self, level):
+        tf, optimistic = super()._problem(level)
+        ref_tf, ref_optimistic = _reference_problem(self, level)  # same state, after tf's
+        assert tf.init == ref_tf.init and tf.objects == ref_tf.objects and tf.goal == ref_tf.goal
+        assert optimistic == ref_optimistic  # same facts from the same instances
+        self.checked += 1
+        return tf, optimistic
+
+
+@pytest.mark.parametrize(
+    ("goal", "difficulty", "seed", "fail_first_grasp", "calls"),
+    [("holding", 2, 0, True, 3), ("stack", 3, 1, False, 1)],
+)
+def test_problem_skipping_unchanged_streams_equals_the_full_fixpoint(
+    planner, goal, difficulty, seed, fail_first_grasp, calls
+):
+    scene, _, belief = _setup(goal, difficulty, seed)
+    g = GoalSpec.from_dict(scene.goal)
+    ps = PlanningScene(belief)
+    streams = thesis_streams(ps, set(g.on))
+    if fail_first_grasp:  # raises the effort: problems at levels 0-2, with failed instances
+        streams = tuple(
+            Stream(s.name, s.inputs, s.domain, s.outputs, s.certified, _FailFirstGrasp(ps))
+            if s.name == "sample-grasp"
+            else s
+            for s in streams
+        )
+    solver = _CheckedSolver(
+        planner.domain,
+        task_facts(belief, g),
+        streams,
+        ps.initial_state(),
+        HOME,
+        planner.fd,
+        LazyConfig(),
+        ps,
+    )
+    res = solver.solve(time.monotonic() + 60)
+    assert res.status is PlanStatus.SOLVED, res.message
+    assert solver.checked == res.planner_calls >= calls

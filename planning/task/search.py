@@ -263,10 +263,17 @@ class LazySolver:
                 tf.add_object(t, name)
         optimistic: dict[tuple, _Instance] = {}
         seen: set[tuple] = set()
+        # tf only grows, so its size names its content: a stream whose last enumeration
+        # started at the current size would yield only bindings already seen (skipped).
+        enumerated_at: dict[str, tuple[int, int]] = {}
         changed = True
         while changed:
             changed = False
             for stream in self.streams:
+                size = (len(tf.init), sum(len(v) for v in tf.objects.values()))
+                if enumerated_at.get(stream.name) == size:
+                    continue
+                enumerated_at[stream.name] = size
                 for inputs in list(self._bindings(stream, tf.objects, tf.init)):
                     key = (stream.name, inputs)
                     if key in seen:
