@@ -22,6 +22,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -54,9 +55,17 @@ DEFAULT_THRESHOLD = 0.5
 
 
 def record_family(record: dict[str, Any]) -> str:
-    """The scene family of a record (a killed cell's record has it only in its cell)."""
+    """The scene family of a record (a killed cell's record has it only in its cell), with
+    its cameras and backend when not the defaults (``immovable [front,hand]``), so runs
+    of one family with other settings in the same folder get rows of their own."""
     cell = record.get("cell") if isinstance(record.get("cell"), dict) else {}
-    return str(record.get("family") or cell.get("family") or "thesis")
+    family = str(record.get("family") or cell.get("family") or "thesis")
+    settings = [
+        str(v)
+        for key, default in (("cameras", "front"), ("backend", "mujoco"))
+        if (v := record.get(key) or cell.get(key) or default) != default
+    ]
+    return f"{family} [{', '.join(settings)}]" if settings else family
 
 
 def _percentile(values: Sequence[float], q: float) -> float | None:
@@ -340,7 +349,9 @@ def build_stress_report(
     exponents = [fit_exponent(f, [r for r in records if record_family(r) == f]) for f in families]
     figures = [
         draw_or_explain(
-            out_dir / "figures" / f"stress_{family}.png",
+            out_dir
+            / "figures"
+            / f"stress_{re.sub(r'[^A-Za-z0-9_-]+', '_', family).strip('_')}.png",
             lambda path, f=family: figure_family(f, rows, threshold, path),
         )
         for family in families

@@ -379,3 +379,17 @@ def test_a_real_stress_run_records_both_runs_and_their_price(capsys, tmp_path):
         assert r["price_status"] == "ok" and r["scene_objects"] == r["difficulty"] + 1
     assert "thesis/holding: d1 1/1 d2 1/1; top reached" in done.stdout
     assert (out / "figures" / "stress_thesis.png").exists()
+
+
+def test_runs_with_other_cameras_or_backends_in_one_folder_get_rows_of_their_own():
+    records = [
+        _stress_record(1, 0, True, 1.0, 3),
+        _stress_record(1, 1, False, 2.0, 3, cameras="front,hand"),
+        _stress_record(1, 2, True, 3.0, 3, backend="pybullet", cameras="front,hand"),
+    ]
+    rows = step_rows(records)
+    assert [(r.family, r.n, r.successes) for r in rows] == [
+        ("thesis", 1, 1),
+        ("thesis [front,hand, pybullet]", 1, 1),
+        ("thesis [front,hand]", 1, 0),
+    ]
