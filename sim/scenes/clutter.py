@@ -45,8 +45,10 @@ from sim.scenes.generator import (
     _place_hidden,
     _reachable,
     corner_visibility,
+    goal_spec_for,
     in_plain_view,
     is_hidden,
+    layout_scene,
 )
 
 __all__ = [
@@ -290,26 +292,7 @@ def build_clutter(
         parts = clutter_scene(rng, layout, difficulty, goal == "find-and-tray-stack", wide_share)
         if parts is None:
             continue
-        if goal == "holding":
-            goal_spec = {"kind": "holding", "target": parts["target"]}
-        else:
-            goal_spec = {
-                "kind": "find-and-tray-stack",
-                "tray": TRAY_SPEC.name,
-                "base": parts["base"],
-                "target": parts["target"],
-                "on": [[parts["base"], TRAY_SPEC.name], [parts["target"], parts["base"]]],
-            }
-        scene = SceneSpec(
-            workspace=workspace,
-            table_height=TABLE_HEIGHT,
-            cameras=cameras,
-            objects=tuple(layout.objects),
-            goal=goal_spec,
-            seed=seed,
-            difficulty=difficulty,
-        )
-        return scene, attempt + 1
+        return layout_scene(layout, goal_spec_for(goal, parts), seed, difficulty), attempt + 1
     raise SceneGenerationError(
         f"no valid clutter {goal} scene at difficulty {difficulty} for seed {seed} "
         f"after {_MAX_ATTEMPTS} layouts",

@@ -39,6 +39,8 @@ from sim.errors import SimError
 
 __all__ = [
     "DEFAULT_WORKSPACE",
+    "goal_spec_for",
+    "layout_scene",
     "DEFAULT_CAMERA",
     "TABLE_HEIGHT",
     "REACH_RADIUS",
@@ -396,6 +398,34 @@ def _stack_scene(rng: np.random.Generator, layout: _Layout, difficulty: int) -> 
     return {"on": on}
 
 
+def goal_spec_for(goal: str, parts: dict, tray: str = TRAY_SPEC.name) -> dict:
+    """The scene's goal from a layout's named parts (``target``; ``on``; ``base``)."""
+    if goal == "holding":
+        return {"kind": "holding", "target": parts["target"]}
+    if goal == "stack":
+        return {"kind": "stack", "on": parts["on"]}
+    return {
+        "kind": "find-and-tray-stack",
+        "tray": tray,
+        "base": parts["base"],
+        "target": parts["target"],
+        "on": [[parts["base"], tray], [parts["target"], parts["base"]]],
+    }
+
+
+def layout_scene(layout: _Layout, goal_spec: dict, seed: int, difficulty: int) -> SceneSpec:
+    """The validated scene of a finished layout (every family ends here)."""
+    return SceneSpec(
+        workspace=layout.workspace,
+        table_height=TABLE_HEIGHT,
+        cameras=layout.cameras,
+        objects=tuple(layout.objects),
+        goal=goal_spec,
+        seed=seed,
+        difficulty=difficulty,
+    )
+
+
 DIFFICULTY_RANGE = {"holding": (1, 6), "stack": (2, 5), "find-and-tray-stack": (1, 5)}
 
 
@@ -465,28 +495,7 @@ def generate_scene_counted(
             )
         if parts is None:
             continue
-        if goal == "holding":
-            goal_spec = {"kind": "holding", "target": parts["target"]}
-        elif goal == "stack":
-            goal_spec = {"kind": "stack", "on": parts["on"]}
-        else:
-            goal_spec = {
-                "kind": "find-and-tray-stack",
-                "tray": TRAY_SPEC.name,
-                "base": parts["base"],
-                "target": parts["target"],
-                "on": [[parts["base"], TRAY_SPEC.name], [parts["target"], parts["base"]]],
-            }
-        scene = SceneSpec(
-            workspace=workspace,
-            table_height=TABLE_HEIGHT,
-            cameras=cameras,
-            objects=tuple(layout.objects),
-            goal=goal_spec,
-            seed=seed,
-            difficulty=difficulty,
-        )
-        return scene, attempt + 1
+        return layout_scene(layout, goal_spec_for(goal, parts), seed, difficulty), attempt + 1
     raise SceneGenerationError(
         f"no valid {goal} scene at difficulty {difficulty} for seed {seed} after {_MAX_SCENE_ATTEMPTS} re-rolls",
         _MAX_SCENE_ATTEMPTS,

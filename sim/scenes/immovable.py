@@ -23,7 +23,6 @@ from sim.scenes.generator import (
     HIDDEN_SIZE,
     OCCLUDER_FOOTPRINT,
     OCCLUDER_HEIGHT,
-    TABLE_HEIGHT,
     TRAY_SPEC,
     SceneGenerationError,
 )
@@ -112,26 +111,9 @@ def build_immovable(
         parts = _layout_parts(rng, layout, difficulty, k, goal == "find-and-tray-stack")
         if parts is None:
             continue
-        if goal == "holding":
-            goal_spec = {"kind": "holding", "target": parts["target"]}
-        else:
-            goal_spec = {
-                "kind": "find-and-tray-stack",
-                "tray": TRAY_SPEC.name,
-                "base": parts["base"],
-                "target": parts["target"],
-                "on": [[parts["base"], TRAY_SPEC.name], [parts["target"], parts["base"]]],
-            }
-        scene = SceneSpec(
-            workspace=workspace,
-            table_height=TABLE_HEIGHT,
-            cameras=cameras,
-            objects=tuple(layout.objects),
-            goal=goal_spec,
-            seed=seed,
-            difficulty=difficulty,
-        )
-        return scene, attempt + 1
+        return generator.layout_scene(
+            layout, generator.goal_spec_for(goal, parts), seed, difficulty
+        ), attempt + 1
     raise SceneGenerationError(
         f"no valid immovable {goal} scene at difficulty {difficulty} for seed {seed} "
         f"after {_MAX_ATTEMPTS} re-rolls",

@@ -259,28 +259,9 @@ def generate_mixed_scene(
             parts = _search_scene(rng, layout, difficulty, k, goal == "find-and-tray-stack")
         if parts is None:
             continue
-        if goal == "holding":
-            goal_spec = {"kind": "holding", "target": parts["target"]}
-        elif goal == "stack":
-            goal_spec = {"kind": "stack", "on": parts["on"]}
-        else:
-            goal_spec = {
-                "kind": "find-and-tray-stack",
-                "tray": TRAY_SPEC.name,
-                "base": parts["base"],
-                "target": parts["target"],
-                "on": [[parts["base"], TRAY_SPEC.name], [parts["target"], parts["base"]]],
-            }
-        scene = SceneSpec(
-            workspace=workspace,
-            table_height=TABLE_HEIGHT,
-            cameras=cameras,
-            objects=tuple(layout.objects),
-            goal=goal_spec,
-            seed=seed,
-            difficulty=difficulty,
-        )
-        return scene, attempt + 1
+        return thesis.layout_scene(
+            layout, thesis.goal_spec_for(goal, parts), seed, difficulty
+        ), attempt + 1
     raise SceneGenerationError(
         f"no valid mixed {goal} scene at difficulty {difficulty} for seed {seed} after "
         f"{_MAX_SCENE_ATTEMPTS} re-rolls",

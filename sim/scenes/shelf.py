@@ -38,6 +38,7 @@ from sim.scenes.generator import (
     corner_visibility,
     in_plain_view,
     is_hidden,
+    layout_scene,
 )
 
 __all__ = [
@@ -212,16 +213,7 @@ def build_shelf(
                 "target": target,
                 "on": [[vis.name, SHELF_TRAY.name], [target, vis.name]],
             }
-        scene = SceneSpec(
-            workspace=workspace,
-            table_height=TABLE_HEIGHT,
-            cameras=cameras,
-            objects=tuple(layout.objects),
-            goal=goal_spec,
-            seed=seed,
-            difficulty=difficulty,
-        )
-        return scene, attempt + 1
+        return layout_scene(layout, goal_spec, seed, difficulty), attempt + 1
     raise SceneGenerationError(
         f"no valid shelf {goal} scene with {difficulty} back-row objects for seed {seed} "
         f"after {_MAX_ATTEMPTS} layouts",
