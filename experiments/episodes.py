@@ -297,6 +297,8 @@ class EpisodeResult:
         cameras: the cameras the episode used (``front``, ``hand``, ``front,hand``).
         senses: sense actions executed (the fixed camera).
         looks: look actions executed (the hand camera).
+        focused_calls: planner calls offered only the focused shadows
+            (``planning.agent.focus``; 0 when no call had enough unknown shadows).
         repartitions: partitions built after the first.
         replan_reasons: the planner calls after the first, counted by reason
             (``planning.agent.report.ReplanReason`` values; they sum to ``replans``).
@@ -334,6 +336,7 @@ class EpisodeResult:
     cameras: str = "front"
     senses: int = 0
     looks: int = 0
+    focused_calls: int = 0
     repartitions: int = 0
     replan_reasons: dict[str, int] = field(default_factory=dict)
     fd_calls: int = 0
@@ -514,6 +517,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
         result.leaf = report.leaf
         result.senses = report.senses
         result.looks = report.looks
+        result.focused_calls = report.focused_calls
         result.repartitions = report.repartitions
         result.replan_reasons = dict(report.replan_reasons)
         result.fd_calls = report.fd_calls

@@ -208,6 +208,9 @@ class Belief:
         on: stacking state, top object -> support object.
         held_grasp: the ``planning.motion.grasps.Grasp`` holding it, when known (plans
             from a held object carry it on with this grasp).
+        offered: the unknown shadows the next planner call may sense, or None
+            for all of them (:mod:`planning.agent.focus`). Never a statement
+            about the world: the others stay unknown.
     """
 
     partition: Partition
@@ -218,6 +221,7 @@ class Belief:
     held: str | None = None
     on: dict[str, str] = field(default_factory=dict)
     held_grasp: Any = None
+    offered: frozenset[str] | None = None
 
     # --- construction ---------------------------------------------------------
 
@@ -360,6 +364,14 @@ class Belief:
         if not self.hidden:
             return []
         return [s for s in self.shadows if s not in self.observed]
+
+    @property
+    def candidate_shadows(self) -> list[str]:
+        """The unknown shadows the planner is offered (:attr:`offered`; all when None)."""
+        unknown = self.unknown_shadows
+        if self.offered is None:
+            return unknown
+        return [s for s in unknown if s in self.offered]
 
     def kif(self, obj: str, boxel: str) -> KnowIf:
         """Know-If value of ``obj_at_boxel(obj, boxel)``."""

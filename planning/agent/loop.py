@@ -58,6 +58,7 @@ from boxels.geometry import AABB
 from boxels.hand_camera import HAND_CAMERA, unseeing_camera
 from boxels.scene import SceneSpec
 from boxels.settings import PartitionSettings
+from planning.agent.focus import FOCUS_MIN_UNKNOWN, FOCUS_SIZE, Focus, focus, shadow_key
 from planning.agent.model import WorldModel
 from planning.agent.report import AgentReport, ExitReason, ReplanReason
 from planning.agent.world import ActionOutcome, HandLook, SenseStatus, World, sees_everything
@@ -78,6 +79,8 @@ DESCENT_POS_TOL = 5e-3
 MAX_SAME_FAILURES = 3
 #: Wall-clock cap [s] on a view-protecting planner call before the unprotected retry.
 PROTECTED_CALL_S = 5.0
+#: Focused planner calls per plan before every candidate shadow is offered.
+FOCUSED_TRIES = 2
 #: Straight lifts allowed per episode to get the arm out of contact (see ``escape_contact``).
 MAX_ESCAPES = 3
 #: Highest straight lift [m] tried to get the arm out of contact.
@@ -105,6 +108,11 @@ class AgentConfig:
         fixed_camera: the world has the scene's fixed cameras to ``sense``
             with; without them (``hand`` alone) every shadow is found by looking,
             and what the hand camera sees from the start counts as looked.
+        focus: shadows a focused planner call is offered
+            (:mod:`planning.agent.focus`); None offers every unknown shadow to
+            every call, as the thesis does.
+        focus_min_unknown: calls are focused only when more candidate shadows
+            than this are unknown.
     """
 
     partition: PartitionSettings = PartitionSettings()
@@ -112,6 +120,16 @@ class AgentConfig:
     max_planner_calls: int = 60
     hand_camera: bool = False
     fixed_camera: bool = True
+    focus: int | None = FOCUS_SIZE
+    focus_min_unknown: int = FOCUS_MIN_UNKNOWN
+
+    def __post_init__(self) -> None:
+        if self.focus is not None and (not isinstance(self.focus, int) or self.focus < 1):
+            raise AgentError(f"AgentConfig.focus must be an int >= 1 or None, got {self.focus!r}")
+        if not isinstance(self.focus_min_unknown, int) or self.focus_min_unknown < 0:
+            raise AgentError(
+                f"AgentConfig.focus_min_unknown must be an int >= 0, got {self.focus_min_unknown!r}"
+            )
 
 
 class _Contradiction(Exception):
@@ -214,6 +232,7 @@ class SensePlanActAgent:
         self._t0 = time.monotonic()
         self.deadline = float("inf")
         self._replan_reason: ReplanReason | None = None  # why the next planner call is made
+        self._focus_tried: set[tuple] = set()  # shadow keys a focused call found no plan for
 
     @property
     def belief(self) -> Any:
@@ -265,6 +284,13 @@ class SensePlanActAgent:
                 raise _EpisodeEnd(
                     ExitReason.SEARCH_EXHAUSTED,
                     f"every shadow observed and {sorted(self.belief.hidden)} not found",
+                )
+            fo = self._focus()
+            if fo is not None and not fo.candidates and self.model.held is None:
+                raise _EpisodeEnd(
+                    ExitReason.SEARCH_EXHAUSTED,
+                    f"every shadow a camera can see into observed and {sorted(self.belief.hidden)} "
+                    f"not found; {len(fo.unseeable)} shadow(s) stay unknown behind fixed objects",
                 )
             if self.escape_contact():
                 self._replan_reason = self._replan_reason or ReplanReason.CONTACT_ESCAPE
@@ -334,6 +360,9 @@ class SensePlanActAgent:
         ``PROTECTED_CALL_S``, is retried once with that protection off (sound
         either way: a blocked view is only ever a reason to replan).
         """
+        result = self._focused()
+        if result is not None:
+            return list(result.plan)
         # with no shadow unknown the protection refuses nothing: no cap, no retry from scratch
         unknown = bool(self.belief.unknown_shadows) if self.belief is not None else True
         cap = min(self.deadline, time.monotonic() + PROTECTED_CALL_S) if unknown else self.deadline
@@ -351,8 +380,7 @@ class SensePlanActAgent:
                 self.planner_unprotected = TaskPlanner(self._planner_config)
             self._replan_reason = ReplanReason.UNPROTECTED_RETRY
             result = self._solve(self.planner_unprotected, self.deadline)
-        if self.report.planner_calls <= 2 and result.init_facts and not self.report.init_facts:
-            self.report.init_facts = int(result.init_facts[0])
+        self._record_init_facts(result)
         if result.status is PlanStatus.SOLVED:
             self._log(f"plan {self.report.planner_calls}: " + " ".join(str(a) for a in result.plan))
             return list(result.plan)
@@ -364,6 +392,64 @@ class SensePlanActAgent:
         if result.status is PlanStatus.NO_PLAN:
             raise _EpisodeEnd(ExitReason.NO_PLAN_FOUND, result.message or "planner found no plan")
         raise _EpisodeEnd(ExitReason.ERROR, f"planner error: {result.message}")
+
+    def _focus(self) -> Focus | None:
+        """The ranked unknown shadows (:mod:`planning.agent.focus`); None when focus is off."""
+        if self.belief is None or not self.belief.unknown_shadows or self.config.focus is None:
+            return None
+        return focus(
+            self.belief,
+            size=self.config.focus,
+            min_unknown=self.config.focus_min_unknown,
+            hand_camera=self.config.hand_camera,
+            tried=frozenset(self._focus_tried),
+        )
+
+    def _focused(self) -> Any:
+        """Planner calls offered only focused shadows; the first result that solved.
+
+        At most ``FOCUSED_TRIES`` calls, each capped at ``PROTECTED_CALL_S``:
+        a focused call that finds no plan in time marks its shadows as tried
+        (they rank last from then on) and the next call is focused on the next
+        groups. Leaves :attr:`Belief.offered` at every candidate (the unseeable
+        shadows left out) for the calls that follow. Returns None when no call
+        was focused or none solved.
+        """
+        for _ in range(FOCUSED_TRIES):
+            fo = self._focus()
+            if fo is None:
+                return None
+            every = frozenset(fo.candidates) if fo.unseeable else None
+            if fo.shadows is None or all(
+                shadow_key(self.belief, r) in self._focus_tried for r in fo.shadows
+            ):
+                self.belief.offered = every
+                return None
+            self.belief.offered = fo.shadows
+            self.report.focused_calls += 1
+            cap = min(self.deadline, time.monotonic() + PROTECTED_CALL_S)
+            result = self._solve(self.planner, cap)
+            self.belief.offered = every
+            if result.status is PlanStatus.SOLVED:
+                self._record_init_facts(result)
+                self._log(
+                    f"plan {self.report.planner_calls} (focused on {len(fo.shadows)} of "
+                    f"{len(fo.candidates)} candidate shadows): "
+                    + " ".join(str(a) for a in result.plan)
+                )
+                return result
+            self._focus_tried.update(shadow_key(self.belief, r) for r in fo.shadows)
+            self._log(
+                f"focused planner call ({len(fo.shadows)} of {len(fo.candidates)} shadows): "
+                f"{result.status.value} ({result.message[:120]}); those shadows rank last now"
+            )
+            self._replan_reason = ReplanReason.FOCUS_WIDENED
+            self._check_time("after a focused planner call")
+        return None
+
+    def _record_init_facts(self, result: Any) -> None:
+        if self.report.planner_calls <= 2 and result.init_facts and not self.report.init_facts:
+            self.report.init_facts = int(result.init_facts[0])
 
     def _solve(self, planner: TaskPlanner, deadline: float) -> Any:
         report = self.report
@@ -377,9 +463,17 @@ class SensePlanActAgent:
             result = planner.solve(None, self.belief, self.world.arm_q(), self.goal_spec, deadline)
             return result
         finally:
-            report.planning_time_s += time.monotonic() - t0
+            spent = time.monotonic() - t0
+            report.planning_time_s += spent
             report.planner_calls += 1
             report.fd_calls += int(getattr(result, "planner_calls", 0) or 0)
+            if result is not None:
+                streams = ", ".join(f"{k} {v}" for k, v in sorted(result.stream_calls.items()))
+                self._log(
+                    f"planner call {report.planner_calls}: {result.status.value} in {spent:.2f} s "
+                    f"(Fast Downward {result.fd_time_s:.2f} s over {result.planner_calls} "
+                    f"call(s), effort {result.effort}; streams: {streams or 'none'})"
+                )
 
     def escape_contact(self) -> bool:
         """Lift the hand clear when the arm's current configuration collides in the belief.

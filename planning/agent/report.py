@@ -32,7 +32,9 @@ class ReplanReason(StrEnum):
     straight descent. ``disturbed``: an action moved another known object.
     ``contact_escape``: the arm was lifted out of contact before planning.
     ``unprotected_retry``: the view-protecting call found nothing in time and
-    was retried with unprotected places.
+    was retried with unprotected places. ``focus_widened``: a call offered only
+    the focused shadows found nothing in time; the next call is offered other
+    shadows (:mod:`planning.agent.focus`).
     """
 
     SENSE_FOUND = "sense_found"
@@ -44,6 +46,7 @@ class ReplanReason(StrEnum):
     DISTURBED = "disturbed"
     CONTACT_ESCAPE = "contact_escape"
     UNPROTECTED_RETRY = "unprotected_retry"
+    FOCUS_WIDENED = "focus_widened"
 
 
 @dataclass
@@ -65,6 +68,7 @@ class AgentReport:
         leaf: leaf size of the first partition [m].
         senses: sense actions executed (the fixed camera).
         looks: look actions executed (the hand camera).
+        focused_calls: planner calls offered only the focused shadows.
         repartitions: partitions built after the first.
         events: observations, contradictions and replans, in order.
         final_state: physical snapshot at the end.
@@ -84,6 +88,7 @@ class AgentReport:
     leaf: float | None = None
     senses: int = 0
     looks: int = 0
+    focused_calls: int = 0
     repartitions: int = 0
     events: list[str] = field(default_factory=list)
     final_state: dict[str, Any] = field(default_factory=dict)

@@ -151,6 +151,7 @@ def task_facts(
         if b.kind == "free_space" and b.id in surface:
             init.add(("on_surface", b.id))
     hidden = belief.hidden
+    offered = set(belief.candidate_shadows)
     for name, ob in belief.objects.items():
         if ob.is_tray:
             init.add(("is_tray", name))
@@ -158,7 +159,8 @@ def task_facts(
             init.add(("clear", name))
         if not ob.pose_known:
             for r in belief.shadows:
-                if belief.kif(name, r) is KnowIf.KNOWN_NOT_AT:
+                # a shadow not offered to this call counts as known here (see Belief.offered)
+                if belief.kif(name, r) is KnowIf.KNOWN_NOT_AT or r not in offered:
                     init.add(("obj_at_boxel_KIF", name, r))
             continue
         init.add(("obj_pose_known", name))
@@ -179,7 +181,7 @@ def task_facts(
             for b in belief.partition.boxels:
                 if ("on_surface", b.id) in init and belief.fits(name, b.id):
                     init.add(("boxel_fits", name, b.id))
-        live = set(belief.unknown_shadows)
+        live = offered
         own = {bx.id: bx.object for bx in belief.partition.boxels if bx.kind == "object"}
         for o, b, r in belief.partition.blocks_view_at:
             if r not in live or o not in belief.objects:

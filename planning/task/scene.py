@@ -164,7 +164,7 @@ class PlanningScene:
         out: dict[str, set[str]] = {}
         # A hidden cube rests on the table, so it meets a shadow whose floor is the table.
         surface = self.belief.surface_ids()
-        unknown = {s for s in self.belief.unknown_shadows if s in surface}
+        unknown = {s for s in self.belief.candidate_shadows if s in surface}
         for name, ob in self.belief.objects.items():
             where = self.belief.location(name)
             boxels = {where} if where is not None else set()

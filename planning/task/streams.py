@@ -674,7 +674,7 @@ def _place_boxels(belief: Belief, protect_unknown_views: bool = True) -> dict[st
     the agent replans with it detected.
     """
     surface = belief.surface_ids()
-    live = set(belief.unknown_shadows) if protect_unknown_views else set()
+    live = set(belief.candidate_shadows) if protect_unknown_views else set()
     blocking: dict[str, set[str]] = {}
     for o, b, r in belief.partition.blocks_view_at:
         if r in live:
