@@ -34,11 +34,25 @@ from experiments.episodes import (
     check_outputs,
     run_episode,
 )
+from planning.agent.focus import FOCUS_SIZE
 from planning.agent.report import ExitReason
 from sim.scenes import DEFAULT_FAMILY, FAMILIES
 from sim.scenes.families import ranges_text
 
 __all__ = ["build_parser", "main"]
+
+
+def _focus_arg(text: str) -> int | None:
+    """``--focus``: an int >= 1, or ``off``."""
+    if text == "off":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an int >= 1 or off, got {text!r}")
+    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -89,6 +103,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="front: the fixed camera (the thesis's); hand: the wrist camera only; front,hand: "
         "both, the planner chooses between looking with the hand camera and moving occluders "
         "(oracle perception only); default front",
+    )
+    p.add_argument(
+        "--focus",
+        type=_focus_arg,
+        default=FOCUS_SIZE,
+        metavar="N|off",
+        help=f"shadows a focused planner call is offered when more than 48 are unknown "
+        f"(default {FOCUS_SIZE}); off: every unknown shadow in every call, as the thesis",
     )
     p.add_argument(
         "--perception",
@@ -144,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
             perception=args.perception,
             noise=args.noise,
             cameras=args.cameras,
+            focus=args.focus,
             export_pddl=args.export_pddl,
             video=args.video,
             rerun=args.rerun,

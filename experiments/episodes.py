@@ -28,6 +28,7 @@ from boxels.hand_camera import CAMERA_SETTINGS, parse_cameras
 from boxels.scene import GOAL_KINDS
 from boxels.settings import PartitionSettings
 from experiments.errors import SettingError
+from planning.agent.focus import FOCUS_SIZE
 from planning.agent.report import ExitReason
 from sim.engines.registry import BACKENDS
 from sim.perception.sensor import SensorModel
@@ -100,6 +101,9 @@ class EpisodeConfig:
             wrist camera only) or ``front,hand`` (both; the planner chooses
             between looking and moving occluders). The hand camera needs
             oracle perception.
+        focus: shadows a focused planner call is offered
+            (:mod:`planning.agent.focus`); None offers every unknown shadow to
+            every call, as the thesis does.
         export_pddl: directory where the domain, every problem and every plan
             are written as PDDL; None = not written.
         video: file (``.mp4`` needs imageio-ffmpeg, else ``.gif``) with the
@@ -119,6 +123,7 @@ class EpisodeConfig:
     perception: str = "oracle"
     noise: float = DEFAULT_NOISE
     cameras: str = "front"
+    focus: int | None = FOCUS_SIZE
     export_pddl: str | Path | None = None
     video: str | Path | None = None
     rerun: str | Path | None = None
@@ -140,6 +145,10 @@ class EpisodeConfig:
             raise EpisodeConfigError(
                 "cameras", self.cameras, f"allowed: {', '.join(CAMERA_SETTINGS)}"
             )
+        if self.focus is not None and (
+            isinstance(self.focus, bool) or not isinstance(self.focus, int) or self.focus < 1
+        ):
+            raise EpisodeConfigError("focus", self.focus, "allowed: an int >= 1, or None (off)")
         if "hand" in self.cameras and self.perception != "oracle":
             raise EpisodeConfigError(
                 "cameras", self.cameras, "the hand camera works with --perception oracle only"
@@ -297,6 +306,7 @@ class EpisodeResult:
         cameras: the cameras the episode used (``front``, ``hand``, ``front,hand``).
         senses: sense actions executed (the fixed camera).
         looks: look actions executed (the hand camera).
+        focus: the focus size the agent used (``EpisodeConfig.focus``; None: off).
         focused_calls: planner calls offered only the focused shadows
             (``planning.agent.focus``; 0 when no call had enough unknown shadows).
         repartitions: partitions built after the first.
@@ -334,6 +344,7 @@ class EpisodeResult:
     noise: float = 0.0
     partition_settings: dict[str, Any] = field(default_factory=dict)
     cameras: str = "front"
+    focus: int | None = FOCUS_SIZE
     senses: int = 0
     looks: int = 0
     focused_calls: int = 0
@@ -458,6 +469,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
         noise=float(config.noise) if config.perception == "depth" else 0.0,
         partition_settings=settings.to_dict(),
         cameras=config.cameras,
+        focus=config.focus,
     )
     backend = None
     recorder = None
@@ -495,6 +507,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
                 export_pddl=Path(config.export_pddl) if config.export_pddl else None,
                 hand_camera="hand" in config.cameras,
                 fixed_camera="front" in config.cameras,
+                focus=config.focus,
             ),
             on_step=_hooks(
                 recorder.capture if recorder is not None else None,
