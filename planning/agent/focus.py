@@ -19,7 +19,8 @@ in later calls, see :class:`planning.agent.loop.SensePlanActAgent`'s ladder of
 calls when a focused call finds no plan).
 
 Shadows whose view an immovable object blocks (a shelf's board or wall, a
-fixed occluder), and shadows no camera looks into (out of every frustum, no
+fixed occluder; not the tray, whose few shadows stay so that the thesis
+family's plans stay as they were), and shadows no camera looks into (out of every frustum, no
 occluder), can never be sensed by a fixed camera: no action moves the
 blocker or the camera. Without a hand camera they are left out of every call
 (:attr:`Focus.unseeable`), the full one included; that drops no plan, it only
@@ -109,7 +110,9 @@ def focus(
         The :class:`Focus` (deterministic: ties broken by shadow id).
     """
     blockers = blockers_now(belief)
-    immovable = {n for n, o in belief.objects.items() if not o.movable or o.is_tray}
+    # the tray is left out: its 2-4 shadows in find-and-tray-stack are few, and dropping them
+    # would change the thesis family's plans (Fast Downward breaks ties differently)
+    immovable = {n for n, o in belief.objects.items() if not o.movable and not o.is_tray}
     boxels = belief.boxels
     unseeable = frozenset(
         r
