@@ -109,7 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=_focus_arg,
         default=FOCUS_SIZE,
         metavar="N|off",
-        help=f"shadows a focused planner call is offered when more than 48 are unknown "
+        help=f"shadows a focused planner call is offered when more than 32 are unknown "
         f"(default {FOCUS_SIZE}); off: every unknown shadow in every call, as the thesis",
     )
     p.add_argument(

@@ -26,7 +26,7 @@ def clutter():
 
 def test_clutter_focus_offers_whole_cheapest_groups(clutter):
     _, belief = clutter
-    fo = focus(belief, size=16, min_unknown=48)
+    fo = focus(belief, size=16, min_unknown=32)
     assert fo.shadows is not None
     assert 16 <= len(fo.shadows) < len(fo.candidates)
     assert set(fo.shadows) <= set(fo.candidates) <= set(belief.unknown_shadows)
@@ -41,7 +41,7 @@ def test_clutter_focus_offers_whole_cheapest_groups(clutter):
     for r in fo.shadows:
         same = {s for s in left_out if blockers[s] == blockers[r]}
         assert not same
-    assert focus(belief, size=16, min_unknown=48) == fo  # deterministic
+    assert focus(belief, size=16, min_unknown=32) == fo  # deterministic
 
 
 def test_blockers_are_the_objects_at_their_boxels(clutter):
@@ -56,16 +56,16 @@ def test_blockers_are_the_objects_at_their_boxels(clutter):
 
 def test_few_unknown_shadows_are_not_focused():
     _, belief = _belief("holding", 4, 0)
-    fo = focus(belief, min_unknown=48)
+    fo = focus(belief, min_unknown=32)
     assert fo.shadows is None
     assert fo.offered() == frozenset(fo.candidates)
 
 
 def test_tried_shadows_rank_last(clutter):
     _, belief = clutter
-    first = focus(belief, size=16, min_unknown=48)
+    first = focus(belief, size=16, min_unknown=32)
     tried = frozenset(shadow_key(belief, r) for r in first.shadows)
-    second = focus(belief, size=16, min_unknown=48, tried=tried)
+    second = focus(belief, size=16, min_unknown=32, tried=tried)
     assert not (first.shadows & second.shadows)
 
 
@@ -86,7 +86,7 @@ def test_offered_shadows_limit_the_planner_problem(clutter):
     goal = GoalSpec.from_dict(scene.goal)
     target = scene.goal["target"]
     full = task_facts(belief, goal)
-    fo = focus(belief, size=16, min_unknown=48)
+    fo = focus(belief, size=16, min_unknown=32)
     belief.offered = fo.shadows
     try:
         focused = task_facts(belief, goal)

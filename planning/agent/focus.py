@@ -39,8 +39,8 @@ __all__ = ["Focus", "focus", "FOCUS_SIZE", "FOCUS_MIN_UNKNOWN", "shadow_key"]
 #: Shadows offered to a focused planner call (whole blocker groups, so it can be a few more).
 FOCUS_SIZE = 16
 #: A call is focused only when more unknown shadows than this are candidates
-#: (the thesis family stays below it: at most 34 shadows at difficulty 4).
-FOCUS_MIN_UNKNOWN = 48
+#: (the thesis family starts below it at difficulties 2-4: at most 25 candidates).
+FOCUS_MIN_UNKNOWN = 32
 
 
 def shadow_key(belief: Belief, shadow: str) -> tuple:

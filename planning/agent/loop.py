@@ -80,7 +80,7 @@ MAX_SAME_FAILURES = 3
 #: Wall-clock cap [s] on a view-protecting planner call before the unprotected retry.
 PROTECTED_CALL_S = 5.0
 #: Focused planner calls per plan before every candidate shadow is offered.
-FOCUSED_TRIES = 2
+FOCUSED_TRIES = 3
 #: Straight lifts allowed per episode to get the arm out of contact (see ``escape_contact``).
 MAX_ESCAPES = 3
 #: Highest straight lift [m] tried to get the arm out of contact.
