@@ -27,7 +27,7 @@ conservative hidden set of a workspace (pure numpy and scipy, no simulator):
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -36,7 +36,7 @@ import numpy as np
 from scipy import ndimage
 
 from boxels.errors import BoxelError
-from boxels.geometry import AABB
+from boxels.geometry import AABB, subtract_all
 from boxels.scene import CameraSpec, Workspace
 
 __all__ = [
@@ -263,6 +263,20 @@ class VisibilityBound:
     ray: np.ndarray | None = field(default=None, repr=False)
 
     @cached_property
+    def cells(self) -> np.ndarray:
+        """(H + 1, W + 1) [m]: per cell between four neighbouring pixel centres, the depth up
+        to which every ray through the cell is seen: the least ``ray`` bound of its four
+        corners (0 for the cells along the border, whose outer corners are off the image).
+
+        Cell ``[i, j]`` spans image coordinates ``[j - 1/2, j + 1/2) x [i - 1/2, i + 1/2)``.
+        Sound for volumes as long as no object is so small in the image that it fits
+        between four neighbouring pixel centres; the 3x3-eroded ``seen`` bound takes the
+        same minimum over every cell a whole pixel touches.
+        """
+        r = np.pad(self.ray if self.ray is not None else self.seen, 1, constant_values=0.0)
+        return np.minimum(np.minimum(r[:-1, :-1], r[1:, :-1]), np.minimum(r[:-1, 1:], r[1:, 1:]))
+
+    @cached_property
     def near_owner(self) -> np.ndarray:
         """(H, W): a detection owning this pixel or one of its 8 neighbours (the largest index), else -1."""
         return ndimage.maximum_filter(self.owner, size=3, mode="nearest")
@@ -418,61 +432,68 @@ class _RangeMin:
         )
 
 
-def _camera_hidden(grid: VoxelGrid, bound: VisibilityBound) -> tuple[np.ndarray, np.ndarray]:
-    """One camera: hidden voxels (nx, ny, nz) and the bitmask of detections in front of each."""
+def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The 8 corners (n, 8, 3) of boxes ``[lo, hi]`` (n, 3)."""
+    sel = np.array([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], bool)
+    return np.where(sel[None], hi[:, None, :], lo[:, None, :])
+
+
+def _camera_hidden(
+    lo: np.ndarray, hi: np.ndarray, bound: VisibilityBound, owners: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """One camera: which boxes ``[lo, hi]`` (n, 3) may hold a hidden point, and per box the
+    bitmask of detections in front of it (zeros unless ``owners``).
+
+    A box is certainly seen only when all its corners lie in front of the
+    camera, its projected footprint (the pixel bounding box of its corners,
+    which contains the projection of the whole convex box) lies inside the
+    image, and its farthest corner is nearer than the seen bound of every
+    pixel of that footprint. Anything else is hidden: sound for any box size.
+    """
     cam = bound.camera
-    u, v, z = cam.project(grid.nodes())
-
-    def corners(a: np.ndarray, op) -> np.ndarray:
-        out = a[:-1, :-1, :-1]
-        for dx in (0, 1):
-            for dy in (0, 1):
-                for dz in (0, 1):
-                    out = op(
-                        out,
-                        a[
-                            dx : a.shape[0] - 1 + dx,
-                            dy : a.shape[1] - 1 + dy,
-                            dz : a.shape[2] - 1 + dz,
-                        ],
-                    )
-        return out
-
-    zmin, zmax = corners(z, np.minimum), corners(z, np.maximum)
+    n = len(lo)
+    hidden = np.ones(n, bool)
+    mask = np.zeros(n, np.int64)
+    if n == 0:
+        return hidden, mask
+    u, v, z = cam.project(_box_corners(lo, hi))  # (n, 8)
+    zmin, zmax = z.min(axis=1), z.max(axis=1)
     front = zmin > _NEAR
     uu = np.where(np.isfinite(u), u, 0.0)
     vv = np.where(np.isfinite(v), v, 0.0)
-    c0 = np.floor(corners(uu, np.minimum)).astype(int)
-    c1 = np.floor(corners(uu, np.maximum)).astype(int)
-    r0 = np.floor(corners(vv, np.minimum)).astype(int)
-    r1 = np.floor(corners(vv, np.maximum)).astype(int)
-    inside = front & (c0 >= 0) & (r0 >= 0) & (c1 < cam.width) & (r1 < cam.height)
-    hidden = ~inside
+    umin, umax = uu.min(axis=1), uu.max(axis=1)
+    vmin, vmax = vv.min(axis=1), vv.max(axis=1)
+    inside = front & (umin >= 0) & (vmin >= 0) & (umax < cam.width) & (vmax < cam.height)
     if inside.any():
-        q = np.nonzero(inside)
-        rq0, rq1, cq0, cq1 = r0[q], r1[q], c0[q], c1[q]
-        rmq = _RangeMin(bound.seen, int((rq1 - rq0).max()) + 1, int((cq1 - cq0).max()) + 1)
+        q = np.nonzero(inside)[0]
+        # the cells between pixel centres that the footprint touches (bound.cells)
+        cq0 = np.floor(umin[q] + 0.5).astype(int)
+        cq1 = np.floor(umax[q] + 0.5).astype(int)
+        rq0 = np.floor(vmin[q] + 0.5).astype(int)
+        rq1 = np.floor(vmax[q] + 0.5).astype(int)
+        rmq = _RangeMin(bound.cells, int((rq1 - rq0).max()) + 1, int((cq1 - cq0).max()) + 1)
         hidden[q] = zmax[q] > rmq.query(rq0, rq1, cq0, cq1)
-    mask = np.zeros(hidden.shape, np.int64)
-    if (bound.owner >= 0).any() and hidden.any():
-        h = np.nonzero(hidden)
-        nodes = grid.nodes()
-        probes = [grid.centres()[h]]
-        for dx in (0, 1):
-            for dy in (0, 1):
-                for dz in (0, 1):
-                    probes.append(nodes[h[0] + dx, h[1] + dy, h[2] + dz])
-        acc = np.zeros(len(h[0]), np.int64)
-        for p in probes:
-            pu, pv, pz = cam.project(p)
-            ok = (pz > _NEAR) & np.isfinite(pu) & np.isfinite(pv)
-            j = np.clip(np.floor(np.where(ok, pu, 0)).astype(int), 0, cam.width - 1)
-            i = np.clip(np.floor(np.where(ok, pv, 0)).astype(int), 0, cam.height - 1)
-            own = bound.owner[i, j]
-            hit = ok & (own >= 0) & (own < 63) & (bound.seen[i, j] < zmax[h])
-            acc |= np.where(hit, np.left_shift(np.int64(1), np.clip(own, 0, 62)), 0)
-        mask[h] = acc
+    if owners and (bound.owner >= 0).any() and hidden.any():
+        h = np.nonzero(hidden)[0]
+        probes = np.concatenate(
+            [((lo[h] + hi[h]) / 2)[:, None, :], _box_corners(lo[h], hi[h])], axis=1
+        )  # (m, 9, 3): centre and corners
+        pu, pv, pz = cam.project(probes)
+        ok = (pz > _NEAR) & np.isfinite(pu) & np.isfinite(pv)
+        j = np.clip(np.floor(np.where(ok, pu, 0)).astype(int), 0, cam.width - 1)
+        i = np.clip(np.floor(np.where(ok, pv, 0)).astype(int), 0, cam.height - 1)
+        own = bound.owner[i, j]
+        hit = ok & (own >= 0) & (own < 63) & (bound.seen[i, j] < zmax[h, None])
+        bits = np.where(hit, np.left_shift(np.int64(1), np.clip(own, 0, 62)), 0)
+        mask[h] = np.bitwise_or.reduce(bits, axis=1)
     return hidden, mask
+
+
+def _cell_bounds(grid: VoxelGrid) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners (nx, ny, nz, 3) of every grid cell [m]."""
+    lo = np.stack(np.meshgrid(*(e[:-1] for e in grid.edges), indexing="ij"), axis=-1)
+    hi = np.stack(np.meshgrid(*(e[1:] for e in grid.edges), indexing="ij"), axis=-1)
+    return lo, hi
 
 
 def hidden_voxels(
@@ -491,13 +512,225 @@ def hidden_voxels(
     """
     if not bounds:
         raise DepthError("hidden_voxels needs at least one camera's depth frame", bounds)
-    hidden = np.ones(grid.shape, bool)
-    mask = np.zeros(grid.shape, np.int64)
+    lo, hi = (a.reshape(-1, 3) for a in _cell_bounds(grid))
+    hidden = np.ones(len(lo), bool)
+    mask = np.zeros(len(lo), np.int64)
     for b in bounds:
-        h, m = _camera_hidden(grid, b)
-        hidden &= h
-        mask |= m
-    return hidden, np.where(hidden, mask, 0)
+        idx = np.nonzero(hidden)[0]  # a voxel seen by one camera is seen
+        h, m = _camera_hidden(lo[idx], hi[idx], b)
+        hidden[idx] = h
+        mask[idx] |= m
+    return hidden.reshape(grid.shape), np.where(hidden, mask, 0).reshape(grid.shape)
+
+
+@dataclass(frozen=True)
+class HiddenSet:
+    """The hidden voxels of a refined grid.
+
+    Attributes:
+        grid: the fine grid (each coarse cell split ``2**levels`` times per axis).
+        hidden: (nx, ny, nz) bool on the fine grid: the voxel may hold a point
+            no camera sees (every fine voxel not marked is certainly seen).
+        occluders: (nx, ny, nz) int64, the bitmask of the detections in front
+            of each hidden voxel's coarse parent (0 elsewhere).
+        levels: refinement levels below the coarse grid.
+    """
+
+    grid: VoxelGrid
+    hidden: np.ndarray = field(repr=False)
+    occluders: np.ndarray = field(repr=False)
+    levels: int = 0
+
+
+def _split_edges(e: np.ndarray, k: int) -> np.ndarray:
+    """Each interval of ``e`` cut into ``k`` equal parts."""
+    t = np.arange(k) / k
+    inner = (e[:-1, None] + (e[1:] - e[:-1])[:, None] * t[None]).ravel()
+    return np.append(inner, e[-1])
+
+
+def refined_hidden(
+    grid: VoxelGrid, bounds: Sequence[VisibilityBound], levels: int = 2
+) -> HiddenSet:
+    """The hidden set on ``grid`` refined ``levels`` times at the hidden voxels only.
+
+    A coarse voxel proven seen has every sub-voxel seen, so only hidden voxels
+    are split in 8 and tested again, down to ``voxel / 2**levels``; the cost
+    follows the hidden set's size, not the workspace's. Each fine voxel is
+    judged by the same sound test as the coarse ones (:func:`hidden_voxels`).
+
+    Raises:
+        DepthError: no frame, or ``levels`` outside 0-4.
+    """
+    if not bounds:
+        raise DepthError("refined_hidden needs at least one camera's depth frame", bounds)
+    if not isinstance(levels, int) or not 0 <= levels <= 4:
+        raise DepthError(f"refinement levels must be an integer 0-4, got {levels!r}", levels)
+    coarse, mask = hidden_voxels(grid, bounds)
+    k = 1 << levels
+    fine = VoxelGrid(tuple(_split_edges(e, k) for e in grid.edges))
+    idx = np.argwhere(coarse)  # (n, 3) cells at the current level
+    for level in range(1, levels + 1):
+        step = 1 << (levels - level)  # fine cells per cell of this level
+        kids = (
+            idx[:, None, :] * 2
+            + np.array([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)])[None]
+        ).reshape(-1, 3)
+        f0 = kids * step
+        lo = np.stack([fine.edges[a][f0[:, a]] for a in range(3)], axis=1)
+        hi = np.stack([fine.edges[a][f0[:, a] + step] for a in range(3)], axis=1)
+        keep = np.ones(len(kids), bool)
+        for b in bounds:
+            sel = np.nonzero(keep)[0]
+            keep[sel] = _camera_hidden(lo[sel], hi[sel], b, owners=False)[0]
+        idx = kids[keep]
+    hidden = np.zeros(fine.shape, bool)
+    hidden[tuple(idx.T)] = True
+    occluders = np.zeros(fine.shape, np.int64)
+    occluders[tuple(idx.T)] = mask[tuple((idx >> levels).T)]
+    return HiddenSet(fine, hidden, occluders, levels)
+
+
+def _first_last(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row of a 2-D bool array: first and last True column (n and -1 where none)."""
+    n = m.shape[1]
+    anyr = m.any(axis=1)
+    first = np.where(anyr, m.argmax(axis=1), n)
+    last = np.where(anyr, n - 1 - m[:, ::-1].argmax(axis=1), -1)
+    return first, last
+
+
+def _tight(need: np.ndarray, box: tuple[int, ...]) -> tuple[int, ...] | None:
+    """The bounding index box of the True voxels of ``need`` inside ``box`` (None if none)."""
+    x0, x1, y0, y1, z0, z1 = box
+    sub = need[x0:x1, y0:y1, z0:z1]
+    out = []
+    for axis, start in enumerate((x0, y0, z0)):
+        prof = sub.any(axis=tuple(a for a in range(3) if a != axis))
+        nz = np.flatnonzero(prof)
+        if len(nz) == 0:
+            return None
+        out += [start + int(nz[0]), start + int(nz[-1]) + 1]
+    return tuple(out)
+
+
+def _box_volume(edges, box) -> float:
+    x0, x1, y0, y1, z0, z1 = box
+    ex, ey, ez = edges
+    return float((ex[x1] - ex[x0]) * (ey[y1] - ey[y0]) * (ez[z1] - ez[z0]))
+
+
+def _best_split(need: np.ndarray, edges, box) -> tuple[float, int, int]:
+    """The axis-aligned cut of a tight box that most reduces the volume of the two tight halves.
+
+    Returns ``(gain [m^3], axis, cut index)``; gain 0 and axis -1 when no cut saves volume.
+    """
+    lo = box[0::2]
+    hi = box[1::2]
+    sub = need[box[0] : box[1], box[2] : box[3], box[4] : box[5]]
+    whole = _box_volume(edges, box)
+    best = (0.0, -1, -1)
+    for a in range(3):
+        na = hi[a] - lo[a]
+        if na < 2:
+            continue
+        others = [b for b in range(3) if b != a]
+        ea = edges[a][lo[a] : hi[a] + 1] - edges[a][lo[a]]
+        ext = []  # per other axis: the left and right halves' extents [m] for each cut
+        for b in others:
+            c = 3 - a - b
+            prof = np.moveaxis(sub.any(axis=c), 0 if a < b else 1, 0)  # (na, nb)
+            first, last = _first_last(prof)
+            eb = edges[b][lo[b] : hi[b] + 1]
+            lf = np.minimum.accumulate(first)[:-1]
+            ll = np.maximum.accumulate(last)[:-1]
+            rf = np.minimum.accumulate(first[::-1])[::-1][1:]
+            rl = np.maximum.accumulate(last[::-1])[::-1][1:]
+            ext.append((eb[ll + 1] - eb[lf], eb[rl + 1] - eb[rf]))
+        filled = sub.any(axis=tuple(others))
+        idx = np.arange(na)
+        last_l = np.maximum.accumulate(np.where(filled, idx, -1))[:-1]
+        first_r = np.minimum.accumulate(np.where(filled, idx, na)[::-1])[::-1][1:]
+        vol = ea[last_l + 1] * ext[0][0] * ext[1][0] + (ea[-1] - ea[first_r]) * ext[0][1] * ext[1][1]
+        k = int(np.argmin(vol))
+        gain = whole - float(vol[k])
+        if gain > best[0]:
+            best = (gain, a, lo[a] + k + 1)
+    return best
+
+
+def split_cover(
+    need: np.ndarray,
+    edges,
+    max_boxes: int = 40,
+    min_gain: float = 1e-5,
+    pieces: Callable[[tuple[int, ...]], int] | None = None,
+) -> list[tuple[int, int, int, int, int, int]]:
+    """Disjoint voxel-index boxes ``(x0, x1, y0, y1, z0, z1)`` covering every True voxel of ``need``.
+
+    Starts from the bounding box of ``need`` and splits, one box at a time,
+    at the axis-aligned cut that saves the most volume (each half shrunk to
+    the bounding box of its own voxels), as long as that saving is at least
+    ``min_gain`` [m^3] and the count stays within ``max_boxes``: first cuts
+    that cost nothing of the budget, then those saving the most volume per
+    box added. A box that costs more than 6 (one that spans several
+    objects) is split whatever the budget.
+    Behind an occluder the hidden wedge's height falls with distance: cuts
+    across it give height-stepped boxes; cuts through gaps separate shadows.
+
+    Args:
+        need: (nx, ny, nz) bool, the voxels to cover.
+        edges: the grid's cell edges per axis [m].
+        max_boxes: the budget, counted by ``pieces``.
+        min_gain: the least volume a cut must save [m^3].
+        pieces: what one box costs of the budget (default 1; e.g. the
+            boxels it becomes once the object boxes are cut out of it).
+    """
+    import heapq
+
+    cost = pieces or (lambda box: 1)
+    crowded = 6  # a box this many pieces or more is always split: it spans several objects
+    root = _tight(need, (0, need.shape[0], 0, need.shape[1], 0, need.shape[2]))
+    if root is None:
+        return []
+    heap: list = []
+    done = []
+    tie = 0
+
+    def halves(box, axis, cut):
+        out = []
+        for side in (0, 1):
+            b = list(box)
+            b[2 * axis + (1 - side)] = cut
+            kid = _tight(need, tuple(b))
+            if kid is not None:
+                out.append((kid, cost(kid)))
+        return out
+
+    def push(box, n):
+        # splits that cost no boxels of the budget first, then the most volume per boxel
+        nonlocal tie
+        gain, axis, cut = _best_split(need, edges, box)
+        if axis < 0 or gain < min_gain:
+            done.append(box)
+            return
+        kids = halves(box, axis, cut)
+        extra = sum(k for _, k in kids) - n
+        rank = 0 if n > crowded else 1 if extra <= 0 else 2
+        heapq.heappush(heap, ((rank, -gain / max(extra, 1)), tie, box, kids, extra, n))
+        tie += 1
+
+    total = cost(root)
+    push(root, total)
+    while heap:
+        _, _, box, kids, extra, n = heapq.heappop(heap)
+        if total + extra > max_boxes and n <= crowded:
+            done.append(box)
+            continue
+        total += extra
+        for kid, k in kids:
+            push(kid, k)
+    return sorted(done)
 
 
 def cover_boxes(
@@ -553,26 +786,64 @@ def cover_boxes(
     return out
 
 
+def _with_faces(edges: np.ndarray, faces: Sequence[float]) -> np.ndarray:
+    """Grid edges with extra edges at ``faces`` (those strictly inside the range)."""
+    inner = [f for f in faces if edges[0] < f < edges[-1]]
+    return np.unique(np.concatenate([edges, np.asarray(inner, float)]))
+
+
 def hidden_regions(
     grid: VoxelGrid,
     bounds: Sequence[VisibilityBound],
     names: Sequence[str],
-    density: float = 0.75,
+    *,
+    levels: int = 2,
+    max_boxes: int = 40,
+    min_gain: float = 1e-5,
+    solid: Sequence[AABB] = (),
 ) -> list[tuple[AABB, frozenset[str]]]:
     """The hidden set as disjoint boxes with the names of the detections in front of them.
 
-    The input of :func:`boxels.partition.build_partition`'s ``hidden``: a box
-    lists every detection in front of any of its voxels for some camera.
+    The input of :func:`boxels.partition.build_partition`'s ``hidden``: the
+    hidden voxels of ``grid`` refined ``levels`` times (:func:`refined_hidden`),
+    covered by :func:`split_cover`. The ``solid`` boxes (the object boxels,
+    which cover their own space) need no cover: their faces become grid
+    planes, their voxels are left out of the cover, and the boxes keep clear
+    of them where the budget allows. A box lists every detection in front of
+    any of its hidden voxels for some camera.
     """
-    hidden, mask = hidden_voxels(grid, bounds)
-    ex, ey, ez = grid.edges
-    out = []
-    for x0, x1, y0, y1, z0, z1 in cover_boxes(grid, hidden, density):
-        bits = int(np.bitwise_or.reduce(mask[x0:x1, y0:y1, z0:z1], axis=None))
-        who = frozenset(n for k, n in enumerate(names) if k < 63 and bits >> k & 1)
-        box = AABB(
-            (float(ex[x0]), float(ey[y0]), float(ez[z0])),
-            (float(ex[x1]), float(ey[y1]), float(ez[z1])),
+    hs = refined_hidden(grid, bounds, levels)
+    fe = hs.grid.edges
+    # each solid face a grid plane: a voxel is then wholly inside or outside each solid
+    ae = tuple(
+        _with_faces(fe[a], [f for b in solid for f in (b.lo[a], b.hi[a])]) for a in range(3)
+    )
+    parent = [np.searchsorted(fe[a], ae[a][:-1], side="right") - 1 for a in range(3)]
+    need = hs.hidden[np.ix_(*parent)]
+    for box in solid:
+        lo = [int(np.searchsorted(ae[a], box.lo[a])) for a in range(3)]
+        hi = [int(np.searchsorted(ae[a], box.hi[a])) for a in range(3)]
+        need[lo[0] : hi[0], lo[1] : hi[1], lo[2] : hi[2]] = False
+
+    def aabb(b: tuple[int, ...]) -> AABB:
+        return AABB(
+            (float(ae[0][b[0]]), float(ae[1][b[2]]), float(ae[2][b[4]])),
+            (float(ae[0][b[1]]), float(ae[1][b[3]]), float(ae[2][b[5]])),
         )
-        out.append((box, who))
+
+    def pieces(b: tuple[int, ...]) -> int:
+        return max(1, len(subtract_all(aabb(b), solid)))
+
+    out = []
+    for b in split_cover(need, ae, max_boxes, min_gain, pieces):
+        x0, x1, y0, y1, z0, z1 = b
+        fx, fy, fz = (
+            (int(parent[0][x0]), int(parent[0][x1 - 1]) + 1),
+            (int(parent[1][y0]), int(parent[1][y1 - 1]) + 1),
+            (int(parent[2][z0]), int(parent[2][z1 - 1]) + 1),
+        )
+        occ = hs.occluders[fx[0] : fx[1], fy[0] : fy[1], fz[0] : fz[1]]
+        bits = int(np.bitwise_or.reduce(occ, axis=None))
+        who = frozenset(n for k, n in enumerate(names) if k < 63 and bits >> k & 1)
+        out.append((aabb(b), who))
     return out

@@ -110,9 +110,12 @@ class DepthConfig:
         min_confidence: smallest colour confidence reported.
         table_tolerance: a point this close to the table plane [m] (plus
             3 sigma of its noise along the normal) is table.
-        density: least share of hidden voxels in a shadow box: 1 covers the
-            hidden voxels exactly, lower gives fewer, looser boxes (see
-            :func:`boxels.depth.cover_boxes`).
+        refine: levels of refinement of the hidden voxels (each halves the
+            voxel at the hidden set only; 2: 5 mm from 2 cm).
+        shadow_boxes: the most boxes covering the hidden set (before the
+            object boxes are cut out of them).
+        split_gain: the least volume a cut of a shadow box must save [m^3]
+            (see :func:`boxels.depth.split_cover`).
         strategy, leaf: partition strategy and leaf (see ``build_partition``).
     """
 
@@ -121,7 +124,9 @@ class DepthConfig:
     min_pixels: int = 12
     min_confidence: float = 0.5
     table_tolerance: float = 0.004
-    density: float = 0.5
+    refine: int = 2
+    shadow_boxes: int = 40
+    split_gain: float = 1e-5
     strategy: str = "semantic"
     leaf: float | str | None = None
 
@@ -566,9 +571,6 @@ def partition_from_frames(
     names = list(default_names(perception.detections) if names is None else names)
     if len(names) != len(perception.detections):
         raise DepthError(f"{len(names)} names for {len(perception.detections)} detections", names)
-    grid = VoxelGrid.over(workspace, config.voxel)
-    regions = hidden_regions(grid, perception.bounds, names, config.density)
-    t1 = time.perf_counter()
     cams = tuple(cameras) if cameras else tuple(camera_spec_of(b.camera) for b in perception.bounds)
     table_z = perception.table.z_at(*(np.add(workspace.lo, workspace.hi)[:2] / 2))
     table_z = float(np.clip(table_z, workspace.lo[2], workspace.hi[2]))
@@ -583,6 +585,20 @@ def partition_from_frames(
             objects.append(obj)
     scene = SceneSpec(workspace, table_z, cams, tuple(objects), goal or {})
     ws = AABB(workspace.lo, workspace.hi)
+    # the object boxels cover their own space: the shadows need not
+    solid = [b for b in (AABB.from_object(o).intersection(ws) for o in objects) if b is not None]
+    t1 = time.perf_counter()
+    grid = VoxelGrid.over(workspace, config.voxel)
+    regions = hidden_regions(
+        grid,
+        perception.bounds,
+        names,
+        levels=config.refine,
+        max_boxes=config.shadow_boxes,
+        min_gain=config.split_gain,
+        solid=solid,
+    )
+    t2 = time.perf_counter()
     clipped = [(b.intersection(ws), who) for b, who in regions]
     part = build_partition(
         scene,
@@ -590,9 +606,9 @@ def partition_from_frames(
         config.leaf,
         hidden=[(b, who) for b, who in clipped if b is not None],
     )
-    t2 = time.perf_counter()
-    perception.timings["hidden"] = perception.timings.get("hidden", 0.0) + t1 - t0
-    perception.timings["partition"] = t2 - t1
+    t3 = time.perf_counter()
+    perception.timings["hidden"] = perception.timings.get("hidden", 0.0) + t2 - t1
+    perception.timings["partition"] = t3 - t2 + t1 - t0
     return part, scene
 
 
