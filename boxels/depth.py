@@ -456,7 +456,14 @@ def _camera_hidden(
     mask = np.zeros(n, np.int64)
     if n == 0:
         return hidden, mask
-    u, v, z = cam.project(_box_corners(lo, hi))  # (n, 8)
+    # corners in camera coordinates: the lower corner plus the box's edges, (n, 8) each
+    base = (lo - cam.position) @ cam.rotation  # (n, 3)
+    size = hi - lo
+    sel = np.array([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], float).T
+    x, y, z = ((size * cam.rotation[:, k]) @ sel + base[:, k : k + 1] for k in range(3))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = cam.cx + cam.fx * x / z
+        v = cam.cy + cam.fy * y / z
     zmin, zmax = z.min(axis=1), z.max(axis=1)
     front = zmin > _NEAR
     uu = np.where(np.isfinite(u), u, 0.0)
@@ -555,9 +562,11 @@ def refined_hidden(
     """The hidden set on ``grid`` refined ``levels`` times at the hidden voxels only.
 
     A coarse voxel proven seen has every sub-voxel seen, so only hidden voxels
-    are split in 8 and tested again, down to ``voxel / 2**levels``; the cost
-    follows the hidden set's size, not the workspace's. Each fine voxel is
-    judged by the same sound test as the coarse ones (:func:`hidden_voxels`).
+    are split in 8, down to ``voxel / 2**levels``; the cost follows the hidden
+    set's surface, not the workspace's volume: the children of a hidden voxel
+    on the hidden set's boundary are tested again by the same sound test as the
+    coarse ones (:func:`hidden_voxels`), those of a hidden voxel whose 26
+    neighbours are all hidden stay hidden untested (conservative).
 
     Raises:
         DepthError: no frame, or ``levels`` outside 0-4.
@@ -569,13 +578,15 @@ def refined_hidden(
     coarse, mask = hidden_voxels(grid, bounds)
     k = 1 << levels
     fine = VoxelGrid(tuple(_split_edges(e, k) for e in grid.edges))
-    idx = np.argwhere(coarse)  # (n, 3) cells at the current level
+    cur = coarse
+    cube = np.ones((3, 3, 3), bool)
     for level in range(1, levels + 1):
         step = 1 << (levels - level)  # fine cells per cell of this level
-        kids = (
-            idx[:, None, :] * 2
-            + np.array([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)])[None]
-        ).reshape(-1, 3)
+        # a hidden cell amid hidden cells keeps its children hidden untested (sound either way)
+        boundary = cur & ~ndimage.binary_erosion(cur, cube, border_value=0)
+        nxt = np.repeat(np.repeat(np.repeat(cur, 2, 0), 2, 1), 2, 2)
+        test = np.repeat(np.repeat(np.repeat(boundary, 2, 0), 2, 1), 2, 2)
+        kids = np.argwhere(test)
         f0 = kids * step
         lo = np.stack([fine.edges[a][f0[:, a]] for a in range(3)], axis=1)
         hi = np.stack([fine.edges[a][f0[:, a] + step] for a in range(3)], axis=1)
@@ -583,9 +594,10 @@ def refined_hidden(
         for b in bounds:
             sel = np.nonzero(keep)[0]
             keep[sel] = _camera_hidden(lo[sel], hi[sel], b, owners=False)[0]
-        idx = kids[keep]
-    hidden = np.zeros(fine.shape, bool)
-    hidden[tuple(idx.T)] = True
+        nxt[tuple(kids[~keep].T)] = False
+        cur = nxt
+    hidden = cur
+    idx = np.argwhere(hidden)
     occluders = np.zeros(fine.shape, np.int64)
     occluders[tuple(idx.T)] = mask[tuple((idx >> levels).T)]
     return HiddenSet(fine, hidden, occluders, levels)
@@ -604,9 +616,10 @@ def _tight(need: np.ndarray, box: tuple[int, ...]) -> tuple[int, ...] | None:
     """The bounding index box of the True voxels of ``need`` inside ``box`` (None if none)."""
     x0, x1, y0, y1, z0, z1 = box
     sub = need[x0:x1, y0:y1, z0:z1]
+    xy = sub.any(axis=2)
+    profiles = (xy.any(axis=1), xy.any(axis=0), sub.any(axis=(0, 1)))
     out = []
-    for axis, start in enumerate((x0, y0, z0)):
-        prof = sub.any(axis=tuple(a for a in range(3) if a != axis))
+    for prof, start in zip(profiles, (x0, y0, z0), strict=True):
         nz = np.flatnonzero(prof)
         if len(nz) == 0:
             return None
@@ -630,6 +643,7 @@ def _best_split(need: np.ndarray, edges, box) -> tuple[float, int, int]:
     sub = need[box[0] : box[1], box[2] : box[3], box[4] : box[5]]
     whole = _box_volume(edges, box)
     best = (0.0, -1, -1)
+    proj = [sub.any(axis=c) for c in range(3)]  # the three 2-D shadows of the box's voxels
     for a in range(3):
         na = hi[a] - lo[a]
         if na < 2:
@@ -639,7 +653,7 @@ def _best_split(need: np.ndarray, edges, box) -> tuple[float, int, int]:
         ext = []  # per other axis: the left and right halves' extents [m] for each cut
         for b in others:
             c = 3 - a - b
-            prof = np.moveaxis(sub.any(axis=c), 0 if a < b else 1, 0)  # (na, nb)
+            prof = proj[c] if a < b else proj[c].T  # (na, nb)
             first, last = _first_last(prof)
             eb = edges[b][lo[b] : hi[b] + 1]
             lf = np.minimum.accumulate(first)[:-1]
@@ -647,7 +661,7 @@ def _best_split(need: np.ndarray, edges, box) -> tuple[float, int, int]:
             rf = np.minimum.accumulate(first[::-1])[::-1][1:]
             rl = np.maximum.accumulate(last[::-1])[::-1][1:]
             ext.append((eb[ll + 1] - eb[lf], eb[rl + 1] - eb[rf]))
-        filled = sub.any(axis=tuple(others))
+        filled = prof.any(axis=1)
         idx = np.arange(na)
         last_l = np.maximum.accumulate(np.where(filled, idx, -1))[:-1]
         first_r = np.minimum.accumulate(np.where(filled, idx, na)[::-1])[::-1][1:]
@@ -662,7 +676,7 @@ def _best_split(need: np.ndarray, edges, box) -> tuple[float, int, int]:
 def split_cover(
     need: np.ndarray,
     edges,
-    max_boxes: int = 40,
+    max_boxes: int = 48,
     min_gain: float = 1e-5,
     pieces: Callable[[tuple[int, ...]], int] | None = None,
 ) -> list[tuple[int, int, int, int, int, int]]:
@@ -798,7 +812,7 @@ def hidden_regions(
     names: Sequence[str],
     *,
     levels: int = 2,
-    max_boxes: int = 40,
+    max_boxes: int = 48,
     min_gain: float = 1e-5,
     solid: Sequence[AABB] = (),
 ) -> list[tuple[AABB, frozenset[str]]]:

@@ -125,7 +125,7 @@ class DepthConfig:
     min_confidence: float = 0.5
     table_tolerance: float = 0.004
     refine: int = 2
-    shadow_boxes: int = 40
+    shadow_boxes: int = 48
     split_gain: float = 1e-5
     strategy: str = "semantic"
     leaf: float | str | None = None
