@@ -665,7 +665,9 @@ def _best_split(need: np.ndarray, edges, box) -> tuple[float, int, int]:
         idx = np.arange(na)
         last_l = np.maximum.accumulate(np.where(filled, idx, -1))[:-1]
         first_r = np.minimum.accumulate(np.where(filled, idx, na)[::-1])[::-1][1:]
-        vol = ea[last_l + 1] * ext[0][0] * ext[1][0] + (ea[-1] - ea[first_r]) * ext[0][1] * ext[1][1]
+        vol = (
+            ea[last_l + 1] * ext[0][0] * ext[1][0] + (ea[-1] - ea[first_r]) * ext[0][1] * ext[1][1]
+        )
         k = int(np.argmin(vol))
         gain = whole - float(vol[k])
         if gain > best[0]:
@@ -829,9 +831,7 @@ def hidden_regions(
     hs = refined_hidden(grid, bounds, levels)
     fe = hs.grid.edges
     # each solid face a grid plane: a voxel is then wholly inside or outside each solid
-    ae = tuple(
-        _with_faces(fe[a], [f for b in solid for f in (b.lo[a], b.hi[a])]) for a in range(3)
-    )
+    ae = tuple(_with_faces(fe[a], [f for b in solid for f in (b.lo[a], b.hi[a])]) for a in range(3))
     parent = [np.searchsorted(fe[a], ae[a][:-1], side="right") - 1 for a in range(3)]
     need = hs.hidden[np.ix_(*parent)]
     for box in solid:

@@ -15,11 +15,14 @@ from boxels.cloud import PALETTE, colour_labels, fit_table, min_area_rectangle
 from boxels.depth import (
     CameraModel,
     DepthError,
+    NoiseBound,
     VoxelGrid,
     check_depth,
     cover_boxes,
     hidden_voxels,
     points_seen,
+    refined_hidden,
+    split_cover,
     visibility_bound,
 )
 from boxels.perceive import DepthConfig, DepthFrame, partition_from_frames, perceive_frames
@@ -319,3 +322,116 @@ def test_from_depth_cli_writes_detections_and_partition(tmp_path, frame):
     )
     assert bad.returncode == 2 and bad.stderr.startswith("error: cannot read intrinsics")
     assert "Traceback" not in bad.stderr
+
+
+# --- the hidden set as shadow boxes -------------------------------------------------------
+
+
+def _random_boxes(seed: int, n: int = 4) -> tuple[ObjectSpec, ...]:
+    """``n`` yawed boxes on the table z = 0 whose footprints keep 2 cm apart (seeded)."""
+    rng = np.random.default_rng(seed)
+    out: list[ObjectSpec] = []
+    while len(out) < n:
+        size = tuple(rng.uniform([0.04, 0.04, 0.04], [0.09, 0.09, 0.12]))
+        pos = (rng.uniform(0.35, 0.7), rng.uniform(-0.25, 0.25), size[2] / 2)
+        if all(np.hypot(pos[0] - o.pos[0], pos[1] - o.pos[1]) > 0.13 for o in out):
+            out.append(ObjectSpec(f"o{len(out)}", size, pos, yaw=float(rng.uniform(-0.8, 0.8))))
+    return tuple(out)
+
+
+def _inside_boxes(pts: np.ndarray, boxes) -> np.ndarray:
+    out = np.zeros(len(pts), bool)
+    for o in boxes:
+        c, s = math.cos(o.yaw), math.sin(o.yaw)
+        local = (pts - np.asarray(o.pos)) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        out |= np.all(np.abs(local) <= o.half_extents, axis=1)
+    return out
+
+
+def _truly_hidden(pts: np.ndarray, boxes) -> np.ndarray:
+    """Behind a box, inside one, or outside the image: no camera ray reaches the point."""
+    cam = CameraModel.from_spec(CAMERA)
+    u, v, z = cam.project(pts)
+    out = (u < 0) | (u >= CAMERA.width) | (v < 0) | (v >= CAMERA.height) | (z <= 0)
+    return out | points_hidden(pts, CAMERA.pos, boxes) | _inside_boxes(pts, boxes)
+
+
+def _score(boxes, sigma0: float, seed: int, config: DepthConfig | None = None):
+    """(uncovered truly hidden samples, their number, shadow tightness, shadow boxels)."""
+    cam = CameraModel.from_spec(CAMERA)
+    rng = np.random.default_rng(seed)
+    depth = _ray_cast(cam, boxes)
+    noisy = (
+        depth
+        + rng.normal(0.0, 1.0, depth.shape) * sigma0 * np.where(np.isfinite(depth), depth, 0.0) ** 2
+    )
+    frame = DepthFrame(cam, noisy, _colours(cam, depth, boxes, ["orange"] * len(boxes)))
+    cfg = config or DepthConfig(noise=NoiseBound(sigma0=sigma0))
+    perception = perceive_frames([frame], WORKSPACE, cfg)
+    part, _ = partition_from_frames(perception, WORKSPACE, [CAMERA], config=cfg)
+    lo, hi = np.asarray(WORKSPACE.lo), np.asarray(WORKSPACE.hi)
+    pts = lo + rng.random((40000, 3)) * (hi - lo)
+    covered = np.zeros(len(pts), bool)
+    for b in part.boxels:
+        if b.kind.value != "free_space":
+            covered |= np.all((pts >= b.lo) & (pts <= b.hi), axis=1)
+    need = _truly_hidden(pts, boxes)
+    shadows = part.shadows
+    vols = np.array([b.box.volume for b in shadows])
+    pick = rng.choice(len(shadows), size=20000, p=vols / vols.sum())
+    slo = np.array([shadows[i].lo for i in pick])
+    shi = np.array([shadows[i].hi for i in pick])
+    tight = float(_truly_hidden(slo + rng.random((len(pick), 3)) * (shi - slo), boxes).mean())
+    return int((need & ~covered).sum()), int(need.sum()), tight, len(shadows)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("sigma0", [0.0, 0.002])
+def test_shadows_cover_every_hidden_point_clean_and_noisy(seed, sigma0):
+    boxes = _random_boxes(seed)
+    uncovered, needed, tight, count = _score(boxes, sigma0, seed)
+    assert needed > 500
+    assert uncovered == 0
+    assert count <= DepthConfig().shadow_boxes
+    assert tight > 0.25  # the 160 x 120 test camera: 7.8 mm pixels at 1 m
+
+
+def test_refined_shadows_are_tighter_than_two_centimetre_voxels_on_a_fixed_scene():
+    boxes = _random_boxes(0)
+    coarse = DepthConfig(noise=NoiseBound(sigma0=0.0), refine=0)
+    _, _, tight_coarse, _ = _score(boxes, 0.0, 0, coarse)
+    uncovered, _, tight, count = _score(boxes, 0.0, 0)
+    assert uncovered == 0
+    assert (round(tight_coarse, 2), round(tight, 2), count) == (0.19, 0.32, 48)
+
+
+def test_refined_hidden_voxels_lie_inside_their_hidden_parents(frame):
+    perception = perceive_frames([frame], WORKSPACE)
+    grid = VoxelGrid.over(WORKSPACE, 0.02)
+    coarse, _ = hidden_voxels(grid, perception.bounds)
+    fine = refined_hidden(grid, perception.bounds, 2)
+    assert fine.hidden.shape == tuple(4 * n for n in grid.shape)
+    parents = fine.hidden.reshape(grid.shape[0], 4, grid.shape[1], 4, grid.shape[2], 4)
+    assert not (parents.any(axis=(1, 3, 5)) & ~coarse).any()
+    # a quarter of the voxel cuts the hidden volume by more than half here
+    assert fine.hidden.sum() / 64 < 0.5 * coarse.sum()
+    with pytest.raises(DepthError, match="refinement levels must be an integer 0-4, got 5"):
+        refined_hidden(grid, perception.bounds, 5)
+
+
+def test_split_cover_steps_down_a_wedge_and_covers_every_voxel_disjointly():
+    # a wedge as behind an occluder: height falls from 10 voxels to 1 along x
+    need = np.zeros((10, 4, 10), bool)
+    for x in range(10):
+        need[x, :, : 10 - x] = True
+    edges = tuple(np.arange(n + 1) * 0.01 for n in need.shape)
+    one = split_cover(need, edges, max_boxes=1)
+    four = split_cover(need, edges, max_boxes=4)
+    assert one == [(0, 10, 0, 4, 0, 10)]
+    cover = np.zeros(need.shape, int)
+    for x0, x1, y0, y1, z0, z1 in four:
+        cover[x0:x1, y0:y1, z0:z1] += 1
+    assert len(four) == 4 and cover.max() == 1 and np.all(cover[need] == 1)
+    assert int(need.sum()) == 220 and int(cover.sum()) == 252  # 400 for one box
+    # the budget counts what a box costs, e.g. the boxels left once objects are cut out
+    assert len(split_cover(need, edges, max_boxes=4, pieces=lambda b: 2)) == 2
