@@ -276,6 +276,16 @@ class VisibilityBound:
         r = np.pad(self.ray if self.ray is not None else self.seen, 1, constant_values=0.0)
         return np.minimum(np.minimum(r[:-1, :-1], r[1:, :-1]), np.minimum(r[:-1, 1:], r[1:, 1:]))
 
+    def range_min(self, rows: int, cols: int) -> _RangeMin:
+        """Range-minimum queries over :attr:`cells` for spans up to ``rows`` x ``cols``
+        (kept and reused; rebuilt larger when a query needs it)."""
+        rmq = self.__dict__.get("_range_min")
+        if rmq is None or rmq.max_rows < rows or rmq.max_cols < cols:
+            old = (rmq.max_rows, rmq.max_cols) if rmq is not None else (1, 1)
+            rmq = _RangeMin(self.cells, max(rows, old[0]), max(cols, old[1]))
+            self.__dict__["_range_min"] = rmq
+        return rmq
+
     @cached_property
     def near_owner(self) -> np.ndarray:
         """(H, W): a detection owning this pixel or one of its 8 neighbours (the largest index), else -1."""
@@ -404,6 +414,8 @@ class _RangeMin:
         h, w = a.shape
         kr = max(1, int(math.floor(math.log2(max(1, min(max_rows, h))))) + 1)
         kc = max(1, int(math.floor(math.log2(max(1, min(max_cols, w))))) + 1)
+        #: the largest spans the levels answer [px]
+        self.max_rows, self.max_cols = min(h, (1 << kr) - 1), min(w, (1 << kc) - 1)
         # float32 halves the memory traffic; rounding down keeps every bound conservative
         table = np.full((kr, kc, h, w), np.inf, np.float32)
         table[0, 0] = np.nextafter(a.astype(np.float32), np.float32(-np.inf))
@@ -432,6 +444,9 @@ class _RangeMin:
         )
 
 
+_CORNERS = np.array([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], float)
+
+
 def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """The 8 corners (n, 8, 3) of boxes ``[lo, hi]`` (n, 3)."""
     sel = np.array([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], bool)
@@ -456,20 +471,25 @@ def _camera_hidden(
     mask = np.zeros(n, np.int64)
     if n == 0:
         return hidden, mask
-    # corners in camera coordinates: the lower corner plus the box's edges, (n, 8) each
+    # corners in camera coordinates, (8, n) each: the lower corner plus the box's edges
     base = (lo - cam.position) @ cam.rotation  # (n, 3)
     size = hi - lo
-    sel = np.array([[dx, dy, dz] for dx in (0, 1) for dy in (0, 1) for dz in (0, 1)], float).T
-    x, y, z = ((size * cam.rotation[:, k]) @ sel + base[:, k : k + 1] for k in range(3))
+    x, y, z = (
+        base[None, :, k]
+        + _CORNERS[:, 0, None] * (size[:, 0] * cam.rotation[0, k])[None]
+        + _CORNERS[:, 1, None] * (size[:, 1] * cam.rotation[1, k])[None]
+        + _CORNERS[:, 2, None] * (size[:, 2] * cam.rotation[2, k])[None]
+        for k in range(3)
+    )
+    zmin, zmax = np.minimum.reduce(z), np.maximum.reduce(z)
+    front = zmin > _NEAR
     with np.errstate(divide="ignore", invalid="ignore"):
         u = cam.cx + cam.fx * x / z
         v = cam.cy + cam.fy * y / z
-    zmin, zmax = z.min(axis=1), z.max(axis=1)
-    front = zmin > _NEAR
     uu = np.where(np.isfinite(u), u, 0.0)
     vv = np.where(np.isfinite(v), v, 0.0)
-    umin, umax = uu.min(axis=1), uu.max(axis=1)
-    vmin, vmax = vv.min(axis=1), vv.max(axis=1)
+    umin, umax = np.minimum.reduce(uu), np.maximum.reduce(uu)
+    vmin, vmax = np.minimum.reduce(vv), np.maximum.reduce(vv)
     inside = front & (umin >= 0) & (vmin >= 0) & (umax < cam.width) & (vmax < cam.height)
     if inside.any():
         q = np.nonzero(inside)[0]
@@ -478,7 +498,7 @@ def _camera_hidden(
         cq1 = np.floor(umax[q] + 0.5).astype(int)
         rq0 = np.floor(vmin[q] + 0.5).astype(int)
         rq1 = np.floor(vmax[q] + 0.5).astype(int)
-        rmq = _RangeMin(bound.cells, int((rq1 - rq0).max()) + 1, int((cq1 - cq0).max()) + 1)
+        rmq = bound.range_min(int((rq1 - rq0).max()) + 1, int((cq1 - cq0).max()) + 1)
         hidden[q] = zmax[q] > rmq.query(rq0, rq1, cq0, cq1)
     if owners and (bound.owner >= 0).any() and hidden.any():
         h = np.nonzero(hidden)[0]
@@ -490,7 +510,7 @@ def _camera_hidden(
         j = np.clip(np.floor(np.where(ok, pu, 0)).astype(int), 0, cam.width - 1)
         i = np.clip(np.floor(np.where(ok, pv, 0)).astype(int), 0, cam.height - 1)
         own = bound.owner[i, j]
-        hit = ok & (own >= 0) & (own < 63) & (bound.seen[i, j] < zmax[h, None])
+        hit = ok & (own >= 0) & (own < 63) & (bound.seen[i, j] < zmax[None, h].T)
         bits = np.where(hit, np.left_shift(np.int64(1), np.clip(own, 0, 62)), 0)
         mask[h] = np.bitwise_or.reduce(bits, axis=1)
     return hidden, mask
