@@ -18,10 +18,16 @@ conservative hidden set of a workspace (pure numpy and scipy, no simulator):
 - :func:`hidden_voxels`: a voxel is hidden for a camera when any of its points
   could be hidden: some corner lies behind the camera, its projected
   footprint leaves the image, or its farthest corner lies beyond the bound of
-  some pixel of that footprint (a range-minimum query). With several cameras
-  a voxel is hidden when it is hidden for every one of them.
-- :func:`cover_boxes`: the hidden voxels, grouped by the set of objects in
-  front of them, as disjoint boxes (greedy merge along z, then x, then y).
+  some cell between pixel centres that the footprint touches (a range-minimum
+  query over :attr:`VisibilityBound.cells`). With several cameras a voxel is
+  hidden when it is hidden for every one of them.
+- :func:`refined_hidden`: the same test on voxels halved at the hidden set's
+  boundary only (2 cm to 5 mm by default).
+- :func:`split_cover`: the hidden voxels as few disjoint boxes, by the cuts
+  that save the most volume (height-stepped boxes behind each occluder),
+  within a budget of boxes; :func:`hidden_regions` puts it together, with
+  the object boxes' faces as grid planes and the detections in front of each
+  box. :func:`cover_boxes` is the plain greedy cover by density.
 """
 
 from __future__ import annotations
@@ -49,6 +55,9 @@ __all__ = [
     "visibility_bound",
     "points_seen",
     "hidden_voxels",
+    "HiddenSet",
+    "refined_hidden",
+    "split_cover",
     "cover_boxes",
     "hidden_regions",
 ]
