@@ -567,8 +567,9 @@ class HiddenSet:
         grid: the fine grid (each coarse cell split ``2**levels`` times per axis).
         hidden: (nx, ny, nz) bool on the fine grid: the voxel may hold a point
             no camera sees (every fine voxel not marked is certainly seen).
-        occluders: (nx, ny, nz) int64, the bitmask of the detections in front
-            of each hidden voxel's coarse parent (0 elsewhere).
+        occluders: int64 on the *coarse* grid (``2**levels`` times fewer
+            cells per axis): the bitmask of the detections in front of each
+            hidden coarse voxel (0 elsewhere).
         levels: refinement levels below the coarse grid.
     """
 
@@ -576,6 +577,13 @@ class HiddenSet:
     hidden: np.ndarray = field(repr=False)
     occluders: np.ndarray = field(repr=False)
     levels: int = 0
+
+
+def _children(a: np.ndarray) -> np.ndarray:
+    """Each cell of a 3-D array repeated over its 2 x 2 x 2 children."""
+    nx, ny, nz = a.shape
+    b = np.broadcast_to(a[:, None, :, None, :, None], (nx, 2, ny, 2, nz, 2))
+    return b.reshape(2 * nx, 2 * ny, 2 * nz)
 
 
 def _split_edges(e: np.ndarray, k: int) -> np.ndarray:
@@ -613,9 +621,8 @@ def refined_hidden(
         step = 1 << (levels - level)  # fine cells per cell of this level
         # a hidden cell amid hidden cells keeps its children hidden untested (sound either way)
         boundary = cur & ~ndimage.binary_erosion(cur, cube, border_value=0)
-        nxt = np.repeat(np.repeat(np.repeat(cur, 2, 0), 2, 1), 2, 2)
-        test = np.repeat(np.repeat(np.repeat(boundary, 2, 0), 2, 1), 2, 2)
-        kids = np.argwhere(test)
+        nxt = _children(cur)
+        kids = np.argwhere(_children(boundary))
         f0 = kids * step
         lo = np.stack([fine.edges[a][f0[:, a]] for a in range(3)], axis=1)
         hi = np.stack([fine.edges[a][f0[:, a] + step] for a in range(3)], axis=1)
@@ -625,11 +632,7 @@ def refined_hidden(
             keep[sel] = _camera_hidden(lo[sel], hi[sel], b, owners=False)[0]
         nxt[tuple(kids[~keep].T)] = False
         cur = nxt
-    hidden = cur
-    idx = np.argwhere(hidden)
-    occluders = np.zeros(fine.shape, np.int64)
-    occluders[tuple(idx.T)] = mask[tuple((idx >> levels).T)]
-    return HiddenSet(fine, hidden, occluders, levels)
+    return HiddenSet(fine, cur, mask, levels)
 
 
 def _first_last(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -853,9 +856,9 @@ def hidden_regions(
     hidden voxels of ``grid`` refined ``levels`` times (:func:`refined_hidden`),
     covered by :func:`split_cover`. The ``solid`` boxes (the object boxels,
     which cover their own space) need no cover: their faces become grid
-    planes, their voxels are left out of the cover, and the boxes keep clear
-    of them where the budget allows. A box lists every detection in front of
-    any of its hidden voxels for some camera.
+    planes and their voxels are left out of the cover, so the boxes end on
+    their faces; the budget counts the boxels left once they are cut out. A box lists every detection in front of
+    (for some camera) any hidden voxel of ``grid`` that it overlaps.
     """
     hs = refined_hidden(grid, bounds, levels)
     fe = hs.grid.edges
@@ -880,12 +883,14 @@ def hidden_regions(
     out = []
     for b in split_cover(need, ae, max_boxes, min_gain, pieces):
         x0, x1, y0, y1, z0, z1 = b
-        fx, fy, fz = (
-            (int(parent[0][x0]), int(parent[0][x1 - 1]) + 1),
-            (int(parent[1][y0]), int(parent[1][y1 - 1]) + 1),
-            (int(parent[2][z0]), int(parent[2][z1 - 1]) + 1),
+        # the 2 cm voxels the box overlaps
+        lv = hs.levels
+        cx, cy, cz = (
+            (int(parent[0][x0]) >> lv, (int(parent[0][x1 - 1]) >> lv) + 1),
+            (int(parent[1][y0]) >> lv, (int(parent[1][y1 - 1]) >> lv) + 1),
+            (int(parent[2][z0]) >> lv, (int(parent[2][z1 - 1]) >> lv) + 1),
         )
-        occ = hs.occluders[fx[0] : fx[1], fy[0] : fy[1], fz[0] : fz[1]]
+        occ = hs.occluders[cx[0] : cx[1], cy[0] : cy[1], cz[0] : cz[1]]
         bits = int(np.bitwise_or.reduce(occ, axis=None))
         who = frozenset(n for k, n in enumerate(names) if k < 63 and bits >> k & 1)
         out.append((aabb(b), who))
