@@ -40,7 +40,9 @@ Differences, each for a reason:
   plan state that uses it: no object where the plan put it is on the
   sightlines). A move to ``q`` and the look cost 2, uncovering the view for
   ``sense`` at least 5, so the planner looks when it can. Built without a
-  fixed camera (``fixed_camera=False``) the domain has no ``sense``.
+  fixed camera (``fixed_camera=False``) the domain has no ``sense``; built
+  without a hand camera (``hand_camera=False``, as the planner does for the
+  thesis's fixed camera alone) it has no ``look``.
 * ``just_moved`` (bookkeeping): no two moves in a row. A detour through a
   configuration no action uses is never needed, and without the rule the
   planner routes around a failed motion through unused configurations,
@@ -113,10 +115,15 @@ class BoxelDomain:
     actions: dict
     protect_unknown_views: bool
     fixed_camera: bool = True
+    hand_camera: bool = True
 
     @classmethod
     def build(
-        cls, env: Environment, protect_unknown_views: bool = True, fixed_camera: bool = True
+        cls,
+        env: Environment,
+        protect_unknown_views: bool = True,
+        fixed_camera: bool = True,
+        hand_camera: bool = True,
     ) -> BoxelDomain:
         tm = env.type_manager
         boxel = tm.UserType("Boxel")
@@ -136,9 +143,9 @@ class BoxelDomain:
             )
             for name, sig in _FLUENTS.items()
         }
-        dom = cls(env, types, fluents, {}, protect_unknown_views, fixed_camera)
-        makers = (dom._sense,) if fixed_camera else ()
-        for make in (*makers, dom._look, dom._move, dom._pick, dom._place, dom._stack):
+        dom = cls(env, types, fluents, {}, protect_unknown_views, fixed_camera, hand_camera)
+        makers = ((dom._sense,) if fixed_camera else ()) + ((dom._look,) if hand_camera else ())
+        for make in (*makers, dom._move, dom._pick, dom._place, dom._stack):
             action = make()
             dom.actions[action.name] = action
         return dom

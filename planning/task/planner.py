@@ -95,7 +95,9 @@ class TaskPlanner:
         self.config = config
         self.env = Environment()
         self.env.credits_stream = None
-        self.domain = BoxelDomain.build(self.env, config.protect_unknown_views, config.fixed_camera)
+        self.domain = BoxelDomain.build(
+            self.env, config.protect_unknown_views, config.fixed_camera, config.hand_camera
+        )
         self.fd = FastDownward(
             self.env,
             FDConfig(
@@ -178,7 +180,10 @@ class TaskPlanner:
             # the shadow stays unknown (never declared empty) and can be cleared later.
             if self._relaxed is None:
                 self._relaxed = BoxelDomain.build(
-                    self.env, protect_unknown_views=False, fixed_camera=self.config.fixed_camera
+                    self.env,
+                    protect_unknown_views=False,
+                    fixed_camera=self.config.fixed_camera,
+                    hand_camera=self.config.hand_camera,
                 )
             relaxed = self._solve_once(self._relaxed, base, belief, goal, q, deadline)
             relaxed.planner_calls += result.planner_calls

@@ -641,7 +641,9 @@ def validate_plan(domain: BoxelDomain, result: PlanResult) -> bool:
     # UP 1.3's grounder builds actions in the global environment, so validate there.
     env = get_environment()
     env.credits_stream = None
-    domain = BoxelDomain.build(env, domain.protect_unknown_views, domain.fixed_camera)
+    domain = BoxelDomain.build(
+        env, domain.protect_unknown_views, domain.fixed_camera, domain.hand_camera
+    )
     problem = to_up_problem(domain, result.facts)
     objs = {o.name: o for o in problem.all_objects}
     plan = SequentialPlan(
