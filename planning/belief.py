@@ -338,16 +338,24 @@ class Belief:
         return ids
 
     def fits(self, obj: str, boxel: str) -> bool:
-        """Whether ``obj`` (any yaw aligned to the axes) fits inside ``boxel``'s extents.
+        """Whether ``obj`` fits inside ``boxel``'s extents.
 
-        Pairs in :attr:`excluded_fits` never fit.
+        An object whose pose is known is placed with the yaw it has (``compute-kin``
+        keeps it), so its footprint at that yaw must fit: a box turned by 30 degrees
+        needs a larger cell than its size. A hidden object's yaw is unknown: any
+        yaw aligned to the axes. Pairs in :attr:`excluded_fits` never fit.
         """
         if (obj, boxel) in self.excluded_fits:
             return False
         b = self.boxels[boxel].box.size
-        sx, sy, sz = self.object(obj).size
+        o = self.object(obj)
+        sx, sy, sz = o.size
         t = _FIT_TOL
-        fits_xy = (sx <= b[0] + t and sy <= b[1] + t) or (sy <= b[0] + t and sx <= b[1] + t)
+        if o.pose_known and o.shape != "cylinder":
+            ex, ey = _yawed_extents(sx, sy, o.yaw)
+            fits_xy = ex <= b[0] + t and ey <= b[1] + t
+        else:
+            fits_xy = (sx <= b[0] + t and sy <= b[1] + t) or (sy <= b[0] + t and sx <= b[1] + t)
         return fits_xy and sz <= b[2] + t
 
     @property
@@ -519,6 +527,12 @@ def _square(yaw: float) -> bool:
     """True when ``yaw`` is a multiple of pi/2 (the footprint is an axis-aligned box)."""
     q = yaw / (math.pi / 2)
     return abs(q - round(q)) < 1e-6
+
+
+def _yawed_extents(sx: float, sy: float, yaw: float) -> tuple[float, float]:
+    """World x and y extents [m] of a ``sx`` x ``sy`` footprint turned by ``yaw`` [rad]."""
+    c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
+    return c * sx + s * sy, s * sx + c * sy
 
 
 def _footprint(o: ObjectBelief) -> tuple[float, float, float, float]:

@@ -14,6 +14,7 @@ from planning.task.streams import (
     Stream,
     StreamError,
     grasp_clear,
+    release_clear,
     thesis_streams,
 )
 from sim.scenes import generate_scene
@@ -141,6 +142,28 @@ def test_grasp_clearance_depends_on_where_neighbours_are(setup):
     )
     crowded = state.moved(other, tuple(np.asarray(pos) + offset), yaw)
     assert not grasp_clear(ps, occ, grasp, crowded)
+
+
+def test_release_clearance_keeps_the_opened_fingers_off_neighbours(setup):
+    _, belief, ps, streams = setup
+    kin = streams["compute-kin"].sampler
+    occ = next(iter(kin.place_boxels))
+    grasp = next(streams["sample-grasp"].sampler.samples((occ,)))[0]
+    cell = sorted(kin.place_boxels[occ])[0]
+    (place,) = next(s for s in kin.samples((occ, cell, grasp)) if s)
+    sol = place.solution
+    held = ps.initial_state().lifted(occ, grasp)
+    assert release_clear(ps, sol, held)
+    # a neighbour 6 cm along the closing axis stands in an open finger, not in the object
+    axis = grasp.closing_yaw(ps.specs[occ].moved(tuple(sol.object_pos), sol.object_yaw))
+    other = next(n for n, _, _ in held.poses if n != occ)
+    beside = np.asarray(sol.object_pos) + 0.06 * np.array([np.cos(axis), np.sin(axis), 0.0])
+    beside[2] = ps.specs[other].size[2] / 2.0
+    crowded = held.moved(other, tuple(beside), 0.0)
+    assert not release_clear(ps, sol, crowded)
+    motion = streams["plan-motion"].sampler
+    pick = next(s for s in kin.samples((occ, belief.location(occ), grasp)) if s)[0]
+    assert motion.sample((pick, place), crowded, 0) is None
 
 
 def test_grasp_blocking_facts_name_a_neighbour_in_every_grasps_way(setup):

@@ -251,6 +251,22 @@ def grasp_clear(scene: PlanningScene, obj: str, grasp: Grasp, state: PlanState) 
     return not grasp_blocked(grasp, spec, others)
 
 
+def release_clear(scene: PlanningScene, solution, state: PlanState) -> bool:
+    """Whether the hand, opened where ``solution`` releases its object, clears the neighbours.
+
+    At a place or stack the fingers open to the full opening around the object
+    and the hand retreats the way it came: the same volume the open fingers
+    sweep at a pick of the object where it lands. Neighbours are the objects
+    where ``state`` puts them, but the held object and the support it lands on.
+    """
+    name = solution.object_name
+    placed = scene.specs[name].moved(tuple(solution.object_pos), solution.object_yaw)
+    others = [
+        scene.spec_in(n, state) for n, _, _ in state.poses if n not in (name, solution.support)
+    ]
+    return not grasp_blocked(solution.grasp, placed, others)
+
+
 # Neighbours farther apart than this (gap between their footprints' circles [m])
 # cannot be in each other's open fingers
 _FINGER_REACH_M = 0.08
@@ -476,6 +492,9 @@ class MotionSampler(ContextSampler):
         ):
             if not grasp_clear(self.scene, b.object, b.solution.grasp, state):
                 return None  # a neighbour is in the fingers' way here; maybe not after it moves
+        if b.kind in ("place", "stack") and b.solution is not None:
+            if not release_clear(self.scene, b.solution, state):
+                return None  # the fingers, opened at the release, would touch a neighbour
         attachment = self.scene.apply_state(state)
         exclude = set()
         for c in (a, b):
