@@ -99,6 +99,27 @@ def test_hand_blocked_by_a_tall_neighbour_along_the_closing_axis():
         assert _axis_angle(g.closing_yaw(cube), 0.0) <= math.radians(12.0) + 1e-9
 
 
+def test_the_hand_of_a_top_grasp_clears_a_neighbour_by_its_real_height():
+    from planning.motion.grasps import TOP_CLEARANCE, TOP_HAND_ABOVE_SITE, grasp_blocked
+
+    cube = _cube(size=0.05, pos=(0.5, 0.0, None))
+    g = next(sample_grasps(cube))
+    yaw = g.closing_yaw(cube)
+    site_z = 0.05 - g.depth
+    along = 0.09  # beyond the open fingers (6.7 cm), under the hand (10.2 cm)
+    xy = (0.5 + along * math.cos(yaw), along * math.sin(yaw))
+
+    def neighbour(top: float) -> ObjectSpec:
+        return ObjectSpec("n", size=(0.02, 0.02, top), pos=(*xy, top / 2), yaw=yaw)
+
+    # the hand's box (hand_c0) ends 3.9 cm above the grasp point: a neighbour 1 mm
+    # lower than that less the clearance grazed it in physics (clutter holding 8, seed 2)
+    assert grasp_blocked(g, cube, [neighbour(site_z + TOP_HAND_ABOVE_SITE - 0.001)])
+    assert not grasp_blocked(
+        g, cube, [neighbour(site_z + TOP_HAND_ABOVE_SITE - TOP_CLEARANCE - 0.001)]
+    )
+
+
 def test_more_candidates_on_demand_and_determinism():
     cube = _cube(pos=(0.55, -0.1, None), yaw=0.7)
     a = list(sample_grasps(cube))

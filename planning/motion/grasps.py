@@ -84,6 +84,12 @@ FINGERTIP_BELOW_SITE = 0.012
 """How far the fingertips reach below the grasp point [m] (approx.)."""
 HAND_ABOVE_SITE = 0.042
 """Height of the hand's underside above the grasp point [m]."""
+TOP_CLEARANCE = 0.002
+"""Distance a top grasp keeps its open fingers and hand from neighbours [m] (the servos
+track to ~1 mm)."""
+TOP_HAND_ABOVE_SITE = 0.039
+"""Height of the hand's collision box (``hand_c0``) above the grasp point [m]: 3 mm lower
+than ``HAND_ABOVE_SITE``; a neighbour that tall grazed the hand of a top grasp."""
 HAND_HALF_LENGTH = 0.102
 """Half extent of the hand along the closing axis [m]."""
 HAND_HALF_WIDTH = 0.031
@@ -366,18 +372,20 @@ def _top_blocked(
 ) -> bool:
     axis = np.array([math.cos(closing_yaw), math.sin(closing_yaw)])
     offset = FINGER_OPENING / 2.0 + FINGER_THICKNESS / 2.0
-    half = np.array([FINGER_THICKNESS / 2.0, FINGER_WIDTH / 2.0])  # along, across closing axis
+    c = TOP_CLEARANCE
+    half = np.array([FINGER_THICKNESS / 2.0, FINGER_WIDTH / 2.0]) + c  # along, across closing axis
+    hand_z = site_z + TOP_HAND_ABOVE_SITE - c
     # (footprint corners, z range) of each finger and of the hand above them
     parts = [
         (
             _rect_corners(centre + sign * offset * axis, half, closing_yaw),
             site_z - FINGERTIP_BELOW_SITE,
-            site_z + HAND_ABOVE_SITE,
+            hand_z,
         )
         for sign in (-1.0, 1.0)
     ]
-    hand = _rect_corners(centre, np.array([HAND_HALF_LENGTH, HAND_HALF_WIDTH]), closing_yaw)
-    parts.append((hand, site_z + HAND_ABOVE_SITE, math.inf))
+    hand_half = np.array([HAND_HALF_LENGTH, HAND_HALF_WIDTH]) + c
+    parts.append((_rect_corners(centre, hand_half, closing_yaw), hand_z, math.inf))
     for other in obstacles:
         if other.name == obj.name:
             continue
