@@ -344,10 +344,11 @@ class Belief:
     def fits(self, obj: str, boxel: str) -> bool:
         """Whether ``obj`` fits inside ``boxel``'s extents.
 
-        An object whose pose is known is placed with the yaw it has (``compute-kin``
-        keeps it), so its footprint at that yaw must fit: a box turned by 30 degrees
-        needs a larger cell than its size. A hidden object's yaw is unknown: any
-        yaw aligned to the axes. Pairs in :attr:`excluded_fits` never fit.
+        ``compute-kin`` sets an object down square to the axes, at the multiple of
+        pi/2 nearest its yaw (``planning.motion.kinematics.placement_yaw``), so a
+        known object must fit that way round: its size, or swapped for an odd
+        multiple. A hidden object's yaw is unknown: either way round. Pairs in
+        :attr:`excluded_fits` never fit.
         """
         if (obj, boxel) in self.excluded_fits:
             return False
@@ -355,9 +356,10 @@ class Belief:
         o = self.object(obj)
         sx, sy, sz = o.size
         t = _FIT_TOL
-        if o.pose_known and o.shape != "cylinder":
-            ex, ey = _yawed_extents(sx, sy, o.yaw)
-            fits_xy = ex <= b[0] + t and ey <= b[1] + t
+        if o.pose_known:
+            if round(o.yaw / (math.pi / 2)) % 2:
+                sx, sy = sy, sx
+            fits_xy = sx <= b[0] + t and sy <= b[1] + t
         else:
             fits_xy = (sx <= b[0] + t and sy <= b[1] + t) or (sy <= b[0] + t and sx <= b[1] + t)
         return fits_xy and sz <= b[2] + t
@@ -539,12 +541,6 @@ def _square(yaw: float) -> bool:
     """True when ``yaw`` is a multiple of pi/2 (the footprint is an axis-aligned box)."""
     q = yaw / (math.pi / 2)
     return abs(q - round(q)) < 1e-6
-
-
-def _yawed_extents(sx: float, sy: float, yaw: float) -> tuple[float, float]:
-    """World x and y extents [m] of a ``sx`` x ``sy`` footprint turned by ``yaw`` [rad]."""
-    c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
-    return c * sx + s * sy, s * sx + c * sy
 
 
 def _footprint(o: ObjectBelief) -> tuple[float, float, float, float]:

@@ -142,7 +142,7 @@ def _spec(name):
     return ObjectSpec(name, (0.05, 0.05, 0.05), (0.5, 0.0, 0.025))
 
 
-def test_a_known_object_fits_a_cell_with_the_footprint_of_its_yaw(belief):
+def test_a_known_object_fits_a_cell_the_way_round_place_sets_it_down(belief):
     import math
 
     cell = max(
@@ -152,11 +152,11 @@ def test_a_known_object_fits_a_cell_with_the_footprint_of_its_yaw(belief):
     bx, by, bz = cell.box.size
     assert bx != pytest.approx(by)  # a cell longer one way than the other
     size = (bx, by, min(bz, 0.04))
-    belief.add_object("probe", size, pos=(0.5, 0.0, 0.02), yaw=0.0)
-    assert belief.fits("probe", cell.id)  # placed as it stands: exactly the cell
-    belief.object_found("probe", (0.5, 0.0, 0.02), yaw=math.pi / 2)
-    assert not belief.fits("probe", cell.id)  # turned by 90 degrees it is too long
-    belief.object_found("probe", (0.5, 0.0, 0.02), yaw=0.3)
-    assert not belief.fits("probe", cell.id)  # turned by 0.3 rad its footprint grows
+    belief.add_object("probe", size, pos=(0.5, 0.0, 0.02), yaw=0.3)
+    assert belief.fits("probe", cell.id)  # set down at yaw 0: exactly the cell
+    belief.object_found("probe", (0.5, 0.0, 0.02), yaw=1.0)
+    assert not belief.fits("probe", cell.id)  # set down at 90 degrees: too long
+    belief.object_found("probe", (0.5, 0.0, 0.02), yaw=-math.pi)
+    assert belief.fits("probe", cell.id)  # a half turn: the same footprint
     belief.add_object("lost", (by, bx, size[2]))  # pose (and so yaw) unknown: either way round
     assert belief.fits("lost", cell.id)

@@ -106,8 +106,18 @@ def test_place_on_a_free_boxel(ik):
     assert sol.exclude == frozenset()
     np.testing.assert_allclose(sol.object_pos, [0.45, -0.15, 0.025])
     np.testing.assert_allclose(placement_on_boxel(cube, boxel), sol.object_pos)
-    assert sol.object_yaw == pytest.approx(0.3)
+    assert sol.object_yaw == 0.0  # set down square to the axes: placement_yaw(0.3)
+    assert sol.grasp.closing_yaw(cube, 0.0) == pytest.approx(g.closing_yaw(cube) - 0.3)
     _assert_at(ik, sol.q, sol.approach_pos, sol.rotation)
+
+
+def test_placement_yaw_is_the_nearest_quarter_turn():
+    from planning.motion.kinematics import placement_yaw
+
+    assert placement_yaw(0.3) == 0.0
+    assert placement_yaw(1.0) == pytest.approx(math.pi / 2)
+    assert placement_yaw(-0.8) == pytest.approx(-math.pi / 2)
+    assert abs(placement_yaw(-2.5)) == pytest.approx(math.pi)  # a half turn either way
 
 
 @pytest.mark.parametrize("height", [1, 2, 3, 4, 5])

@@ -55,6 +55,7 @@ __all__ = [
     "way_out",
     "placement_on_boxel",
     "placement_on_support",
+    "placement_yaw",
 ]
 
 
@@ -140,6 +141,16 @@ def placement_on_boxel(
     return np.array([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, lo[2] + obj.size[2] / 2.0])
 
 
+def placement_yaw(yaw: float) -> float:
+    """Yaw [rad] at which ``place`` sets an object down: the multiple of pi/2 nearest ``yaw``.
+
+    Square to the table's axes its footprint is its size (or swapped), the
+    extents ``boxel_fits`` checks (``Belief.fits`` swaps them for an odd multiple),
+    and the wrist turns at most 45 degrees on the way.
+    """
+    return math.remainder(round(yaw / (math.pi / 2)) * (math.pi / 2), 2 * math.pi)
+
+
 def placement_on_support(obj: ObjectSpec, support: ObjectSpec) -> tuple[np.ndarray, float]:
     """Centre [m] and yaw [rad] of ``obj`` resting centred on ``support``'s current top face.
 
@@ -210,8 +221,8 @@ def compute_kin(
         grasp: a grasp of ``obj``.
         boxel: ``(lo, hi)`` [m]. When it contains ``obj``'s centre (or is
             None) this is a pick at the current pose; otherwise a place:
-            ``obj`` centred on the boxel's footprint, on its bottom face, with
-            its current yaw.
+            ``obj`` centred on the boxel's footprint, on its bottom face, at
+            :func:`placement_yaw` of its current yaw.
 
     Yields:
         distinct :class:`KinSolution` s, one per seed that converges.
@@ -230,7 +241,8 @@ def compute_kin(
             kind, pos = "pick", centre
         else:
             kind, pos = "place", placement_on_boxel(obj, boxel)
-    yield from _kin_solutions(ik, obj, grasp, pos, obj.yaw, kind, None)
+    yaw = obj.yaw if kind == "pick" else placement_yaw(obj.yaw)
+    yield from _kin_solutions(ik, obj, grasp, pos, yaw, kind, None)
 
 
 def compute_stack_kin(
