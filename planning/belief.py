@@ -342,16 +342,26 @@ class Belief:
         return ids
 
     def fits(self, obj: str, boxel: str) -> bool:
-        """Whether ``obj`` (any yaw aligned to the axes) fits inside ``boxel``'s extents.
+        """Whether ``obj`` fits inside ``boxel``'s extents.
 
-        Pairs in :attr:`excluded_fits` never fit.
+        ``compute-kin`` sets an object down square to the axes, at the multiple of
+        pi/2 nearest its yaw (``planning.motion.kinematics.placement_yaw``), so a
+        known object must fit that way round: its size, or swapped for an odd
+        multiple. A hidden object's yaw is unknown: either way round. Pairs in
+        :attr:`excluded_fits` never fit.
         """
         if (obj, boxel) in self.excluded_fits:
             return False
         b = self.boxels[boxel].box.size
-        sx, sy, sz = self.object(obj).size
+        o = self.object(obj)
+        sx, sy, sz = o.size
         t = _FIT_TOL
-        fits_xy = (sx <= b[0] + t and sy <= b[1] + t) or (sy <= b[0] + t and sx <= b[1] + t)
+        if o.pose_known:
+            if round(o.yaw / (math.pi / 2)) % 2:
+                sx, sy = sy, sx
+            fits_xy = sx <= b[0] + t and sy <= b[1] + t
+        else:
+            fits_xy = (sx <= b[0] + t and sy <= b[1] + t) or (sy <= b[0] + t and sx <= b[1] + t)
         return fits_xy and sz <= b[2] + t
 
     @property
