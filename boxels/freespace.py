@@ -23,6 +23,7 @@ from boxels.geometry import (
     boxes_to_arrays,
     merge_shared_faces,
     subtract_box_from_cells,
+    subtract_pairs,
 )
 
 __all__ = [
@@ -247,16 +248,11 @@ def octree_free_cells(
     if leaves:
         leaf_lo, leaf_hi = np.concatenate(leaf_lo), np.concatenate(leaf_hi)
         leaf_pc, leaf_pb = np.concatenate(leaf_pc), np.concatenate(leaf_pb)
-        hit = np.unique(leaf_pb)  # every box a leaf cell overlaps
-        paired = n_leaf > _PAIRED_FROM  # same pieces either way; pairing pays on many cells
 
     def cells_for(order):
         if not leaves:
             return whole_lo, whole_hi
-        if paired:
-            rlo, rhi = _paired_remainder(leaf_lo, leaf_hi, leaf_pc, leaf_pb, occ_lo, occ_hi, order)
-        else:
-            rlo, rhi = leaf_remainder(leaf_lo, leaf_hi, occ_lo[hit], occ_hi[hit], order)
+        rlo, rhi = _paired_remainder(leaf_lo, leaf_hi, leaf_pc, leaf_pb, occ_lo, occ_hi, order)
         return np.concatenate([whole_lo, rlo]), np.concatenate([whole_hi, rhi])
 
     flo, fhi = cells_for(REMAINDER_ORDERS[0])
@@ -297,67 +293,63 @@ def leaf_remainder(lo, hi, occ_lo, occ_hi, axis_order=(0, 1, 2)):
 
 
 def _paired_remainder(lo, hi, pc, pb, occ_lo, occ_hi, axis_order):
-    """:func:`leaf_remainder` of cells given every (cell ``pc[i]``, box ``pb[i]``) overlap.
+    """The pieces :func:`leaf_remainder` gives, from every (cell ``pc[i]``, box ``pb[i]``) overlap.
 
-    A cell meeting one box is cut by that box alone, in one vectorised call
-    per box; cells meeting several are cut by their boxes in index order.
-    Either way each cell's pieces are those :func:`leaf_remainder` gives it
-    (a box that misses a cell cannot cut it), without re-copying every piece
-    once per box.
+    Each cell is cut by its own boxes in index order, as :func:`leaf_remainder`
+    cuts it (a box that misses a cell cannot cut it or its pieces); see
+    :func:`_cut_by_pairs`. Same pieces, in another order; the face merge
+    sorts its input, so the partition is the same.
     """
-    nbox = np.bincount(pc, minlength=len(lo))
-    one = nbox[pc] == 1
-    parts_lo, parts_hi = [], []
-    spc, spb = pc[one], pb[one]
-    for j in np.unique(spb):
-        cells = spc[spb == j]
-        rlo, rhi = leaf_remainder(
-            lo[cells], hi[cells], occ_lo[j : j + 1], occ_hi[j : j + 1], axis_order
-        )
-        parts_lo.append(rlo)
-        parts_hi.append(rhi)
-    multi = np.flatnonzero(nbox > 1)
-    if len(multi):
-        boxes = np.unique(pb[~one])
-        rlo, rhi = leaf_remainder(lo[multi], hi[multi], occ_lo[boxes], occ_hi[boxes], axis_order)
-        parts_lo.append(rlo)
-        parts_hi.append(rhi)
-    if not parts_lo:
-        return np.zeros((0, 3)), np.zeros((0, 3))
-    return np.concatenate(parts_lo), np.concatenate(parts_hi)
+    order = list(axis_order)
+    inv = np.argsort(order)
+    plo, phi, _ = _cut_by_pairs(
+        lo[:, order], hi[:, order], pc, pb, occ_lo[:, order], occ_hi[:, order]
+    )
+    return plo[:, inv], phi[:, inv]
 
 
-def _remainder_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi):
-    """Exact free remainder of ``cells`` minus the boxes paired with them.
+def _cut_by_pairs(lo, hi, pc, pb, occ_lo, occ_hi):
+    """Cells minus their paired boxes (cell ``pc[i]`` meets box ``pb[i]``), each in box order.
+
+    Round ``r`` cuts every piece by the ``r``-th box of its cell, all cells at
+    once, so the cost is a few vectorised rounds (the most boxes one cell
+    meets), not one pass over every piece per box.
 
     Returns:
         ``(lo, hi, owner)``: the pieces and, for each, the index of its cell.
     """
-    plo, phi, owner = lo[cells], hi[cells], cells.copy()
-    sel = np.isin(pc, cells)
-    pc, pb = pc[sel], pb[sel]
-    for j in np.unique(pb):
-        mine = np.zeros(len(lo), bool)
-        mine[pc[pb == j]] = True
-        m = mine[owner]
-        if not m.any():
-            continue
-        slo, shi, src = subtract_box_from_cells(
-            plo[m], phi[m], occ_lo[j], occ_hi[j], return_index=True
-        )
-        sown = owner[m][src]
-        plo = np.concatenate([plo[~m], slo])
-        phi = np.concatenate([phi[~m], shi])
-        owner = np.concatenate([owner[~m], sown])
-    return plo, phi, owner
+    srt = np.lexsort((pb, pc))  # pairs by cell, then box index
+    pc, pb = pc[srt], pb[srt]
+    nbox = np.bincount(pc, minlength=len(lo))
+    first = np.searchsorted(pc, np.arange(len(lo)))  # each cell's first pair
+    done = nbox == 0
+    out_lo, out_hi, out_own = [lo[done]], [hi[done]], [np.flatnonzero(done)]
+    owner = np.flatnonzero(~done)
+    plo, phi = lo[owner], hi[owner]
+    r = 0
+    while len(owner):
+        box = pb[first[owner] + r]
+        plo, phi, src = subtract_pairs(plo, phi, occ_lo[box], occ_hi[box])
+        owner = owner[src]
+        r += 1
+        last = nbox[owner] <= r
+        out_lo.append(plo[last])
+        out_hi.append(phi[last])
+        out_own.append(owner[last])
+        more = ~last
+        plo, phi, owner = plo[more], phi[more], owner[more]
+    return np.concatenate(out_lo), np.concatenate(out_hi), np.concatenate(out_own)
 
 
 def _covered_exactly_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi) -> np.ndarray:
     """For each of ``cells``: do its paired boxes cover it completely (exact)? bool (len(cells),)."""
-    _, _, owner = _remainder_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi)
-    left = np.zeros(len(lo), bool)
+    sel = np.isin(pc, cells)
+    local = np.full(len(lo), -1, np.int64)
+    local[cells] = np.arange(len(cells))
+    _, _, owner = _cut_by_pairs(lo[cells], hi[cells], local[pc[sel]], pb[sel], occ_lo, occ_hi)
+    left = np.zeros(len(cells), bool)
     left[owner] = True
-    return ~left[cells]
+    return ~left
 
 
 AXIS_ORDERS = tuple(itertools.permutations(range(3)))
@@ -365,7 +357,6 @@ AXIS_ORDERS = tuple(itertools.permutations(range(3)))
 # not cut the vertical axis first (a vertical-first cut leaves thin caps under
 # the octree's horizontal planes, which merge with nothing; measured: never fewer).
 LEAF_RULES = ("smallest", "largest")  # which cell side is compared with the leaf
-_PAIRED_FROM = 1000  # leaf cells above which each box only cuts the cells it overlaps
 REMAINDER_ORDERS = tuple(o for o in AXIS_ORDERS if o[0] != 2)
 
 

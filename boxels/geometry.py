@@ -37,6 +37,7 @@ __all__ = [
     "arrays_to_boxes",
     "overlap_matrix",
     "subtract_box_from_cells",
+    "subtract_pairs",
     "merge_shared_faces",
     "box_distance",
 ]
@@ -323,10 +324,31 @@ def subtract_box_from_cells(
     hit = np.all((lo < box_hi) & (hi > box_lo), axis=1)
     if not hit.any():
         return (lo, hi, np.arange(len(lo))) if return_index else (lo, hi)
+    out_lo, out_hi, src = subtract_pairs(
+        lo, hi, np.broadcast_to(box_lo, lo.shape), np.broadcast_to(box_hi, hi.shape)
+    )
+    return (out_lo, out_hi, src) if return_index else (out_lo, out_hi)
+
+
+def subtract_pairs(lo: np.ndarray, hi: np.ndarray, box_lo: np.ndarray, box_hi: np.ndarray):
+    """Subtract box ``i`` from cell ``i``, for every row at once.
+
+    Each cell's pieces are those of :func:`subtract_box_from_cells` (a cell
+    the box misses stays whole); cells kept whole come first, then the pieces
+    of the cut cells in cell order.
+
+    Args:
+        lo, hi: cells, shape (n, 3) [m].
+        box_lo, box_hi: one box per cell, shape (n, 3) [m].
+
+    Returns:
+        ``(lo, hi, src)``: the pieces (m, 3) and the index of each one's cell (m,).
+    """
+    hit = np.all((lo < box_hi) & (hi > box_lo), axis=1)
     miss = ~hit
     clo, chi = lo[hit], hi[hit]
-    ilo = np.maximum(clo, box_lo)
-    ihi = np.minimum(chi, box_hi)
+    ilo = np.maximum(clo, box_lo[hit])
+    ihi = np.minimum(chi, box_hi[hit])
     n = len(clo)
     plo = np.empty((n, 6, 3))
     phi = np.empty((n, 6, 3))
@@ -345,8 +367,6 @@ def subtract_box_from_cells(
     keep = valid.reshape(-1)
     out_lo = np.concatenate([lo[miss], plo.reshape(-1, 3)[keep]])
     out_hi = np.concatenate([hi[miss], phi.reshape(-1, 3)[keep]])
-    if not return_index:
-        return out_lo, out_hi
     src = np.concatenate([np.flatnonzero(miss), np.repeat(np.flatnonzero(hit), 6)[keep]])
     return out_lo, out_hi, src
 

@@ -18,6 +18,7 @@ not count.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 
 import numpy as np
@@ -227,15 +228,18 @@ def blocks_view_facts(
         blockers.update(obj_names[j] for j in np.flatnonzero(hit))
         facts.update((b.object, b.id, r.id) for b in obj_boxels if b.object in blockers)
     free_ids = [b.id for b in free]
+    shadow_ids = [r.id for r in shadows]
     for i, cam in enumerate(cams):
         rows = np.flatnonzero(designated == i)
         if not len(rows) or not len(free):
             continue
         for h, movers in by_height.items():
             meets = corridors_intersect(cam, s_lo[rows], s_hi[rows], f_lo, reach[h])
-            for k, j in zip(*np.nonzero(meets), strict=True):
-                rid, bid = shadows[rows[k]].id, free_ids[j]
-                facts.update((o, bid, rid) for o in movers)
+            ks, js = np.nonzero(meets)
+            rids = [shadow_ids[k] for k in rows[ks].tolist()]
+            bids = [free_ids[j] for j in js.tolist()]
+            for o in movers:
+                facts.update(zip(itertools.repeat(o), bids, rids))
     return sorted(facts)
 
 

@@ -298,17 +298,63 @@ def test_remainder_order_search_is_never_worse_and_deterministic(monkeypatch):
         assert best.counts["shadow"] == xyz_only.counts["shadow"]
 
 
-@pytest.mark.parametrize("n_occ, seed, leaf", [(4, 0, None), (3, 1, 0.02), (2, 2, 0.01)])
-def test_paired_remainder_gives_the_same_partition(monkeypatch, n_occ, seed, leaf):
+def _remainder_every_box(lo, hi, pc, pb, occ_lo, occ_hi, axis_order):
+    """The leaves' remainder as it was built before the rounds: every box cuts every leaf cell."""
+    hit = np.unique(pb)
+    return leaf_remainder(lo, hi, occ_lo[hit], occ_hi[hit], axis_order)
+
+
+def _hidden_voxel_boxes(seed: int, n: int = 60) -> list[tuple[AABB, frozenset[str]]]:
+    """Disjoint 2 cm voxel boxes, like the depth pipeline's hidden set (many per leaf cell)."""
+    rng = np.random.default_rng(seed)
+    ijk = {tuple(int(v) for v in rng.integers((0, 0, 0), (27, 35, 12))) for _ in range(n)}
+    lo, top = np.asarray(WS.lo), np.asarray(WS.hi)
+    return [
+        (
+            AABB(
+                tuple(lo + 0.02 * np.array(c)),
+                tuple(np.minimum(lo + 0.02 * (np.array(c) + 1), top)),
+            ),
+            frozenset(),
+        )
+        for c in sorted(ijk)
+    ]
+
+
+@pytest.mark.parametrize(
+    "n_occ, seed, leaf, voxels",
+    [(4, 0, None, 0), (3, 1, 0.02, 0), (2, 2, 0.01, 0), (4, 3, None, 80), (2, 4, 0.03, 150)],
+)
+def test_paired_remainder_gives_the_same_partition(monkeypatch, n_occ, seed, leaf, voxels):
     import boxels.freespace as freespace
 
     scene = thesis_like_scene(n_occ, seed).visible_only()
-    monkeypatch.setattr(freespace, "_PAIRED_FROM", 0)  # every box cuts only the cells it meets
-    paired = build_partition(scene, leaf=leaf)
-    monkeypatch.setattr(freespace, "_PAIRED_FROM", 10**9)  # every box cuts every leaf cell
-    plain = build_partition(scene, leaf=leaf)
-    assert paired.to_dict() == plain.to_dict()
-    check_true_partition(paired, scene)
+    hidden = _hidden_voxel_boxes(seed, voxels) if voxels else None
+    rounds = build_partition(scene, leaf=leaf, hidden=hidden)
+    monkeypatch.setattr(freespace, "_paired_remainder", _remainder_every_box)
+    plain = build_partition(scene, leaf=leaf, hidden=hidden)
+    assert json.dumps(rounds.to_dict()) == json.dumps(plain.to_dict())
+    check_true_partition(rounds, scene)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.sampled_from(AXIS_ORDERS))
+def test_cut_by_pairs_gives_the_pieces_of_the_exact_remainder(seed, order):
+    from boxels.freespace import _paired_remainder
+
+    rng = np.random.default_rng(seed)
+    cells = [k for o in AABB((0, 0, 0), (1, 1, 1)).octants() for k in o.octants()]
+    lo, hi = boxes_to_arrays(cells)
+    olo = rng.integers(0, 8, (12, 3)) / 8.0
+    ohi = olo + rng.integers(1, 3, (12, 3)) / 8.0
+    keep = ~np.triu(overlap_matrix(olo, ohi, olo, ohi), 1).any(
+        axis=0
+    )  # disjoint, as in a partition
+    olo, ohi = olo[keep], ohi[keep]
+    pc, pb = np.nonzero(overlap_matrix(lo, hi, olo, ohi))
+    got = set(map(tuple, np.hstack(_paired_remainder(lo, hi, pc, pb, olo, ohi, order))))
+    want = set(map(tuple, np.hstack(leaf_remainder(lo, hi, olo, ohi, order))))
+    assert got == want
 
 
 # --- issue 13 item 6: a cell budget, checked before building ----------------------
