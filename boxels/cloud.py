@@ -29,6 +29,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
 from boxels.depth import DepthError, NoiseBound
+from boxels.geometry import row_norms
 from boxels.scene import ObjectSpec, Workspace
 
 __all__ = [
@@ -200,7 +201,9 @@ def fit_table(
         DepthError: no horizontal plane with ``min_inliers`` points ("no table in view").
     """
     pts = np.asarray(points, float).reshape(-1, 3)
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    finite = np.isfinite(pts)
+    if not finite.all():
+        pts = pts[np.all(finite, axis=1)]
     if len(pts) < min_inliers:
         raise DepthError(
             f"no table in view: only {len(pts)} valid depth points (need >= {min_inliers})",
@@ -269,23 +272,29 @@ def colour_labels(
     img = np.asarray(rgb)
     if img.shape[:2] != tuple(shape) or img.ndim != 3 or img.shape[2] < 3:
         raise DepthError(f"colour image has shape {img.shape}; expected {(*shape, 3)}", img.shape)
-    img = img[..., :3].astype(float)
-    if img.max() > 1.0:
-        img = img / 255.0
+    img = img[..., :3]
+    scale = img.max() > 1.0  # 0-255 (any dtype), else already 0-1
     names = list(palette) + list(NON_OBJECT_COLOURS)
     refs = _chroma(np.array([*palette.values(), *NON_OBJECT_COLOURS.values()], float))
     label = np.full(shape, -1, int)
     conf = np.zeros(shape)
     sel = np.ones(shape, bool) if where is None else np.asarray(where, bool)
-    px = img[sel]  # (n, 3): only the pixels asked about
+    px = img[sel].astype(float)  # (n, 3): only the pixels asked about
+    if scale:
+        px = px / 255.0
     ch = _chroma(px)
-    dist = np.linalg.norm(ch[:, None, :] - refs, axis=-1)  # (n, K)
-    part = np.argpartition(dist, 1, axis=1)[:, :2]
-    d_two = np.take_along_axis(dist, part, 1)
-    first = np.argmin(d_two, axis=1)
-    lab = np.take_along_axis(part, first[:, None], 1)[:, 0]
-    d1 = d_two.min(axis=1)
-    d2 = d_two.max(axis=1)
+    # (n, K) distances, a channel at a time: the floats of np.linalg.norm(ch[:, None] - refs, axis=-1)
+    sq = np.zeros((len(ch), len(refs)))
+    for k in range(3):
+        diff = ch[:, k, None] - refs[:, k]
+        diff *= diff
+        sq += diff
+    dist = np.sqrt(sq)
+    rows = np.arange(len(dist))
+    lab = np.argmin(dist, axis=1)
+    d1 = dist[rows, lab]
+    dist[rows, lab] = np.inf
+    d2 = dist.min(axis=1)  # the second nearest class
     c = np.clip(1.0 - d1 / np.maximum(d2, 1e-9), 0.0, 1.0)
     bad = (d1 > _MAX_CHROMA_DIST) | (px.mean(axis=-1) < _MIN_BRIGHTNESS)
     lab[bad] = -1
@@ -340,9 +349,7 @@ def segment(
         j = np.where(has & cand[nb], where[nb], -1)
         i = np.nonzero(j >= 0)[0]
         j = j[i]
-        ok = (col[i] == col[j]) & (
-            np.linalg.norm(pts[i] - pts[j], axis=1) < np.minimum(tol[i], tol[j])
-        )
+        ok = (col[i] == col[j]) & (row_norms(pts[i] - pts[j]) < np.minimum(tol[i], tol[j]))
         rows.append(i[ok])
         cols.append(j[ok])
     r, c = np.concatenate(rows), np.concatenate(cols)
@@ -389,7 +396,7 @@ def grow_segments(
             nb = np.where(has, nb, 0)
             src = np.where(has, lab[nb], -1)
             ok = (new < 0) & (src >= 0)
-            ok &= np.linalg.norm(pts[todo] - pts[nb], axis=1) < tol[todo]
+            ok &= row_norms(pts[todo] - pts[nb]) < tol[todo]
             new[ok] = src[ok]
         got = new >= 0
         if not got.any():
@@ -495,5 +502,10 @@ def inside_workspace(points: np.ndarray, workspace: Workspace, margin: float = 0
     """(...,) bool: points inside the workspace box grown by ``margin`` [m]."""
     lo = np.asarray(workspace.lo) - margin
     hi = np.asarray(workspace.hi) + margin
+    pts = np.asarray(points)
     with np.errstate(invalid="ignore"):
-        return np.all((points >= lo) & (points <= hi), axis=-1)
+        out = (pts[..., 0] >= lo[0]) & (pts[..., 0] <= hi[0])
+        for k in (1, 2):  # an axis at a time: a third of the temporaries of one (..., 3) test
+            out &= pts[..., k] >= lo[k]
+            out &= pts[..., k] <= hi[k]
+    return out

@@ -36,7 +36,7 @@ import numpy as np
 from scipy import ndimage
 
 from boxels.errors import BoxelError
-from boxels.geometry import AABB
+from boxels.geometry import AABB, row_norms
 from boxels.scene import CameraSpec, Workspace
 
 __all__ = [
@@ -203,6 +203,16 @@ class CameraModel:
         jj, ii = np.meshgrid(j, i)
         local = np.stack([jj, ii, np.ones_like(jj)], axis=-1)
         out = local @ self.rotation.T
+        out.flags.writeable = False
+        return out
+
+    def ray_lengths(self) -> np.ndarray:
+        """Lengths (H, W) of :meth:`rays` (read-only, computed once)."""
+        return self._ray_lengths
+
+    @cached_property
+    def _ray_lengths(self) -> np.ndarray:
+        out = row_norms(self._rays)
         out.flags.writeable = False
         return out
 

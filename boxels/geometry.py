@@ -38,6 +38,7 @@ __all__ = [
     "overlap_matrix",
     "subtract_box_from_cells",
     "subtract_pairs",
+    "row_norms",
     "merge_shared_faces",
     "box_distance",
 ]
@@ -279,6 +280,20 @@ def overlay(labelled: Sequence[tuple[AABB, frozenset[str]]]) -> list[tuple[AABB,
 
 
 # --- vectorised array operations ------------------------------------------------
+
+
+def row_norms(v: np.ndarray) -> np.ndarray:
+    """Euclidean norms of vectors (..., k) along the last axis: ``np.linalg.norm(v, axis=-1)``.
+
+    The same floats (squares summed left to right, then the square root),
+    without the generic reduction over a short axis, which costs about ten
+    times more on the (n, 3) clouds of a depth frame.
+    """
+    v = np.asarray(v, float)
+    out = v[..., 0] * v[..., 0]
+    for k in range(1, v.shape[-1]):
+        out += v[..., k] * v[..., k]
+    return np.sqrt(out)
 
 
 def boxes_to_arrays(boxes: Sequence[AABB]) -> tuple[np.ndarray, np.ndarray]:

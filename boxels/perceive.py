@@ -181,7 +181,7 @@ def _frame_segments(
     valid = (depth > 0) & np.isfinite(depth)
     heights = np.where(valid, table.height(np.where(valid[..., None], points, 0.0)), np.nan)
     rays = cam.rays()
-    along = np.abs(rays @ table.normal) / np.linalg.norm(rays, axis=-1)
+    along = np.abs(rays @ table.normal) / cam.ray_lengths()
     finite = np.where(valid, depth, 0.0)
     tau = config.table_tolerance + 3.0 * config.noise.sigma0 * finite**2 * along
     with np.errstate(invalid="ignore"):

@@ -1,0 +1,68 @@
+"""The fast paths of the depth pipeline give the floats of the plain numpy they replace."""
+
+import numpy as np
+import pytest
+
+from boxels.cloud import PALETTE, colour_labels, inside_workspace
+from boxels.geometry import row_norms
+from boxels.scene import Workspace
+
+
+@pytest.mark.parametrize("shape", [(5000, 3), (400, 8, 3), (24, 32, 3), (100, 2)])
+def test_row_norms_are_the_floats_of_linalg_norm(shape):
+    rng = np.random.default_rng(sum(shape))
+    v = rng.normal(size=shape) * rng.choice([1e-3, 1.0, 1e3], size=shape)
+    assert np.array_equal(row_norms(v), np.linalg.norm(v, axis=-1))
+    assert np.array_equal(row_norms(v[..., ::-1]), np.linalg.norm(v[..., ::-1], axis=-1))
+
+
+def test_inside_workspace_is_the_all_axes_test():
+    ws = Workspace((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-0.5, 1.0, (60, 80, 3))
+    pts[0, :3] = [np.nan, np.inf, -np.inf]
+    with np.errstate(invalid="ignore"):
+        want = np.all((pts >= np.subtract(ws.lo, 0.01)) & (pts <= np.add(ws.hi, 0.01)), axis=-1)
+    assert np.array_equal(inside_workspace(pts, ws, 0.01), want)
+
+
+def _colour_labels_argpartition(rgb, where):
+    """The nearest-two-classes rule as first written (argpartition over (n, K, 3) distances)."""
+    from boxels.cloud import _MAX_CHROMA_DIST, _MIN_BRIGHTNESS, NON_OBJECT_COLOURS, _chroma
+
+    img = np.asarray(rgb)[..., :3].astype(float)
+    if img.max() > 1.0:
+        img = img / 255.0
+    refs = _chroma(np.array([*PALETTE.values(), *NON_OBJECT_COLOURS.values()], float))
+    label = np.full(where.shape, -1, int)
+    conf = np.zeros(where.shape)
+    px = img[where]
+    ch = _chroma(px)
+    dist = np.linalg.norm(ch[:, None, :] - refs, axis=-1)
+    part = np.argpartition(dist, 1, axis=1)[:, :2]
+    d_two = np.take_along_axis(dist, part, 1)
+    lab = np.take_along_axis(part, np.argmin(d_two, axis=1)[:, None], 1)[:, 0]
+    d1, d2 = d_two.min(axis=1), d_two.max(axis=1)
+    c = np.clip(1.0 - d1 / np.maximum(d2, 1e-9), 0.0, 1.0)
+    bad = (d1 > _MAX_CHROMA_DIST) | (px.mean(axis=-1) < _MIN_BRIGHTNESS)
+    lab[bad] = -1
+    c[bad] = 0.0
+    label[where] = lab
+    conf[where] = c
+    return label, conf
+
+
+def test_colour_labels_match_the_argpartition_rule():
+    rng = np.random.default_rng(3)
+    # palette colours under shading and noise, plus random pixels
+    refs = np.array(list(PALETTE.values()))
+    base = refs[rng.integers(0, len(refs), (60, 80))] * rng.uniform(0.3, 1.2, (60, 80, 1))
+    rgb = np.clip(base + rng.normal(0, 0.03, base.shape), 0, 1)
+    rgb[::7] = rng.uniform(0, 1, rgb[::7].shape)
+    rgb = (rgb * 255).astype(np.uint8)
+    where = rng.random((60, 80)) < 0.8
+    label, conf, _ = colour_labels(rgb, (60, 80), where=where)
+    want_label, want_conf = _colour_labels_argpartition(rgb, where)
+    assert (label >= 0).sum() > 2000  # most pixels get a class
+    assert np.array_equal(label, want_label)
+    assert np.array_equal(conf, want_conf)
