@@ -298,8 +298,8 @@ def visibility_bound(
     lower = np.where(valid, depth - noise(np.where(np.isfinite(depth), depth, 0.0)), 0.0)
     lower = np.where(np.isinf(depth), np.inf, np.maximum(lower, 0.0))
     lower, valid, table = _fill_dropout(lower, valid, table & valid)
-    seen = ndimage.minimum_filter(lower, size=3, mode="constant", cval=0.0)
-    clear = ndimage.binary_erosion(table & valid, np.ones((3, 3), bool), border_value=0)
+    seen = _min_3x3(lower)
+    clear = _erode_3x3(table & valid)
     seen[clear] = np.inf
     own = np.full(depth.shape, -1, int) if owner is None else np.asarray(owner, int)
     ray = np.where(table & valid, np.inf, lower)
@@ -316,24 +316,45 @@ def _fill_dropout(
     cannot hide in a small hole. A filled pixel is table when all its valid
     neighbours are. Larger holes stay unknown (bound 0).
     """
-    ring = np.ones((3, 3))
-    ring[1, 1] = 0
+    h, w = valid.shape
+    lower = np.array(lower, float)
+    # the 8 neighbours (and the pixel) of a pixel, as flat offsets into the image padded by 1
+    offsets = [dr * (w + 2) + dc for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
     for _ in range(passes):
-        hole = ~valid
-        if not hole.any():
+        hole = np.flatnonzero(~valid)
+        if not len(hole):
             break
-        n_valid = ndimage.convolve(valid.astype(float), ring, mode="constant", cval=0.0)
-        n_table = ndimage.convolve(table.astype(float), ring, mode="constant", cval=0.0)
-        fill = hole & (n_valid >= min_valid)
+        at = (hole // w + 1) * (w + 2) + hole % w + 1  # the holes in the padded image
+        pad_valid = np.pad(valid, 1).reshape(-1)
+        pad_table = np.pad(table, 1).reshape(-1)
+        n_valid = sum(pad_valid[at + o].astype(int) for o in offsets if o)
+        n_table = sum(pad_table[at + o].astype(int) for o in offsets if o)
+        fill = n_valid >= min_valid
         if not fill.any():
             break
-        near = ndimage.minimum_filter(
-            np.where(valid, lower, np.inf), size=3, mode="constant", cval=0.0
-        )
-        lower = np.where(fill, near, lower)
-        table = table | (fill & (n_table == n_valid))
-        valid = valid | fill
+        # nearest bound in the 3x3 window (the hole itself counts as inf, outside the image as 0)
+        pad_lower = np.pad(np.where(valid, lower, np.inf), 1).reshape(-1)
+        near = np.min(np.stack([pad_lower[at[fill] + o] for o in offsets]), axis=0)
+        lower.reshape(-1)[hole[fill]] = near
+        table = table.copy()
+        table.reshape(-1)[hole[fill & (n_table == n_valid)]] = True
+        valid = valid.copy()
+        valid.reshape(-1)[hole[fill]] = True
     return lower, valid, table
+
+
+def _min_3x3(a: np.ndarray) -> np.ndarray:
+    """Minimum over each pixel's 3x3 window, 0 outside the image (``ndimage.minimum_filter``'s values)."""
+    pad = np.pad(a, 1)
+    rows = np.minimum(np.minimum(pad[:-2], pad[1:-1]), pad[2:])
+    return np.minimum(np.minimum(rows[:, :-2], rows[:, 1:-1]), rows[:, 2:])
+
+
+def _erode_3x3(mask: np.ndarray) -> np.ndarray:
+    """Pixels whose whole 3x3 window is set, False at the border (``ndimage.binary_erosion``)."""
+    pad = np.pad(mask, 1)
+    rows = pad[:-2] & pad[1:-1] & pad[2:]
+    return rows[:, :-2] & rows[:, 1:-1] & rows[:, 2:]
 
 
 def points_seen(

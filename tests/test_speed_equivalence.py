@@ -66,3 +66,54 @@ def test_colour_labels_match_the_argpartition_rule():
     assert (label >= 0).sum() > 2000  # most pixels get a class
     assert np.array_equal(label, want_label)
     assert np.array_equal(conf, want_conf)
+
+
+def _visibility_bound_ndimage(camera, depth, table, noise):
+    """The seen bound as first written with scipy.ndimage filters (kept to prove the fast one)."""
+    from scipy import ndimage
+
+    valid = depth > 0
+    lower = np.where(valid, depth - noise(np.where(np.isfinite(depth), depth, 0.0)), 0.0)
+    lower = np.where(np.isinf(depth), np.inf, np.maximum(lower, 0.0))
+    table = table & valid
+    ring = np.ones((3, 3))
+    ring[1, 1] = 0
+    for _ in range(2):
+        hole = ~valid
+        if not hole.any():
+            break
+        n_valid = ndimage.convolve(valid.astype(float), ring, mode="constant", cval=0.0)
+        n_table = ndimage.convolve(table.astype(float), ring, mode="constant", cval=0.0)
+        fill = hole & (n_valid >= 3)
+        if not fill.any():
+            break
+        near = ndimage.minimum_filter(
+            np.where(valid, lower, np.inf), size=3, mode="constant", cval=0.0
+        )
+        lower = np.where(fill, near, lower)
+        table = table | (fill & (n_table == n_valid))
+        valid = valid | fill
+    seen = ndimage.minimum_filter(lower, size=3, mode="constant", cval=0.0)
+    clear = ndimage.binary_erosion(table & valid, np.ones((3, 3), bool), border_value=0)
+    seen[clear] = np.inf
+    return seen, np.where(table & valid, np.inf, lower)
+
+
+@pytest.mark.parametrize("dropout", [0.0, 0.01, 0.2, 0.6])
+def test_visibility_bound_is_the_ndimage_one(dropout):
+    from boxels.depth import CameraModel, NoiseBound, visibility_bound
+    from boxels.scene import CameraSpec
+
+    cam = CameraModel.from_spec(CameraSpec("c", (1.3, 0.0, 0.6), (0.5, 0.0, 0.0), 50.0, 64, 48))
+    rng = np.random.default_rng(int(dropout * 100))
+    depth = rng.uniform(0.5, 1.5, (48, 64))
+    depth[rng.random((48, 64)) < dropout] = 0.0  # holes, some in clusters at 0.6
+    depth[rng.random((48, 64)) < 0.05] = np.inf
+    table = rng.random((48, 64)) < 0.7
+    table[10:30, 20:40] = True
+    noise = NoiseBound(sigma0=0.002)
+    b = visibility_bound(cam, depth, table, None, noise)
+    seen, ray = _visibility_bound_ndimage(cam, depth, table, noise)
+    assert np.array_equal(b.seen, seen)
+    assert np.array_equal(b.ray, ray)
+    assert np.isinf(b.seen).sum() > 0 and (b.seen == 0).sum() > 0
