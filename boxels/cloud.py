@@ -172,15 +172,14 @@ class BoxDetection:
 # --- table ---------------------------------------------------------------------------
 
 
-def _plane_from(points: np.ndarray) -> tuple[np.ndarray, float, float]:
+def _plane_from(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane (unit normal up, offset [m]) of points (n, 3)."""
     centre = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
     n = vt[-1]
     if n[2] < 0:
         n = -n
-    d = float(n @ centre)
-    rms = float(np.sqrt(np.mean((points @ n - d) ** 2)))
-    return n, d, rms
+    return n, float(n @ centre)
 
 
 def fit_table(
@@ -221,7 +220,7 @@ def fit_table(
     ok &= np.abs(normals[:, 2]) >= cos_tilt
     normals *= np.where(normals[:, 2:] < 0, -1.0, 1.0)
     offsets = np.einsum("ij,ij->i", normals, a)
-    counts = (np.abs(sample @ normals.T - offsets) < threshold).sum(axis=0)
+    counts = np.count_nonzero(np.abs(sample @ normals.T - offsets) < threshold, axis=0)
     counts[~ok] = -1
     k = int(np.argmax(counts))
     best = (normals[k], float(offsets[k])) if counts[k] > 0 else None
@@ -233,7 +232,7 @@ def fit_table(
         inl = refine[np.abs(refine @ n - d) < threshold]
         if len(inl) < min(min_inliers, len(refine) // 20):
             break
-        n, d, _ = _plane_from(inl)
+        n, d = _plane_from(inl)
     inl = np.abs(pts @ n - d) < threshold
     count = int(inl.sum())
     if count < min_inliers or abs(n[2]) < cos_tilt:
