@@ -27,16 +27,18 @@ optional colour PNG: the function behind ``python -m boxels from-depth``.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
+from threadpoolctl import ThreadpoolController
 
 from boxels.cloud import (
     MAX_FOOTPRINT,
@@ -82,6 +84,29 @@ __all__ = [
 ]
 
 _BORDER = 2  # [px] a segment this close to the image border may be cut by it
+
+
+@functools.cache
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()  # the BLAS libraries loaded by now (numpy's, scipy's)
+
+
+def _one_blas_thread(fn: Callable) -> Callable:
+    """Run ``fn`` with BLAS on one thread (same results; the thread count is restored after).
+
+    The pipeline's products are small (a frame's points by 3, thousands of
+    points by 80 plane hypotheses): BLAS's own threads cost more than they
+    save there, and on a shared 2-core machine they wait for each other
+    (cloud, segmentation and fitting took 1.5-2x as long with 2 threads at
+    load average 5).
+    """
+
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        with _blas().limit(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+
+    return run
 
 
 @dataclass(frozen=True)
@@ -396,6 +421,7 @@ def _rests_on(
     return best
 
 
+@_one_blas_thread
 def perceive_frames(
     frames: Sequence[DepthFrame], workspace: Workspace, config: DepthConfig = DepthConfig()
 ) -> FramePerception:
@@ -541,6 +567,7 @@ def fit_into_workspace(obj: ObjectSpec, ws: Workspace) -> ObjectSpec | None:
     return fixed
 
 
+@_one_blas_thread
 def partition_from_frames(
     perception: FramePerception,
     workspace: Workspace,
