@@ -6,7 +6,11 @@ default noise) stage by stage, on the benchmark scenes of
 2-4, rotated boxes, some with two cameras), on MuJoCo:
 
 - render: the backend's depth + colour images (GL), per camera;
-- robot: the self-filter (the arm's collision primitives at its joints);
+- sensor: the simulated camera's noise and dropout (``SensorModel.apply``);
+  with render, what a real camera does itself, so both are left out of the
+  total;
+- robot: back-projection and the self-filter (the arm's collision
+  primitives at its joints);
 - cloud: checks, back-projection and the table plane;
 - segmentation: colour classes, components, rims;
 - fitting: oriented boxes, stacks and towers;
@@ -15,7 +19,8 @@ default noise) stage by stage, on the benchmark scenes of
 
 Each stage is the least of ``--repeat`` runs on the same frames (the machine
 is shared; the least is the stage's own cost); medians over scenes are
-printed, per frame (all cameras of a scene), render excluded from the total.
+printed, per frame (all cameras of a scene), render and sensor excluded from the
+total.
 """
 
 from __future__ import annotations
@@ -37,7 +42,9 @@ from sim.engines.mujoco import MujocoBackend  # noqa: E402
 from sim.perception.benchmark import benchmark_scenes  # noqa: E402
 from sim.perception.depth import DepthPerception  # noqa: E402
 
-STAGES = ("render", "robot", "cloud", "segmentation", "fitting", "hidden", "partition")
+STAGES = ("render", "sensor", "robot", "cloud", "segmentation", "fitting", "hidden", "partition")
+#: stages a real camera does itself: not counted in the per-frame total
+CAMERA_STAGES = ("render", "sensor")
 
 
 def time_scene(scene, repeat: int, seed: int = 0) -> dict[str, float]:
@@ -50,10 +57,11 @@ def time_scene(scene, repeat: int, seed: int = 0) -> dict[str, float]:
             t0 = time.perf_counter()
             images = [backend.render(c.name, rgb=True, segmentation=False) for c in perc.cameras]
             t1 = time.perf_counter()
+            depths = [perc.sensor.apply(im.depth, perc.rng) for im in images]
+            t1s = time.perf_counter()
             perc.self_filter.pose_from(backend)
             frames = []
-            for model, im in zip(perc.models, images, strict=True):
-                depth = perc.sensor.apply(im.depth, perc.rng)
+            for model, im, depth in zip(perc.models, images, depths, strict=True):
                 pts = model.back_project(np.where(np.isfinite(depth), depth, 0.0))
                 near = (
                     (depth > 0)
@@ -67,7 +75,7 @@ def time_scene(scene, repeat: int, seed: int = 0) -> dict[str, float]:
             t2 = time.perf_counter()
             fp = perceive_frames(frames, ws, perc.config)
             partition_from_frames(fp, ws, perc.cameras, None, perc.config)
-            times = {"render": t1 - t0, "robot": t2 - t1, **fp.timings}
+            times = {"render": t1 - t0, "sensor": t1s - t1, "robot": t2 - t1s, **fp.timings}
             for k in STAGES:
                 best[k] = min(best[k], times.get(k, 0.0))
     return best
@@ -89,21 +97,30 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenes < 1 or args.repeat < 1:
         print("error: --scenes and --repeat must be at least 1", file=sys.stderr)
         return 2
+    load_start = [round(x, 2) for x in os.getloadavg()]
     scenes = benchmark_scenes()
     step = max(1, len(scenes) // args.scenes)
     chosen = scenes[::step][: args.scenes]
     per_scene = []
     for k, scene in enumerate(chosen):
         per_scene.append(time_scene(scene, args.repeat, seed=k))
-        total = sum(v for s, v in per_scene[-1].items() if s != "render") * 1000
-        print(f"scene {k + 1}/{len(chosen)}: {total:.1f} ms (render excluded)", file=sys.stderr)
+        total = sum(v for s, v in per_scene[-1].items() if s not in CAMERA_STAGES) * 1000
+        print(
+            f"scene {k + 1}/{len(chosen)}: {total:.1f} ms (render and sensor excluded)",
+            file=sys.stderr,
+        )
     medians = {s: statistics.median(t[s] for t in per_scene) * 1000 for s in STAGES}
-    totals = [sum(v for s, v in t.items() if s != "render") * 1000 for t in per_scene]
+    totals = [sum(v for s, v in t.items() if s not in CAMERA_STAGES) * 1000 for t in per_scene]
+    # as the first rounds counted it (the sensor model was inside the robot stage then)
+    with_sensor = [sum(v for s, v in t.items() if s != "render") * 1000 for t in per_scene]
     out = {
         "scenes": len(chosen),
         "repeat": args.repeat,
         "median_ms": {s: round(v, 2) for s, v in medians.items()},
-        "median_total_ms_render_excluded": round(statistics.median(totals), 2),
+        "median_total_ms": round(statistics.median(totals), 2),
+        "max_total_ms": round(max(totals), 2),
+        "median_total_ms_render_excluded": round(statistics.median(with_sensor), 2),
+        "load_average_start": load_start,
         "load_average": [round(x, 2) for x in os.getloadavg()],
     }
     if args.json:
@@ -111,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         for s in STAGES:
             print(f"{s:>13}: {medians[s]:7.2f} ms (median)")
-        print(f"{'total':>13}: {out['median_total_ms_render_excluded']:7.2f} ms, render excluded")
+        print(f"{'total':>13}: {out['median_total_ms']:7.2f} ms, render and sensor excluded")
     return 0
 
 
