@@ -499,23 +499,23 @@ def octree_leaf_cells_estimate(
     depth = max(0, math.ceil(math.log2(side / leaf) - 1e-12))
     cell = size / 2.0**depth  # (3,) leaf-level cell sides
     n_cells = 2**depth
+    occ_lo, occ_hi = boxes_to_arrays(list(occupied))
+    lo = np.maximum(occ_lo, ws_lo)
+    hi = np.minimum(occ_hi, np.asarray(workspace.hi))
+    inside = np.all(hi > lo, axis=1)  # the boxes' parts in the workspace (positive volume)
+    lo = (lo[inside] - ws_lo) / cell  # in leaf-cell units
+    hi = (hi[inside] - ws_lo) / cell
+    first = np.maximum(0, np.floor(lo + 1e-9)).astype(np.int64)  # (k, 3) cells a box spans
+    last = np.minimum(n_cells, np.ceil(hi - 1e-9)).astype(np.int64)
+    span = last - first
     total = 0
-    for box in occupied:
-        b = box.intersection(workspace)
-        if b is None:
-            continue
-        lo = (np.asarray(b.lo) - ws_lo) / cell  # in leaf-cell units
-        hi = (np.asarray(b.hi) - ws_lo) / cell
-        for axis in range(3):
-            i, j = [k for k in range(3) if k != axis]
-            span = [
-                min(n_cells, math.ceil(hi[k] - 1e-9)) - max(0, math.floor(lo[k] + 1e-9))
-                for k in (i, j)
-            ]
-            for c in (lo[axis], hi[axis]):
-                on_plane = abs(c - round(c)) < 1e-9  # also the workspace's own faces
-                if not on_plane:
-                    total += span[0] * span[1]
+    for axis in range(3):
+        i, j = [k for k in range(3) if k != axis]
+        for c in (lo[:, axis], hi[:, axis]):
+            off_plane = (
+                np.abs(c - np.round(c)) >= 1e-9
+            )  # on a grid plane (or a workspace face): none
+            total += int((span[off_plane, i] * span[off_plane, j]).sum())
     return int(total)
 
 

@@ -117,3 +117,49 @@ def test_visibility_bound_is_the_ndimage_one(dropout):
     assert np.array_equal(b.seen, seen)
     assert np.array_equal(b.ray, ray)
     assert np.isinf(b.seen).sum() > 0 and (b.seen == 0).sum() > 0
+
+
+def _estimate_per_box(workspace, occupied, leaf, leaf_rule="smallest"):
+    """The octree's leaf-cell estimate as first written, one box and face at a time."""
+    import math
+
+    ws_lo, size = np.asarray(workspace.lo), np.asarray(workspace.size)
+    side = size.min() if leaf_rule == "smallest" else size.max()
+    depth = max(0, math.ceil(math.log2(side / leaf) - 1e-12))
+    cell = size / 2.0**depth
+    n_cells = 2**depth
+    total = 0
+    for box in occupied:
+        b = box.intersection(workspace)
+        if b is None:
+            continue
+        lo = (np.asarray(b.lo) - ws_lo) / cell
+        hi = (np.asarray(b.hi) - ws_lo) / cell
+        for axis in range(3):
+            i, j = [k for k in range(3) if k != axis]
+            span = [
+                min(n_cells, math.ceil(hi[k] - 1e-9)) - max(0, math.floor(lo[k] + 1e-9))
+                for k in (i, j)
+            ]
+            for c in (lo[axis], hi[axis]):
+                if not abs(c - round(c)) < 1e-9:
+                    total += span[0] * span[1]
+    return total
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("leaf_rule", ["smallest", "largest"])
+def test_octree_estimate_is_the_per_box_count(seed, leaf_rule):
+    from boxels.freespace import octree_leaf_cells_estimate
+    from boxels.geometry import AABB
+
+    ws = AABB((0.25, -0.35, 0.0), (0.80, 0.35, 0.40))
+    rng = np.random.default_rng(seed)
+    lo = rng.uniform((0.1, -0.5, -0.1), (0.8, 0.3, 0.35), (40, 3))
+    lo[:10] = np.round(lo[:10] / 0.02) * 0.02  # some on grid planes
+    boxes = [AABB(tuple(a), tuple(a + rng.uniform(0.005, 0.2, 3))) for a in lo]
+    boxes.append(AABB((2.0, 2.0, 2.0), (3.0, 3.0, 3.0)))  # outside the workspace
+    for leaf in (0.1, 0.03, 0.011, 0.002):
+        got = octree_leaf_cells_estimate(ws, boxes, leaf, leaf_rule)
+        assert got == _estimate_per_box(ws, boxes, leaf, leaf_rule)
+        assert got > 0
