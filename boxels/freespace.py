@@ -249,10 +249,14 @@ def octree_free_cells(
         leaf_lo, leaf_hi = np.concatenate(leaf_lo), np.concatenate(leaf_hi)
         leaf_pc, leaf_pb = np.concatenate(leaf_pc), np.concatenate(leaf_pb)
 
+        orders = REMAINDER_ORDERS if merge else REMAINDER_ORDERS[:1]
+        pieces = _paired_remainders(leaf_lo, leaf_hi, leaf_pc, leaf_pb, occ_lo, occ_hi, orders)
+        remainders = dict(zip(orders, pieces, strict=True))
+
     def cells_for(order):
         if not leaves:
             return whole_lo, whole_hi
-        rlo, rhi = _paired_remainder(leaf_lo, leaf_hi, leaf_pc, leaf_pb, occ_lo, occ_hi, order)
+        rlo, rhi = remainders[order]
         return np.concatenate([whole_lo, rlo]), np.concatenate([whole_hi, rhi])
 
     flo, fhi = cells_for(REMAINDER_ORDERS[0])
@@ -292,20 +296,36 @@ def leaf_remainder(lo, hi, occ_lo, occ_hi, axis_order=(0, 1, 2)):
     return plo[:, inv], phi[:, inv]
 
 
-def _paired_remainder(lo, hi, pc, pb, occ_lo, occ_hi, axis_order):
-    """The pieces :func:`leaf_remainder` gives, from every (cell ``pc[i]``, box ``pb[i]``) overlap.
+def _paired_remainders(lo, hi, pc, pb, occ_lo, occ_hi, axis_orders):
+    """The pieces :func:`leaf_remainder` gives in each of ``axis_orders``, from every overlap.
 
-    Each cell is cut by its own boxes in index order, as :func:`leaf_remainder`
-    cuts it (a box that misses a cell cannot cut it or its pieces); see
-    :func:`_cut_by_pairs`. Same pieces, in another order; the face merge
-    sorts its input, so the partition is the same.
+    ``(pc[i], pb[i])`` lists every (cell, box) pair that overlaps. Each cell is
+    cut by its own boxes in index order, as :func:`leaf_remainder` cuts it (a
+    box that misses a cell cannot cut it or its pieces), every slicing order
+    at once (the cells and boxes stacked once per order, axes permuted); see
+    :func:`_cut_by_pairs`. Same pieces, in another order; the face merge sorts
+    its input, so the partition is the same.
+
+    Returns:
+        One ``(lo, hi)`` of pieces per order.
     """
-    order = list(axis_order)
-    inv = np.argsort(order)
-    plo, phi, _ = _cut_by_pairs(
-        lo[:, order], hi[:, order], pc, pb, occ_lo[:, order], occ_hi[:, order]
+    n, k = len(lo), len(occ_lo)
+    perms = [list(order) for order in axis_orders]
+    plo, phi, owner = _cut_by_pairs(
+        np.concatenate([lo[:, p] for p in perms]),
+        np.concatenate([hi[:, p] for p in perms]),
+        np.concatenate([pc + q * n for q in range(len(perms))]),
+        np.concatenate([pb + q * k for q in range(len(perms))]),
+        np.concatenate([occ_lo[:, p] for p in perms]),
+        np.concatenate([occ_hi[:, p] for p in perms]),
     )
-    return plo[:, inv], phi[:, inv]
+    which = owner // n if n else owner
+    out = []
+    for q, p in enumerate(perms):
+        inv = np.argsort(p)
+        mine = which == q
+        out.append((plo[mine][:, inv], phi[mine][:, inv]))
+    return out
 
 
 def _cut_by_pairs(lo, hi, pc, pb, occ_lo, occ_hi):

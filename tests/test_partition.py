@@ -298,10 +298,10 @@ def test_remainder_order_search_is_never_worse_and_deterministic(monkeypatch):
         assert best.counts["shadow"] == xyz_only.counts["shadow"]
 
 
-def _remainder_every_box(lo, hi, pc, pb, occ_lo, occ_hi, axis_order):
-    """The leaves' remainder as it was built before the rounds: every box cuts every leaf cell."""
+def _remainders_every_box(lo, hi, pc, pb, occ_lo, occ_hi, axis_orders):
+    """The leaves' remainders as they were built before the rounds: every box cuts every leaf cell."""
     hit = np.unique(pb)
-    return leaf_remainder(lo, hi, occ_lo[hit], occ_hi[hit], axis_order)
+    return [leaf_remainder(lo, hi, occ_lo[hit], occ_hi[hit], order) for order in axis_orders]
 
 
 def _hidden_voxel_boxes(seed: int, n: int = 60) -> list[tuple[AABB, frozenset[str]]]:
@@ -331,16 +331,16 @@ def test_paired_remainder_gives_the_same_partition(monkeypatch, n_occ, seed, lea
     scene = thesis_like_scene(n_occ, seed).visible_only()
     hidden = _hidden_voxel_boxes(seed, voxels) if voxels else None
     rounds = build_partition(scene, leaf=leaf, hidden=hidden)
-    monkeypatch.setattr(freespace, "_paired_remainder", _remainder_every_box)
+    monkeypatch.setattr(freespace, "_paired_remainders", _remainders_every_box)
     plain = build_partition(scene, leaf=leaf, hidden=hidden)
     assert json.dumps(rounds.to_dict()) == json.dumps(plain.to_dict())
     check_true_partition(rounds, scene)
 
 
 @settings(max_examples=30, deadline=None)
-@given(st.integers(0, 2**31 - 1), st.sampled_from(AXIS_ORDERS))
-def test_cut_by_pairs_gives_the_pieces_of_the_exact_remainder(seed, order):
-    from boxels.freespace import _paired_remainder
+@given(st.integers(0, 2**31 - 1))
+def test_cut_by_pairs_gives_the_pieces_of_the_exact_remainder(seed):
+    from boxels.freespace import _paired_remainders
 
     rng = np.random.default_rng(seed)
     cells = [k for o in AABB((0, 0, 0), (1, 1, 1)).octants() for k in o.octants()]
@@ -352,9 +352,11 @@ def test_cut_by_pairs_gives_the_pieces_of_the_exact_remainder(seed, order):
     )  # disjoint, as in a partition
     olo, ohi = olo[keep], ohi[keep]
     pc, pb = np.nonzero(overlap_matrix(lo, hi, olo, ohi))
-    got = set(map(tuple, np.hstack(_paired_remainder(lo, hi, pc, pb, olo, ohi, order))))
-    want = set(map(tuple, np.hstack(leaf_remainder(lo, hi, olo, ohi, order))))
-    assert got == want
+    every = _paired_remainders(lo, hi, pc, pb, olo, ohi, AXIS_ORDERS)  # all orders in one go
+    for order, pieces in zip(AXIS_ORDERS, every, strict=True):
+        got = set(map(tuple, np.hstack(pieces)))
+        want = set(map(tuple, np.hstack(leaf_remainder(lo, hi, olo, ohi, order))))
+        assert got == want
 
 
 # --- issue 13 item 6: a cell budget, checked before building ----------------------
