@@ -204,7 +204,8 @@ def _frame_segments(
     """Segments of one frame, and its table mask."""
     cam = frame.camera
     valid = (depth > 0) & np.isfinite(depth)
-    heights = np.where(valid, table.height(np.where(valid[..., None], points, 0.0)), np.nan)
+    # the cloud is finite (no-return pixels sit at the camera): no need to mask it first
+    heights = np.where(valid, table.height(points), np.nan)
     rays = cam.rays()
     along = np.abs(rays @ table.normal) / cam.ray_lengths()
     finite = np.where(valid, depth, 0.0)
