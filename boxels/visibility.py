@@ -229,12 +229,24 @@ def blocks_view_facts(
         facts.update((b.object, b.id, r.id) for b in obj_boxels if b.object in blockers)
     free_ids = [b.id for b in free]
     shadow_ids = [r.id for r in shadows]
+    # a cell whose part a mover can occupy is the whole cell for every mover (off the
+    # table, or lower than them all) is tested once per camera, not once per height
+    whole = np.ones(len(free), bool)
+    for top in reach.values():
+        whole &= top[:, 2] == f_hi[:, 2]
+    part = ~whole
     for i, cam in enumerate(cams):
         rows = np.flatnonzero(designated == i)
         if not len(rows) or not len(free):
             continue
+        meets_whole = corridors_intersect(cam, s_lo[rows], s_hi[rows], f_lo[whole], f_hi[whole])
         for h, movers in by_height.items():
-            meets = corridors_intersect(cam, s_lo[rows], s_hi[rows], f_lo, reach[h])
+            meets = np.zeros((len(rows), len(free)), bool)
+            meets[:, whole] = meets_whole
+            if part.any():
+                meets[:, part] = corridors_intersect(
+                    cam, s_lo[rows], s_hi[rows], f_lo[part], reach[h][part]
+                )
             ks, js = np.nonzero(meets)
             rids = [shadow_ids[k] for k in rows[ks].tolist()]
             bids = [free_ids[j] for j in js.tolist()]

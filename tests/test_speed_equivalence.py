@@ -1,11 +1,15 @@
 """The fast paths of the depth pipeline give the floats of the plain numpy they replace."""
 
+from collections.abc import Sequence
+
 import numpy as np
 import pytest
 
+from boxels.boxel import Boxel, BoxelKind
 from boxels.cloud import PALETTE, colour_labels, inside_workspace
 from boxels.geometry import row_norms
-from boxels.scene import Workspace
+from boxels.scene import ObjectSpec, Workspace
+from boxels.visibility import corridors_intersect
 
 
 @pytest.mark.parametrize("shape", [(5000, 3), (400, 8, 3), (24, 32, 3), (100, 2)])
@@ -163,3 +167,105 @@ def test_octree_estimate_is_the_per_box_count(seed, leaf_rule):
         got = octree_leaf_cells_estimate(ws, boxes, leaf, leaf_rule)
         assert got == _estimate_per_box(ws, boxes, leaf, leaf_rule)
         assert got > 0
+
+
+def _blocks_view_facts_per_height(
+    boxels: Sequence[Boxel],
+    objects: Sequence[ObjectSpec],
+    cameras: Sequence[Sequence[float]],
+    table_height: float | None = None,
+    camera_names: Sequence[str] | None = None,
+) -> list[tuple[str, str, str]]:
+    """blocks_view_facts as first written: every movable height tests every free cell."""
+    obj_boxels = [b for b in boxels if b.kind is BoxelKind.OBJECT]
+    free = [b for b in boxels if b.kind is BoxelKind.FREE_SPACE]
+    shadows = [b for b in boxels if b.kind is BoxelKind.SHADOW]
+    o_lo = np.array([b.box.lo for b in obj_boxels]).reshape(-1, 3)
+    o_hi = np.array([b.box.hi for b in obj_boxels]).reshape(-1, 3)
+    f_lo = np.array([b.box.lo for b in free]).reshape(-1, 3)
+    f_hi = np.array([b.box.hi for b in free]).reshape(-1, 3)
+    # per movable height, the part of each free cell an object of that height can occupy
+    by_height: dict[float, list[str]] = {}
+    for o in objects:
+        if o.movable:
+            by_height.setdefault(
+                float(o.size[2]) if table_height is not None else np.inf, []
+            ).append(o.name)
+    reach = {}
+    for h in by_height:
+        top = f_hi.copy()
+        if np.isfinite(h) and len(free):
+            on_table = np.abs(f_lo[:, 2] - table_height) <= 1e-9
+            top[on_table, 2] = np.minimum(top[on_table, 2], table_height + h)
+        reach[h] = top
+    if not shadows:
+        return []
+    s_lo = np.array([r.box.lo for r in shadows])
+    s_hi = np.array([r.box.hi for r in shadows])
+    # every camera's corridor to every shadow against every object boxel at once: (cams, S, n)
+    cams = [np.asarray(c, float) for c in cameras]
+    obj_hits = np.stack([corridors_intersect(c, s_lo, s_hi, o_lo, o_hi) for c in cams])
+    counts = obj_hits.sum(axis=2)  # (cams, S)
+    names = camera_names or [None] * len(cams)
+    if len(names) != len(cams):
+        raise ValueError(f"camera_names: need one name per camera ({len(cams)}), got {len(names)}")
+    designated = np.empty(len(shadows), int)
+    for k, r in enumerate(shadows):
+        looking = [i for i, name in enumerate(names) if name not in r.out_of_view]
+        cand = looking or list(range(len(cams)))
+        designated[k] = min(cand, key=lambda i: counts[i, k])  # ties: the first camera
+    facts: set[tuple[str, str, str]] = set()
+    obj_names = [b.object for b in obj_boxels]
+    for k, r in enumerate(shadows):
+        hit = obj_hits[designated[k], k]
+        blockers = set(r.occluders)
+        blockers.update(obj_names[j] for j in np.flatnonzero(hit))
+        facts.update((b.object, b.id, r.id) for b in obj_boxels if b.object in blockers)
+    free_ids = [b.id for b in free]
+    for i, cam in enumerate(cams):
+        rows = np.flatnonzero(designated == i)
+        if not len(rows) or not len(free):
+            continue
+        for h, movers in by_height.items():
+            meets = corridors_intersect(cam, s_lo[rows], s_hi[rows], f_lo, reach[h])
+            for k, j in zip(*np.nonzero(meets), strict=True):
+                rid, bid = shadows[rows[k]].id, free_ids[j]
+                facts.update((o, bid, rid) for o in movers)
+    return sorted(facts)
+
+
+@pytest.mark.parametrize("n_occ, seed, voxels", [(4, 0, 0), (3, 1, 0), (4, 2, 60), (2, 5, 120)])
+def test_blocks_view_facts_test_whole_cells_once(n_occ, seed, voxels):
+    from boxels.examples import thesis_like_scene
+    from boxels.partition import build_partition
+    from boxels.visibility import blocks_view_facts
+
+    scene = thesis_like_scene(n_occ, seed).visible_only()
+    hidden = _voxel_boxes(scene, seed, voxels) if voxels else None
+    part = build_partition(scene, hidden=hidden)
+    cams = [c.pos for c in scene.cameras]
+    names = [c.name for c in scene.cameras]
+    args = (part.boxels, scene.objects, cams, scene.table_height, names)
+    facts = blocks_view_facts(*args)
+    assert facts == _blocks_view_facts_per_height(*args)
+    assert facts == list(part.blocks_view_at)
+    free = {b.id for b in part.boxels if b.kind is BoxelKind.FREE_SPACE}
+    assert sum(1 for f in facts if f[1] in free) > 10  # free-cell facts among them
+
+
+def _voxel_boxes(scene, seed, n):
+    from boxels.geometry import AABB
+
+    rng = np.random.default_rng(seed)
+    lo, top = np.asarray(scene.workspace.lo), np.asarray(scene.workspace.hi)
+    ijk = {tuple(int(v) for v in rng.integers((0, 0, 0), (27, 35, 12))) for _ in range(n)}
+    return [
+        (
+            AABB(
+                tuple(lo + 0.02 * np.array(c)),
+                tuple(np.minimum(lo + 0.02 * (np.array(c) + 1), top)),
+            ),
+            frozenset(),
+        )
+        for c in sorted(ijk)
+    ]
