@@ -421,14 +421,15 @@ def min_area_rectangle(xy: np.ndarray) -> tuple[float, np.ndarray]:
     angles = np.unique(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), math.pi / 2))
     if len(angles) == 0:
         angles = np.array([0.0])
-    best, best_area = 0.0, np.inf
-    for a in angles:
-        c, s = math.cos(a), math.sin(a)
-        local = hull @ np.array([[c, -s], [s, c]])
-        ext = local.max(axis=0) - local.min(axis=0)
-        area = float(ext[0] * ext[1])
-        if area < best_area:
-            best, best_area = float(a), area
+    # every candidate rotation at once: (k, 2, 2) rotations, (k, m, 2) rotated hulls
+    c, s = np.cos(angles), np.sin(angles)
+    rot = np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=1)
+    local = hull[None] @ rot
+    ext = local.max(axis=1) - local.min(axis=1)
+    area = ext[:, 0] * ext[:, 1]
+    area[np.isnan(area)] = np.inf  # never chosen, as NaN < x is False
+    k = int(np.argmin(area))  # the first of the smallest, as a strict-less scan keeps
+    best = float(angles[k]) if area[k] < np.inf else 0.0
     if best > math.pi / 4:  # report yaw in (-pi/4, pi/4]
         best -= math.pi / 2
     c, s = math.cos(best), math.sin(best)
@@ -464,12 +465,10 @@ def fit_box(
         above the table.
     """
     heights = table.height(points)
-    top = float(np.percentile(heights, 98))
-    low = float(np.percentile(heights, 2))
+    top, low = (float(v) for v in np.percentile(heights, [98, 2]))
     yaw, axes = min_area_rectangle(points[:, :2])
     local = points[:, :2] @ axes.T
-    lo = np.percentile(local, trim, axis=0)
-    hi = np.percentile(local, 100 - trim, axis=0)
+    lo, hi = np.percentile(local, [trim, 100 - trim], axis=0)
     if view is not None:
         # noise spreads a camera-facing side's points along the rays, so its trimmed extreme
         # lies about two sigmas (projected on the axis) in front of the side: pull it back;

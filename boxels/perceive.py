@@ -302,7 +302,8 @@ def _footprint_side(points: np.ndarray) -> float:
     """Longest side [m] of the minimum-area rectangle around points' footprint."""
     _, axes = min_area_rectangle(points[:, :2])
     local = points[:, :2] @ axes.T
-    return float(np.max(np.percentile(local, 99, axis=0) - np.percentile(local, 1, axis=0)))
+    hi, lo = np.percentile(local, [99, 1], axis=0)
+    return float(np.max(hi - lo))
 
 
 def _join_pieces(groups: list[list[_Segment]]) -> list[list[_Segment]]:
@@ -347,7 +348,7 @@ def _split_layers(group: list[_Segment], table: TablePlane) -> list[list[_Segmen
     heights = [table.height(seg.points) for seg in group]
     every = np.concatenate(heights)
     # measured from its own lowest point: a cube on the tray stands higher, not taller
-    low, top = float(np.percentile(every, 2)), float(np.percentile(every, 98))
+    low, top = (float(v) for v in np.percentile(every, [2, 98]))
     n = math.ceil((top - low) / limit) if top - low > limit else 1
     if n < 2:
         return [group]

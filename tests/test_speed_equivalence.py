@@ -269,3 +269,49 @@ def _voxel_boxes(scene, seed, n):
         )
         for c in sorted(ijk)
     ]
+
+
+def _min_area_rectangle_loop(xy):
+    """The minimum-area rectangle as first written: one rotation at a time."""
+    import math
+
+    from scipy.spatial import ConvexHull
+
+    hull = xy[ConvexHull(xy).vertices]
+    edges = np.roll(hull, -1, axis=0) - hull
+    angles = np.unique(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), math.pi / 2))
+    best, best_area = 0.0, np.inf
+    for a in angles:
+        c, s = math.cos(a), math.sin(a)
+        local = hull @ np.array([[c, -s], [s, c]])
+        ext = local.max(axis=0) - local.min(axis=0)
+        if float(ext[0] * ext[1]) < best_area:
+            best, best_area = float(a), float(ext[0] * ext[1])
+    if best > math.pi / 4:
+        best -= math.pi / 2
+    return best
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_min_area_rectangle_is_the_one_rotation_at_a_time_scan(seed):
+    from boxels.cloud import min_area_rectangle
+
+    rng = np.random.default_rng(seed)
+    for _ in range(60):
+        n = int(rng.integers(4, 600))
+        yaw = rng.uniform(-np.pi, np.pi)
+        box = rng.uniform(-1, 1, (n, 2)) * rng.uniform(0.01, 0.06, 2)
+        rot = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+        xy = box @ rot.T + rng.uniform(0.3, 0.7, 2) + rng.normal(0, 1e-3, (n, 2))
+        got, _ = min_area_rectangle(xy)
+        assert got == _min_area_rectangle_loop(xy)
+        assert -np.pi / 4 < got <= np.pi / 4
+
+
+def test_percentiles_in_one_call_are_the_single_ones():
+    rng = np.random.default_rng(7)
+    for n in (3, 50, 999, 4000):
+        x = rng.normal(size=(n, 2))
+        lo, hi = np.percentile(x, [1, 99], axis=0)
+        assert np.array_equal(lo, np.percentile(x, 1, axis=0))
+        assert np.array_equal(hi, np.percentile(x, 99, axis=0))
