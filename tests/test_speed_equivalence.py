@@ -315,3 +315,53 @@ def test_percentiles_in_one_call_are_the_single_ones():
         lo, hi = np.percentile(x, [1, 99], axis=0)
         assert np.array_equal(lo, np.percentile(x, 1, axis=0))
         assert np.array_equal(hi, np.percentile(x, 99, axis=0))
+
+
+def _contains_every_point(filt, points):
+    """The self-filter as first written: every primitive against every point."""
+    import mujoco
+
+    flat = np.asarray(points, float).reshape(-1, 3) - (0.0, 0.0, filt.base_z)
+    out = np.zeros(len(flat), bool)
+    m = filt.margin
+    for g in filt.geoms:
+        centre = filt.data.geom_xpos[g]
+        rot = filt.data.geom_xmat[g].reshape(3, 3)
+        size = filt.model.geom_size[g]
+        capsule = filt.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE
+        reach = size[0] + size[1] + m if capsule else float(np.linalg.norm(size)) + m
+        near = np.flatnonzero(np.all(np.abs(flat - centre) <= reach, axis=1) & ~out)
+        if not len(near):
+            continue
+        local = (flat[near] - centre) @ rot
+        if capsule:
+            axial = np.clip(local[:, 2], -size[1], size[1])
+            inside = (
+                np.linalg.norm(local - np.c_[0 * axial, 0 * axial, axial], axis=1) <= size[0] + m
+            )
+        else:
+            inside = np.all(np.abs(local) <= size[:3] + m, axis=1)
+        out[near[inside]] = True
+    return out
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_self_filter_prefilter_marks_the_same_points(seed):
+    from sim.perception.self_filter import RobotSelfFilter
+
+    rng = np.random.default_rng(seed)
+    filt = RobotSelfFilter(base_z=0.02 * seed)
+    filt.pose(rng.uniform(-1.0, 1.0, 7) + [0, 0, 0, -2.0, 0, 2.0, 0.8], 0.04 * seed / 2)
+    pts = np.vstack(
+        [
+            rng.uniform((-0.2, -0.6, 0.0), (1.0, 0.6, 1.2), (20000, 3)),
+            filt.data.geom_xpos[filt.geoms][rng.integers(0, len(filt.geoms), 5000)]
+            + rng.normal(0, 0.05, (5000, 3))
+            + (0, 0, 0.02 * seed),
+        ]
+    )
+    where = rng.random(len(pts)) < 0.9
+    got = filt.contains(pts, where)
+    want = _contains_every_point(filt, pts) & where
+    assert got.sum() > 500
+    assert np.array_equal(got, want)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from boxels.geometry import row_norms
 from sim.engines.base import PhysicsBackend
 from sim.engines.panda import ARM_JOINTS, FINGER_JOINTS, ROBOT_GEOM_GROUP, load_model
 
@@ -61,28 +62,36 @@ class RobotSelfFilter:
         sel = np.ones(pts.shape[:-1], bool) if where is None else np.asarray(where, bool)
         idx = np.flatnonzero(sel.reshape(-1))
         flat = pts.reshape(-1, 3)[idx] - (0.0, 0.0, self.base_z)
-        out = np.zeros(len(flat), bool)
         m = self.margin
+        geoms = []
         for g in self.geoms:
+            size = self.model.geom_size[g]
+            capsule = self.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE
+            reach = size[0] + size[1] + m if capsule else float(np.linalg.norm(size)) + m
+            geoms.append((g, capsule, size, reach))
+        centres = self.data.geom_xpos[self.geoms]
+        reaches = np.array([r for *_, r in geoms])
+        # only points within some primitive's reach can be inside it: test those alone
+        pad = reaches[:, None] + 1e-6  # a hair wider than any primitive's own test rounds to
+        lo, hi = (centres - pad).min(axis=0), (centres + pad).max(axis=0)
+        cand = np.flatnonzero(np.all((flat >= lo) & (flat <= hi), axis=1))
+        flat = flat[cand]
+        out = np.zeros(len(flat), bool)
+        for g, capsule, size, reach in geoms:
             centre = self.data.geom_xpos[g]
             rot = self.data.geom_xmat[g].reshape(3, 3)
-            size = self.model.geom_size[g]
-            reach = (
-                size[0] + size[1] + m
-                if self.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE
-                else float(np.linalg.norm(size)) + m
-            )
             near = np.flatnonzero(np.all(np.abs(flat - centre) <= reach, axis=1) & ~out)
             if not len(near):
                 continue
             local = (flat[near] - centre) @ rot  # (n, 3) in the geom's frame
-            if self.model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            if capsule:
                 axial = np.clip(local[:, 2], -size[1], size[1])
-                radial = np.linalg.norm(local - np.c_[0 * axial, 0 * axial, axial], axis=1)
+                radial = row_norms(local - np.c_[0 * axial, 0 * axial, axial])
                 inside = radial <= size[0] + m
             else:
                 inside = np.all(np.abs(local) <= size[:3] + m, axis=1)
             out[near[inside]] = True
+        idx = idx[cand]
         full = np.zeros(sel.size, bool)
         full[idx[out]] = True
         return full.reshape(sel.shape)
