@@ -417,11 +417,11 @@ def build_partition(
 
     boxels: list[Boxel] = []
     for name, box in objects:  # already in name order
-        boxels.append(Boxel("", BoxelKind.OBJECT, box, object=name))
+        boxels.append(Boxel(f"b{len(boxels)}", BoxelKind.OBJECT, box, object=name))
     for r in sorted(shadow, key=lambda r: (r.box.lo, r.box.hi)):
         boxels.append(
             Boxel(
-                "",
+                f"b{len(boxels)}",
                 BoxelKind.SHADOW,
                 r.box,
                 occluders=tuple(sorted(r.occluders)),
@@ -429,8 +429,7 @@ def build_partition(
             )
         )
     for box in arrays_to_boxes(flo, fhi):  # sorted by (lo, hi)
-        boxels.append(Boxel("", BoxelKind.FREE_SPACE, box))
-    boxels = [replace(b, id=f"b{i}") for i, b in enumerate(boxels)]
+        boxels.append(Boxel(f"b{len(boxels)}", BoxelKind.FREE_SPACE, box))
     names = [c.name for c in scene.cameras]
     facts = blocks_view_facts(boxels, scene.objects, cams, scene.table_height, names)
     t3 = time.perf_counter()
