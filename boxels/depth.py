@@ -327,15 +327,15 @@ def _fill_dropout(
         if not len(hole):
             break
         at = (hole // w + 1) * (w + 2) + hole % w + 1  # the holes in the padded image
-        pad_valid = np.pad(valid, 1).reshape(-1)
-        pad_table = np.pad(table, 1).reshape(-1)
+        pad_valid = _pad1(valid).reshape(-1)
+        pad_table = _pad1(table).reshape(-1)
         n_valid = sum(pad_valid[at + o].astype(int) for o in offsets if o)
         n_table = sum(pad_table[at + o].astype(int) for o in offsets if o)
         fill = n_valid >= min_valid
         if not fill.any():
             break
         # nearest bound in the 3x3 window (the hole itself counts as inf, outside the image as 0)
-        pad_lower = np.pad(np.where(valid, lower, np.inf), 1).reshape(-1)
+        pad_lower = _pad1(np.where(valid, lower, np.inf)).reshape(-1)
         near = np.min(np.stack([pad_lower[at[fill] + o] for o in offsets]), axis=0)
         lower.reshape(-1)[hole[fill]] = near
         table = table.copy()
@@ -345,16 +345,23 @@ def _fill_dropout(
     return lower, valid, table
 
 
+def _pad1(a: np.ndarray) -> np.ndarray:
+    """``a`` (H, W) with a border of one zero (False) pixel (``np.pad(a, 1)``, without its overhead)."""
+    out = np.zeros((a.shape[0] + 2, a.shape[1] + 2), a.dtype)
+    out[1:-1, 1:-1] = a
+    return out
+
+
 def _min_3x3(a: np.ndarray) -> np.ndarray:
     """Minimum over each pixel's 3x3 window, 0 outside the image (``ndimage.minimum_filter``'s values)."""
-    pad = np.pad(a, 1)
+    pad = _pad1(a)
     rows = np.minimum(np.minimum(pad[:-2], pad[1:-1]), pad[2:])
     return np.minimum(np.minimum(rows[:, :-2], rows[:, 1:-1]), rows[:, 2:])
 
 
 def _erode_3x3(mask: np.ndarray) -> np.ndarray:
     """Pixels whose whole 3x3 window is set, False at the border (``ndimage.binary_erosion``)."""
-    pad = np.pad(mask, 1)
+    pad = _pad1(mask)
     rows = pad[:-2] & pad[1:-1] & pad[2:]
     return rows[:, :-2] & rows[:, 1:-1] & rows[:, 2:]
 
