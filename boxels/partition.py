@@ -36,7 +36,7 @@ from boxels.freespace import (
     uniform_free_cells,
 )
 from boxels.frustum import unseen_boxes
-from boxels.geometry import AABB, arrays_to_boxes, subtract_all
+from boxels.geometry import AABB, arrays_to_boxes, boxes_to_arrays, overlap_matrix, subtract_all
 from boxels.scene import ObjectSpec, SceneSpec
 from boxels.settings import (
     AUTO_MARGIN,
@@ -393,10 +393,14 @@ def build_partition(
     if hidden is None:
         shadow = _shadows(scene, ws, object_boxes, settings)
     else:
+        # an object box that misses a hidden box cannot cut it: subtract only those that meet it
+        h_lo, h_hi = boxes_to_arrays([box for box, _ in hidden])
+        o_lo, o_hi = boxes_to_arrays(object_boxes)
+        meets = overlap_matrix(h_lo, h_hi, o_lo, o_hi)
         shadow = [
             HiddenRegion(piece, frozenset(labels))
-            for box, labels in hidden
-            for piece in subtract_all(box, object_boxes)
+            for (box, labels), row in zip(hidden, meets, strict=True)
+            for piece in subtract_all(box, [object_boxes[j] for j in np.flatnonzero(row)])
         ]
     t1 = time.perf_counter()
     occupied = [b for _, b in objects] + [r.box for r in shadow]
