@@ -97,8 +97,8 @@ def _one_blas_thread(fn: Callable) -> Callable:
     The pipeline's products are small (a frame's points by 3, thousands of
     points by 80 plane hypotheses): BLAS's own threads cost more than they
     save there, and on a shared 2-core machine they wait for each other
-    (cloud, segmentation and fitting took 1.5-2x as long with 2 threads at
-    load average 5).
+    (cloud, segmentation and fitting took about twice as long with 2 threads
+    at load average 6).
     """
 
     @functools.wraps(fn)
