@@ -29,6 +29,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
 from boxels.depth import DepthError, NoiseBound
+from boxels.geometry import row_norms
 from boxels.scene import ObjectSpec, Workspace
 
 __all__ = [
@@ -171,15 +172,14 @@ class BoxDetection:
 # --- table ---------------------------------------------------------------------------
 
 
-def _plane_from(points: np.ndarray) -> tuple[np.ndarray, float, float]:
+def _plane_from(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Least-squares plane (unit normal up, offset [m]) of points (n, 3)."""
     centre = points.mean(axis=0)
     _, _, vt = np.linalg.svd(points - centre, full_matrices=False)
     n = vt[-1]
     if n[2] < 0:
         n = -n
-    d = float(n @ centre)
-    rms = float(np.sqrt(np.mean((points @ n - d) ** 2)))
-    return n, d, rms
+    return n, float(n @ centre)
 
 
 def fit_table(
@@ -200,7 +200,9 @@ def fit_table(
         DepthError: no horizontal plane with ``min_inliers`` points ("no table in view").
     """
     pts = np.asarray(points, float).reshape(-1, 3)
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    finite = np.isfinite(pts)
+    if not finite.all():
+        pts = pts[np.all(finite, axis=1)]
     if len(pts) < min_inliers:
         raise DepthError(
             f"no table in view: only {len(pts)} valid depth points (need >= {min_inliers})",
@@ -218,7 +220,7 @@ def fit_table(
     ok &= np.abs(normals[:, 2]) >= cos_tilt
     normals *= np.where(normals[:, 2:] < 0, -1.0, 1.0)
     offsets = np.einsum("ij,ij->i", normals, a)
-    counts = (np.abs(sample @ normals.T - offsets) < threshold).sum(axis=0)
+    counts = np.count_nonzero(np.abs(sample @ normals.T - offsets) < threshold, axis=0)
     counts[~ok] = -1
     k = int(np.argmax(counts))
     best = (normals[k], float(offsets[k])) if counts[k] > 0 else None
@@ -230,7 +232,7 @@ def fit_table(
         inl = refine[np.abs(refine @ n - d) < threshold]
         if len(inl) < min(min_inliers, len(refine) // 20):
             break
-        n, d, _ = _plane_from(inl)
+        n, d = _plane_from(inl)
     inl = np.abs(pts @ n - d) < threshold
     count = int(inl.sum())
     if count < min_inliers or abs(n[2]) < cos_tilt:
@@ -269,23 +271,29 @@ def colour_labels(
     img = np.asarray(rgb)
     if img.shape[:2] != tuple(shape) or img.ndim != 3 or img.shape[2] < 3:
         raise DepthError(f"colour image has shape {img.shape}; expected {(*shape, 3)}", img.shape)
-    img = img[..., :3].astype(float)
-    if img.max() > 1.0:
-        img = img / 255.0
+    img = img[..., :3]
+    scale = img.max() > 1.0  # 0-255 (any dtype), else already 0-1
     names = list(palette) + list(NON_OBJECT_COLOURS)
     refs = _chroma(np.array([*palette.values(), *NON_OBJECT_COLOURS.values()], float))
     label = np.full(shape, -1, int)
     conf = np.zeros(shape)
     sel = np.ones(shape, bool) if where is None else np.asarray(where, bool)
-    px = img[sel]  # (n, 3): only the pixels asked about
+    px = img[sel].astype(float)  # (n, 3): only the pixels asked about
+    if scale:
+        px = px / 255.0
     ch = _chroma(px)
-    dist = np.linalg.norm(ch[:, None, :] - refs, axis=-1)  # (n, K)
-    part = np.argpartition(dist, 1, axis=1)[:, :2]
-    d_two = np.take_along_axis(dist, part, 1)
-    first = np.argmin(d_two, axis=1)
-    lab = np.take_along_axis(part, first[:, None], 1)[:, 0]
-    d1 = d_two.min(axis=1)
-    d2 = d_two.max(axis=1)
+    # (n, K) distances, a channel at a time: the floats of np.linalg.norm(ch[:, None] - refs, axis=-1)
+    sq = np.zeros((len(ch), len(refs)))
+    for k in range(3):
+        diff = ch[:, k, None] - refs[:, k]
+        diff *= diff
+        sq += diff
+    dist = np.sqrt(sq)
+    rows = np.arange(len(dist))
+    lab = np.argmin(dist, axis=1)
+    d1 = dist[rows, lab]
+    dist[rows, lab] = np.inf
+    d2 = dist.min(axis=1)  # the second nearest class
     c = np.clip(1.0 - d1 / np.maximum(d2, 1e-9), 0.0, 1.0)
     bad = (d1 > _MAX_CHROMA_DIST) | (px.mean(axis=-1) < _MIN_BRIGHTNESS)
     lab[bad] = -1
@@ -340,9 +348,7 @@ def segment(
         j = np.where(has & cand[nb], where[nb], -1)
         i = np.nonzero(j >= 0)[0]
         j = j[i]
-        ok = (col[i] == col[j]) & (
-            np.linalg.norm(pts[i] - pts[j], axis=1) < np.minimum(tol[i], tol[j])
-        )
+        ok = (col[i] == col[j]) & (row_norms(pts[i] - pts[j]) < np.minimum(tol[i], tol[j]))
         rows.append(i[ok])
         cols.append(j[ok])
     r, c = np.concatenate(rows), np.concatenate(cols)
@@ -389,7 +395,7 @@ def grow_segments(
             nb = np.where(has, nb, 0)
             src = np.where(has, lab[nb], -1)
             ok = (new < 0) & (src >= 0)
-            ok &= np.linalg.norm(pts[todo] - pts[nb], axis=1) < tol[todo]
+            ok &= row_norms(pts[todo] - pts[nb]) < tol[todo]
             new[ok] = src[ok]
         got = new >= 0
         if not got.any():
@@ -415,14 +421,15 @@ def min_area_rectangle(xy: np.ndarray) -> tuple[float, np.ndarray]:
     angles = np.unique(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), math.pi / 2))
     if len(angles) == 0:
         angles = np.array([0.0])
-    best, best_area = 0.0, np.inf
-    for a in angles:
-        c, s = math.cos(a), math.sin(a)
-        local = hull @ np.array([[c, -s], [s, c]])
-        ext = local.max(axis=0) - local.min(axis=0)
-        area = float(ext[0] * ext[1])
-        if area < best_area:
-            best, best_area = float(a), area
+    # every candidate rotation at once: (k, 2, 2) rotations, (k, m, 2) rotated hulls
+    c, s = np.cos(angles), np.sin(angles)
+    rot = np.stack([np.stack([c, -s], axis=-1), np.stack([s, c], axis=-1)], axis=1)
+    local = hull[None] @ rot
+    ext = local.max(axis=1) - local.min(axis=1)
+    area = ext[:, 0] * ext[:, 1]
+    area[np.isnan(area)] = np.inf  # never chosen, as NaN < x is False
+    k = int(np.argmin(area))  # the first of the smallest, as a strict-less scan keeps
+    best = float(angles[k]) if area[k] < np.inf else 0.0
     if best > math.pi / 4:  # report yaw in (-pi/4, pi/4]
         best -= math.pi / 2
     c, s = math.cos(best), math.sin(best)
@@ -458,12 +465,10 @@ def fit_box(
         above the table.
     """
     heights = table.height(points)
-    top = float(np.percentile(heights, 98))
-    low = float(np.percentile(heights, 2))
+    top, low = (float(v) for v in np.percentile(heights, [98, 2]))
     yaw, axes = min_area_rectangle(points[:, :2])
     local = points[:, :2] @ axes.T
-    lo = np.percentile(local, trim, axis=0)
-    hi = np.percentile(local, 100 - trim, axis=0)
+    lo, hi = np.percentile(local, [trim, 100 - trim], axis=0)
     if view is not None:
         # noise spreads a camera-facing side's points along the rays, so its trimmed extreme
         # lies about two sigmas (projected on the axis) in front of the side: pull it back;
@@ -495,5 +500,10 @@ def inside_workspace(points: np.ndarray, workspace: Workspace, margin: float = 0
     """(...,) bool: points inside the workspace box grown by ``margin`` [m]."""
     lo = np.asarray(workspace.lo) - margin
     hi = np.asarray(workspace.hi) + margin
+    pts = np.asarray(points)
     with np.errstate(invalid="ignore"):
-        return np.all((points >= lo) & (points <= hi), axis=-1)
+        out = (pts[..., 0] >= lo[0]) & (pts[..., 0] <= hi[0])
+        for k in (1, 2):  # an axis at a time: a third of the temporaries of one (..., 3) test
+            out &= pts[..., k] >= lo[k]
+            out &= pts[..., k] <= hi[k]
+    return out

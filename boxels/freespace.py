@@ -23,6 +23,7 @@ from boxels.geometry import (
     boxes_to_arrays,
     merge_shared_faces,
     subtract_box_from_cells,
+    subtract_pairs,
 )
 
 __all__ = [
@@ -247,16 +248,15 @@ def octree_free_cells(
     if leaves:
         leaf_lo, leaf_hi = np.concatenate(leaf_lo), np.concatenate(leaf_hi)
         leaf_pc, leaf_pb = np.concatenate(leaf_pc), np.concatenate(leaf_pb)
-        hit = np.unique(leaf_pb)  # every box a leaf cell overlaps
-        paired = n_leaf > _PAIRED_FROM  # same pieces either way; pairing pays on many cells
+
+        orders = REMAINDER_ORDERS if merge else REMAINDER_ORDERS[:1]
+        pieces = _paired_remainders(leaf_lo, leaf_hi, leaf_pc, leaf_pb, occ_lo, occ_hi, orders)
+        remainders = dict(zip(orders, pieces, strict=True))
 
     def cells_for(order):
         if not leaves:
             return whole_lo, whole_hi
-        if paired:
-            rlo, rhi = _paired_remainder(leaf_lo, leaf_hi, leaf_pc, leaf_pb, occ_lo, occ_hi, order)
-        else:
-            rlo, rhi = leaf_remainder(leaf_lo, leaf_hi, occ_lo[hit], occ_hi[hit], order)
+        rlo, rhi = remainders[order]
         return np.concatenate([whole_lo, rlo]), np.concatenate([whole_hi, rhi])
 
     flo, fhi = cells_for(REMAINDER_ORDERS[0])
@@ -296,68 +296,80 @@ def leaf_remainder(lo, hi, occ_lo, occ_hi, axis_order=(0, 1, 2)):
     return plo[:, inv], phi[:, inv]
 
 
-def _paired_remainder(lo, hi, pc, pb, occ_lo, occ_hi, axis_order):
-    """:func:`leaf_remainder` of cells given every (cell ``pc[i]``, box ``pb[i]``) overlap.
+def _paired_remainders(lo, hi, pc, pb, occ_lo, occ_hi, axis_orders):
+    """The pieces :func:`leaf_remainder` gives in each of ``axis_orders``, from every overlap.
 
-    A cell meeting one box is cut by that box alone, in one vectorised call
-    per box; cells meeting several are cut by their boxes in index order.
-    Either way each cell's pieces are those :func:`leaf_remainder` gives it
-    (a box that misses a cell cannot cut it), without re-copying every piece
-    once per box.
+    ``(pc[i], pb[i])`` lists every (cell, box) pair that overlaps. Each cell is
+    cut by its own boxes in index order, as :func:`leaf_remainder` cuts it (a
+    box that misses a cell cannot cut it or its pieces), every slicing order
+    at once (the cells and boxes stacked once per order, axes permuted); see
+    :func:`_cut_by_pairs`. Same pieces, in another order; the face merge sorts
+    its input, so the partition is the same.
+
+    Returns:
+        One ``(lo, hi)`` of pieces per order.
     """
-    nbox = np.bincount(pc, minlength=len(lo))
-    one = nbox[pc] == 1
-    parts_lo, parts_hi = [], []
-    spc, spb = pc[one], pb[one]
-    for j in np.unique(spb):
-        cells = spc[spb == j]
-        rlo, rhi = leaf_remainder(
-            lo[cells], hi[cells], occ_lo[j : j + 1], occ_hi[j : j + 1], axis_order
-        )
-        parts_lo.append(rlo)
-        parts_hi.append(rhi)
-    multi = np.flatnonzero(nbox > 1)
-    if len(multi):
-        boxes = np.unique(pb[~one])
-        rlo, rhi = leaf_remainder(lo[multi], hi[multi], occ_lo[boxes], occ_hi[boxes], axis_order)
-        parts_lo.append(rlo)
-        parts_hi.append(rhi)
-    if not parts_lo:
-        return np.zeros((0, 3)), np.zeros((0, 3))
-    return np.concatenate(parts_lo), np.concatenate(parts_hi)
+    n, k = len(lo), len(occ_lo)
+    perms = [list(order) for order in axis_orders]
+    plo, phi, owner = _cut_by_pairs(
+        np.concatenate([lo[:, p] for p in perms]),
+        np.concatenate([hi[:, p] for p in perms]),
+        np.concatenate([pc + q * n for q in range(len(perms))]),
+        np.concatenate([pb + q * k for q in range(len(perms))]),
+        np.concatenate([occ_lo[:, p] for p in perms]),
+        np.concatenate([occ_hi[:, p] for p in perms]),
+    )
+    which = owner // n if n else owner
+    out = []
+    for q, p in enumerate(perms):
+        inv = np.argsort(p)
+        mine = which == q
+        out.append((plo[mine][:, inv], phi[mine][:, inv]))
+    return out
 
 
-def _remainder_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi):
-    """Exact free remainder of ``cells`` minus the boxes paired with them.
+def _cut_by_pairs(lo, hi, pc, pb, occ_lo, occ_hi):
+    """Cells minus their paired boxes (cell ``pc[i]`` meets box ``pb[i]``), each in box order.
+
+    Round ``r`` cuts every piece by the ``r``-th box of its cell, all cells at
+    once, so the cost is a few vectorised rounds (the most boxes one cell
+    meets), not one pass over every piece per box.
 
     Returns:
         ``(lo, hi, owner)``: the pieces and, for each, the index of its cell.
     """
-    plo, phi, owner = lo[cells], hi[cells], cells.copy()
-    sel = np.isin(pc, cells)
-    pc, pb = pc[sel], pb[sel]
-    for j in np.unique(pb):
-        mine = np.zeros(len(lo), bool)
-        mine[pc[pb == j]] = True
-        m = mine[owner]
-        if not m.any():
-            continue
-        slo, shi, src = subtract_box_from_cells(
-            plo[m], phi[m], occ_lo[j], occ_hi[j], return_index=True
-        )
-        sown = owner[m][src]
-        plo = np.concatenate([plo[~m], slo])
-        phi = np.concatenate([phi[~m], shi])
-        owner = np.concatenate([owner[~m], sown])
-    return plo, phi, owner
+    srt = np.lexsort((pb, pc))  # pairs by cell, then box index
+    pc, pb = pc[srt], pb[srt]
+    nbox = np.bincount(pc, minlength=len(lo))
+    first = np.searchsorted(pc, np.arange(len(lo)))  # each cell's first pair
+    done = nbox == 0
+    out_lo, out_hi, out_own = [lo[done]], [hi[done]], [np.flatnonzero(done)]
+    owner = np.flatnonzero(~done)
+    plo, phi = lo[owner], hi[owner]
+    r = 0
+    while len(owner):
+        box = pb[first[owner] + r]
+        plo, phi, src = subtract_pairs(plo, phi, occ_lo[box], occ_hi[box])
+        owner = owner[src]
+        r += 1
+        last = nbox[owner] <= r
+        out_lo.append(plo[last])
+        out_hi.append(phi[last])
+        out_own.append(owner[last])
+        more = ~last
+        plo, phi, owner = plo[more], phi[more], owner[more]
+    return np.concatenate(out_lo), np.concatenate(out_hi), np.concatenate(out_own)
 
 
 def _covered_exactly_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi) -> np.ndarray:
     """For each of ``cells``: do its paired boxes cover it completely (exact)? bool (len(cells),)."""
-    _, _, owner = _remainder_pairs(lo, hi, cells, pc, pb, occ_lo, occ_hi)
-    left = np.zeros(len(lo), bool)
+    sel = np.isin(pc, cells)
+    local = np.full(len(lo), -1, np.int64)
+    local[cells] = np.arange(len(cells))
+    _, _, owner = _cut_by_pairs(lo[cells], hi[cells], local[pc[sel]], pb[sel], occ_lo, occ_hi)
+    left = np.zeros(len(cells), bool)
     left[owner] = True
-    return ~left[cells]
+    return ~left
 
 
 AXIS_ORDERS = tuple(itertools.permutations(range(3)))
@@ -365,7 +377,6 @@ AXIS_ORDERS = tuple(itertools.permutations(range(3)))
 # not cut the vertical axis first (a vertical-first cut leaves thin caps under
 # the octree's horizontal planes, which merge with nothing; measured: never fewer).
 LEAF_RULES = ("smallest", "largest")  # which cell side is compared with the leaf
-_PAIRED_FROM = 1000  # leaf cells above which each box only cuts the cells it overlaps
 REMAINDER_ORDERS = tuple(o for o in AXIS_ORDERS if o[0] != 2)
 
 
@@ -508,23 +519,23 @@ def octree_leaf_cells_estimate(
     depth = max(0, math.ceil(math.log2(side / leaf) - 1e-12))
     cell = size / 2.0**depth  # (3,) leaf-level cell sides
     n_cells = 2**depth
+    occ_lo, occ_hi = boxes_to_arrays(list(occupied))
+    lo = np.maximum(occ_lo, ws_lo)
+    hi = np.minimum(occ_hi, np.asarray(workspace.hi))
+    inside = np.all(hi > lo, axis=1)  # the boxes' parts in the workspace (positive volume)
+    lo = (lo[inside] - ws_lo) / cell  # in leaf-cell units
+    hi = (hi[inside] - ws_lo) / cell
+    first = np.maximum(0, np.floor(lo + 1e-9)).astype(np.int64)  # (k, 3) cells a box spans
+    last = np.minimum(n_cells, np.ceil(hi - 1e-9)).astype(np.int64)
+    span = last - first
     total = 0
-    for box in occupied:
-        b = box.intersection(workspace)
-        if b is None:
-            continue
-        lo = (np.asarray(b.lo) - ws_lo) / cell  # in leaf-cell units
-        hi = (np.asarray(b.hi) - ws_lo) / cell
-        for axis in range(3):
-            i, j = [k for k in range(3) if k != axis]
-            span = [
-                min(n_cells, math.ceil(hi[k] - 1e-9)) - max(0, math.floor(lo[k] + 1e-9))
-                for k in (i, j)
-            ]
-            for c in (lo[axis], hi[axis]):
-                on_plane = abs(c - round(c)) < 1e-9  # also the workspace's own faces
-                if not on_plane:
-                    total += span[0] * span[1]
+    for axis in range(3):
+        i, j = [k for k in range(3) if k != axis]
+        for c in (lo[:, axis], hi[:, axis]):
+            off_plane = (
+                np.abs(c - np.round(c)) >= 1e-9
+            )  # on a grid plane (or a workspace face): none
+            total += int((span[off_plane, i] * span[off_plane, j]).sum())
     return int(total)
 
 

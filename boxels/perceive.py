@@ -27,16 +27,18 @@ optional colour PNG: the function behind ``python -m boxels from-depth``.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
+from threadpoolctl import ThreadpoolController
 
 from boxels.cloud import (
     MAX_FOOTPRINT,
@@ -82,6 +84,29 @@ __all__ = [
 ]
 
 _BORDER = 2  # [px] a segment this close to the image border may be cut by it
+
+
+@functools.cache
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()  # the BLAS libraries loaded by now (numpy's, scipy's)
+
+
+def _one_blas_thread(fn: Callable) -> Callable:
+    """Run ``fn`` with BLAS on one thread (same results; the thread count is restored after).
+
+    The pipeline's products are small (a frame's points by 3, thousands of
+    points by 80 plane hypotheses): BLAS's own threads cost more than they
+    save there, and on a shared 2-core machine they wait for each other
+    (cloud, segmentation and fitting took about twice as long with 2 threads
+    at load average 6).
+    """
+
+    @functools.wraps(fn)
+    def run(*args, **kwargs):
+        with _blas().limit(limits=1, user_api="blas"):
+            return fn(*args, **kwargs)
+
+    return run
 
 
 @dataclass(frozen=True)
@@ -184,9 +209,10 @@ def _frame_segments(
     """Segments of one frame, and its table mask."""
     cam = frame.camera
     valid = (depth > 0) & np.isfinite(depth)
-    heights = np.where(valid, table.height(np.where(valid[..., None], points, 0.0)), np.nan)
+    # the cloud is finite (no-return pixels sit at the camera): no need to mask it first
+    heights = np.where(valid, table.height(points), np.nan)
     rays = cam.rays()
-    along = np.abs(rays @ table.normal) / np.linalg.norm(rays, axis=-1)
+    along = np.abs(rays @ table.normal) / cam.ray_lengths()
     finite = np.where(valid, depth, 0.0)
     tau = config.table_tolerance + 3.0 * config.noise.sigma0 * finite**2 * along
     with np.errstate(invalid="ignore"):
@@ -281,7 +307,8 @@ def _footprint_side(points: np.ndarray) -> float:
     """Longest side [m] of the minimum-area rectangle around points' footprint."""
     _, axes = min_area_rectangle(points[:, :2])
     local = points[:, :2] @ axes.T
-    return float(np.max(np.percentile(local, 99, axis=0) - np.percentile(local, 1, axis=0)))
+    hi, lo = np.percentile(local, [99, 1], axis=0)
+    return float(np.max(hi - lo))
 
 
 def _join_pieces(groups: list[list[_Segment]]) -> list[list[_Segment]]:
@@ -326,7 +353,7 @@ def _split_layers(group: list[_Segment], table: TablePlane) -> list[list[_Segmen
     heights = [table.height(seg.points) for seg in group]
     every = np.concatenate(heights)
     # measured from its own lowest point: a cube on the tray stands higher, not taller
-    low, top = float(np.percentile(every, 2)), float(np.percentile(every, 98))
+    low, top = (float(v) for v in np.percentile(every, [2, 98]))
     n = math.ceil((top - low) / limit) if top - low > limit else 1
     if n < 2:
         return [group]
@@ -401,6 +428,7 @@ def _rests_on(
     return best
 
 
+@_one_blas_thread
 def perceive_frames(
     frames: Sequence[DepthFrame], workspace: Workspace, config: DepthConfig = DepthConfig()
 ) -> FramePerception:
@@ -546,6 +574,7 @@ def fit_into_workspace(obj: ObjectSpec, ws: Workspace) -> ObjectSpec | None:
     return fixed
 
 
+@_one_blas_thread
 def partition_from_frames(
     perception: FramePerception,
     workspace: Workspace,
