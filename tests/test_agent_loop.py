@@ -55,7 +55,9 @@ class FakeWorld:
     """Objects on a table; a ``hidden`` one, (object, its occluder), is seen once a
     look covers its centre or its occluder has left its place."""
 
-    def __init__(self, visible, hidden=(), *, picks_fail=False, goal_ok=True):
+    def __init__(self, visible, hidden=(), *, picks_fail=False, goal_ok=True, unseen=()):
+        self.unseen = set(unseen)  # objects no camera sees once they have been put down
+        self.placed: set[str] = set()
         self.objects = {o.name: o for o in visible}
         self.start = dict(self.objects)
         self.hidden = {o.name: (o, occluder) for o, occluder in hidden}
@@ -70,7 +72,8 @@ class FakeWorld:
         if self.held is not None:  # seen in the hand
             x, y, z = self.fk.forward(self.q)[0]
             self.objects[self.held] = self.objects[self.held].moved((float(x), float(y), float(z)))
-        return [o for _, o in sorted(self.objects.items())]
+        out = self.unseen & self.placed
+        return [o for n, o in sorted(self.objects.items()) if n not in out]
 
     def sense_region(self, lo, hi, sought, known):
         self.calls.append(("sense", sought))
@@ -101,6 +104,7 @@ class FakeWorld:
         x, y, _ = self.fk.forward(np.asarray(descend[-1], float))[0]
         o = self.objects[self.held]
         self.objects[self.held] = o.moved((float(x), float(y), z_bottom + o.size[2] / 2))
+        self.placed.add(self.held)
         self.held, self.q = None, np.asarray(descend[0], float)
         return Outcome()
 
@@ -200,3 +204,17 @@ def test_an_agent_without_any_camera_or_a_hand_camera_the_world_lacks_is_refused
         PlanningError, match="AgentConfig.hand_camera needs a world with look_region"
     ):
         SensePlanActAgent(world, frame(goal), AgentConfig(hand_camera=True))
+
+
+def test_an_object_put_down_out_of_sight_is_believed_where_the_hand_released_it():
+    world = FakeWorld(
+        [cube("occ", 0.56, 0.0, 0.07, 0.09)],
+        hidden=[(cube("tgt", 0.48, 0.0, 0.045), "occ")],
+        unseen={"occ"},
+    )
+    agent, r = run(world, {"kind": "holding", "target": "tgt"})
+    assert r.exit_reason is ExitReason.SUCCESS, (r.message, r.events)
+    assert any("occ is out of sight after (place occ" in e for e in r.events), r.events
+    believed, true = agent.model.known["occ"].pos, world.objects["occ"].pos
+    assert np.allclose(believed[:2], true[:2], atol=0.01), (believed, true)
+    assert not np.allclose(believed[:2], (0.56, 0.0), atol=0.02)  # not its pose before the pick

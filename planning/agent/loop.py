@@ -326,10 +326,15 @@ class SensePlanActAgent:
         """The wrist camera where the arm is now (the planner's kinematics)."""
         return HAND_CAMERA.camera_at_site(*self.ik.forward(self.world.arm_q()))
 
-    def _perceive(self) -> None:
-        self.model.update(self.world.detect())
+    def _perceive(self) -> set[str]:
+        """Take in what the cameras see now; the names seen."""
+        seen = list(self.world.detect())
+        self.model.update(seen)
         if self.config.hand_camera and not self.config.fixed_camera:
-            self.model.update(self.world.hand_detect())  # the only camera there is
+            hand = list(self.world.hand_detect())  # the only camera there is
+            self.model.update(hand)
+            seen += hand
+        return {s.name for s in seen}
 
     def refresh(self) -> None:
         """Re-partition if stale and rebuild the belief (see :meth:`WorldModel.refresh`)."""
@@ -726,8 +731,15 @@ class SensePlanActAgent:
             )
         # released but resting against the fingers, or not where planned: _after replans
         self.model.held = None
-        self._perceive()
+        seen = self._perceive()
         spec = self.model.known.get(name)
+        sol = action.solution
+        if spec is not None and name not in seen and sol is not None:
+            # out of every camera's sight where it landed: it is where the hand let it go
+            # (proprioception), not where it was last seen, before the pick
+            spec = spec.moved(tuple(float(v) for v in sol.object_pos), float(sol.object_yaw))
+            self.model.known[name] = spec
+            self._log(f"{name} is out of sight after {action}; believed where it was released")
         if res.success and spec is not None:
             self.belief.placed(name, spec.pos, spec.yaw, support)
         self._after(action, res)
