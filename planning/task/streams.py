@@ -33,7 +33,7 @@ import numpy as np
 from boxels.hand_camera import HAND_CAMERA
 from planning.belief import Belief
 from planning.errors import PlanningError
-from planning.motion.grasps import Grasp, grasp_blocked, sample_grasps
+from planning.motion.grasps import Grasp, grasp_blocked, sample_grasps, side_grasps
 from planning.motion.kinematics import compute_kin, compute_stack_kin, descent, way_out
 from planning.motion.paths import plan_motion
 from planning.motion.views import SelfCollision, sample_views, view_clear
@@ -223,6 +223,8 @@ class GraspSampler(ContextFreeSampler):
             ]
         known = self.scene.belief.objects[obj].pose_known
         clear = list(sample_grasps(spec, others))
+        if not known:
+            clear = _with_side_grasps(spec, clear)
         for grasp in clear:
             if self._reachable(spec, grasp, known):
                 yield (grasp,)
@@ -240,6 +242,18 @@ class GraspSampler(ContextFreeSampler):
 
 def _same_grasp(a: Grasp, b: Grasp) -> bool:
     return a.same_as(b)
+
+
+def _with_side_grasps(spec, tops: list[Grasp]) -> list[Grasp]:
+    """A hidden object's grasps: its best top grasp, its best side grasp, then the rest.
+
+    Where it hides is unknown, so a top grasp may be forbidden there (under a
+    shelf board): the side grasps are offered too, one early, so a plan that
+    finds the object under a board costs the lazy search one effort level.
+    """
+    sides = [g for g in side_grasps(spec) if not any(_same_grasp(g, t) for t in tops)]
+    ordered = tops[:1] + sides[:1] + tops[1:] + sides[1:]
+    return [g if g.rank == k else replace(g, rank=k) for k, g in enumerate(ordered)]
 
 
 def grasp_clear(scene: PlanningScene, obj: str, grasp: Grasp, state: PlanState) -> bool:
@@ -339,23 +353,81 @@ class KinSampler(ContextFreeSampler):
         spec = self.scene.assumed_spec(obj, boxel if kind == "pick" else None)
         r = self.scene.belief.boxels.get(boxel)
         box = None if r is None else (r.lo, r.hi)
+        specs = [spec]
+        # a hidden object's pick is a placeholder (its size is assumed; the plan is made
+        # again once a sense has seen it), so only its approach configuration must be free
+        hidden = kind == "pick" and not self.scene.belief.objects[obj].pose_known
         if kind == "pick":
             box = None  # the object where it is (or is assumed)
-        for sol in compute_kin(self.scene.ik, spec, grasp, box):
-            if not grasp.is_top and not _ways_solve(self.scene, sol):
-                yield None  # this branch cannot follow the side grasp's bent way in or out
-                continue
-            yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
+            if hidden and r is not None:
+                specs += _nearer_assumption(spec, r)
+        for spec in specs:
+            for sol in compute_kin(self.scene.ik, spec, grasp, box):
+                if hidden or (grasp.is_top and not _near_fixed(self.scene, sol)):
+                    yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
+                elif not _ways_solve(self.scene, sol):
+                    yield None  # this branch cannot follow the grasp's way in or out
+                else:
+                    yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
+
+
+def _nearer_assumption(spec, boxel) -> list:
+    """A hidden object assumed at the shadow's end nearest the robot base, if not its centre.
+
+    Shadows behind a front-row box in a shelf reach the back wall, where the
+    arm cannot take an object under a board; the object may as well stand just
+    behind its occluder, nearer the robot.
+    """
+    lo, hi = np.asarray(boxel.lo, float), np.asarray(boxel.hi, float)
+    half = 0.5 * float(max(spec.size[0], spec.size[1]))
+    centre = np.asarray(spec.pos, float)
+    near = centre.copy()
+    near[0] = min(centre[0], lo[0] + half) if centre[0] > 0 else max(centre[0], hi[0] - half)
+    if np.allclose(near, centre):
+        return []
+    return [spec.moved(tuple(float(v) for v in near))]
+
+
+# [m] a fixed object this far (in plan view) from a top grasp's contact may meet the arm
+# on the way down: link 7 hangs 5-6 cm beside the hand
+_FIXED_REACH_M = 0.15
+
+
+def _fixed_objects(scene: PlanningScene) -> list[str]:
+    """Objects that never move and are not the tray: a shelf's walls and boards."""
+    b = scene.belief
+    return sorted(
+        n
+        for n, ob in b.objects.items()
+        if not ob.movable and not ob.is_tray and ob.pose_known and n in scene.world.objects
+    )
+
+
+def _near_fixed(scene: PlanningScene, sol) -> bool:
+    """Whether a fixed object's footprint lies within :data:`_FIXED_REACH_M` of the contact."""
+    x, y = float(sol.contact_pos[0]), float(sol.contact_pos[1])
+    for name in _fixed_objects(scene):
+        spec = scene.specs[name]
+        half = np.asarray(spec.size[:2]) / 2.0 + _FIXED_REACH_M
+        if abs(x - spec.pos[0]) <= half[0] and abs(y - spec.pos[1]) <= half[1]:
+            return True
+    return False
 
 
 def _ways_solve(scene: PlanningScene, sol) -> bool:
-    """Whether IK follows a non-top grasp's way in from ``sol.q`` and its way out, clear of the table.
+    """Whether IK follows a grasp's way in from ``sol.q`` and its way out, clear of the table
+    and of the fixed objects (a shelf's walls and boards).
 
-    A top grasp's straight descent is checked where it is executed; a side
-    grasp's bent ways fail more often (and the wrist, low beside the hand,
-    can meet the table), and a plan through one that cannot be followed fails
-    at execution time, so they are checked here, against the table and the
-    arm itself (the objects move with the plan: ``plan-motion`` checks them).
+    A top grasp far from fixed objects has its straight descent checked where
+    it is executed; a side grasp's bent ways fail more often (and the wrist,
+    low beside the hand, can meet the table), and a plan through one that
+    cannot be followed fails at execution time, so they are checked here,
+    against the table, the fixed objects and the arm itself (the movable
+    objects move with the plan: ``plan-motion`` checks them). Near a wall a
+    top grasp's descent is checked the same way: link 7, beside the hand,
+    meets the back wall before the fingers reach a cube close to it. A place
+    carries the object on the way in (all but its last waypoint, where it
+    rests on its support).
     """
     down = descent(scene.ik, sol)
     if not down.ok:
@@ -364,9 +436,16 @@ def _ways_solve(scene: PlanningScene, sol) -> bool:
     if sol.way_out is not None and out is None:
         return False
     world = scene.world
+    fixed = set(_fixed_objects(scene))
+    movable = sorted(n for n in world.objects if n not in fixed)
     path = down.waypoints if out is None else np.vstack([down.waypoints, out])
-    with world.context(exclude=sorted(world.objects)), world.margin(0.0):
-        return all(world.check(q) for q in path)
+    with world.context(exclude=movable), world.margin(0.0):
+        if not all(world.check(q) for q in path):
+            return False
+    if sol.kind == "pick" or sol.attachment is None:
+        return True
+    with world.context(attachment=sol.attachment, exclude=movable), world.margin(0.0):
+        return all(world.check(q) for q in down.waypoints[:-1])
 
 
 class StackKinSampler(ContextSampler):

@@ -54,7 +54,7 @@ __all__ = [
     "build_shelf",
 ]
 
-SHELF_WORKSPACE = Workspace((0.25, -0.52, 0.0), (0.72, 0.52, 0.45))
+SHELF_WORKSPACE = Workspace((0.25, -0.52, 0.0), (0.72, 0.52, 0.56))
 #: Behind and above the robot base, looking into the shelf's open side.
 SHELF_CAMERA = CameraSpec(
     "shelf", (-0.30, 0.0, 0.62), (0.60, 0.0, 0.15), fovy=60.0, width=320, height=240
@@ -65,13 +65,22 @@ INNER_X = (0.48, 0.70)  # [m] the shelf's inside, open side to back wall
 INNER_Y = 0.33  # [m] half the inside width
 WALL = 0.02  # [m] wall thickness
 BOARD = 0.015  # [m] board thickness
-LOWER_CLEAR = 0.18  # [m] headroom of the lower level (table to middle board)
+LOWER_CLEAR = 0.265  # [m] headroom of the lower level (table to middle board)
 WALL_HEIGHT = 0.40  # [m] the walls' (and a roof's underside) height
 #: A roof over the upper level. Off by default: the planner's top grasps keep the arm in a
 #: vertical column above the object, so under a roof every level would need side grasps.
 TOP_BOARD = False
 SOLVABLE_CORNERS = 4
-FRONT_HEIGHT = {0: (0.11, 0.14), 1: (0.10, 0.13)}  # [m] front-row box heights per level
+FRONT_HEIGHT = {0: (0.115, 0.135), 1: (0.10, 0.12)}  # [m] front-row box heights per level
+FRONT_WIDTH = (0.06, 0.07)  # [m] across the reach: under the 7.4 cm a side grasp closes over
+#: [m] back-row object heights on the lower level: a horizontal side grasp needs its grasp
+#: point >= 7 cm above the table (the wrist hangs below the hand), on pads 1.1 cm below the
+#: top; lower objects have no grasp under the middle board (docs/grasps.md)
+LOWER_BACK_HEIGHT = (0.085, 0.10)
+#: [m] back-row centre to the back wall's inside, per level. Upper: link 7 clears the wall
+#: over a top grasp from 5.5 cm. Lower: the forearm (link 5) clears the middle board's front
+#: edge on a side grasp up to 8 cm from the wall. Each range leaves 1.5-2 cm to spare.
+BACK_GAP = {0: (0.085, 0.095), 1: (0.075, 0.085)}
 SHELF_TRAY = ObjectSpec(
     name="tray", size=(0.12, 0.12, 0.015), pos=(0.40, 0.43, 0.0075), movable=False, role="tray"
 )
@@ -115,18 +124,18 @@ def _column(rng, layout: _Layout, level: int, y: float, index: int, role: str):
     floor = _floor(level)
     for _ in range(20):
         edge = float(rng.uniform(*HIDDEN_SIZE))
-        # the hand (6.3 cm thick across its fingers) must fit between the cube and the back wall
-        xb = INNER_X[1] - float(rng.uniform(0.055, 0.065))
+        tall = float(rng.uniform(*LOWER_BACK_HEIGHT)) if level == 0 else edge
+        xb = INNER_X[1] - float(rng.uniform(*BACK_GAP[level]))
         yb = y + float(rng.uniform(-0.01, 0.01))
         cube = ObjectSpec(
             f"hid{index}",
-            (edge, edge, edge),
-            (xb, yb, floor + edge / 2),
+            (edge, edge, tall),
+            (xb, yb, floor + tall / 2),
             role=role,
             hidden=True,
         )
         depth = float(rng.uniform(0.045, 0.06))
-        width = float(rng.uniform(0.06, 0.075))
+        width = float(rng.uniform(*FRONT_WIDTH))
         height = float(rng.uniform(*FRONT_HEIGHT[level]))
         xf = xb - edge / 2 - float(rng.uniform(0.012, 0.025)) - depth / 2
         # on the camera's sightline to the cube, so the box covers it
