@@ -162,7 +162,12 @@ def test_shelf_fixtures_are_known_cast_shadows_and_hold_placements():
     assert any(b.kind == "free_space" for b in on_board)
     assert any(b.kind == "shadow" for b in on_board)  # a hidden cube may rest up there
     on_table = [b for b in part.boxels if b.id in surface and b.lo[2] == 0.0]
-    assert on_table and len(surface) == len(on_board) + len(on_table)
+    # the walls' tops are surfaces too (2 cm wide: nothing fits there)
+    on_walls = [
+        b for b in part.boxels if b.id in surface and b.lo[2] == pytest.approx(shelf.WALL_HEIGHT)
+    ]
+    assert [b.box.size[0] for b in on_walls] == [pytest.approx(shelf.WALL)]
+    assert on_table and len(surface) == len(on_board) + len(on_table) + len(on_walls)
 
 
 def test_surface_ids_unchanged_without_fixtures():
