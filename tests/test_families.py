@@ -12,7 +12,10 @@ from boxels.partition import build_partition
 from boxels.settings import DEFAULT_AUTO_LEAF, auto_leaf
 from planning.agent.model import WorldModel
 from planning.belief import Belief
-from planning.motion.grasps import FINGER_OPENING
+from planning.motion.collision import CollisionWorld
+from planning.motion.grasps import FINGER_OPENING, sample_grasps
+from planning.motion.ik import ArmIK
+from planning.motion.kinematics import compute_kin, descent, way_out
 from sim.scenes import (
     FAMILIES,
     REACH_RADIUS,
@@ -168,6 +171,49 @@ def test_shelf_fixtures_are_known_cast_shadows_and_hold_placements():
     ]
     assert [b.box.size[0] for b in on_walls] == [pytest.approx(shelf.WALL)]
     assert on_table and len(surface) == len(on_board) + len(on_table) + len(on_walls)
+
+
+def _way_clear(ik, world, obj, grasp) -> bool:
+    """A kinematic solution of ``grasp`` whose way in and out clear the table and the fixtures."""
+    for sol in compute_kin(ik, obj, grasp):
+        down = descent(ik, sol)
+        if not down.ok:
+            continue
+        out = way_out(ik, sol, down.waypoints[-1])
+        path = down.waypoints if out is None else np.vstack([down.waypoints, out])
+        with world.context(exclude=[obj.name]), world.margin(0.0):
+            if all(world.check(q) for q in path):
+                return True
+    return False
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_shelf_scenes_are_solvable_by_construction(seed):
+    """All six columns filled: each object has a grasp the arm can take with only the fixtures
+    around (lower level: side grasps only; upper: top grasps), and the camera's view of the
+    shadow each back-row object is in is blocked by its front box alone, not by a fixture."""
+    scene = generate_scene("holding", 6, seed, family="shelf")
+    fixtures = [o for o in scene.objects if o.role == "fixture"]
+    ik = ArmIK()
+    floor = shelf.LOWER_CLEAR + shelf.BOARD
+    for obj in (o for o in scene.objects if o.role != "fixture"):
+        world = CollisionWorld([*fixtures, obj], table_height=0.0)
+        grasps = list(sample_grasps(obj, fixtures))
+        upper = obj.pos[2] > floor
+        assert {g.kind for g in grasps} == ({"top"} if upper else {"side"}), obj.name
+        assert any(_way_clear(ik, world, obj, g) for g in grasps[:4]), obj.name
+    model = WorldModel(scene)
+    model.update([o for o in scene.objects if o.role == "occluder"])
+    model.refresh()
+    for cube in (o for o in scene.objects if o.hidden):
+        inside = [
+            b
+            for b in model.partition.boxels
+            if b.kind == "shadow"
+            and np.all(np.asarray(b.lo) <= np.asarray(cube.pos))
+            and np.all(np.asarray(cube.pos) <= np.asarray(b.hi))
+        ]
+        assert len(inside) == 1 and inside[0].occluders == (f"occ{cube.name[3:]}",), cube.name
 
 
 def test_surface_ids_unchanged_without_fixtures():
