@@ -12,17 +12,26 @@ through the open front. The upper level is open above (``TOP_BOARD`` adds a
 roof at the walls' height, which makes both levels need side grasps).
 
 Each level has ``len(COLUMNS)`` columns, far enough apart for the 20 cm
-hand between them; a column holds a back-row cube of 4-5.6 cm near the back
-wall and, in front of it on the camera's line of sight, a front-row box tall
-enough to hide it. The ``difficulty`` back-row cubes are spread over the
-columns of both levels at random (seeded); one is the target. Every
-back-row cube is verified hidden (every camera ray to each corner blocked,
-the fixtures included), every front-row box is detected, and with the
-front-row box of its column taken away the camera sees at least
-``SOLVABLE_CORNERS`` corners of the cube (the fixtures do not hide it).
-find-and-tray-stack adds a tray and a visible cube on the table beside the
-shelf. Objects moved aside go on the table or on free spots of the upper
-level: the planner takes the top faces of fixed objects as surfaces.
+hand between them; a column holds a back-row object near the back wall
+(upper level: a cube of 4-5.6 cm; lower level: a box of that footprint,
+``LOWER_BACK_HEIGHT`` tall) and, in front of it on the camera's line of
+sight, a front-row box tall enough to hide it. The ``difficulty`` back-row
+objects are spread over the columns of both levels at random (seeded); one
+is the target. Every back-row object is verified hidden (every camera ray
+to each corner blocked, the fixtures included), every front-row box is
+detected, and with the front-row box of its column taken away the camera
+sees at least ``SOLVABLE_CORNERS`` corners of the object (the fixtures do
+not hide it). The sizes make every scene solvable by construction (checked
+by ``tests/test_families.py``): every object has a grasp the arm can take
+with only the fixtures around it (lower level: a horizontal side grasp high
+enough for the wrist to clear the table, deep enough in the shelf for the
+forearm to clear the board; upper level: a top grasp whose link 7 clears
+the back wall), and the view of the shadow each back-row object is in is
+blocked by its front box alone (the lower level's sightlines pass under the
+board's front edge). find-and-tray-stack adds a tray and a visible cube on
+the table beside the shelf. Objects moved aside go on the table or on free
+spots of the upper level: the planner takes the top faces of fixed objects
+as surfaces.
 """
 
 from __future__ import annotations
@@ -47,6 +56,9 @@ __all__ = [
     "DIFFICULTIES",
     "COLUMNS",
     "LOWER_CLEAR",
+    "LOWER_BACK_HEIGHT",
+    "BACK_GAP",
+    "FRONT_WIDTH",
     "TOP_BOARD",
     "SOLVABLE_CORNERS",
     "SHELF_TRAY",
@@ -54,6 +66,7 @@ __all__ = [
     "build_shelf",
 ]
 
+#: 0.56 m high: its octree's 14 cm table-level layers hold the front boxes (<= 13.5 cm tall)
 SHELF_WORKSPACE = Workspace((0.25, -0.52, 0.0), (0.72, 0.52, 0.56))
 #: Behind and above the robot base, looking into the shelf's open side.
 SHELF_CAMERA = CameraSpec(
@@ -65,7 +78,10 @@ INNER_X = (0.48, 0.70)  # [m] the shelf's inside, open side to back wall
 INNER_Y = 0.33  # [m] half the inside width
 WALL = 0.02  # [m] wall thickness
 BOARD = 0.015  # [m] board thickness
-LOWER_CLEAR = 0.265  # [m] headroom of the lower level (table to middle board)
+#: [m] headroom of the lower level (table to middle board): the sightlines to the shadow
+#: behind each lower front box pass under the board's front edge, and the upper floor
+#: (0.28 m) is a boundary of the workspace's octree (0.56 m halved)
+LOWER_CLEAR = 0.265
 WALL_HEIGHT = 0.40  # [m] the walls' (and a roof's underside) height
 #: A roof over the upper level. Off by default: the planner's top grasps keep the arm in a
 #: vertical column above the object, so under a roof every level would need side grasps.
