@@ -202,3 +202,45 @@ def test_a_target_under_a_board_is_offered_reachable_side_grasps_only():
     assert first.approach == pytest.approx((1.0, 0.0, 0.0)), "horizontal: the box is 8 cm tall"
     assert grasp_clear(ps, "target", first, ps.initial_state())
     assert grasp_blocking_facts(ps, ps.initial_state()) == set()  # the board is not movable
+
+
+def _shelf_scene_planning(scene, roles=("occluder", "hidden", "target")):
+    from planning.agent.model import WorldModel
+
+    model = WorldModel(scene)
+    model.update([o for o in scene.objects if o.role in roles])
+    model.refresh()
+    ps = PlanningScene(model.belief)
+    return ps, {s.name: s for s in thesis_streams(ps, set())}
+
+
+def test_compute_kin_keeps_link7_off_a_shelf_wall():
+    """A top pick of a cube 3 cm from the back wall: the fingers meet the wall on the way down
+    (the approach pose above is clear), so compute-kin yields nothing; at the generator's
+    7.5-8.5 cm it yields configurations."""
+    scene = generate_scene("holding", 4, 0, family="shelf")
+    cube = scene.object("hid3")  # on the upper level, open above
+    assert cube.pos[2] > 0.28
+    yields = {}
+    for gap in (0.03, 0.70 - cube.pos[0]):
+        moved = cube.moved((0.70 - gap, cube.pos[1], cube.pos[2]))
+        ps, streams = _shelf_scene_planning(
+            scene.with_objects([moved if o.name == "hid3" else o for o in scene.objects])
+        )
+        grasp = next(g for (g,) in streams["sample-grasp"].sampler.samples(("hid3",)))
+        assert grasp.kind == "top"
+        kin = streams["compute-kin"].sampler
+        out = list(kin.samples(("hid3", ps.belief.location("hid3"), grasp)))
+        yields[gap] = sum(v is not None for v in out)
+    assert list(yields.values())[0] == 0 and list(yields.values())[1] > 0
+
+
+def test_a_hidden_object_gets_a_side_grasp_second():
+    """Where it hides is unknown: under a shelf board only a side grasp takes it."""
+    scene = generate_scene("holding", 4, 2, family="shelf")
+    target = scene.goal["target"]
+    ps, streams = _shelf_scene_planning(scene, roles=("occluder",))
+    assert not ps.belief.objects[target].pose_known
+    grasps = [g for (g,) in streams["sample-grasp"].sampler.samples((target,))]
+    assert [g.kind for g in grasps[:3]] == ["top", "side", "top"]
+    assert [g.rank for g in grasps] == list(range(len(grasps)))

@@ -24,8 +24,8 @@ sees at least ``SOLVABLE_CORNERS`` corners of the object (the fixtures do
 not hide it). The sizes make every scene solvable by construction (checked
 by ``tests/test_families.py``): every object has a grasp the arm can take
 with only the fixtures around it (lower level: a horizontal side grasp high
-enough for the wrist to clear the table, deep enough in the shelf for the
-forearm to clear the board; upper level: a top grasp whose link 7 clears
+enough for the wrist to clear the table, far enough from the back wall for the
+forearm to clear the board; upper level: a top grasp whose hand clears
 the back wall), and the view of the shadow each back-row object is in is
 blocked by its front box alone (the lower level's sightlines pass under the
 board's front edge). find-and-tray-stack adds a tray and a visible cube on
@@ -93,9 +93,10 @@ FRONT_WIDTH = (0.06, 0.07)  # [m] across the reach: under the 7.4 cm a side gras
 #: point >= 7 cm above the table (the wrist hangs below the hand), on pads 1.1 cm below the
 #: top; lower objects have no grasp under the middle board (docs/grasps.md)
 LOWER_BACK_HEIGHT = (0.085, 0.10)
-#: [m] back-row centre to the back wall's inside, per level. Upper: link 7 clears the wall
-#: over a top grasp from 5.5 cm. Lower: the forearm (link 5) clears the middle board's front
-#: edge on a side grasp up to 8 cm from the wall. Each range leaves 1.5-2 cm to spare.
+#: [m] back-row centre to the back wall's inside, per level. Upper: a top grasp's fingers
+#: clear the wall from 3.5 cm (link 7 passes over the 40 cm wall; with the board at 18 cm it
+#: met the wall below 5.5 cm). Lower: the forearm (link 5) clears the middle board's front
+#: edge on a side grasp from 8 cm. Each range leaves at least 0.5 cm to spare.
 BACK_GAP = {0: (0.085, 0.095), 1: (0.075, 0.085)}
 SHELF_TRAY = ObjectSpec(
     name="tray", size=(0.12, 0.12, 0.015), pos=(0.40, 0.43, 0.0075), movable=False, role="tray"
