@@ -363,7 +363,9 @@ class KinSampler(ContextFreeSampler):
                 specs += _nearer_assumption(spec, r)
         for spec in specs:
             for sol in compute_kin(self.scene.ik, spec, grasp, box):
-                if hidden or (grasp.is_top and not _near_fixed(self.scene, sol)):
+                if not _clear_of_fixed(self.scene, sol):
+                    yield None  # no motion can end here: a wall or board is in the way
+                elif hidden or (grasp.is_top and not _near_fixed(self.scene, sol)):
                     yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
                 elif not _ways_solve(self.scene, sol):
                     yield None  # this branch cannot follow the grasp's way in or out
@@ -412,6 +414,19 @@ def _near_fixed(scene: PlanningScene, sol) -> bool:
         if abs(x - spec.pos[0]) <= half[0] and abs(y - spec.pos[1]) <= half[1]:
             return True
     return False
+
+
+def _clear_of_fixed(scene: PlanningScene, sol) -> bool:
+    """Whether the configuration (holding the object at a place) clears the fixed objects,
+    at the world's margin, as a motion to it must: they never move, so this is final."""
+    fixed = set(_fixed_objects(scene))
+    if not fixed:
+        return True
+    world = scene.world
+    held = sol.attachment if sol.kind != "pick" else None
+    movable = sorted(n for n in world.objects if n not in fixed)
+    with world.context(attachment=held, exclude=movable):
+        return world.check(sol.q)
 
 
 def _ways_solve(scene: PlanningScene, sol) -> bool:
