@@ -187,20 +187,21 @@ def _way_clear(ik, world, obj, grasp) -> bool:
     return False
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_shelf_scenes_are_solvable_by_construction(seed):
+@pytest.mark.parametrize(("goal", "seed"), [("holding", 0), ("find-and-tray-stack", 1)])
+def test_shelf_scenes_are_solvable_by_construction(goal, seed):
     """All six columns filled: each object has a grasp the arm can take with only the fixtures
-    around (lower level: side grasps only; upper: top grasps), and the camera's view of the
-    shadow each back-row object is in is blocked by its front box alone, not by a fixture."""
-    scene = generate_scene("holding", 6, seed, family="shelf")
-    fixtures = [o for o in scene.objects if o.role == "fixture"]
+    around (lower level: side grasps only; upper level and the table beside the shelf: top
+    grasps), and the camera's view of the shadow each back-row object is in is blocked by its
+    front box alone, not by a fixture."""
+    scene = generate_scene(goal, 6, seed, family="shelf")
+    fixtures = [o for o in scene.objects if o.role in ("fixture", "tray")]
     ik = ArmIK()
     floor = shelf.LOWER_CLEAR + shelf.BOARD
-    for obj in (o for o in scene.objects if o.role != "fixture"):
+    for obj in (o for o in scene.objects if o.role not in ("fixture", "tray")):
         world = CollisionWorld([*fixtures, obj], table_height=0.0)
         grasps = list(sample_grasps(obj, fixtures))
-        upper = obj.pos[2] > floor
-        assert {g.kind for g in grasps} == ({"top"} if upper else {"side"}), obj.name
+        top = obj.pos[2] > floor or obj.role == "visible"
+        assert {g.kind for g in grasps} == ({"top"} if top else {"side"}), obj.name
         assert any(_way_clear(ik, world, obj, g) for g in grasps[:4]), obj.name
     model = WorldModel(scene)
     model.update([o for o in scene.objects if o.role == "occluder"])

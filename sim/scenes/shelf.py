@@ -62,6 +62,7 @@ __all__ = [
     "TOP_BOARD",
     "SOLVABLE_CORNERS",
     "SHELF_TRAY",
+    "TABLE_SIDE_X",
     "shelf_fixtures",
     "build_shelf",
 ]
@@ -98,8 +99,11 @@ LOWER_BACK_HEIGHT = (0.085, 0.10)
 #: met the wall below 5.5 cm). Lower: the forearm (link 5) clears the middle board's front
 #: edge on a side grasp from 8 cm. Each range leaves at least 0.5 cm to spare.
 BACK_GAP = {0: (0.085, 0.095), 1: (0.075, 0.085)}
+#: [m] the visible cube's and the tray's x range: farther out, the forearm reaching down to
+#: the table beside the shelf meets its side wall and middle board
+TABLE_SIDE_X = (0.30, 0.38)
 SHELF_TRAY = ObjectSpec(
-    name="tray", size=(0.12, 0.12, 0.015), pos=(0.40, 0.43, 0.0075), movable=False, role="tray"
+    name="tray", size=(0.12, 0.12, 0.015), pos=(0.36, 0.43, 0.0075), movable=False, role="tray"
 )
 _MAX_ATTEMPTS = 200
 
@@ -180,7 +184,7 @@ def _column(rng, layout: _Layout, level: int, y: float, index: int, role: str):
 def _visible_cube(rng, layout: _Layout) -> ObjectSpec | None:
     for _ in range(60):
         edge = float(rng.uniform(*HIDDEN_SIZE))
-        x = float(rng.uniform(0.30, 0.50))
+        x = float(rng.uniform(*TABLE_SIDE_X))
         y = float(rng.uniform(0.39, 0.48)) * (1 if rng.random() < 0.5 else -1)
         cube = ObjectSpec(
             "vis0", (edge, edge, edge), (x, y, TABLE_HEIGHT + edge / 2), role="visible"
