@@ -355,7 +355,7 @@ class KinSampler(ContextFreeSampler):
         box = None if r is None else (r.lo, r.hi)
         specs = [spec]
         # a hidden object's pick is a placeholder (its size is assumed; the plan is made
-        # again once a sense has seen it), so only its approach configuration must be free
+        # again once a sense has seen it): its configurations are not checked here
         hidden = kind == "pick" and not self.scene.belief.objects[obj].pose_known
         if kind == "pick":
             box = None  # the object where it is (or is assumed)
@@ -363,10 +363,10 @@ class KinSampler(ContextFreeSampler):
                 specs += _nearer_assumption(spec, r)
         for spec in specs:
             for sol in compute_kin(self.scene.ik, spec, grasp, box):
-                if not _clear_of_fixed(self.scene, sol):
-                    yield None  # no motion can end here: a wall or board is in the way
-                elif hidden or (grasp.is_top and not _near_fixed(self.scene, sol)):
+                if hidden or (grasp.is_top and not _near_fixed(self.scene, sol)):
                     yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
+                elif not _clear_of_fixed(self.scene, sol):
+                    yield None  # no motion can end here: a wall or board is in the way
                 elif not _ways_solve(self.scene, sol):
                     yield None  # this branch cannot follow the grasp's way in or out
                 else:
