@@ -274,7 +274,8 @@ def grasp_blocking_facts(scene: PlanningScene, state: PlanState) -> set[tuple[st
     """``grasp_blocked_by(o, b, x, c)`` for objects unmoved in their object boxels.
 
     True when ``x`` alone, where it stands, is in the open fingers of every
-    grasp of ``o`` (``o`` has grasps without it). Both boxels are object
+    grasp of ``o`` (``o`` has grasps without it); the fixed objects (a
+    shelf's walls and boards), which never move, count as standing there too. Both boxels are object
     boxels, where no ``place`` can put anything, so ``obj_at_boxel(x, c)``
     means ``x`` is still at this pose: the fact is exact, not a guess.
     """
@@ -286,6 +287,7 @@ def grasp_blocking_facts(scene: PlanningScene, state: PlanState) -> set[tuple[st
         if belief.objects[name].pose_known and cell is not None and kinds.get(cell) == "object":
             placed[name] = (cell, scene.spec_in(name, state))
     out: set[tuple[str, ...]] = set()
+    fixed = set(_fixed_objects(scene))
     for o, (cell_o, spec_o) in placed.items():
         if not belief.objects[o].movable:
             continue
@@ -294,10 +296,15 @@ def grasp_blocking_facts(scene: PlanningScene, state: PlanState) -> set[tuple[st
             for x, (cell_x, spec_x) in placed.items()
             if x != o and _gap(spec_o, spec_x) < _FINGER_REACH_M
         ]
-        if not near or not _has_usable_grasp(scene, spec_o, []):
+        # the fixed objects (a shelf's walls) block grasps for good: x blocks o when x and
+        # they together leave no grasp (a wall takes the grasps closing towards it, x the rest)
+        walls = [scene.specs[n] for n in fixed]
+        if not near or not _has_usable_grasp(scene, spec_o, walls):
             continue
         for x, cell_x, spec_x in near:
-            if not _has_usable_grasp(scene, spec_o, [spec_x]):
+            if x in fixed:
+                continue
+            if not _has_usable_grasp(scene, spec_o, [*walls, spec_x]):
                 out.add(("grasp_blocked_by", o, cell_o, x, cell_x))
     return out
 
@@ -457,6 +464,12 @@ def _ways_solve(scene: PlanningScene, sol) -> bool:
     with world.context(exclude=movable), world.margin(0.0):
         if not all(world.check(q) for q in path):
             return False
+    if fixed:
+        # the arm tracks its path to a few mm: keep the world's margin to walls and boards
+        with world.context(exclude=movable):
+            for q in path:
+                if not world.check(q) and any(p[1] != "table" for p in world.colliding_pairs(q)):
+                    return False
     if sol.kind == "pick" or sol.attachment is None:
         return True
     with world.context(attachment=sol.attachment, exclude=movable), world.margin(0.0):
