@@ -223,8 +223,8 @@ class GraspSampler(ContextFreeSampler):
             ]
         known = self.scene.belief.objects[obj].pose_known
         clear = list(sample_grasps(spec, others))
-        if not known:
-            clear = _with_side_grasps(spec, clear)
+        if not known and _fixed_objects(self.scene):
+            clear = _with_side_grasps(spec, clear)  # a board may be over where it hides
         for grasp in clear:
             if self._reachable(spec, grasp, known):
                 yield (grasp,)
@@ -366,7 +366,7 @@ class KinSampler(ContextFreeSampler):
         hidden = kind == "pick" and not self.scene.belief.objects[obj].pose_known
         if kind == "pick":
             box = None  # the object where it is (or is assumed)
-            if hidden and r is not None:
+            if hidden and r is not None and _fixed_objects(self.scene):
                 specs += _nearer_assumption(spec, r)
         for spec in specs:
             for sol in compute_kin(self.scene.ik, spec, grasp, box):
