@@ -12,17 +12,26 @@ through the open front. The upper level is open above (``TOP_BOARD`` adds a
 roof at the walls' height, which makes both levels need side grasps).
 
 Each level has ``len(COLUMNS)`` columns, far enough apart for the 20 cm
-hand between them; a column holds a back-row cube of 4-5.6 cm near the back
-wall and, in front of it on the camera's line of sight, a front-row box tall
-enough to hide it. The ``difficulty`` back-row cubes are spread over the
-columns of both levels at random (seeded); one is the target. Every
-back-row cube is verified hidden (every camera ray to each corner blocked,
-the fixtures included), every front-row box is detected, and with the
-front-row box of its column taken away the camera sees at least
-``SOLVABLE_CORNERS`` corners of the cube (the fixtures do not hide it).
-find-and-tray-stack adds a tray and a visible cube on the table beside the
-shelf. Objects moved aside go on the table or on free spots of the upper
-level: the planner takes the top faces of fixed objects as surfaces.
+hand between them; a column holds a back-row object near the back wall
+(upper level: a cube of 4-5.6 cm; lower level: a box of that footprint,
+``LOWER_BACK_HEIGHT`` tall) and, in front of it on the camera's line of
+sight, a front-row box tall enough to hide it. The ``difficulty`` back-row
+objects are spread over the columns of both levels at random (seeded); one
+is the target. Every back-row object is verified hidden (every camera ray
+to each corner blocked, the fixtures included), every front-row box is
+detected, and with the front-row box of its column taken away the camera
+sees at least ``SOLVABLE_CORNERS`` corners of the object (the fixtures do
+not hide it). The sizes make every scene solvable by construction (checked
+by ``tests/test_families.py``): every object has a grasp the arm can take
+with only the fixtures around it (lower level: a horizontal side grasp high
+enough for the wrist to clear the table, far enough from the back wall for the
+forearm to clear the board; upper level: a top grasp whose hand clears
+the back wall), and the view of the shadow each back-row object is in is
+blocked by its front box alone (the lower level's sightlines pass under the
+board's front edge). find-and-tray-stack adds a tray and a visible cube on
+the table beside the shelf. Objects moved aside go on the table or on free
+spots of the upper level: the planner takes the top faces of fixed objects
+as surfaces.
 """
 
 from __future__ import annotations
@@ -47,14 +56,19 @@ __all__ = [
     "DIFFICULTIES",
     "COLUMNS",
     "LOWER_CLEAR",
+    "LOWER_BACK_HEIGHT",
+    "BACK_GAP",
+    "FRONT_WIDTH",
     "TOP_BOARD",
     "SOLVABLE_CORNERS",
     "SHELF_TRAY",
+    "TABLE_SIDE_X",
     "shelf_fixtures",
     "build_shelf",
 ]
 
-SHELF_WORKSPACE = Workspace((0.25, -0.52, 0.0), (0.72, 0.52, 0.45))
+#: 0.56 m high: its octree's 14 cm table-level layers hold the front boxes (<= 13.5 cm tall)
+SHELF_WORKSPACE = Workspace((0.25, -0.52, 0.0), (0.72, 0.52, 0.56))
 #: Behind and above the robot base, looking into the shelf's open side.
 SHELF_CAMERA = CameraSpec(
     "shelf", (-0.30, 0.0, 0.62), (0.60, 0.0, 0.15), fovy=60.0, width=320, height=240
@@ -65,15 +79,31 @@ INNER_X = (0.48, 0.70)  # [m] the shelf's inside, open side to back wall
 INNER_Y = 0.33  # [m] half the inside width
 WALL = 0.02  # [m] wall thickness
 BOARD = 0.015  # [m] board thickness
-LOWER_CLEAR = 0.18  # [m] headroom of the lower level (table to middle board)
+#: [m] headroom of the lower level (table to middle board): the sightlines to the shadow
+#: behind each lower front box pass under the board's front edge, and the upper floor
+#: (0.28 m) is a boundary of the workspace's octree (0.56 m halved)
+LOWER_CLEAR = 0.265
 WALL_HEIGHT = 0.40  # [m] the walls' (and a roof's underside) height
 #: A roof over the upper level. Off by default: the planner's top grasps keep the arm in a
 #: vertical column above the object, so under a roof every level would need side grasps.
 TOP_BOARD = False
 SOLVABLE_CORNERS = 4
-FRONT_HEIGHT = {0: (0.11, 0.14), 1: (0.10, 0.13)}  # [m] front-row box heights per level
+FRONT_HEIGHT = {0: (0.115, 0.135), 1: (0.10, 0.12)}  # [m] front-row box heights per level
+FRONT_WIDTH = (0.06, 0.07)  # [m] across the reach: under the 7.4 cm a side grasp closes over
+#: [m] back-row object heights on the lower level: a horizontal side grasp needs its grasp
+#: point >= 7 cm above the table (the wrist hangs below the hand), on pads 1.1 cm below the
+#: top; lower objects have no grasp under the middle board (docs/grasps.md)
+LOWER_BACK_HEIGHT = (0.085, 0.10)
+#: [m] back-row centre to the back wall's inside, per level. Upper: a top grasp's fingers
+#: clear the wall from 3.5 cm (link 7 passes over the 40 cm wall; with the board at 18 cm it
+#: met the wall below 5.5 cm). Lower: the forearm (link 5) clears the middle board's front
+#: edge on a side grasp from 8 cm. Each range leaves at least 0.5 cm to spare.
+BACK_GAP = {0: (0.085, 0.095), 1: (0.075, 0.085)}
+#: [m] the visible cube's and the tray's x range: farther out, the forearm reaching down to
+#: the table beside the shelf meets its side wall and middle board
+TABLE_SIDE_X = (0.30, 0.38)
 SHELF_TRAY = ObjectSpec(
-    name="tray", size=(0.12, 0.12, 0.015), pos=(0.40, 0.43, 0.0075), movable=False, role="tray"
+    name="tray", size=(0.12, 0.12, 0.015), pos=(0.36, 0.43, 0.0075), movable=False, role="tray"
 )
 _MAX_ATTEMPTS = 200
 
@@ -115,18 +145,18 @@ def _column(rng, layout: _Layout, level: int, y: float, index: int, role: str):
     floor = _floor(level)
     for _ in range(20):
         edge = float(rng.uniform(*HIDDEN_SIZE))
-        # the hand (6.3 cm thick across its fingers) must fit between the cube and the back wall
-        xb = INNER_X[1] - float(rng.uniform(0.055, 0.065))
+        tall = float(rng.uniform(*LOWER_BACK_HEIGHT)) if level == 0 else edge
+        xb = INNER_X[1] - float(rng.uniform(*BACK_GAP[level]))
         yb = y + float(rng.uniform(-0.01, 0.01))
         cube = ObjectSpec(
             f"hid{index}",
-            (edge, edge, edge),
-            (xb, yb, floor + edge / 2),
+            (edge, edge, tall),
+            (xb, yb, floor + tall / 2),
             role=role,
             hidden=True,
         )
         depth = float(rng.uniform(0.045, 0.06))
-        width = float(rng.uniform(0.06, 0.075))
+        width = float(rng.uniform(*FRONT_WIDTH))
         height = float(rng.uniform(*FRONT_HEIGHT[level]))
         xf = xb - edge / 2 - float(rng.uniform(0.012, 0.025)) - depth / 2
         # on the camera's sightline to the cube, so the box covers it
@@ -154,7 +184,7 @@ def _column(rng, layout: _Layout, level: int, y: float, index: int, role: str):
 def _visible_cube(rng, layout: _Layout) -> ObjectSpec | None:
     for _ in range(60):
         edge = float(rng.uniform(*HIDDEN_SIZE))
-        x = float(rng.uniform(0.30, 0.50))
+        x = float(rng.uniform(*TABLE_SIDE_X))
         y = float(rng.uniform(0.39, 0.48)) * (1 if rng.random() < 0.5 else -1)
         cube = ObjectSpec(
             "vis0", (edge, edge, edge), (x, y, TABLE_HEIGHT + edge / 2), role="visible"
