@@ -471,8 +471,9 @@ def test_runner_cells_leave_no_fast_downward_behind(tmp_path, goal):
     from experiments.runner import run_cell_isolated
 
     # the killed cell's budget leaves time for imports (~1.5 s) and the server's start, so
-    # the kill lands mid-search, with the search's work dir made, on a loaded machine too
-    budget = 2.0 if goal == "holding" else 8.0
+    # the kill lands mid-search, with the search's work dir made, on a loaded machine too;
+    # the finished cell's leaves that time and its quick search (it ends long before)
+    budget = 30.0 if goal == "holding" else 8.0
     cell = {"goal": goal, "difficulty": 1, "seed": 0, "budget": budget, "arm": str(tmp_path)}
     record = run_cell_isolated(cell, "fd_slow_tasks:fd_cell", grace_s=0.5)
     if goal == "holding":

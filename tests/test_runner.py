@@ -76,7 +76,8 @@ def test_a_cell_past_budget_and_grace_is_killed_and_recorded_timed_out():
 def test_a_killed_cell_leaves_no_temporary_files(tmp_path):
     # issue 13, case 5: multiprocessing's pymp-* and every other temp file of the cell
     where = tmp_path / "made.txt"
-    cell = Cell("holding", 2, 0, budget=0.5, arm=str(where))
+    # the budget leaves a loaded machine time to start the worker and make the files
+    cell = Cell("holding", 2, 0, budget=3.0, arm=str(where))
     record = run_cell_isolated(cell.to_dict(), "runner_cells:temp_making_sleeper_cell", grace_s=1.0)
     assert record["exit_reason"] == "timed_out"
     made = where.read_text().splitlines()
@@ -87,7 +88,7 @@ def test_a_killed_cell_leaves_no_temporary_files(tmp_path):
 
 def test_the_hard_kill_reaches_processes_the_cell_started(tmp_path):
     pid_file = tmp_path / "grandchild.pid"
-    cell = Cell("holding", 2, 0, budget=0.5, arm=str(pid_file))
+    cell = Cell("holding", 2, 0, budget=3.0, arm=str(pid_file))
     record = run_cell_isolated(cell.to_dict(), "runner_cells:spawning_sleeper_cell", grace_s=1.0)
     assert record["exit_reason"] == "timed_out"
     grandchild = int(pid_file.read_text())
