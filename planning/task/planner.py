@@ -115,7 +115,14 @@ class TaskPlanner:
     def close(self) -> None:
         self.fd.close()
 
-    def lazy_solver(self, domain, base, belief, goal: GoalSpec, q) -> LazySolver:
+    def lazy_config(self, max_effort: int | None = None, give_up_when_stuck: bool = False) -> LazyConfig:
+        """The stream algorithm's settings: this planner's, with a call's overrides."""
+        effort = self.config.max_effort if max_effort is None else max_effort
+        return LazyConfig(self.config.eager, effort, give_up_when_stuck=give_up_when_stuck)
+
+    def lazy_solver(
+        self, domain, base, belief, goal: GoalSpec, q, config: LazyConfig | None = None
+    ) -> LazySolver:
         """The lazy search over ``base`` (copied) as :meth:`solve` builds it for each domain."""
         if self._ik is None:
             self._ik = ArmIK(
@@ -128,13 +135,13 @@ class TaskPlanner:
         streams = thesis_streams(scene, set(goal.on), domain.protect_unknown_views)
         if self.config.hand_camera:
             streams += view_streams(scene)
-        config = LazyConfig(self.config.eager, self.config.max_effort)
+        config = self.lazy_config() if config is None else config
         return LazySolver(
             domain, base.copy(), streams, scene.initial_state(), q, self.fd, config, scene
         )
 
-    def _solve_once(self, domain, base, belief, goal, q, deadline) -> PlanResult:
-        return self.lazy_solver(domain, base, belief, goal, q).solve(deadline)
+    def _solve_once(self, domain, base, belief, goal, q, deadline, config=None) -> PlanResult:
+        return self.lazy_solver(domain, base, belief, goal, q, config).solve(deadline)
 
     def __enter__(self) -> TaskPlanner:
         return self
@@ -149,6 +156,9 @@ class TaskPlanner:
         robot_q: Any,
         goal_spec: GoalSpec | dict,
         deadline: float | None = None,
+        *,
+        max_effort: int | None = None,
+        give_up_when_stuck: bool = False,
     ) -> PlanResult:
         """Plan from ``belief`` (over ``partition``) and the robot at ``robot_q`` for ``goal_spec``.
 
@@ -159,6 +169,10 @@ class TaskPlanner:
             robot_q: arm configuration (7,) [rad].
             goal_spec: :class:`GoalSpec` or the scene's goal dict.
             deadline: absolute ``time.monotonic()`` [s]; default now + budget_s.
+            max_effort: this call's highest effort level (default the config's).
+            give_up_when_stuck: end with ``NO_PLAN`` once a Fast Downward call
+                at the highest effort runs long (``LazyConfig.give_up_when_stuck``);
+                for callers with another, cheaper problem to try next.
 
         Returns:
             :class:`PlanResult`; never raises for planning outcomes.
@@ -174,7 +188,8 @@ class TaskPlanner:
         if q.shape != (7,) or not np.all(np.isfinite(q)):
             raise PlanningError(f"robot_q must be 7 finite joint angles [rad], got {robot_q!r}")
         base = task_facts(belief, goal)
-        result = self._solve_once(self.domain, base, belief, goal, q, deadline)
+        lazy = self.lazy_config(max_effort, give_up_when_stuck)  # raises on a bad max_effort
+        result = self._solve_once(self.domain, base, belief, goal, q, deadline, lazy)
         if result.status is PlanStatus.NO_PLAN and self.config.protect_unknown_views:
             # Every cell an occluder could go to blocks some unknown shadow: allow it,
             # the shadow stays unknown (never declared empty) and can be cleared later.
@@ -185,7 +200,7 @@ class TaskPlanner:
                     fixed_camera=self.config.fixed_camera,
                     hand_camera=self.config.hand_camera,
                 )
-            relaxed = self._solve_once(self._relaxed, base, belief, goal, q, deadline)
+            relaxed = self._solve_once(self._relaxed, base, belief, goal, q, deadline, lazy)
             relaxed.planner_calls += result.planner_calls
             relaxed.init_facts = result.init_facts + relaxed.init_facts
             relaxed.fd_time_s += result.fd_time_s

@@ -67,6 +67,9 @@ class LazyConfig:
             may take this many times the first call before the level is
             raised instead (proving "no plan" can take far longer than finding one).
         min_call_timeout_s: floor of that limit [s].
+        give_up_when_stuck: the limit above holds at the highest effort too, and
+            a call that runs past it ends the search with ``NO_PLAN`` (for
+            callers with a cheaper problem to try next, such as focused calls).
     """
 
     eager: bool = False
@@ -74,6 +77,7 @@ class LazyConfig:
     fd: FDConfig = FDConfig()
     call_timeout_factor: float = 2.0
     min_call_timeout_s: float = 0.75
+    give_up_when_stuck: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_effort, int) or self.max_effort < 0:
@@ -514,7 +518,8 @@ class LazySolver:
                 return self._finish(result, PlanStatus.TIMED_OUT, start, level, "deadline reached")
             tf, optimistic = self._problem(level)
             limit = remaining
-            if self.fd_results and level < self.config.max_effort:
+            top = level >= self.config.max_effort
+            if self.fd_results and (not top or self.config.give_up_when_stuck):
                 first = self.fd_results[0].total_time_s
                 limit = min(
                     remaining,
@@ -524,6 +529,12 @@ class LazySolver:
             self.fd_results.append(fd)
             if fd.status is FDStatus.TIMEOUT and limit >= remaining:
                 return self._finish(result, PlanStatus.TIMED_OUT, start, level, fd.message)
+            if fd.status is FDStatus.TIMEOUT and top:  # give_up_when_stuck
+                msg = (
+                    f"gave up at effort {level}: a Fast Downward call ran past {limit:.2f} s "
+                    f"({self.config.call_timeout_factor:g} x the first call's time)"
+                )
+                return self._finish(result, PlanStatus.NO_PLAN, start, level, msg)
             if fd.status is FDStatus.TIMEOUT:  # stuck at this effort: ask the streams for more
                 level += 1
                 continue
