@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from boxels.partition import build_partition
+from experiments.episodes import EpisodeConfig, run_episode
 from planning.agent.focus import blockers_now, focus, shadow_key
 from planning.agent.loop import AgentConfig, AgentError
 from planning.belief import Belief
@@ -118,3 +119,14 @@ def test_bad_focus_settings_are_refused(kwargs, message):
     with pytest.raises(AgentError) as e:
         AgentConfig(**kwargs)
     assert str(e.value) == message
+
+
+def test_clutter_episode_plans_with_focused_quick_calls():
+    """A real clutter episode: its plans come from focused calls at effort 0."""
+    rec = run_episode(
+        EpisodeConfig(goal="holding", difficulty=8, seed=1, family="clutter", budget=120)
+    )
+    assert rec.success, rec.message
+    assert rec.focused_calls >= 1 and rec.focused_calls <= rec.planner_calls
+    focused = [e for e in rec.events if "(focused on" in e]
+    assert focused and "effort 0" in " ".join(rec.events)

@@ -13,6 +13,7 @@ import pytest
 
 from boxels.partition import build_partition
 from planning.belief import Belief
+from planning.errors import PlanningError
 from planning.task.plan import PlanStatus
 from planning.task.planner import PlannerConfig, TaskPlanner
 from planning.task.problem import GoalSpec, task_facts
@@ -144,7 +145,7 @@ class _FailFirstMotion(ContextSampler):
         return self.inner.sample(inputs, state, attempt)
 
 
-def _solver(planner, scene, belief, replace_stream):
+def _solver(planner, scene, belief, replace_stream, config=None):
     goal = GoalSpec.from_dict(scene.goal)
     ps = PlanningScene(belief)
     streams = tuple(replace_stream(s, ps) for s in thesis_streams(ps, set(goal.on)))
@@ -155,7 +156,7 @@ def _solver(planner, scene, belief, replace_stream):
         ps.initial_state(),
         HOME,
         planner.fd,
-        LazyConfig(),
+        LazyConfig() if config is None else config,
         ps,
     )
 
@@ -172,6 +173,47 @@ def test_failed_grasp_is_retried_at_a_higher_effort(planner):
     assert res.status is PlanStatus.SOLVED, res.message
     assert res.effort >= 1 and res.planner_calls >= 3
     assert validate_plan(planner.domain, res)
+
+
+def _fail_first_grasp(s, ps):
+    if s.name != "sample-grasp":
+        return s
+    return Stream(s.name, s.inputs, s.domain, s.outputs, s.certified, _FailFirstGrasp(ps))
+
+
+def test_max_effort_zero_stops_where_new_samples_would_be_needed(planner):
+    scene, _, belief = _setup("holding", 2, 0)
+    solver = _solver(planner, scene, belief, _fail_first_grasp, LazyConfig(max_effort=0))
+    res = solver.solve(time.monotonic() + 60)
+    # the only grasp effort 0 offers failed: no plan, and no sampling beyond effort 0
+    assert res.status is PlanStatus.NO_PLAN, res.message
+    assert res.effort == 0 and "effort 0" in res.message
+
+
+def test_give_up_when_stuck_ends_a_long_call_at_the_top_effort_with_no_plan(planner):
+    scene, _, belief = _setup("holding", 2, 0)
+    # every call after the first is limited to 1 ms: the second call cannot finish
+    tight = {"max_effort": 0, "call_timeout_factor": 1e-6, "min_call_timeout_s": 1e-3}
+    stuck = _solver(
+        planner, scene, belief, _fail_first_grasp, LazyConfig(**tight, give_up_when_stuck=True)
+    ).solve(time.monotonic() + 60)
+    assert stuck.status is PlanStatus.NO_PLAN
+    assert stuck.message.startswith("gave up at effort 0") and stuck.planner_calls == 2
+    # without it the top effort's calls run to the deadline: the same search ends in NO_PLAN
+    # by proof (Fast Downward finds the problem unsolvable), not by giving up
+    patient = _solver(planner, scene, belief, _fail_first_grasp, LazyConfig(**tight)).solve(
+        time.monotonic() + 60
+    )
+    assert patient.status is PlanStatus.NO_PLAN and "gave up" not in patient.message
+
+
+def test_solve_passes_a_calls_effort_overrides_and_refuses_bad_ones(planner):
+    scene, part, belief = _setup("holding", 2, 0)
+    res = planner.solve(part, belief, HOME, scene.goal, max_effort=0, give_up_when_stuck=True)
+    assert res.status is PlanStatus.SOLVED and res.effort == 0
+    assert validate_plan(planner.domain, res)
+    with pytest.raises(PlanningError, match="max_effort must be an int >= 0"):
+        planner.solve(part, belief, HOME, scene.goal, max_effort=-1)
 
 
 def test_failed_motions_are_retried_with_new_attempts(planner):
