@@ -115,7 +115,9 @@ class TaskPlanner:
     def close(self) -> None:
         self.fd.close()
 
-    def lazy_config(self, max_effort: int | None = None, give_up_when_stuck: bool = False) -> LazyConfig:
+    def lazy_config(
+        self, max_effort: int | None = None, give_up_when_stuck: bool = False
+    ) -> LazyConfig:
         """The stream algorithm's settings: this planner's, with a call's overrides."""
         effort = self.config.max_effort if max_effort is None else max_effort
         return LazyConfig(self.config.eager, effort, give_up_when_stuck=give_up_when_stuck)
