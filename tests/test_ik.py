@@ -18,6 +18,7 @@ from planning.motion.kinematics import (
     lift_path,
     placement_on_boxel,
     placement_on_support,
+    placement_positions,
 )
 
 
@@ -109,6 +110,34 @@ def test_place_on_a_free_boxel(ik):
     assert sol.object_yaw == 0.0  # set down square to the axes: placement_yaw(0.3)
     assert sol.grasp.closing_yaw(cube, 0.0) == pytest.approx(g.closing_yaw(cube) - 0.3)
     _assert_at(ik, sol.q, sol.approach_pos, sol.rotation)
+
+
+def test_a_far_cell_is_placed_at_its_spot_in_reach(ik):
+    # a free cell at the table's far corner (clutter, 12 occluders): its centre is
+    # 0.83 m out, past the arm's top-down reach; most of its floor is not
+    cube = _cube("p", (0.5, 0.1, 0.025))
+    boxel = (np.array([0.675, 0.098, 0.0]), np.array([0.85, 0.581, 0.3]))
+    centre, near = placement_positions(cube, boxel)
+    np.testing.assert_allclose(centre, placement_on_boxel(cube, boxel))
+    assert not list(ik.solutions(centre + [0, 0, 0.1], 0.0))
+    assert np.hypot(*near[:2]) < np.hypot(*centre[:2]) - 0.1
+    assert np.all(near[:2] - 0.025 >= boxel[0][:2] - 1e-9)  # the footprint stays in the cell
+    assert np.all(near[:2] + 0.025 <= boxel[1][:2] + 1e-9)
+    assert near[2] == pytest.approx(0.025)
+    sols = list(compute_kin(ik, cube, next(sample_grasps(cube)), boxel))
+    assert sols and all(s.kind == "place" for s in sols)
+    np.testing.assert_allclose(sols[0].object_pos, near)
+    _assert_at(ik, sols[0].q, sols[0].approach_pos, sols[0].rotation)
+    # a cell in reach is tried at its centre first; a rotated footprint stays inside
+    box2 = (np.array([0.3, 0.0, 0.0]), np.array([0.42, 0.2, 0.3]))
+    slab = ObjectSpec("s", size=(0.1, 0.04, 0.05), pos=(0.5, 0.1, 0.025), yaw=1.5)
+    spots = placement_positions(slab, box2)
+    np.testing.assert_allclose(spots[0], placement_on_boxel(slab, box2))
+    for spot in spots:  # turned a quarter: 0.04 along x, 0.1 along y
+        assert box2[0][0] + 0.02 - 1e-9 <= spot[0] <= box2[1][0] - 0.02 + 1e-9
+        assert box2[0][1] + 0.05 - 1e-9 <= spot[1] <= box2[1][1] - 0.05 + 1e-9
+    first = next(compute_kin(ik, slab, next(sample_grasps(slab)), box2))
+    np.testing.assert_allclose(first.object_pos, spots[0])
 
 
 def test_placement_yaw_is_the_nearest_quarter_turn():

@@ -9,7 +9,10 @@ and the attachment the grasp produces. They solve with
 
 * :func:`compute_kin` (object ``o`` in boxel ``b`` with grasp ``g``): a pick
   when ``o``'s centre lies in ``b`` (the object where it is), otherwise a
-  place: ``o`` centred on ``b``'s footprint, resting on ``b``'s bottom face.
+  place: ``o`` resting on ``b``'s bottom face, centred on its footprint
+  first, then (:func:`placement_positions`) at the spot of the cell the arm
+  reaches best, when that is elsewhere: a large free cell at the table's far
+  edge can have its centre out of reach and most of its floor in reach.
 * :func:`compute_stack_kin` (``o`` on ``support`` with ``g``): ``o``'s bottom
   on the support's current top face, centred on it.
 * :func:`descent` computes the contact configuration and the straight-line
@@ -54,6 +57,7 @@ __all__ = [
     "lift_path",
     "way_out",
     "placement_on_boxel",
+    "placement_positions",
     "placement_on_support",
     "placement_yaw",
 ]
@@ -141,6 +145,46 @@ def placement_on_boxel(
     return np.array([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, lo[2] + obj.size[2] / 2.0])
 
 
+#: [m] distance from the arm's base (the world origin) at which a placement is
+#: reached best: well inside the Panda's top-down reach (about 0.8 m at table height).
+PLACE_REACH_M = 0.6
+#: Grid of candidate spots per axis inside a cell for :func:`placement_positions`.
+_PLACE_GRID = 9
+
+
+def placement_positions(
+    obj: ObjectSpec, boxel: tuple[Sequence[float], Sequence[float]], yaw: float | None = None
+) -> list[np.ndarray]:
+    """Where ``obj`` may be set down in a boxel, in the order compute-kin tries them [m].
+
+    First the footprint's centre (:func:`placement_on_boxel`). Then, when it
+    is more than 1 cm away, the spot whose distance from the arm's base is
+    nearest :data:`PLACE_REACH_M` among a 9 x 9 grid of the centres that keep
+    the object's footprint (at ``yaw``, default :func:`placement_yaw` of its
+    own) inside the cell; ties go to the spot nearest the cell's centre.
+    Every spot rests on the cell's bottom face with the footprint inside the
+    cell, so whatever the cell promises (free, not blocking a view: those
+    facts hold for the whole cell) holds at each.
+    """
+    centre = placement_on_boxel(obj, boxel)
+    lo, hi = (np.asarray(v, dtype=float) for v in boxel)
+    yaw = placement_yaw(obj.yaw) if yaw is None else yaw
+    c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
+    sx, sy = float(obj.size[0]), float(obj.size[1])
+    half = 0.5 * np.array([c * sx + s * sy, s * sx + c * sy])
+    a = np.minimum(lo[:2] + half, centre[:2])
+    b = np.maximum(hi[:2] - half, centre[:2])
+    xs, ys = np.meshgrid(np.linspace(a[0], b[0], _PLACE_GRID), np.linspace(a[1], b[1], _PLACE_GRID))
+    spots = np.column_stack([xs.ravel(), ys.ravel()])
+    off = np.abs(np.hypot(spots[:, 0], spots[:, 1]) - PLACE_REACH_M)
+    to_centre = np.hypot(*(spots - centre[:2]).T)
+    best = spots[np.lexsort((to_centre, np.round(off, 6)))[0]]
+    out = [centre]
+    if float(np.hypot(*(best - centre[:2]))) > 0.01:
+        out.append(np.array([best[0], best[1], centre[2]]))
+    return out
+
+
 def placement_yaw(yaw: float) -> float:
     """Yaw [rad] at which ``place`` sets an object down: the multiple of pi/2 nearest ``yaw``.
 
@@ -222,7 +266,8 @@ def compute_kin(
         boxel: ``(lo, hi)`` [m]. When it contains ``obj``'s centre (or is
             None) this is a pick at the current pose; otherwise a place:
             ``obj`` centred on the boxel's footprint, on its bottom face, at
-            :func:`placement_yaw` of its current yaw.
+            :func:`placement_yaw` of its current yaw, and then, if elsewhere,
+            at the cell's spot best in reach (:func:`placement_positions`).
 
     Yields:
         distinct :class:`KinSolution` s, one per seed that converges.
@@ -240,9 +285,11 @@ def compute_kin(
         ):
             kind, pos = "pick", centre
         else:
-            kind, pos = "place", placement_on_boxel(obj, boxel)
-    yaw = obj.yaw if kind == "pick" else placement_yaw(obj.yaw)
-    yield from _kin_solutions(ik, obj, grasp, pos, yaw, kind, None)
+            yaw = placement_yaw(obj.yaw)
+            for pos in placement_positions(obj, boxel, yaw):
+                yield from _kin_solutions(ik, obj, grasp, pos, yaw, "place", None)
+            return
+    yield from _kin_solutions(ik, obj, grasp, pos, obj.yaw, kind, None)
 
 
 def compute_stack_kin(
