@@ -19,6 +19,7 @@ from planning.motion.kinematics import (
     placement_on_boxel,
     placement_on_support,
     placement_positions,
+    top_down_in_reach,
 )
 
 
@@ -138,6 +139,29 @@ def test_a_far_cell_is_placed_at_its_spot_in_reach(ik):
         assert box2[0][1] + 0.05 - 1e-9 <= spot[1] <= box2[1][1] - 0.05 + 1e-9
     first = next(compute_kin(ik, slab, next(sample_grasps(slab)), box2))
     np.testing.assert_allclose(first.object_pos, spots[0])
+
+
+def test_top_down_reach_table_matches_the_solver(ik):
+    from planning.motion.kinematics import REACH_MARGIN_M, TOP_DOWN_REACH, measure_top_down_reach
+
+    for row, again in zip(
+        [TOP_DOWN_REACH[4], TOP_DOWN_REACH[18]],
+        measure_top_down_reach(ik, [0.1, 0.45]),
+        strict=True,
+    ):
+        assert again == pytest.approx(row, abs=0.003)
+    # what top_down_in_reach refuses, the solver cannot reach, at any azimuth and yaw
+    for z, r_min, r_max in TOP_DOWN_REACH[2:14:3]:
+        for phi in (-2.0, -0.6, 0.4, 1.7):
+            for r in (r_max + REACH_MARGIN_M + 0.002, r_min - REACH_MARGIN_M - 0.002):
+                pos = [r * math.cos(phi), r * math.sin(phi), z]
+                assert not top_down_in_reach(pos)
+                for yaw in (0.0, 1.0):
+                    assert next(ik.solutions(pos, yaw), None) is None, (pos, yaw)
+            inside = [(r_max - 0.01) * math.cos(phi), (r_max - 0.01) * math.sin(phi), z]
+            assert top_down_in_reach(inside)
+            assert next(ik.solutions(inside, phi), None) is not None
+    assert top_down_in_reach([2.0, 0.0, 0.8])  # above the table's range: nothing known
 
 
 def test_placement_yaw_is_the_nearest_quarter_turn():

@@ -267,3 +267,51 @@ def test_a_hidden_object_gets_a_side_grasp_second():
     grasps = [g for (g,) in streams["sample-grasp"].sampler.samples((target,))]
     assert [g.kind for g in grasps[:3]] == ["top", "side", "top"]
     assert [g.rank for g in grasps] == list(range(len(grasps)))
+
+
+def test_kin_relevance_skips_place_cells_out_of_top_down_reach():
+    """A free cell whose every spot compute-kin tries lies past the arm's reach is no
+    place for a top grasp; the solver agrees, and cells in reach stay offered."""
+    from planning.motion.grasps import sample_grasps
+    from planning.motion.kinematics import compute_kin
+
+    scene = generate_scene("holding", 12, 0, family="clutter")
+    vis = scene.visible_only()
+    target = scene.goal["target"]
+    belief = Belief.from_partition(
+        build_partition(vis, "semantic"), vis, hidden={target: scene.object(target).size}
+    )
+    ps = PlanningScene(belief)
+    kin = next(s for s in thesis_streams(ps, set()) if s.name == "compute-kin").sampler
+    judged = {"in": 0, "out": 0}
+    for obj, cells in sorted(kin.place_boxels.items()):
+        top = next((g for g in sample_grasps(ps.specs[obj]) if g.is_top), None)
+        if top is None:
+            continue  # too wide for a top grasp
+        for b in sorted(cells):
+            out = not kin.relevant((obj, b, top))
+            judged["out" if out else "in"] += 1
+            assert kin.relevant((obj, b, None))  # a placeholder grasp is not judged
+            if out:
+                r = belief.boxels[b]
+                assert not list(compute_kin(ps.ik, ps.specs[obj], top, (r.lo, r.hi)))
+                assert not list(kin.samples((obj, b, top)))
+    # at 12 occluders every cell that keeps the unknown shadows in view lies at the
+    # table's edge, out of reach; with the protection off most cells are in reach
+    assert judged == {"in": 0, "out": 5}
+    free = next(
+        s for s in thesis_streams(ps, set(), protect_unknown_views=False) if s.name == "compute-kin"
+    ).sampler
+    top = next(g for g in sample_grasps(ps.specs["occ0"]) if g.is_top)
+    verdicts = [free.relevant(("occ0", b, top)) for b in sorted(free.place_boxels["occ0"])]
+    assert sum(verdicts) > 2 * verdicts.count(False) > 0, verdicts
+
+
+def test_every_thesis_place_cell_is_in_reach(setup):
+    from planning.motion.grasps import sample_grasps
+
+    _, _, ps, streams = setup
+    kin = streams["compute-kin"].sampler
+    for obj, cells in kin.place_boxels.items():
+        top = next(g for g in sample_grasps(ps.specs[obj]) if g.is_top)
+        assert all(kin.relevant((obj, b, top)) for b in cells)

@@ -58,6 +58,8 @@ __all__ = [
     "way_out",
     "placement_on_boxel",
     "placement_positions",
+    "top_down_in_reach",
+    "TOP_DOWN_REACH",
     "placement_on_support",
     "placement_yaw",
 ]
@@ -143,6 +145,87 @@ def placement_on_boxel(
             f"a boxel is (lo, hi) with 3 finite numbers each and hi >= lo, got {boxel!r}", boxel
         )
     return np.array([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, lo[2] + obj.size[2] / 2.0])
+
+
+#: Where a top-down grasp point is in reach of the Panda (``assets/panda_mjcf``):
+#: rows ``(z, r_min, r_max)`` [m], the height above the base and the horizontal
+#: distance from the base's vertical axis between which :meth:`ArmIK.solutions`
+#: finds a solution. Top-down reach depends on (r, z) only: joint 1 turns the
+#: arm to any azimuth and joint 7 the fingers to any closing yaw. Measured by
+#: bisection to 2 mm at azimuth 0 (:func:`measure_top_down_reach`; a test
+#: re-checks rows against the solver).
+TOP_DOWN_REACH: tuple[tuple[float, float, float], ...] = (
+    (0.000, 0.083, 0.798),
+    (0.025, 0.101, 0.801),
+    (0.050, 0.218, 0.803),
+    (0.075, 0.237, 0.807),
+    (0.100, 0.247, 0.807),
+    (0.125, 0.250, 0.807),
+    (0.150, 0.247, 0.807),
+    (0.175, 0.238, 0.805),
+    (0.200, 0.228, 0.803),
+    (0.225, 0.216, 0.800),
+    (0.250, 0.198, 0.796),
+    (0.275, 0.175, 0.791),
+    (0.300, 0.177, 0.786),
+    (0.325, 0.109, 0.779),
+    (0.350, 0.095, 0.770),
+    (0.375, 0.077, 0.761),
+    (0.400, 0.057, 0.752),
+    (0.425, 0.033, 0.740),
+    (0.450, 0.020, 0.728),
+    (0.475, 0.020, 0.715),
+    (0.500, 0.020, 0.699),
+)
+#: [m] slack beyond :data:`TOP_DOWN_REACH` before a target counts as out of reach.
+REACH_MARGIN_M = 0.015
+_REACH = np.array(TOP_DOWN_REACH)
+
+
+def top_down_in_reach(position: Sequence[float], margin: float = REACH_MARGIN_M) -> bool:
+    """Whether a top-down grasp point (base frame [m]) may be in the arm's reach.
+
+    False only when :data:`TOP_DOWN_REACH` (interpolated over height, widened
+    by ``margin``) puts it out of reach; heights outside the table's range
+    count as in reach (nothing is known there, so nothing is refused).
+    """
+    x, y, z = (float(v) for v in position)
+    if not (_REACH[0, 0] <= z <= _REACH[-1, 0]):
+        return True
+    r = math.hypot(x, y)
+    r_min = float(np.interp(z, _REACH[:, 0], _REACH[:, 1]))
+    r_max = float(np.interp(z, _REACH[:, 0], _REACH[:, 2]))
+    return r_min - margin <= r <= r_max + margin
+
+
+def measure_top_down_reach(
+    ik: ArmIK, heights: Sequence[float], tol: float = 0.002
+) -> list[tuple[float, float, float]]:
+    """``(z, r_min, r_max)`` rows like :data:`TOP_DOWN_REACH`, measured with ``ik``.
+
+    Bisection at azimuth 0 and the natural closing yaw: ``r_max`` in
+    [0.55, 1.0] m, ``r_min`` in [0.02, 0.55] m (0.55 m is in reach at every
+    height of the table). About 10 s for 21 heights.
+    """
+
+    def ok(r: float, z: float) -> bool:
+        pos = [r, 0.0, z]
+        return next(ik.solutions(pos, ik.natural_closing_yaw(pos)), None) is not None
+
+    rows = []
+    for z in heights:
+        lo, hi = 0.55, 1.0  # lo in reach, hi not
+        while hi - lo > tol:
+            mid = (lo + hi) / 2
+            lo, hi = (mid, hi) if ok(mid, z) else (lo, mid)
+        near, far = 0.02, 0.55  # far in reach
+        if ok(near, z):
+            far = near
+        while far - near > tol:
+            mid = (near + far) / 2
+            near, far = (near, mid) if ok(mid, z) else (mid, far)
+        rows.append((float(z), round(far, 3), round(lo, 3)))
+    return rows
 
 
 #: [m] distance from the arm's base (the world origin) at which a placement is

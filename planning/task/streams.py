@@ -34,7 +34,15 @@ from boxels.hand_camera import HAND_CAMERA
 from planning.belief import Belief
 from planning.errors import PlanningError
 from planning.motion.grasps import Grasp, grasp_blocked, sample_grasps, side_grasps
-from planning.motion.kinematics import compute_kin, compute_stack_kin, descent, way_out
+from planning.motion.kinematics import (
+    compute_kin,
+    compute_stack_kin,
+    descent,
+    placement_positions,
+    placement_yaw,
+    top_down_in_reach,
+    way_out,
+)
 from planning.motion.paths import plan_motion
 from planning.motion.views import SelfCollision, sample_views, view_clear
 from planning.task.scene import ConfigValue, PlanningScene, PlanState, TrajectoryValue
@@ -354,10 +362,39 @@ class KinSampler(ContextFreeSampler):
     def __init__(self, scene: PlanningScene, place_boxels: dict[str, set[str]]):
         self.scene = scene
         self.place_boxels = place_boxels
+        self._out_of_reach: dict[tuple, bool] = {}
 
     def relevant(self, inputs: tuple) -> bool:
-        obj, boxel, _ = inputs
-        return boxel in self.scene.pickable.get(obj, ()) or boxel in self.place_boxels.get(obj, ())
+        obj, boxel, grasp = inputs
+        if boxel in self.scene.pickable.get(obj, ()):
+            return True
+        return boxel in self.place_boxels.get(obj, ()) and not self._place_out_of_reach(
+            obj, boxel, grasp
+        )
+
+    def _place_out_of_reach(self, obj: str, boxel: str, grasp: Grasp | None) -> bool:
+        """Whether a top grasp cannot set ``obj`` down anywhere compute-kin tries in the cell.
+
+        The partition's free cells reach the table's edges, beyond the arm's
+        top-down reach (about 0.8 m) and inside its near limit (about 0.25 m
+        at a place's approach height); every such offer cost the lazy search a
+        Fast Downward call before compute-kin refused it, object by object.
+        Decided from :data:`planning.motion.kinematics.TOP_DOWN_REACH` with a
+        1.5 cm margin, so a spot the solver reaches is never refused. Side
+        grasps and placeholder grasps (not yet sampled) are not judged.
+        """
+        if not isinstance(grasp, Grasp) or not grasp.is_top:
+            return False
+        key = (obj, boxel, grasp.approach_clearance)
+        out = self._out_of_reach.get(key)
+        if out is None:
+            spec = self.scene.specs[obj]
+            r = self.scene.belief.boxels[boxel]
+            lift = np.array([0.0, 0.0, grasp.approach_clearance])
+            spots = placement_positions(spec, (r.lo, r.hi), placement_yaw(spec.yaw))
+            out = not any(top_down_in_reach(p + lift) for p in spots)
+            self._out_of_reach[key] = out
+        return out
 
     def narrow(self, index: int, bound: tuple) -> list[str] | None:
         if index != 1:
@@ -373,6 +410,8 @@ class KinSampler(ContextFreeSampler):
     def samples(self, inputs: tuple) -> Iterator[tuple | None]:
         obj, boxel, grasp = inputs
         kind = "pick" if boxel in self.scene.pickable.get(obj, ()) else "place"
+        if kind == "place" and self._place_out_of_reach(obj, boxel, grasp):
+            return  # no IK solution there (a placeholder grasp drawn as this one)
         spec = self.scene.assumed_spec(obj, boxel if kind == "pick" else None)
         r = self.scene.belief.boxels.get(boxel)
         box = None if r is None else (r.lo, r.hi)
