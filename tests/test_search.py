@@ -207,6 +207,25 @@ def test_give_up_when_stuck_ends_a_long_call_at_the_top_effort_with_no_plan(plan
     assert patient.status is PlanStatus.NO_PLAN and "gave up" not in patient.message
 
 
+def _same(s, ps):
+    return s
+
+
+def test_give_up_when_stuck_limits_the_first_call_too(planner):
+    scene, _, belief = _setup("holding", 2, 0)
+    # a first call limited to 1 ms cannot finish: a quick caller gives up at once
+    quick = LazyConfig(max_effort=0, give_up_when_stuck=True, first_call_timeout_s=1e-3)
+    stuck = _solver(planner, scene, belief, _same, quick).solve(time.monotonic() + 60)
+    assert stuck.status is PlanStatus.NO_PLAN and stuck.planner_calls == 1
+    assert stuck.message.startswith("gave up at effort 0") and "first call's limit" in stuck.message
+    # the limit binds only a quick caller: the patient search solves the same problem
+    patient = LazyConfig(max_effort=0, first_call_timeout_s=1e-3)
+    res = _solver(planner, scene, belief, _same, patient).solve(time.monotonic() + 60)
+    assert res.status is PlanStatus.SOLVED, res.message
+    with pytest.raises(PlanningError, match="first_call_timeout_s must be a positive"):
+        LazyConfig(first_call_timeout_s=0)
+
+
 def test_solve_passes_a_calls_effort_overrides_and_refuses_bad_ones(planner):
     scene, part, belief = _setup("holding", 2, 0)
     res = planner.solve(part, belief, HOME, scene.goal, max_effort=0, give_up_when_stuck=True)

@@ -315,3 +315,24 @@ def test_every_thesis_place_cell_is_in_reach(setup):
     for obj, cells in kin.place_boxels.items():
         top = next(g for g in sample_grasps(ps.specs[obj]) if g.is_top)
         assert all(kin.relevant((obj, b, top)) for b in cells)
+
+
+def test_grasp_relevance_skips_objects_no_grasp_can_take():
+    """Clutter has occluders too wide for the fingers from above whose side grasps are out
+    of the arm's reach: sample-grasp is not offered for them, and would yield nothing."""
+    scene = generate_scene("find-and-tray-stack", 8, 1, family="clutter")
+    vis = scene.visible_only()
+    target = scene.goal["target"]
+    belief = Belief.from_partition(
+        build_partition(vis, "semantic"), vis, hidden={target: scene.object(target).size}
+    )
+    ps = PlanningScene(belief)
+    grasps = next(s for s in thesis_streams(ps, set()) if s.name == "sample-grasp").sampler
+    left_out = sorted(o for o in belief.objects if not grasps.relevant((o,)))
+    assert left_out == ["occ5", "occ6", "tray"]
+    for name in belief.objects:
+        if name == "tray":
+            continue
+        offered = [g for (g,) in grasps.samples((name,))]
+        assert bool(offered) == grasps.relevant((name,)), name
+    assert grasps.relevant((target,))  # a hidden object is sought: always offered

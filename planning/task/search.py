@@ -69,7 +69,12 @@ class LazyConfig:
         min_call_timeout_s: floor of that limit [s].
         give_up_when_stuck: the limit above holds at the highest effort too, and
             a call that runs past it ends the search with ``NO_PLAN`` (for
-            callers with a cheaper problem to try next, such as focused calls).
+            callers with a cheaper problem to try next, such as focused calls);
+            the first call is limited to ``first_call_timeout_s``.
+        first_call_timeout_s: with ``give_up_when_stuck``, the limit [s] of the
+            first Fast Downward call. In clutter, focused calls whose first
+            call solved took at most 0.12 s, while first calls that found
+            nothing ran to the 5 s cap (13 of 13, none past 4.3 s).
     """
 
     eager: bool = False
@@ -78,11 +83,17 @@ class LazyConfig:
     call_timeout_factor: float = 2.0
     min_call_timeout_s: float = 0.75
     give_up_when_stuck: bool = False
+    first_call_timeout_s: float = 1.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_effort, int) or self.max_effort < 0:
             raise PlanningError(
                 f"LazyConfig.max_effort must be an int >= 0, got {self.max_effort!r}"
+            )
+        if not self.first_call_timeout_s > 0:
+            raise PlanningError(
+                "LazyConfig.first_call_timeout_s must be a positive number of seconds, "
+                f"got {self.first_call_timeout_s!r}"
             )
 
 
@@ -525,14 +536,21 @@ class LazySolver:
                     remaining,
                     max(self.config.min_call_timeout_s, self.config.call_timeout_factor * first),
                 )
+            elif self.config.give_up_when_stuck:
+                limit = min(remaining, self.config.first_call_timeout_s)
             fd = self.fd.solve_facts(self.domain, tf, timeout_s=limit)
             self.fd_results.append(fd)
             if fd.status is FDStatus.TIMEOUT and limit >= remaining:
                 return self._finish(result, PlanStatus.TIMED_OUT, start, level, fd.message)
             if fd.status is FDStatus.TIMEOUT and top:  # give_up_when_stuck
+                why = (
+                    "the first call's limit"
+                    if len(self.fd_results) == 1
+                    else f"{self.config.call_timeout_factor:g} x the first call's time"
+                )
                 msg = (
                     f"gave up at effort {level}: a Fast Downward call ran past {limit:.2f} s "
-                    f"({self.config.call_timeout_factor:g} x the first call's time)"
+                    f"({why})"
                 )
                 return self._finish(result, PlanStatus.NO_PLAN, start, level, msg)
             if fd.status is FDStatus.TIMEOUT:  # stuck at this effort: ask the streams for more

@@ -201,9 +201,23 @@ class GraspSampler(ContextFreeSampler):
         self.scene = scene
 
     def relevant(self, inputs: tuple) -> bool:
+        """Movable objects but the tray, except a known one no grasp can take.
+
+        An object too wide for the fingers from above whose side grasps the
+        arm cannot take where it stands has no grasp, whatever the plan moves
+        (neighbours only block grasps it has); offered a placeholder grasp,
+        each planner call made plans that moved it and refuted them one Fast
+        Downward call at a time.
+        """
         (obj,) = inputs
-        ob = self.scene.belief.objects[obj]
-        return ob.movable and not ob.is_tray
+        belief = self.scene.belief
+        ob = belief.objects[obj]
+        if not ob.movable or ob.is_tray:
+            return False
+        if obj == belief.held or not ob.pose_known:
+            return True
+        walls = [self.scene.specs[n] for n in _fixed_objects(self.scene)]
+        return _has_usable_grasp(self.scene, self.scene.specs[obj], walls)
 
     def describe(self, inputs: tuple) -> tuple:
         return (None,)
