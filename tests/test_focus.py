@@ -82,6 +82,22 @@ def test_shelf_shadows_only_fixtures_hide_are_unseeable_without_a_hand_camera():
     assert not focus(belief, hand_camera=True).unseeable  # a wrist camera looks past them
 
 
+def test_shadows_only_ungraspable_objects_hide_are_unseeable(clutter):
+    from planning.task.planner import TaskPlanner
+
+    _, belief = clutter
+    with TaskPlanner() as planner:
+        stuck = planner.ungraspable(belief)
+    assert stuck == {"occ8", "occ9", "occ10"}  # too wide from above, side grasps out of reach
+    before = focus(belief)
+    fo = focus(belief, ungraspable=stuck)
+    assert fo.unseeable > before.unseeable  # out-of-view shadows were unseeable already
+    for r in fo.unseeable - before.unseeable:
+        assert fo.blockers[r] & stuck
+    assert set(fo.candidates) == set(before.candidates) - fo.unseeable
+    assert not focus(belief, ungraspable=stuck, hand_camera=True).unseeable
+
+
 def test_offered_shadows_limit_the_planner_problem(clutter):
     scene, belief = clutter
     goal = GoalSpec.from_dict(scene.goal)

@@ -19,8 +19,9 @@ in later calls, see :class:`planning.agent.loop.SensePlanActAgent`'s ladder of
 calls when a focused call finds no plan).
 
 Shadows whose view an immovable object blocks (a shelf's board or wall, a
-fixed occluder; not the tray, whose few shadows stay so that the thesis
-family's plans stay as they were), and shadows no camera looks into (out of every frustum, no
+fixed occluder, an occluder no grasp can take where it stands; not the tray,
+whose few shadows stay so that the thesis family's plans stay as they were),
+and shadows no camera looks into (out of every frustum, no
 occluder), can never be sensed by a fixed camera: no action moves the
 blocker or the camera. Without a hand camera they are left out of every call
 (:attr:`Focus.unseeable`), the full one included; that drops no plan, it only
@@ -95,6 +96,7 @@ def focus(
     min_unknown: int = FOCUS_MIN_UNKNOWN,
     hand_camera: bool = False,
     tried: frozenset[tuple] = frozenset(),
+    ungraspable: frozenset[str] = frozenset(),
 ) -> Focus:
     """Rank the unknown shadows and pick the ones the next planner call is offered.
 
@@ -105,6 +107,9 @@ def focus(
         hand_camera: the robot can look past any blocker: no shadow is unseeable.
         tried: shadow keys (:func:`shadow_key`) a focused call already found
             no plan for; they rank after every other candidate.
+        ungraspable: movable objects no grasp can take where they stand
+            (:meth:`planning.task.planner.TaskPlanner.ungraspable`): they block
+            views like immovable ones.
 
     Returns:
         The :class:`Focus` (deterministic: ties broken by shadow id).
@@ -113,6 +118,7 @@ def focus(
     # the tray is left out: its 2-4 shadows in find-and-tray-stack are few, and dropping them
     # would change the thesis family's plans (Fast Downward breaks ties differently)
     immovable = {n for n, o in belief.objects.items() if not o.movable and not o.is_tray}
+    immovable |= ungraspable
     boxels = belief.boxels
     unseeable = frozenset(
         r

@@ -238,6 +238,7 @@ class SensePlanActAgent:
         self._sense_reason = ReplanReason.SENSE_BLOCKED  # what the last look means for a replan
         self.planner: TaskPlanner | None = None
         self.planner_unprotected: TaskPlanner | None = None  # built on first need (see _plan)
+        self._ungraspable_at: tuple[tuple, frozenset[str]] | None = None
         self._t0 = time.monotonic()
         self.deadline = float("inf")
         self._replan_reason: ReplanReason | None = None  # why the next planner call is made
@@ -299,7 +300,8 @@ class SensePlanActAgent:
                 raise _EpisodeEnd(
                     ExitReason.SEARCH_EXHAUSTED,
                     f"every shadow a camera can see into observed and {sorted(self.belief.hidden)} "
-                    f"not found; {len(fo.unseeable)} shadow(s) stay unknown behind fixed objects",
+                    f"not found; {len(fo.unseeable)} shadow(s) stay unknown behind fixed objects "
+                    "or objects no grasp can take",
                 )
             if self.escape_contact():
                 self._replan_reason = self._replan_reason or ReplanReason.CONTACT_ESCAPE
@@ -417,7 +419,17 @@ class SensePlanActAgent:
             min_unknown=self.config.focus_min_unknown,
             hand_camera=self.config.hand_camera,
             tried=frozenset(self._focus_tried),
+            ungraspable=self._ungraspable(),
         )
+
+    def _ungraspable(self) -> frozenset[str]:
+        """Objects no grasp can take where the belief has them (one answer per partition)."""
+        if self.config.hand_camera:
+            return frozenset()  # looking past them needs no grasp
+        key = (id(self.belief.partition), self.belief.held)
+        if self._ungraspable_at is None or self._ungraspable_at[0] != key:
+            self._ungraspable_at = (key, self.planner.ungraspable(self.belief))
+        return self._ungraspable_at[1]
 
     def _focused(self) -> Any:
         """Planner calls offered only focused shadows; the first result that solved.

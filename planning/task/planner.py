@@ -26,7 +26,7 @@ from planning.task.plan import PlanResult, PlanStatus
 from planning.task.problem import GoalSpec, task_facts
 from planning.task.scene import PlanningScene
 from planning.task.search import LazyConfig, LazySolver
-from planning.task.streams import thesis_streams, view_streams
+from planning.task.streams import thesis_streams, ungraspable, view_streams
 
 __all__ = ["PlannerConfig", "TaskPlanner"]
 
@@ -122,10 +122,12 @@ class TaskPlanner:
         effort = self.config.max_effort if max_effort is None else max_effort
         return LazyConfig(self.config.eager, effort, give_up_when_stuck=give_up_when_stuck)
 
-    def lazy_solver(
-        self, domain, base, belief, goal: GoalSpec, q, config: LazyConfig | None = None
-    ) -> LazySolver:
-        """The lazy search over ``base`` (copied) as :meth:`solve` builds it for each domain."""
+    def ungraspable(self, belief: Belief) -> frozenset[str]:
+        """Known objects no grasp can take where ``belief`` has them
+        (:func:`planning.task.streams.ungraspable`)."""
+        return ungraspable(self._scene(belief))
+
+    def _scene(self, belief: Belief) -> PlanningScene:
         if self._ik is None:
             self._ik = ArmIK(
                 config=self.config.ik
@@ -134,6 +136,13 @@ class TaskPlanner:
             belief, self.config.ik, self.config.motion, ik=self._ik, world=self._world
         )
         self._world = scene.world
+        return scene
+
+    def lazy_solver(
+        self, domain, base, belief, goal: GoalSpec, q, config: LazyConfig | None = None
+    ) -> LazySolver:
+        """The lazy search over ``base`` (copied) as :meth:`solve` builds it for each domain."""
+        scene = self._scene(belief)
         streams = thesis_streams(scene, set(goal.on), domain.protect_unknown_views)
         if self.config.hand_camera:
             streams += view_streams(scene)

@@ -199,6 +199,7 @@ class GraspSampler(ContextFreeSampler):
 
     def __init__(self, scene: PlanningScene):
         self.scene = scene
+        self._ungraspable: frozenset[str] | None = None
 
     def relevant(self, inputs: tuple) -> bool:
         """Movable objects but the tray, except a known one no grasp can take.
@@ -216,8 +217,9 @@ class GraspSampler(ContextFreeSampler):
             return False
         if obj == belief.held or not ob.pose_known:
             return True
-        walls = [self.scene.specs[n] for n in _fixed_objects(self.scene)]
-        return _has_usable_grasp(self.scene, self.scene.specs[obj], walls)
+        if self._ungraspable is None:
+            self._ungraspable = ungraspable(self.scene)
+        return obj not in self._ungraspable
 
     def describe(self, inputs: tuple) -> tuple:
         return (None,)
@@ -345,6 +347,27 @@ def grasp_blocking_facts(scene: PlanningScene, state: PlanState) -> set[tuple[st
             if not _has_usable_grasp(scene, spec_o, [*walls, spec_x]):
                 out.add(("grasp_blocked_by", o, cell_o, x, cell_x))
     return out
+
+
+def ungraspable(scene: PlanningScene) -> frozenset[str]:
+    """Known movable objects (not the tray, not the held one) that no grasp can take.
+
+    Too wide for the fingers from above, their side grasps out of the arm's
+    reach where they stand (or taken by a fixed object): no plan moves them,
+    so for sensing they block views like a shelf's wall. ``sample-grasp`` is
+    not offered for them.
+    """
+    belief = scene.belief
+    walls = [scene.specs[n] for n in _fixed_objects(scene)]
+    return frozenset(
+        name
+        for name, ob in belief.objects.items()
+        if ob.movable
+        and not ob.is_tray
+        and ob.pose_known
+        and name != belief.held
+        and not _has_usable_grasp(scene, scene.specs[name], walls)
+    )
 
 
 def _has_usable_grasp(scene: PlanningScene, spec, obstacles) -> bool:
