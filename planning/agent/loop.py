@@ -82,14 +82,14 @@ PROTECTED_CALL_S = 5.0
 #: Focused planner calls per plan and pass, each on the next untried groups.
 FOCUSED_TRIES = 3
 #: The passes of focused calls, cheapest first: the planner overrides of each
-#: (see :meth:`TaskPlanner.solve`). The quick pass stays at effort 0 and gives
-#: up once a Fast Downward call runs long, so a group that needs new samples
-#: gives way to the next group; the thorough pass offers the same groups again
-#: with every effort level.
-FOCUS_PASSES: tuple[dict, ...] = (
-    {"max_effort": 0, "give_up_when_stuck": True},
-    {},
-)
+#: (see :meth:`TaskPlanner.solve`). One quick pass: effort 0, giving up once a
+#: Fast Downward call runs long, so a group that needs new samples gives way
+#: to the next group. A second, thorough pass over the same groups at every
+#: effort level was measured and dropped: on 8 failing clutter cells (before
+#: and after the reach fixes, 16 pairs) it never turned a failure into a
+#: success and cost time (find-and-tray-stack d8 s5: 102.5 s of planning
+#: against 70.0 s without it).
+FOCUS_PASSES: tuple[dict, ...] = ({"max_effort": 0, "give_up_when_stuck": True},)
 #: Straight lifts allowed per episode to get the arm out of contact (see ``escape_contact``).
 MAX_ESCAPES = 3
 #: Highest straight lift [m] tried to get the arm out of contact.
@@ -440,9 +440,9 @@ class SensePlanActAgent:
         then on) and the next call is focused on the next groups. The quick
         pass runs at effort 0 only and gives up once a Fast Downward call runs
         long: in clutter, 196 of 201 solved focused calls solved at effort 0,
-        while calls that climbed to effort 2 spent their whole cap; the
-        thorough pass offers the groups of this plan again with every effort
-        level. Leaves :attr:`Belief.offered` at every candidate (the unseeable
+        while calls that climbed to effort 2 spent their whole cap. A later
+        pass (none by default) offers the groups of this plan again with its
+        own overrides. Leaves :attr:`Belief.offered` at every candidate (the unseeable
         shadows left out) for the calls that follow. Returns None when no call
         was focused or none solved.
         """
