@@ -336,3 +336,29 @@ def test_grasp_relevance_skips_objects_no_grasp_can_take():
         offered = [g for (g,) in grasps.samples((name,))]
         assert bool(offered) == grasps.relevant((name,)), name
     assert grasps.relevant((target,))  # a hidden object is sought: always offered
+
+
+def test_kin_configurations_of_known_objects_follow_their_straight_descent():
+    """A top grasp's pick or place configuration is offered only when the straight descent
+    the execution follows solves from it (a place that could not follow it stopped mid-air
+    with the object in the hand, and no cell fitted it there)."""
+    from planning.motion.grasps import sample_grasps
+    from planning.motion.kinematics import descent
+
+    scene = generate_scene("holding", 8, 5, family="clutter")
+    vis = scene.visible_only()
+    belief = Belief.from_partition(build_partition(vis, "semantic"), vis)
+    ps = PlanningScene(belief)
+    kin = next(s for s in thesis_streams(ps, set()) if s.name == "compute-kin").sampler
+    offered = refused = 0
+    for obj in ("occ1", "dis2"):
+        top = next(g for g in sample_grasps(ps.specs[obj]) if g.is_top)
+        cells = [belief.location(obj), *sorted(kin.place_boxels[obj])[:6]]
+        for cell in cells:
+            for sample in kin.samples((obj, cell, top)):
+                if sample is None:
+                    refused += 1
+                    continue
+                offered += 1
+                assert descent(ps.ik, sample[0].solution).ok
+    assert offered > 0

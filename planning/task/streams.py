@@ -462,8 +462,15 @@ class KinSampler(ContextFreeSampler):
                 specs += _nearer_assumption(spec, r)
         for spec in specs:
             for sol in compute_kin(self.scene.ik, spec, grasp, box):
-                if hidden or (grasp.is_top and not _near_fixed(self.scene, sol)):
+                if hidden:
                     yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
+                elif grasp.is_top and not _near_fixed(self.scene, sol):
+                    # the straight descent the execution follows (1-2 ms): a branch that
+                    # cannot follow it failed a place mid-air, object still in the hand
+                    if descent(self.scene.ik, sol).ok:
+                        yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
+                    else:
+                        yield None
                 elif not _clear_of_fixed(self.scene, sol):
                     yield None  # no motion can end here: a wall or board is in the way
                 elif not _ways_solve(self.scene, sol):
