@@ -159,9 +159,10 @@ def blocks_view_facts(
     * ``(o, b, r)`` for every movable object ``o`` and every free-space boxel
       ``b`` where ``o`` could meet the designated corridor. With
       ``table_height`` given, an object set down in a free cell that rests on
-      the table occupies at most the cell's lower ``size[2]`` of height, so
-      only that part of the cell is tested (a low cube in a tall cell under
-      the sightlines does not block); other cells are tested whole.
+      the table occupies the cell's footprint up to its own height, so that
+      box is tested (a low cube in a tall cell under the sightlines does not
+      block; a tall object in a low cell is tested up to its top, where the
+      free cells stacked on the cell hold it); other cells are tested whole.
 
     So "no fact holds" implies the designated camera sees ``r``: sound (never
     optimistic) for any number of cameras, for every shadow some camera looks
@@ -202,7 +203,9 @@ def blocks_view_facts(
         top = f_hi.copy()
         if np.isfinite(h) and len(free):
             on_table = np.abs(f_lo[:, 2] - table_height) <= 1e-9
-            top[on_table, 2] = np.minimum(top[on_table, 2], table_height + h)
+            # exactly the height the mover fills: below a tall cell's top, or above a low
+            # cell's top when the free cells stacked on it hold the rest of the object
+            top[on_table, 2] = table_height + h
         reach[h] = top
     if not shadows:
         return []

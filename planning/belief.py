@@ -360,9 +360,28 @@ class Belief:
             if round(o.yaw / (math.pi / 2)) % 2:
                 sx, sy = sy, sx
             fits_xy = sx <= b[0] + t and sy <= b[1] + t
-        else:
-            fits_xy = (sx <= b[0] + t and sy <= b[1] + t) or (sy <= b[0] + t and sx <= b[1] + t)
+            return fits_xy and sz <= self.free_column_height(boxel) + t
+        fits_xy = (sx <= b[0] + t and sy <= b[1] + t) or (sy <= b[0] + t and sx <= b[1] + t)
         return fits_xy and sz <= b[2] + t
+
+    def free_column_height(self, boxel: str) -> float:
+        """Height [m] of free space standing on ``boxel``'s footprint, from its floor.
+
+        A FREE_SPACE boxel on the table carries the free boxels stacked
+        directly on it that cover its whole footprint, up to the first that
+        does not: an object taller than the boxel itself, set down in it,
+        reaches into them, and they were seen empty like it. The octree cuts
+        free space into layers (about 0.1 m at clutter's leaf), so without
+        the column a 14 cm occluder fitted no cell of a cluttered table.
+        ``blocks_view_at`` tests such a place up to the object's height
+        (:func:`boxels.visibility.blocks_view_facts`). Any other boxel: its own height.
+        """
+        cached = self.__dict__.get("_columns")
+        if cached is None or cached[0] is not self.partition:
+            cached = (self.partition, _free_columns(self.partition))
+            self.__dict__["_columns"] = cached
+        box = self.boxels[boxel].box
+        return cached[1].get(boxel, float(box.size[2]))
 
     @property
     def shadows(self) -> list[str]:
@@ -560,3 +579,34 @@ def _rests_on(box: Any, z: float, fp: tuple[float, float, float, float]) -> bool
         and box.hi[0] <= fp[2] + t
         and box.hi[1] <= fp[3] + t
     )
+
+
+def _free_columns(partition: Any) -> dict[str, float]:
+    """FREE_SPACE boxel on the table -> height of the free column standing on it [m]."""
+    th = partition.table_height
+    free = [b for b in partition.boxels if b.kind == "free_space"]
+    eps = 1e-9
+    out: dict[str, float] = {}
+    for b in free:
+        lo, hi = b.box.lo, b.box.hi
+        if not on_surface(b.box, th):
+            continue
+        top = float(hi[2])
+        while True:
+            above = next(
+                (
+                    c
+                    for c in free
+                    if abs(c.box.lo[2] - top) <= eps
+                    and c.box.lo[0] <= lo[0] + eps
+                    and c.box.lo[1] <= lo[1] + eps
+                    and c.box.hi[0] >= hi[0] - eps
+                    and c.box.hi[1] >= hi[1] - eps
+                ),
+                None,
+            )
+            if above is None:
+                break
+            top = float(above.box.hi[2])
+        out[b.id] = top - float(lo[2])
+    return out

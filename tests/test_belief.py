@@ -160,3 +160,33 @@ def test_a_known_object_fits_a_cell_the_way_round_place_sets_it_down(belief):
     assert belief.fits("probe", cell.id)  # a half turn: the same footprint
     belief.add_object("lost", (by, bx, size[2]))  # pose (and so yaw) unknown: either way round
     assert belief.fits("lost", cell.id)
+
+
+def test_tall_objects_fit_the_free_column_on_a_low_cell():
+    """Free space is cut into layers; an object taller than a table cell fits it when the
+    free cells stacked on the cell cover its footprint up to the object's height."""
+    from sim.scenes import generate_scene
+
+    scene = generate_scene("holding", 8, 2, family="clutter")
+    vis = scene.visible_only()
+    belief = Belief.from_partition(build_partition(vis), vis)
+    tall = belief.objects["occ1"]  # 13.6 cm tall
+    free = {b.id: b for b in belief.partition.boxels if b.kind == "free_space"}
+    table = [b for b in free.values() if b.id in belief.surface_ids()]
+    fitting = [b for b in table if belief.fits("occ1", b.id)]
+    low = [b for b in fitting if b.box.size[2] < tall.size[2]]
+    assert len(low) >= 3 and len(low) > len(fitting) - len(low)  # most need their column
+    for b in fitting:
+        assert belief.free_column_height(b.id) >= tall.size[2]
+        top, lo, hi = b.box.hi[2], b.box.lo, b.box.hi
+        while top < b.box.lo[2] + tall.size[2]:  # a free cell on top covers the footprint
+            above = [
+                c
+                for c in free.values()
+                if abs(c.box.lo[2] - top) < 1e-9
+                and all(c.box.lo[i] <= lo[i] + 1e-9 and c.box.hi[i] >= hi[i] - 1e-9 for i in (0, 1))
+            ]
+            assert above, b.id
+            top = above[0].box.hi[2]
+    shadow = next(b for b in belief.partition.boxels if b.kind == "shadow")
+    assert belief.free_column_height(shadow.id) == shadow.box.size[2]

@@ -296,9 +296,10 @@ def test_kin_relevance_skips_place_cells_out_of_top_down_reach():
                 r = belief.boxels[b]
                 assert not list(compute_kin(ps.ik, ps.specs[obj], top, (r.lo, r.hi)))
                 assert not list(kin.samples((obj, b, top)))
-    # at 12 occluders every cell that keeps the unknown shadows in view lies at the
-    # table's edge, out of reach; with the protection off most cells are in reach
-    assert judged == {"in": 0, "out": 5}
+    # at 12 occluders the cells that keep the unknown shadows in view lie mostly at the
+    # table's edge, out of reach (5 of 8; 5 of 5 before free columns let tall objects
+    # into low cells); with the protection off most cells are in reach
+    assert judged == {"in": 3, "out": 5}
     free = next(
         s for s in thesis_streams(ps, set(), protect_unknown_views=False) if s.name == "compute-kin"
     ).sampler

@@ -106,8 +106,8 @@ def test_blocks_view_facts_on_a_thesis_scene():
         for b in p.free_cells:
             for o in scene.objects:
                 hi = list(b.hi)
-                if p.on_surface(b):  # a placed object fills at most its own height of the cell
-                    hi[2] = min(hi[2], p.table_height + o.size[2])
+                if p.on_surface(b):  # a placed object fills its own height, from the table
+                    hi[2] = p.table_height + o.size[2]
                 meets = corridor_intersects(cam, r.box, np.array([b.lo]), np.array([hi]))[0]
                 assert ((o.name, b.id, r.id) in facts) == bool(meets and o.movable)
     assert any(b.id not in {f[1] for f in facts} for b in p.free_cells)  # not everything blocks
@@ -204,7 +204,7 @@ def _blocks_view_facts_per_shadow(boxels, objects, cameras, table_height, camera
     for h in by_height:
         top = f_hi.copy()
         on_table = np.abs(f_lo[:, 2] - table_height) <= 1e-9
-        top[on_table, 2] = np.minimum(top[on_table, 2], table_height + h)
+        top[on_table, 2] = table_height + h  # the height the mover fills
         reach[h] = top
     facts = set()
     for r in boxels:
