@@ -598,6 +598,7 @@ def _free_columns(partition: Any) -> dict[str, float]:
                     c
                     for c in free
                     if abs(c.box.lo[2] - top) <= eps
+                    and c.box.hi[2] > top + eps  # a flat cell would hold the column still
                     and c.box.lo[0] <= lo[0] + eps
                     and c.box.lo[1] <= lo[1] + eps
                     and c.box.hi[0] >= hi[0] - eps
