@@ -232,8 +232,8 @@ def blocks_view_facts(
         facts.update((b.object, b.id, r.id) for b in obj_boxels if b.object in blockers)
     free_ids = [b.id for b in free]
     shadow_ids = [r.id for r in shadows]
-    # a cell whose part a mover can occupy is the whole cell for every mover (off the
-    # table, or lower than them all) is tested once per camera, not once per height
+    # a cell whose tested part is the whole cell for every mover (off the table, or as
+    # tall as every mover's height exactly) is tested once per camera, not once per height
     whole = np.ones(len(free), bool)
     for top in reach.values():
         whole &= top[:, 2] == f_hi[:, 2]

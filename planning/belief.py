@@ -342,7 +342,9 @@ class Belief:
         return ids
 
     def fits(self, obj: str, boxel: str) -> bool:
-        """Whether ``obj`` fits inside ``boxel``'s extents.
+        """Whether ``obj`` fits ``boxel``: its footprint inside the boxel's, its height
+        inside the free column on it (:meth:`free_column_height`; a hidden
+        object: inside the boxel itself).
 
         ``compute-kin`` sets an object down square to the axes, at the multiple of
         pi/2 nearest its yaw (``planning.motion.kinematics.placement_yaw``), so a

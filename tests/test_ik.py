@@ -151,9 +151,13 @@ def test_top_down_reach_table_matches_the_solver(ik):
     ):
         assert again == pytest.approx(row, abs=0.003)
     # what top_down_in_reach refuses, the solver cannot reach, at any azimuth and yaw
-    for z, r_min, r_max in TOP_DOWN_REACH[2:14:3]:
+    for k in range(2, 14, 3):
+        z, _, r_max = TOP_DOWN_REACH[k]
+        near = TOP_DOWN_REACH[k - 1 : k + 2]  # a row's height is judged with its neighbours
+        lo = min(row[1] for row in near) - REACH_MARGIN_M - 0.002
+        hi = max(row[2] for row in near) + REACH_MARGIN_M + 0.002
         for phi in (-2.0, -0.6, 0.4, 1.7):
-            for r in (r_max + REACH_MARGIN_M + 0.002, r_min - REACH_MARGIN_M - 0.002):
+            for r in (hi, lo):
                 pos = [r * math.cos(phi), r * math.sin(phi), z]
                 assert not top_down_in_reach(pos)
                 for yaw in (0.0, 1.0):
@@ -161,6 +165,12 @@ def test_top_down_reach_table_matches_the_solver(ik):
             inside = [(r_max - 0.01) * math.cos(phi), (r_max - 0.01) * math.sin(phi), z]
             assert top_down_in_reach(inside)
             assert next(ik.solutions(inside, phi), None) is not None
+    # between rows too (r_min jumps from 0.10 to 0.22 m between 2.5 and 5 cm)
+    for z in (0.0375, 0.2625):
+        for r in [0.02 * k for k in range(1, 15)] + [0.78 + 0.02 * k for k in range(5)]:
+            pos = [r, 0.0, z]
+            if not top_down_in_reach(pos):
+                assert next(ik.solutions(pos, ik.natural_closing_yaw(pos)), None) is None, pos
     assert top_down_in_reach([2.0, 0.0, 0.8])  # above the table's range: nothing known
 
 

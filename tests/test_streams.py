@@ -362,4 +362,4 @@ def test_kin_configurations_of_known_objects_follow_their_straight_descent():
                     continue
                 offered += 1
                 assert descent(ps.ik, sample[0].solution).ok
-    assert offered > 0
+    assert offered > 0 and refused > 0, (offered, refused)

@@ -59,8 +59,9 @@ class Focus:
             when the call is not focused (every candidate offered).
         candidates: every unknown shadow a sense could still uncover (the
             unseeable ones left out), in rank order.
-        unseeable: unknown shadows that only immovable objects keep from
-            every fixed camera (left out of every call without a hand camera).
+        unseeable: unknown shadows an immovable or ungraspable object keeps
+            from the fixed cameras, or that no camera looks into (left out of
+            every call without a hand camera).
         blockers: shadow -> the objects whose current boxels block its view.
     """
 

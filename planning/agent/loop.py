@@ -238,7 +238,7 @@ class SensePlanActAgent:
         self._sense_reason = ReplanReason.SENSE_BLOCKED  # what the last look means for a replan
         self.planner: TaskPlanner | None = None
         self.planner_unprotected: TaskPlanner | None = None  # built on first need (see _plan)
-        self._ungraspable_at: tuple[tuple, frozenset[str]] | None = None
+        self._ungraspable_at: tuple[Any, str | None, frozenset[str]] | None = None
         self._t0 = time.monotonic()
         self.deadline = float("inf")
         self._replan_reason: ReplanReason | None = None  # why the next planner call is made
@@ -426,10 +426,11 @@ class SensePlanActAgent:
         """Objects no grasp can take where the belief has them (one answer per partition)."""
         if self.config.hand_camera:
             return frozenset()  # looking past them needs no grasp
-        key = (id(self.belief.partition), self.belief.held)
-        if self._ungraspable_at is None or self._ungraspable_at[0] != key:
-            self._ungraspable_at = (key, self.planner.ungraspable(self.belief))
-        return self._ungraspable_at[1]
+        part, held = self.belief.partition, self.belief.held
+        cached = self._ungraspable_at
+        if cached is None or cached[0] is not part or cached[1] != held:
+            cached = self._ungraspable_at = (part, held, self.planner.ungraspable(self.belief))
+        return cached[2]
 
     def _focused(self) -> Any:
         """Planner calls offered only focused shadows; the first result that solved.

@@ -59,6 +59,8 @@ __all__ = [
     "placement_on_boxel",
     "placement_positions",
     "top_down_in_reach",
+    "measure_top_down_reach",
+    "REACH_MARGIN_M",
     "TOP_DOWN_REACH",
     "placement_on_support",
     "placement_yaw",
@@ -150,10 +152,11 @@ def placement_on_boxel(
 #: Where a top-down grasp point is in reach of the Panda (``assets/panda_mjcf``):
 #: rows ``(z, r_min, r_max)`` [m], the height above the base and the horizontal
 #: distance from the base's vertical axis between which :meth:`ArmIK.solutions`
-#: finds a solution. Top-down reach depends on (r, z) only: joint 1 turns the
-#: arm to any azimuth and joint 7 the fingers to any closing yaw. Measured by
-#: bisection to 2 mm at azimuth 0 (:func:`measure_top_down_reach`; a test
-#: re-checks rows against the solver).
+#: (default ``IKConfig``) finds a solution. Top-down reach depends on (r, z)
+#: only, within joint 1's range (+-166 deg of azimuth): joint 1 turns the arm
+#: and joint 7 the fingers to any closing yaw. Measured by bisection to 2 mm
+#: at azimuth 0 (:func:`measure_top_down_reach`; a test re-checks rows and
+#: heights between rows against the solver).
 TOP_DOWN_REACH: tuple[tuple[float, float, float], ...] = (
     (0.000, 0.083, 0.798),
     (0.025, 0.101, 0.801),
@@ -185,17 +188,20 @@ _REACH = np.array(TOP_DOWN_REACH)
 def top_down_in_reach(position: Sequence[float], margin: float = REACH_MARGIN_M) -> bool:
     """Whether a top-down grasp point (base frame [m]) may be in the arm's reach.
 
-    False only when :data:`TOP_DOWN_REACH` (interpolated over height, widened
-    by ``margin``) puts it out of reach; heights outside the table's range
-    count as in reach (nothing is known there, so nothing is refused).
+    False only when it lies outside the envelope of the two rows of
+    :data:`TOP_DOWN_REACH` around its height (the smaller ``r_min``, the
+    larger ``r_max``), widened by ``margin``: between rows the reach is not
+    linear (``r_min`` jumps from 0.10 to 0.22 m between 2.5 and 5 cm).
+    Heights outside the table's range count as in reach (nothing is known
+    there, so nothing is refused).
     """
     x, y, z = (float(v) for v in position)
     if not (_REACH[0, 0] <= z <= _REACH[-1, 0]):
         return True
     r = math.hypot(x, y)
-    r_min = float(np.interp(z, _REACH[:, 0], _REACH[:, 1]))
-    r_max = float(np.interp(z, _REACH[:, 0], _REACH[:, 2]))
-    return r_min - margin <= r <= r_max + margin
+    j = min(int(np.searchsorted(_REACH[:, 0], z, side="right")), len(_REACH) - 1)
+    rows = _REACH[max(j - 1, 0) : j + 1]
+    return float(rows[:, 1].min()) - margin <= r <= float(rows[:, 2].max()) + margin
 
 
 def measure_top_down_reach(
@@ -246,8 +252,8 @@ def placement_positions(
     the object's footprint (at ``yaw``, default :func:`placement_yaw` of its
     own) inside the cell; ties go to the spot nearest the cell's centre.
     Every spot rests on the cell's bottom face with the footprint inside the
-    cell, so whatever the cell promises (free, not blocking a view: those
-    facts hold for the whole cell) holds at each.
+    cell, so whatever the cell promises (free; not blocking a view, tested on
+    the cell's footprint up to the object's top) holds at each.
     """
     centre = placement_on_boxel(obj, boxel)
     lo, hi = (np.asarray(v, dtype=float) for v in boxel)
@@ -369,7 +375,10 @@ def compute_kin(
             kind, pos = "pick", centre
         else:
             yaw = placement_yaw(obj.yaw)
+            lift = np.array([0.0, 0.0, grasp.approach_clearance])
             for pos in placement_positions(obj, boxel, yaw):
+                if grasp.is_top and not top_down_in_reach(pos + lift):
+                    continue  # no solution there: spare the solver its seeds
                 yield from _kin_solutions(ik, obj, grasp, pos, yaw, "place", None)
             return
     yield from _kin_solutions(ik, obj, grasp, pos, obj.yaw, kind, None)

@@ -182,7 +182,8 @@ class TaskPlanner:
             deadline: absolute ``time.monotonic()`` [s]; default now + budget_s.
             max_effort: this call's highest effort level (default the config's).
             give_up_when_stuck: end with ``NO_PLAN`` once a Fast Downward call
-                at the highest effort runs long (``LazyConfig.give_up_when_stuck``);
+                at the highest effort runs long, the first one past
+                ``LazyConfig.first_call_timeout_s`` (``LazyConfig.give_up_when_stuck``);
                 for callers with another, cheaper problem to try next.
 
         Returns:

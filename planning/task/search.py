@@ -72,9 +72,10 @@ class LazyConfig:
             callers with a cheaper problem to try next, such as focused calls);
             the first call is limited to ``first_call_timeout_s``.
         first_call_timeout_s: with ``give_up_when_stuck``, the limit [s] of the
-            first Fast Downward call. In clutter, focused calls whose first
-            call solved took at most 0.12 s, while first calls that found
-            nothing ran to the 5 s cap (13 of 13, none past 4.3 s).
+            first Fast Downward call (wall clock: a loaded machine reaches it
+            sooner). In clutter, the focused calls whose only Fast Downward
+            call solved took 0.03-0.12 s (10 calls); the 13 whose only call
+            found nothing each ran it 4.3-5.0 s, to the call's 5 s cap.
     """
 
     eager: bool = False

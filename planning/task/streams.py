@@ -416,9 +416,10 @@ class KinSampler(ContextFreeSampler):
         top-down reach (about 0.8 m) and inside its near limit (about 0.25 m
         at a place's approach height); every such offer cost the lazy search a
         Fast Downward call before compute-kin refused it, object by object.
-        Decided from :data:`planning.motion.kinematics.TOP_DOWN_REACH` with a
-        1.5 cm margin, so a spot the solver reaches is never refused. Side
-        grasps and placeholder grasps (not yet sampled) are not judged.
+        Decided from :data:`planning.motion.kinematics.TOP_DOWN_REACH` (the
+        envelope of its rows, 1.5 cm of slack; measured with the default
+        ``IKConfig``, the planner's). Side grasps and placeholder grasps (not
+        yet sampled) are not judged.
         """
         if not isinstance(grasp, Grasp) or not grasp.is_top:
             return False
@@ -426,7 +427,9 @@ class KinSampler(ContextFreeSampler):
         out = self._out_of_reach.get(key)
         if out is None:
             spec = self.scene.specs[obj]
-            r = self.scene.belief.boxels[boxel]
+            r = self.scene.belief.boxels.get(boxel)
+            if r is None:
+                return False
             lift = np.array([0.0, 0.0, grasp.approach_clearance])
             spots = placement_positions(spec, (r.lo, r.hi), placement_yaw(spec.yaw))
             out = not any(top_down_in_reach(p + lift) for p in spots)
@@ -539,8 +542,8 @@ def _ways_solve(scene: PlanningScene, sol) -> bool:
     """Whether IK follows a grasp's way in from ``sol.q`` and its way out, clear of the table
     and of the fixed objects (a shelf's walls and boards).
 
-    A top grasp far from fixed objects has its straight descent checked where
-    it is executed; a side grasp's bent ways fail more often (and the wrist,
+    A top grasp far from fixed objects has only its straight descent's IK
+    checked (in ``KinSampler.samples``), its collisions where it is executed; a side grasp's bent ways fail more often (and the wrist,
     low beside the hand, can meet the table), and a plan through one that
     cannot be followed fails at execution time, so they are checked here,
     against the table, the fixed objects and the arm itself (the movable
@@ -616,6 +619,8 @@ class StackKinSampler(ContextSampler):
         for sol in compute_stack_kin(self.scene.ik, self.scene.specs[obj], support_spec, grasp):
             if not grasp.is_top and not _ways_solve(self.scene, sol):
                 continue
+            if grasp.is_top and not descent(self.scene.ik, sol).ok:
+                continue  # as at a place: the execution follows this straight line down
             return (ConfigValue("stack", obj, support, sol.q, sol),)
         return None
 
