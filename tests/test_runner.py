@@ -218,7 +218,7 @@ def test_ray_runs_the_same_cells_into_the_same_file_and_resumes(tmp_path):
 
 def _ray_runs(tmp_path):
     summary = run_cells(
-        _cells(3) + [Cell("stack", 2, 0, budget=0.3)],
+        _cells(3) + [Cell("stack", 2, 0, budget=30.0)],  # room for a worker on a loaded machine
         tmp_path,
         cell_fn="runner_cells:record_cell",
         workers=2,

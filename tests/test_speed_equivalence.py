@@ -196,7 +196,7 @@ def _blocks_view_facts_per_height(
         top = f_hi.copy()
         if np.isfinite(h) and len(free):
             on_table = np.abs(f_lo[:, 2] - table_height) <= 1e-9
-            top[on_table, 2] = np.minimum(top[on_table, 2], table_height + h)
+            top[on_table, 2] = table_height + h  # the height the mover fills
         reach[h] = top
     if not shadows:
         return []
