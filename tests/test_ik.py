@@ -172,6 +172,8 @@ def test_top_down_reach_table_matches_the_solver(ik):
             if not top_down_in_reach(pos):
                 assert next(ik.solutions(pos, ik.natural_closing_yaw(pos)), None) is None, pos
     assert top_down_in_reach([2.0, 0.0, 0.8])  # above the table's range: nothing known
+    with pytest.raises(IKError, match="3 finite numbers"):
+        top_down_in_reach([0.5, math.nan, 0.1])
 
 
 def test_placement_yaw_is_the_nearest_quarter_turn():

@@ -20,15 +20,24 @@ from planning.task.streams import (
 from sim.scenes import generate_scene
 
 
-@pytest.fixture(scope="module")
-def setup():
-    scene = generate_scene("holding", 3, 0)
+def _planning_scene(goal, difficulty, seed, family="thesis", with_target=True):
+    """A seeded scene, the belief of its first partition (the target hidden, or left
+    out), and the planning scene over it."""
+    scene = generate_scene(goal, difficulty, seed, family=family)
     vis = scene.visible_only()
     target = scene.goal["target"]
-    belief = Belief.from_partition(
-        build_partition(vis, "semantic"), vis, hidden={target: scene.object(target).size}
-    )
-    ps = PlanningScene(belief)
+    hidden = {"hidden": {target: scene.object(target).size}} if with_target else {}
+    belief = Belief.from_partition(build_partition(vis, "semantic"), vis, **hidden)
+    return scene, belief, PlanningScene(belief)
+
+
+def _sampler(ps, name, **kwargs):
+    return next(s for s in thesis_streams(ps, set(), **kwargs) if s.name == name).sampler
+
+
+@pytest.fixture(scope="module")
+def setup():
+    scene, belief, ps = _planning_scene("holding", 3, 0)
     return scene, belief, ps, {s.name: s for s in thesis_streams(ps, set())}
 
 
@@ -275,14 +284,8 @@ def test_kin_relevance_skips_place_cells_out_of_top_down_reach():
     from planning.motion.grasps import sample_grasps
     from planning.motion.kinematics import compute_kin
 
-    scene = generate_scene("holding", 12, 0, family="clutter")
-    vis = scene.visible_only()
-    target = scene.goal["target"]
-    belief = Belief.from_partition(
-        build_partition(vis, "semantic"), vis, hidden={target: scene.object(target).size}
-    )
-    ps = PlanningScene(belief)
-    kin = next(s for s in thesis_streams(ps, set()) if s.name == "compute-kin").sampler
+    _, belief, ps = _planning_scene("holding", 12, 0, family="clutter")
+    kin = _sampler(ps, "compute-kin")
     judged = {"in": 0, "out": 0}
     for obj, cells in sorted(kin.place_boxels.items()):
         top = next((g for g in sample_grasps(ps.specs[obj]) if g.is_top), None)
@@ -300,9 +303,7 @@ def test_kin_relevance_skips_place_cells_out_of_top_down_reach():
     # table's edge, out of reach (5 of 8; 5 of 5 before free columns let tall objects
     # into low cells); with the protection off most cells are in reach
     assert judged == {"in": 3, "out": 5}
-    free = next(
-        s for s in thesis_streams(ps, set(), protect_unknown_views=False) if s.name == "compute-kin"
-    ).sampler
+    free = _sampler(ps, "compute-kin", protect_unknown_views=False)
     top = next(g for g in sample_grasps(ps.specs["occ0"]) if g.is_top)
     verdicts = [free.relevant(("occ0", b, top)) for b in sorted(free.place_boxels["occ0"])]
     assert sum(verdicts) > 2 * verdicts.count(False) > 0, verdicts
@@ -321,14 +322,9 @@ def test_every_thesis_place_cell_is_in_reach(setup):
 def test_grasp_relevance_skips_objects_no_grasp_can_take():
     """Clutter has occluders too wide for the fingers from above whose side grasps are out
     of the arm's reach: sample-grasp is not offered for them, and would yield nothing."""
-    scene = generate_scene("find-and-tray-stack", 8, 1, family="clutter")
-    vis = scene.visible_only()
+    scene, belief, ps = _planning_scene("find-and-tray-stack", 8, 1, family="clutter")
     target = scene.goal["target"]
-    belief = Belief.from_partition(
-        build_partition(vis, "semantic"), vis, hidden={target: scene.object(target).size}
-    )
-    ps = PlanningScene(belief)
-    grasps = next(s for s in thesis_streams(ps, set()) if s.name == "sample-grasp").sampler
+    grasps = _sampler(ps, "sample-grasp")
     left_out = sorted(o for o in belief.objects if not grasps.relevant((o,)))
     assert left_out == ["occ5", "occ6", "tray"]
     for name in belief.objects:
@@ -346,11 +342,8 @@ def test_kin_configurations_of_known_objects_follow_their_straight_descent():
     from planning.motion.grasps import sample_grasps
     from planning.motion.kinematics import descent
 
-    scene = generate_scene("holding", 8, 5, family="clutter")
-    vis = scene.visible_only()
-    belief = Belief.from_partition(build_partition(vis, "semantic"), vis)
-    ps = PlanningScene(belief)
-    kin = next(s for s in thesis_streams(ps, set()) if s.name == "compute-kin").sampler
+    _, belief, ps = _planning_scene("holding", 8, 5, family="clutter", with_target=False)
+    kin = _sampler(ps, "compute-kin")
     offered = refused = 0
     for obj in ("occ1", "dis2"):
         top = next(g for g in sample_grasps(ps.specs[obj]) if g.is_top)

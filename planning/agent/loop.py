@@ -79,17 +79,16 @@ DESCENT_POS_TOL = 5e-3
 MAX_SAME_FAILURES = 3
 #: Wall-clock cap [s] on a view-protecting planner call before the unprotected retry.
 PROTECTED_CALL_S = 5.0
-#: Focused planner calls per plan and pass, each on the next untried groups.
+#: Focused planner calls per plan, each on the next untried groups.
 FOCUSED_TRIES = 3
-#: The passes of focused calls, cheapest first: the planner overrides of each
-#: (see :meth:`TaskPlanner.solve`). One quick pass: effort 0, giving up once a
-#: Fast Downward call runs long, so a group that needs new samples gives way
-#: to the next group. A second, thorough pass over the same groups at every
-#: effort level was measured and dropped: on 8 failing clutter cells (before
-#: and after the reach fixes, 16 pairs) it never turned a failure into a
-#: success and cost time (find-and-tray-stack d8 s5: 102.5 s of planning
+#: A focused call's planner overrides (see :meth:`TaskPlanner.solve`): effort 0,
+#: giving up once a Fast Downward call runs long, so a group that needs new
+#: samples gives way to the next group. A second, thorough pass over the same
+#: groups at every effort level was measured and dropped: on 8 failing clutter
+#: cells (before and after the reach fixes, 16 pairs) it never turned a failure
+#: into a success and cost time (find-and-tray-stack d8 s5: 102.5 s of planning
 #: against 70.0 s without it).
-FOCUS_PASSES: tuple[dict, ...] = ({"max_effort": 0, "give_up_when_stuck": True},)
+FOCUSED_CALL: dict = {"max_effort": 0, "give_up_when_stuck": True}
 #: Straight lifts allowed per episode to get the arm out of contact (see ``escape_contact``).
 MAX_ESCAPES = 3
 #: Highest straight lift [m] tried to get the arm out of contact.
@@ -435,33 +434,16 @@ class SensePlanActAgent:
     def _focused(self) -> Any:
         """Planner calls offered only focused shadows; the first result that solved.
 
-        One pass per entry of ``FOCUS_PASSES``, cheapest first, each of at
-        most ``FOCUSED_TRIES`` calls capped at ``PROTECTED_CALL_S``. A focused
-        call that finds no plan marks its shadows as tried (they rank last from
-        then on) and the next call is focused on the next groups. The quick
-        pass runs at effort 0 only and gives up once a Fast Downward call runs
-        long: in clutter, 196 of 201 solved focused calls solved at effort 0,
-        while calls that climbed to effort 2 spent their whole cap. A later
-        pass (none by default) offers the groups of this plan again with its
-        own overrides. Leaves :attr:`Belief.offered` at every candidate (the unseeable
-        shadows left out) for the calls that follow. Returns None when no call
-        was focused or none solved.
+        At most ``FOCUSED_TRIES`` calls, each capped at ``PROTECTED_CALL_S``
+        and quick (``FOCUSED_CALL``: effort 0, giving up once a Fast Downward
+        call runs long; in clutter, 196 of 201 solved focused calls solved at
+        effort 0, while calls that climbed to effort 2 spent their whole cap).
+        A focused call that finds no plan marks its shadows as tried (they rank
+        last from then on) and the next call is focused on the next groups.
+        Leaves :attr:`Belief.offered` at every candidate (the unseeable shadows
+        left out) for the calls that follow. Returns None when no call was
+        focused or none solved.
         """
-        tried_before = set(self._focus_tried)
-        for n, overrides in enumerate(FOCUS_PASSES):
-            if n:
-                tried_now = self._focus_tried
-                self._focus_tried = set(tried_before)
-            result = self._focused_pass(overrides)
-            if n:
-                self._focus_tried |= tried_now
-            if result is not False:
-                return result
-        return None
-
-    def _focused_pass(self, overrides: dict) -> Any:
-        """One pass of :meth:`_focused`: the solved result, None (focus off or
-        nothing left to focus on) or False (every call of the pass failed)."""
         for _ in range(FOCUSED_TRIES):
             fo = self._focus()
             if fo is None:
@@ -471,11 +453,11 @@ class SensePlanActAgent:
                 shadow_key(self.belief, r) in self._focus_tried for r in fo.shadows
             ):
                 self.belief.offered = every
-                return False
+                return None
             self.belief.offered = fo.shadows
             self.report.focused_calls += 1
             cap = min(self.deadline, time.monotonic() + PROTECTED_CALL_S)
-            result = self._solve(self.planner, cap, **overrides)
+            result = self._solve(self.planner, cap, **FOCUSED_CALL)
             self.belief.offered = every
             if result.status is PlanStatus.SOLVED:
                 self._record_init_facts(result)
@@ -492,7 +474,7 @@ class SensePlanActAgent:
             )
             self._replan_reason = ReplanReason.FOCUS_WIDENED
             self._check_time("after a focused planner call")
-        return False
+        return None
 
     def _record_init_facts(self, result: Any) -> None:
         if self.report.planner_calls <= 2 and result.init_facts and not self.report.init_facts:

@@ -195,7 +195,10 @@ def top_down_in_reach(position: Sequence[float], margin: float = REACH_MARGIN_M)
     Heights outside the table's range count as in reach (nothing is known
     there, so nothing is refused).
     """
-    x, y, z = (float(v) for v in position)
+    p = np.asarray(position, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise IKError(f"a grasp point is 3 finite numbers [m], got {position!r}", position)
+    x, y, z = (float(v) for v in p)
     if not (_REACH[0, 0] <= z <= _REACH[-1, 0]):
         return True
     r = math.hypot(x, y)
