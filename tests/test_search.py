@@ -19,7 +19,13 @@ from planning.task.planner import PlannerConfig, TaskPlanner
 from planning.task.problem import GoalSpec, task_facts
 from planning.task.scene import PlanningScene
 from planning.task.search import LazyConfig, LazySolver, validate_plan
-from planning.task.streams import ContextSampler, GraspSampler, Stream, thesis_streams
+from planning.task.streams import (
+    ContextSampler,
+    GraspSampler,
+    KinSampler,
+    Stream,
+    thesis_streams,
+)
 from sim.scenes import generate_scene
 
 HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
@@ -250,6 +256,38 @@ def test_failed_motions_are_retried_with_new_attempts(planner):
     moves = [a for a in res.plan if a.name == "move"]
     assert res.planner_calls >= 2 and res.stream_calls["plan-motion"] > len(moves)
     assert all(a.trajectory is not None and a.trajectory.shape[1] == 7 for a in moves)
+    assert validate_plan(planner.domain, res)
+
+
+class _NoKinForFirstGrasp(KinSampler):
+    """The thesis compute-kin, except that the target's first grasp finds no configuration."""
+
+    target = ""
+
+    def samples(self, inputs):
+        obj, _, grasp = inputs
+        if obj == self.target and grasp.rank == 0:
+            return
+        yield from super().samples(inputs)
+
+
+def test_an_ik_that_finds_nothing_asks_the_grasp_stream_for_another_grasp(planner):
+    """compute-kin is context-free: when it fails for every cell of a grasp, the grasp's
+    sampler is asked again at the next effort (it was not before: its grasp had worked)."""
+    scene, _, belief = _setup("holding", 2, 0)
+    target = scene.goal["target"]
+
+    def swap(s, ps):
+        if s.name != "compute-kin":
+            return s
+        kin = _NoKinForFirstGrasp(s.sampler.scene, s.sampler.place_boxels)
+        kin.target = target
+        return Stream(s.name, s.inputs, s.domain, s.outputs, s.certified, kin)
+
+    res = _solver(planner, scene, belief, swap).solve(time.monotonic() + 60)
+    assert res.status is PlanStatus.SOLVED, res.message
+    pick = next(a for a in res.plan if a.name == "pick" and a.object == target)
+    assert pick.grasp.rank >= 1 and res.effort >= 1
     assert validate_plan(planner.domain, res)
 
 

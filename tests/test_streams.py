@@ -356,3 +356,32 @@ def test_kin_configurations_of_known_objects_follow_their_straight_descent():
                 offered += 1
                 assert descent(ps.ik, sample[0].solution).ok
     assert offered > 0 and refused > 0, (offered, refused)
+
+
+def test_a_hidden_objects_pick_configurations_clear_the_shelfs_walls_and_boards():
+    """A hidden object's pick is a placeholder, but a configuration that meets a wall or a
+    board can never be moved to (plan-motion refused it in every state, one Fast Downward
+    call each: shelf holding d4 s2 ran out of its 120 s budget that way)."""
+    from planning.task.streams import _clear_of_fixed, _fixed_objects
+
+    scene = generate_scene("holding", 4, 2, family="shelf")
+    target = scene.goal["target"]
+    ps, streams = _shelf_scene_planning(scene, roles=("occluder",))
+    grasps = [g for (g,) in streams["sample-grasp"].sampler.samples((target,))][:2]
+    kin = streams["compute-kin"].sampler
+    fixed = set(_fixed_objects(ps))
+    movable = sorted(n for n in ps.world.objects if n not in fixed)
+    shadows = sorted(ps.pickable[target])
+    yielded = refused = 0
+    for r in shadows[::3]:
+        for g in grasps:
+            for out in kin.samples((target, r, g)):
+                if out is None:
+                    refused += 1
+                    continue
+                yielded += 1
+                (cfg,) = out
+                assert _clear_of_fixed(ps, cfg.solution)
+                with ps.world.context(exclude=movable):
+                    assert ps.world.check(cfg.q), (r, g.kind)
+    assert yielded > 0 and refused > 0

@@ -434,6 +434,9 @@ class LazySolver:
             real = self._instance(inst.stream, inputs)
             outs = self._draw(real)
             if outs is None:
+                # its inputs' samplers are worth asking again (another grasp for an IK
+                # that found nothing), as after a context-dependent failure
+                self._implicate(inputs)
                 ok = False
                 continue
             for placeholder, n in zip(inst.offers[max(inst.offers)], outs, strict=True):

@@ -457,16 +457,23 @@ class KinSampler(ContextFreeSampler):
         box = None if r is None else (r.lo, r.hi)
         specs = [spec]
         # a hidden object's pick is a placeholder (its size is assumed; the plan is made
-        # again once a sense has seen it): its configurations are not checked here
+        # again once a sense has seen it): its configurations are checked only against
+        # the fixed objects, which no plan moves
         hidden = kind == "pick" and not self.scene.belief.objects[obj].pose_known
+        fixed = bool(_fixed_objects(self.scene))
         if kind == "pick":
             box = None  # the object where it is (or is assumed)
-            if hidden and r is not None and _fixed_objects(self.scene):
+            if hidden and r is not None and fixed:
                 specs += _nearer_assumption(spec, r)
         for spec in specs:
             for sol in compute_kin(self.scene.ik, spec, grasp, box):
                 if hidden:
-                    yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
+                    if fixed and not _clear_of_fixed(self.scene, sol):
+                        # a wall or board is in the way: plan-motion would refuse this goal
+                        # in every state, one Fast Downward call at a time
+                        yield None
+                    else:
+                        yield (ConfigValue(sol.kind, obj, boxel, sol.q, sol),)
                 elif grasp.is_top and not _near_fixed(self.scene, sol):
                     # the straight descent the execution follows (1-2 ms): a branch that
                     # cannot follow it failed a place mid-air, object still in the hand
