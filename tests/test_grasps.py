@@ -155,3 +155,73 @@ def test_grasp_is_relative_to_the_object():
     moved = cube.moved((0.4, 0.2, 0.025), yaw=1.0)
     np.testing.assert_allclose(g.contact_position(moved)[:2], [0.4, 0.2])
     assert g.closing_yaw(moved) == pytest.approx(math.remainder(1.0 + g.yaw_in_object, 2 * math.pi))
+
+
+def _obbs_overlap_reference(ca, ra, ha, cb, rb, hb):
+    """The separating-axis test one axis at a time, without the sphere pre-check."""
+    axes = [ra[:, i] for i in range(3)] + [rb[:, i] for i in range(3)]
+    axes += [np.cross(ra[:, i], rb[:, j]) for i in range(3) for j in range(3)]
+    d = cb - ca
+    for ax in axes:
+        n = float(np.linalg.norm(ax))
+        if n < 1e-9:
+            continue
+        ax = ax / n
+        pa = float(np.sum(ha * np.abs(ra.T @ ax)))
+        pb = float(np.sum(hb * np.abs(rb.T @ ax)))
+        if abs(float(d @ ax)) >= pa + pb:
+            return False
+    return True
+
+
+def _random_rotation(rng):
+    q = rng.normal(size=4)
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def test_the_fast_box_overlap_test_agrees_with_the_axis_by_axis_one():
+    from planning.motion.grasps import _obbs_overlap
+
+    rng = np.random.default_rng(7)
+    hits = 0
+    for k in range(3000):
+        ha, hb = rng.uniform(0.005, 0.08, 3), rng.uniform(0.005, 0.08, 3)
+        ra = _random_rotation(rng) if k % 3 else np.eye(3)  # parallel axes too
+        rb = _random_rotation(rng) if k % 5 else ra
+        ca = rng.uniform(-0.1, 0.1, 3)
+        cb = ca + rng.uniform(-0.25, 0.25, 3)
+        want = _obbs_overlap_reference(ca, ra, ha, cb, rb, hb)
+        assert _obbs_overlap(ca, ra, ha, cb, rb, hb) == want, k
+        hits += want
+    assert 100 < hits < 2900  # both answers well represented
+
+
+def test_the_top_grasp_plan_view_radius_holds_every_part_of_the_hand():
+    """A neighbour outside the radius never meets a finger or the hand; inside, the
+    exact test decides (and at the radius's edge it can hit)."""
+    from boxels.scene import ObjectSpec
+    from planning.motion.grasps import _far_in_plan, _parts_hit, _top_parts
+
+    rng = np.random.default_rng(3)
+    centre = np.array([0.5, 0.0])
+    near_hits = 0
+    for k in range(2000):
+        yaw = float(rng.uniform(-np.pi, np.pi))
+        parts, radius = _top_parts(centre, 0.05, yaw)
+        size = tuple(float(v) for v in rng.uniform(0.01, 0.12, 3))
+        bearing = rng.uniform(-np.pi, np.pi)
+        dist = radius + 0.5 * np.hypot(size[0], size[1]) + rng.uniform(-0.06, 0.02)
+        pos = (centre[0] + dist * np.cos(bearing), centre[1] + dist * np.sin(bearing), 0.05)
+        other = ObjectSpec(f"o{k}", size, pos, float(rng.uniform(-np.pi, np.pi)))
+        if _far_in_plan(centre, radius, other):
+            assert not _parts_hit(parts, other), k
+        else:
+            near_hits += _parts_hit(parts, other)
+    assert near_hits > 50

@@ -363,19 +363,16 @@ def _fingers_blocked(
     return _top_blocked(obj, np.asarray(obj.pos[:2], dtype=float), site_z, closing_yaw, obstacles)
 
 
-def _top_blocked(
-    obj: ObjectSpec,
-    centre: np.ndarray,
-    site_z: float,
-    closing_yaw: float,
-    obstacles: Sequence[ObjectSpec],
-) -> bool:
+def _top_parts(
+    centre: np.ndarray, site_z: float, closing_yaw: float
+) -> tuple[list[tuple[np.ndarray, float, float]], float]:
+    """(footprint corners, z range) of each open finger and of the hand above them, and the
+    plan-view radius around ``centre`` that holds them all."""
     axis = np.array([math.cos(closing_yaw), math.sin(closing_yaw)])
     offset = FINGER_OPENING / 2.0 + FINGER_THICKNESS / 2.0
     c = TOP_CLEARANCE
     half = np.array([FINGER_THICKNESS / 2.0, FINGER_WIDTH / 2.0]) + c  # along, across closing axis
     hand_z = site_z + TOP_HAND_ABOVE_SITE - c
-    # (footprint corners, z range) of each finger and of the hand above them
     parts = [
         (
             _rect_corners(centre + sign * offset * axis, half, closing_yaw),
@@ -386,36 +383,64 @@ def _top_blocked(
     ]
     hand_half = np.array([HAND_HALF_LENGTH, HAND_HALF_WIDTH]) + c
     parts.append((_rect_corners(centre, hand_half, closing_yaw), hand_z, math.inf))
+    radius = max(offset + math.hypot(*half), math.hypot(*hand_half))
+    return parts, radius
+
+
+def _parts_hit(parts: list[tuple[np.ndarray, float, float]], other: ObjectSpec) -> bool:
+    """Whether a part of the open top-grasp hand overlaps ``other``'s box."""
+    o_lo, o_hi = other.pos[2] - other.size[2] / 2.0, other.pos[2] + other.size[2] / 2.0
+    rect = _rect_corners(
+        np.asarray(other.pos[:2], dtype=float), np.asarray(other.size[:2]) / 2.0, other.yaw
+    )
+    return any(
+        o_hi > z_lo and o_lo < z_hi and _rects_overlap(corners, rect)
+        for corners, z_lo, z_hi in parts
+    )
+
+
+def _far_in_plan(centre: np.ndarray, radius: float, other: ObjectSpec) -> bool:
+    """Whether ``other``'s footprint lies wholly outside the circle (centre, radius)."""
+    gap = math.hypot(other.pos[0] - float(centre[0]), other.pos[1] - float(centre[1]))
+    return gap > radius + 0.5 * math.hypot(other.size[0], other.size[1])
+
+
+def _top_blocked(
+    obj: ObjectSpec,
+    centre: np.ndarray,
+    site_z: float,
+    closing_yaw: float,
+    obstacles: Sequence[ObjectSpec],
+) -> bool:
+    parts, radius = _top_parts(centre, site_z, closing_yaw)
     for other in obstacles:
-        if other.name == obj.name:
-            continue
-        o_lo, o_hi = other.pos[2] - other.size[2] / 2.0, other.pos[2] + other.size[2] / 2.0
-        rect = _rect_corners(
-            np.asarray(other.pos[:2], dtype=float), np.asarray(other.size[:2]) / 2.0, other.yaw
-        )
-        for corners, z_lo, z_hi in parts:
-            if o_hi > z_lo and o_lo < z_hi and _rects_overlap(corners, rect):
-                return True
+        if other.name == obj.name or _far_in_plan(centre, radius, other):
+            continue  # most neighbours: beyond every part's reach
+        if _parts_hit(parts, other):
+            return True
     return False
 
 
 def _obbs_overlap(
     ca: np.ndarray, ra: np.ndarray, ha: np.ndarray, cb: np.ndarray, rb: np.ndarray, hb: np.ndarray
 ) -> bool:
-    """Separating-axis test of two oriented boxes (centre (3,), axes as columns (3, 3), half extents (3,))."""
-    axes = [ra[:, i] for i in range(3)] + [rb[:, i] for i in range(3)]
-    axes += [np.cross(ra[:, i], rb[:, j]) for i in range(3) for j in range(3)]
+    """Separating-axis test of two oriented boxes (centre (3,), axes as columns (3, 3), half extents (3,)).
+
+    Boxes farther apart than their circumscribed spheres are refused first (most
+    neighbour pairs); the 15 axes are tested at once.
+    """
     d = cb - ca
-    for ax in axes:
-        n = float(np.linalg.norm(ax))
-        if n < 1e-9:
-            continue
-        ax = ax / n
-        pa = float(np.sum(ha * np.abs(ra.T @ ax)))
-        pb = float(np.sum(hb * np.abs(rb.T @ ax)))
-        if abs(float(d @ ax)) >= pa + pb:
-            return False
-    return True
+    reach = math.sqrt(float(ha @ ha)) + math.sqrt(float(hb @ hb))
+    if float(d @ d) > reach * reach:
+        return False
+    cross = np.cross(ra.T[:, None, :], rb.T[None, :, :]).reshape(9, 3)
+    axes = np.vstack([ra.T, rb.T, cross])
+    norms = np.linalg.norm(axes, axis=1)
+    keep = norms >= 1e-9
+    axes = axes[keep] / norms[keep, None]
+    pa = np.abs(axes @ ra) @ ha
+    pb = np.abs(axes @ rb) @ hb
+    return not bool(np.any(np.abs(axes @ d) >= pa + pb))
 
 
 def _swept_hand_boxes(
