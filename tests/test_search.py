@@ -122,10 +122,7 @@ def test_deadline_in_the_past_times_out(planner):
 
 
 class _FailFirstGrasp(GraspSampler):
-    """The thesis grasp sampler, except that its first attempt fails (drawn lazily, so
-    the failure happens inside the search)."""
-
-    eager_first = False
+    """The thesis grasp sampler, except that its first attempt fails."""
 
     def samples(self, inputs):
         yield None
@@ -292,59 +289,6 @@ def test_an_ik_that_finds_nothing_asks_the_grasp_stream_for_another_grasp(planne
     pick = next(a for a in res.plan if a.name == "pick" and a.object == target)
     assert pick.grasp.rank >= 1 and res.effort >= 1
     assert validate_plan(planner.domain, res)
-
-
-def _clutter_solver(planner):
-    from planning.agent.model import WorldModel
-
-    scene = generate_scene("holding", 12, 0, family="clutter")
-    model = WorldModel(scene)
-    model.update([o for o in scene.objects if not o.hidden])
-    model.refresh()
-    belief = model.belief
-    g = GoalSpec.from_dict(scene.goal)
-    ps = PlanningScene(belief)
-    streams = thesis_streams(ps, set(g.on))
-    facts = task_facts(belief, g)
-    return LazySolver(
-        planner.domain, facts, streams, ps.initial_state(), HOME, planner.fd, LazyConfig(), ps
-    )
-
-
-def _places(solver, tf):
-    """(object, cell, grasp name) of every place the problem offers."""
-    kin = next(s for s in solver.streams if s.name == "compute-kin").sampler
-    return {
-        (f[1], f[2], f[3])
-        for f in tf.init
-        if f[0] == "kin_solution" and f[2] in kin.place_boxels.get(f[1], ())
-    }
-
-
-def test_grasps_are_drawn_before_the_first_call_so_places_are_judged_with_them(planner):
-    """sample-grasp is eager_first: the first problem holds real grasps only, and with them
-    compute-kin leaves out the place cells beyond a top grasp's reach. A placeholder grasp
-    left them in, and in clutter each was a Fast Downward plan that failed."""
-    lazy = _clutter_solver(planner)
-    lazy_places = _places(lazy, lazy._problem(0)[0])
-    eager = _clutter_solver(planner)
-    eager._draw_eager_first()
-    tf, _ = eager._problem(0)
-    assert tf.objects["Grasp"] and not any(n.startswith("opt_") for n in tf.objects["Grasp"])
-    assert all(not g.startswith("opt_") for _, _, g in _places(eager, tf))
-    eager_cells = {(o, b) for o, b, _ in _places(eager, tf)}
-    lazy_cells = {(o, b) for o, b, _ in lazy_places}
-    dropped = lazy_cells - eager_cells
-    kin = next(s for s in eager.streams if s.name == "compute-kin").sampler
-    grasps = {
-        inp[0]: [eager.values.value[n] for (n,) in i.results]
-        for (name, inp), i in eager.instances.items()
-        if name == "sample-grasp"
-    }
-    assert dropped, "the placeholder grasp offered cells the real grasps cannot reach"
-    for o, b in dropped:
-        assert not any(kin.relevant((o, b, g)) for g in grasps[o])
-    assert eager_cells <= lazy_cells
 
 
 def test_eager_mode_agrees_and_evaluates_more(planner):

@@ -513,20 +513,6 @@ class LazySolver:
                         self._draw(inst)
                         progress = True
 
-    def _draw_eager_first(self) -> None:
-        """The first sample of every relevant instance of the ``eager_first`` streams
-        whose inputs the base problem names (no stream's output among them)."""
-        tf = self.base
-        for stream in self.streams:
-            if stream.context_dependent or not getattr(stream.sampler, "eager_first", False):
-                continue
-            if any(t in _PREFIX for _, t in stream.inputs):
-                continue  # fed by other streams: nothing real to draw from yet
-            for inputs in list(self._bindings(stream, tf.objects, tf.init)):
-                inst = self._instance(stream, inputs)
-                if inst.calls == 0:
-                    self._draw(inst)
-
     def _eager_state(self, inst: _Instance) -> PlanState:
         """The initial state, with the object lifted when the instance leaves a pick."""
         first = self._input_value(inst.inputs[0])
@@ -539,8 +525,6 @@ class LazySolver:
         start = time.monotonic()
         if self.config.eager:
             self._eager_evaluation(deadline)
-        else:
-            self._draw_eager_first()
         level = 0
         result = PlanResult(PlanStatus.NO_PLAN)
         while True:

@@ -110,17 +110,9 @@ class _SamplerBase:
 
 
 class ContextFreeSampler(_SamplerBase):
-    """Base of samplers whose values depend only on the inputs.
-
-    Attributes:
-        eager_first: the solver draws each instance's first sample before its
-            first Fast Downward call, for cheap samplers whose values let other
-            samplers judge relevance (a real grasp lets ``compute-kin`` refuse
-            place cells out of its reach; a placeholder grasp cannot).
-    """
+    """Base of samplers whose values depend only on the inputs."""
 
     context_dependent = False
-    eager_first = False
 
     def samples(self, inputs: tuple) -> Iterator[tuple | None]:
         raise NotImplementedError
@@ -203,15 +195,7 @@ class Stream:
 
 
 class GraspSampler(ContextFreeSampler):
-    """``sample-grasp``: top-down grasps of a movable box, best first.
-
-    Drawn eagerly (``eager_first``, 1-4 ms an object): with a placeholder
-    grasp, every place cell counts as reachable, and in clutter 20 of one
-    episode's 53 Fast Downward calls ended in a place out of the real grasp's
-    reach.
-    """
-
-    eager_first = True
+    """``sample-grasp``: top-down grasps of a movable box, best first."""
 
     def __init__(self, scene: PlanningScene):
         self.scene = scene
