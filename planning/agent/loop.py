@@ -766,8 +766,13 @@ class SensePlanActAgent:
             spec = spec.moved(tuple(float(v) for v in sol.object_pos), float(sol.object_yaw))
             self.model.known[name] = spec
             self._log(f"{name} is out of sight after {action}; believed where it was released")
-        if res.success and spec is not None:
+        if res.success and spec is not None and self.belief.held == name:
             self.belief.placed(name, spec.pos, spec.yaw, support)
+        elif res.success and spec is not None:
+            # a pick that failed physically (not lifted) left the object in the fingers: the
+            # belief never had it held; where it is now comes from perception at the replan
+            self._log(f"{name} released, but the belief never had it held; replanning")
+            self._replan_reason = self._replan_reason or ReplanReason.EXECUTION_FAILED
         self._after(action, res)
 
     def _after(self, action: Any, res: ActionOutcome) -> None:
