@@ -200,9 +200,11 @@ def test_give_up_when_stuck_ends_a_long_call_at_the_top_effort_with_no_plan(plan
     scene, _, belief = _setup("holding", 2, 0)
     # every call after the first is limited to 1 ms: the second call cannot finish
     tight = {"max_effort": 0, "call_timeout_factor": 1e-6, "min_call_timeout_s": 1e-3}
-    stuck = _solver(
-        planner, scene, belief, _fail_first_grasp, LazyConfig(**tight, give_up_when_stuck=True)
-    ).solve(time.monotonic() + 60)
+    # a quick caller's floor is stuck_call_timeout_s, not min_call_timeout_s (60 s here)
+    quick = LazyConfig(
+        **{**tight, "min_call_timeout_s": 60.0}, give_up_when_stuck=True, stuck_call_timeout_s=1e-3
+    )
+    stuck = _solver(planner, scene, belief, _fail_first_grasp, quick).solve(time.monotonic() + 60)
     assert stuck.status is PlanStatus.NO_PLAN
     assert stuck.message.startswith("gave up at effort 0") and stuck.planner_calls == 2
     # without it the top effort's calls run to the deadline: the same search ends in NO_PLAN
@@ -230,6 +232,8 @@ def test_give_up_when_stuck_limits_the_first_call_too(planner):
     assert res.status is PlanStatus.SOLVED, res.message
     with pytest.raises(PlanningError, match="first_call_timeout_s must be a positive"):
         LazyConfig(first_call_timeout_s=0)
+    with pytest.raises(PlanningError, match="stuck_call_timeout_s must be a positive"):
+        LazyConfig(stuck_call_timeout_s=-1.0)
 
 
 def test_solve_passes_a_calls_effort_overrides_and_refuses_bad_ones(planner):

@@ -76,6 +76,11 @@ class LazyConfig:
             sooner). In clutter, the focused calls whose only Fast Downward
             call solved took 0.03-0.12 s (10 calls); the 13 whose only call
             found nothing each ran it 4.3-5.0 s, to the call's 5 s cap.
+        stuck_call_timeout_s: with ``give_up_when_stuck``, the floor [s] of the
+            later calls' limit (instead of ``min_call_timeout_s``). Of 8 such
+            calls that ran past 0.75 s in a clutter episode, 5 were still
+            running (or proven unsolvable) after 16-60 s and 3 solved in
+            0.7-1.4 s, while the calls that solve take 0.03-0.12 s.
     """
 
     eager: bool = False
@@ -85,17 +90,19 @@ class LazyConfig:
     min_call_timeout_s: float = 0.75
     give_up_when_stuck: bool = False
     first_call_timeout_s: float = 1.5
+    stuck_call_timeout_s: float = 0.3
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_effort, int) or self.max_effort < 0:
             raise PlanningError(
                 f"LazyConfig.max_effort must be an int >= 0, got {self.max_effort!r}"
             )
-        if not self.first_call_timeout_s > 0:
-            raise PlanningError(
-                "LazyConfig.first_call_timeout_s must be a positive number of seconds, "
-                f"got {self.first_call_timeout_s!r}"
-            )
+        for name in ("first_call_timeout_s", "stuck_call_timeout_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and value > 0):
+                raise PlanningError(
+                    f"LazyConfig.{name} must be a positive number of seconds, got {value!r}"
+                )
 
 
 # --- stream instances ---------------------------------------------------------------
@@ -536,10 +543,12 @@ class LazySolver:
             top = level >= self.config.max_effort
             if self.fd_results and (not top or self.config.give_up_when_stuck):
                 first = self.fd_results[0].total_time_s
-                limit = min(
-                    remaining,
-                    max(self.config.min_call_timeout_s, self.config.call_timeout_factor * first),
+                floor = (
+                    self.config.stuck_call_timeout_s
+                    if self.config.give_up_when_stuck
+                    else self.config.min_call_timeout_s
                 )
+                limit = min(remaining, max(floor, self.config.call_timeout_factor * first))
             elif self.config.give_up_when_stuck:
                 limit = min(remaining, self.config.first_call_timeout_s)
             fd = self.fd.solve_facts(self.domain, tf, timeout_s=limit)
