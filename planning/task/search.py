@@ -124,6 +124,15 @@ class _Instance:
         ] = {}  # context -> outputs, or the effort it failed at
         self.offers: dict[int, tuple[str, ...]] = {}  # offer round -> placeholder names
         self.implicated = False  # one of its samples fed a stream that failed
+        self._facts: dict[tuple[str, ...], list[tuple[str, ...]]] = {}
+
+    def certified(self, outputs: tuple[str, ...]) -> list[tuple[str, ...]]:
+        """The stream's certified facts for these outputs (built once: every problem of
+        the search asks again)."""
+        facts = self._facts.get(outputs)
+        if facts is None:
+            facts = self._facts[outputs] = self.stream.certified_facts(self.inputs, outputs)
+        return facts
 
     def offering(self, level: int) -> bool:
         if self.exhausted:
@@ -286,6 +295,7 @@ class LazySolver:
                 tf.add_object(t, name)
         optimistic: dict[tuple, _Instance] = {}
         seen: set[tuple] = set()
+        present: dict[str, set[str]] = {}  # type -> names in tf.objects (membership in O(1))
         # tf only grows, so its size names its content: a stream whose last enumeration
         # started at the current size would yield only bindings already seen (skipped).
         enumerated_at: dict[str, tuple[int, int]] = {}
@@ -306,13 +316,14 @@ class LazySolver:
                     inst = self._instance(stream, inputs)
                     if not stream.context_dependent:
                         for outs in inst.results:
-                            tf.extend(stream.certified_facts(inputs, outs))
+                            tf.extend(inst.certified(outs))
                     if inst.offering(level):
                         outs = self._placeholders(inst)
                         for (_, t), n in zip(stream.outputs, outs, strict=True):
-                            if n not in tf.objects[t]:
+                            if n not in present.setdefault(t, set(tf.objects[t])):
+                                present[t].add(n)
                                 tf.add_object(t, n)
-                        for fact in stream.certified_facts(inputs, outs):
+                        for fact in inst.certified(outs):
                             if fact not in tf.init:
                                 tf.init.add(fact)
                                 optimistic[fact] = inst
