@@ -385,3 +385,17 @@ def test_a_hidden_objects_pick_configurations_clear_the_shelfs_walls_and_boards(
                 with ps.world.context(exclude=movable):
                     assert ps.world.check(cfg.q), (r, g.kind)
     assert yielded > 0 and refused > 0
+
+
+def test_ungraspable_objects_are_remembered_per_pose_and_answer_the_same():
+    from planning.task import streams as st
+
+    _, belief, ps = _planning_scene("holding", 12, 0, family="clutter")
+    st._USABLE_GRASP.clear()
+    first = st.ungraspable(ps)
+    entries = len(st._USABLE_GRASP)
+    assert first and entries >= len(first)  # the clutter scene has wide occluders
+    assert st.ungraspable(PlanningScene(belief, world=ps.world)) == first
+    assert len(st._USABLE_GRASP) == entries  # asked again: answered from memory
+    st._USABLE_GRASP.clear()
+    assert st.ungraspable(ps) == first  # and memory changes no answer

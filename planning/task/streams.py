@@ -370,10 +370,30 @@ def ungraspable(scene: PlanningScene) -> frozenset[str]:
     )
 
 
+# (object, fixed obstacles, IK settings, table) -> whether a usable grasp exists: every
+# planner call asks again for every object, mostly unmoved ones
+_USABLE_GRASP: dict[tuple, bool] = {}
+_USABLE_GRASP_MAX = 20_000
+
+
 def _has_usable_grasp(scene: PlanningScene, spec, obstacles) -> bool:
     """Whether ``spec`` has a grasp clear of ``obstacles`` that ``sample-grasp`` would offer
     (a top grasp, or a side/antipodal one the arm can take where the object is)."""
-    return any(g.is_top or _reachable_grasp(scene, spec, g) for g in sample_grasps(spec, obstacles))
+    key = (spec, tuple(obstacles), scene.ik.config, scene.belief.partition.table_height)
+    try:
+        known = _USABLE_GRASP.get(key)
+    except TypeError:  # an unhashable field (a mesh held in memory): no memo
+        key, known = None, None
+    if known is not None:
+        return known
+    usable = any(
+        g.is_top or _reachable_grasp(scene, spec, g) for g in sample_grasps(spec, obstacles)
+    )
+    if key is not None:
+        if len(_USABLE_GRASP) >= _USABLE_GRASP_MAX:
+            _USABLE_GRASP.clear()
+        _USABLE_GRASP[key] = usable
+    return usable
 
 
 def _reachable_grasp(scene: PlanningScene, spec, grasp: Grasp) -> bool:
