@@ -55,8 +55,12 @@ class FakeWorld:
     """Objects on a table; a ``hidden`` one, (object, its occluder), is seen once a
     look covers its centre or its occluder has left its place."""
 
-    def __init__(self, visible, hidden=(), *, picks_fail=False, goal_ok=True, unseen=()):
+    def __init__(
+        self, visible, hidden=(), *, picks_fail=False, goal_ok=True, unseen=(), stuck_once=()
+    ):
         self.unseen = set(unseen)  # objects no camera sees once they have been put down
+        # objects whose first pick fails (not lifted) and yet leaves them in the fingers
+        self.stuck_once = set(stuck_once)
         self.placed: set[str] = set()
         self.objects = {o.name: o for o in visible}
         self.start = dict(self.objects)
@@ -98,6 +102,9 @@ class FakeWorld:
         if self.picks_fail:
             return Outcome(False, "missed_grasp")
         self.held, self.q = obj, np.asarray(descend[0], float)
+        if obj in self.stuck_once:
+            self.stuck_once.discard(obj)
+            return Outcome(False, "not_lifted")
         return Outcome()
 
     def _release(self, descend, z_bottom):
@@ -218,3 +225,18 @@ def test_an_object_put_down_out_of_sight_is_believed_where_the_hand_released_it(
     believed, true = agent.model.known["occ"].pos, world.objects["occ"].pos
     assert np.allclose(believed[:2], true[:2], atol=0.01), (believed, true)
     assert not np.allclose(believed[:2], (0.56, 0.0), atol=0.02)  # not its pose before the pick
+
+
+def test_a_pick_that_failed_yet_left_the_object_in_the_fingers_is_released_and_replanned():
+    """The gripper holds what the belief never had held (a pick reported not lifted): the
+    plan carries on to its release, and the release replans instead of ending the
+    episode in an error (clutter find-and-tray-stack d8 s3 did: BeliefError)."""
+    world = FakeWorld(
+        [cube("occ", 0.56, 0.0, 0.07, 0.09)],
+        hidden=[(cube("tgt", 0.48, 0.0, 0.045), "occ")],
+        stuck_once={"occ"},
+    )
+    _, r = run(world, {"kind": "holding", "target": "tgt"})
+    assert r.exit_reason is ExitReason.SUCCESS, (r.message, r.events)
+    assert any("occ released, but the belief never had it held" in e for e in r.events)
+    assert world.calls[:2] == [("pick", "occ"), ("place", "occ")]
