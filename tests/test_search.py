@@ -234,6 +234,8 @@ def test_give_up_when_stuck_limits_the_first_call_too(planner):
         LazyConfig(first_call_timeout_s=0)
     with pytest.raises(PlanningError, match="stuck_call_timeout_s must be a positive"):
         LazyConfig(stuck_call_timeout_s=-1.0)
+    with pytest.raises(PlanningError, match="stuck_call_timeout_s must be a positive"):
+        LazyConfig(stuck_call_timeout_s=True)  # not a number of seconds
 
 
 def test_solve_passes_a_calls_effort_overrides_and_refuses_bad_ones(planner):

@@ -399,3 +399,10 @@ def test_ungraspable_objects_are_remembered_per_pose_and_answer_the_same():
     assert len(st._USABLE_GRASP) == entries  # asked again: answered from memory
     st._USABLE_GRASP.clear()
     assert st.ungraspable(ps) == first  # and memory changes no answer
+    # an object moved is asked about anew: the pose is part of the key
+    name = sorted(first)[0]
+    spec = ps.specs[name]
+    moved = spec.moved((spec.pos[0] - 0.01, spec.pos[1], spec.pos[2]))
+    before = len(st._USABLE_GRASP)
+    st._has_usable_grasp(ps, moved, [])
+    assert len(st._USABLE_GRASP) == before + 1

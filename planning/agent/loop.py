@@ -770,9 +770,9 @@ class SensePlanActAgent:
             self.belief.placed(name, spec.pos, spec.yaw, support)
         elif res.success and spec is not None:
             # a pick that failed physically (not lifted) left the object in the fingers: the
-            # belief never had it held; where it is now comes from perception at the replan
+            # belief never had it held; the refresh before the replan takes the object's pose
+            # from perception (from the planned release, if no camera sees it)
             self._log(f"{name} released, but the belief never had it held; replanning")
-            self._replan_reason = self._replan_reason or ReplanReason.EXECUTION_FAILED
         self._after(action, res)
 
     def _after(self, action: Any, res: ActionOutcome) -> None:

@@ -66,7 +66,8 @@ class LazyConfig:
         call_timeout_factor: below the highest effort, a Fast Downward call
             may take this many times the first call before the level is
             raised instead (proving "no plan" can take far longer than finding one).
-        min_call_timeout_s: floor of that limit [s].
+        min_call_timeout_s: floor of that limit [s] (``stuck_call_timeout_s``
+            instead, at every effort, when ``give_up_when_stuck`` is set).
         give_up_when_stuck: the limit above holds at the highest effort too, and
             a call that runs past it ends the search with ``NO_PLAN`` (for
             callers with a cheaper problem to try next, such as focused calls);
@@ -99,7 +100,7 @@ class LazyConfig:
             )
         for name in ("first_call_timeout_s", "stuck_call_timeout_s"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and value > 0):
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and value > 0):
                 raise PlanningError(
                     f"LazyConfig.{name} must be a positive number of seconds, got {value!r}"
                 )
@@ -320,8 +321,11 @@ class LazySolver:
                     if inst.offering(level):
                         outs = self._placeholders(inst)
                         for (_, t), n in zip(stream.outputs, outs, strict=True):
-                            if n not in present.setdefault(t, set(tf.objects[t])):
-                                present[t].add(n)
+                            names = present.get(t)
+                            if names is None:
+                                names = present[t] = set(tf.objects[t])
+                            if n not in names:
+                                names.add(n)
                                 tf.add_object(t, n)
                         for fact in inst.certified(outs):
                             if fact not in tf.init:

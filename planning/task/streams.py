@@ -370,8 +370,10 @@ def ungraspable(scene: PlanningScene) -> frozenset[str]:
     )
 
 
-# (object, fixed obstacles, IK settings, table) -> whether a usable grasp exists: every
-# planner call asks again for every object, mostly unmoved ones
+# (object, obstacles, IK settings, table) -> whether a usable grasp exists: every planner
+# call asks again for every object, mostly unmoved ones. The obstacles are the fixed
+# objects (plus, from grasp_blocking_facts, one movable neighbour); the planning scene's
+# robot model, collision margin and workspace are the defaults, so they are not keyed.
 _USABLE_GRASP: dict[tuple, bool] = {}
 _USABLE_GRASP_MAX = 20_000
 
@@ -380,19 +382,15 @@ def _has_usable_grasp(scene: PlanningScene, spec, obstacles) -> bool:
     """Whether ``spec`` has a grasp clear of ``obstacles`` that ``sample-grasp`` would offer
     (a top grasp, or a side/antipodal one the arm can take where the object is)."""
     key = (spec, tuple(obstacles), scene.ik.config, scene.belief.partition.table_height)
-    try:
-        known = _USABLE_GRASP.get(key)
-    except TypeError:  # an unhashable field (a mesh held in memory): no memo
-        key, known = None, None
+    known = _USABLE_GRASP.get(key)
     if known is not None:
         return known
     usable = any(
         g.is_top or _reachable_grasp(scene, spec, g) for g in sample_grasps(spec, obstacles)
     )
-    if key is not None:
-        if len(_USABLE_GRASP) >= _USABLE_GRASP_MAX:
-            _USABLE_GRASP.clear()
-        _USABLE_GRASP[key] = usable
+    if len(_USABLE_GRASP) >= _USABLE_GRASP_MAX:
+        _USABLE_GRASP.clear()
+    _USABLE_GRASP[key] = usable
     return usable
 
 
