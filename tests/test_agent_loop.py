@@ -213,12 +213,17 @@ def test_an_agent_without_any_camera_or_a_hand_camera_the_world_lacks_is_refused
         SensePlanActAgent(world, frame(goal), AgentConfig(hand_camera=True))
 
 
-def test_an_object_put_down_out_of_sight_is_believed_where_the_hand_released_it():
-    world = FakeWorld(
+def _target_behind_occ(**kwargs) -> FakeWorld:
+    """A 9 cm occluder at 0.56 m with the target hidden behind it, nearer the robot."""
+    return FakeWorld(
         [cube("occ", 0.56, 0.0, 0.07, 0.09)],
         hidden=[(cube("tgt", 0.48, 0.0, 0.045), "occ")],
-        unseen={"occ"},
+        **kwargs,
     )
+
+
+def test_an_object_put_down_out_of_sight_is_believed_where_the_hand_released_it():
+    world = _target_behind_occ(unseen={"occ"})
     agent, r = run(world, {"kind": "holding", "target": "tgt"})
     assert r.exit_reason is ExitReason.SUCCESS, (r.message, r.events)
     assert any("occ is out of sight after (place occ" in e for e in r.events), r.events
@@ -231,11 +236,7 @@ def test_a_pick_that_failed_yet_left_the_object_in_the_fingers_is_released_and_r
     """The gripper holds what the belief never had held (a pick reported not lifted): the
     plan carries on to its release, and the release replans instead of ending the
     episode in an error (clutter find-and-tray-stack d8 s3 did: BeliefError)."""
-    world = FakeWorld(
-        [cube("occ", 0.56, 0.0, 0.07, 0.09)],
-        hidden=[(cube("tgt", 0.48, 0.0, 0.045), "occ")],
-        stuck_once={"occ"},
-    )
+    world = _target_behind_occ(stuck_once={"occ"})
     _, r = run(world, {"kind": "holding", "target": "tgt"})
     assert r.exit_reason is ExitReason.SUCCESS, (r.message, r.events)
     assert any("occ released, but the belief never had it held" in e for e in r.events)
