@@ -37,8 +37,8 @@ def planner():
         yield tp
 
 
-def _setup(goal, difficulty, seed):
-    scene = generate_scene(goal, difficulty, seed)
+def _setup(goal, difficulty, seed, family="thesis"):
+    scene = generate_scene(goal, difficulty, seed, family=family)
     vis = scene.visible_only()
     target = scene.goal.get("target")
     hidden = {target: scene.object(target).size} if target and scene.object(target).hidden else {}
@@ -395,13 +395,17 @@ class _CheckedSolver(LazySolver):
 
 
 @pytest.mark.parametrize(
-    ("goal", "difficulty", "seed", "fail_first_grasp", "calls"),
-    [("holding", 2, 0, True, 3), ("stack", 3, 1, False, 1)],
+    ("goal", "difficulty", "seed", "fail_first_grasp", "calls", "family"),
+    [
+        ("holding", 2, 0, True, 3, "thesis"),
+        ("stack", 3, 1, False, 1, "thesis"),
+        ("holding", 8, 2, False, 1, "clutter"),  # wide, side-grasped objects; many pairs
+    ],
 )
 def test_problem_skipping_unchanged_streams_equals_the_full_fixpoint(
-    planner, goal, difficulty, seed, fail_first_grasp, calls
+    planner, goal, difficulty, seed, fail_first_grasp, calls, family
 ):
-    scene, _, belief = _setup(goal, difficulty, seed)
+    scene, _, belief = _setup(goal, difficulty, seed, family)
     g = GoalSpec.from_dict(scene.goal)
     ps = PlanningScene(belief)
     streams = thesis_streams(ps, set(g.on))

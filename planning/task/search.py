@@ -228,6 +228,8 @@ class LazySolver:
         self.shared: dict[str, tuple[str, ...]] = {}  # stream -> its shared placeholders
         self.stream_calls = {s.name: 0 for s in streams}
         self.fd_results: list[FDResult] = []
+        # the predicates some stream's domain tests (their counts sign a problem's content)
+        self.watched = frozenset(a.predicate for st in streams for a in st.domain)
 
     # --- instantiation ----------------------------------------------------------------
 
@@ -297,14 +299,30 @@ class LazySolver:
         optimistic: dict[tuple, _Instance] = {}
         seen: set[tuple] = set()
         present: dict[str, set[str]] = {}  # type -> names in tf.objects (membership in O(1))
-        # tf only grows, so its size names its content: a stream whose last enumeration
-        # started at the current size would yield only bindings already seen (skipped).
-        enumerated_at: dict[str, tuple[int, int]] = {}
+        # A stream's bindings depend only on the objects of its input types and the
+        # facts of its domain's predicates, and tf only grows, so their counts name
+        # what it sees: a stream whose last enumeration saw the same counts would
+        # yield only bindings already seen (skipped). Most of a problem's instances
+        # are plan-motion's configuration pairs, enumerated once instead of once per round.
+        counts = dict.fromkeys(self.watched, 0)
+        for fact in tf.init:
+            if fact[0] in counts:
+                counts[fact[0]] += 1
+
+        def add_fact(fact: tuple) -> bool:
+            if fact in tf.init:
+                return False
+            tf.init.add(fact)
+            if fact[0] in counts:
+                counts[fact[0]] += 1
+            return True
+
+        enumerated_at: dict[str, tuple] = {}
         changed = True
         while changed:
             changed = False
             for stream in self.streams:
-                size = (len(tf.init), sum(len(v) for v in tf.objects.values()))
+                size = self._input_signature(stream, tf, counts)
                 if enumerated_at.get(stream.name) == size:
                     continue
                 enumerated_at[stream.name] = size
@@ -317,7 +335,8 @@ class LazySolver:
                     inst = self._instance(stream, inputs)
                     if not stream.context_dependent:
                         for outs in inst.results:
-                            tf.extend(inst.certified(outs))
+                            for fact in inst.certified(outs):
+                                add_fact(fact)
                     if inst.offering(level):
                         outs = self._placeholders(inst)
                         for (_, t), n in zip(stream.outputs, outs, strict=True):
@@ -328,10 +347,19 @@ class LazySolver:
                                 names.add(n)
                                 tf.add_object(t, n)
                         for fact in inst.certified(outs):
-                            if fact not in tf.init:
-                                tf.init.add(fact)
+                            if add_fact(fact):
                                 optimistic[fact] = inst
         return tf, optimistic
+
+    @staticmethod
+    def _input_signature(stream: Stream, tf: TaskFacts, counts: dict[str, int]) -> tuple:
+        """What a stream's enumeration sees of ``tf``: its input pools' and domain
+        predicates' sizes (a Boxel input also takes objects: the boxel of a stacked one)."""
+        objs = tf.objects
+        pools = tuple(
+            len(objs[t]) + (len(objs["Obj"]) if t == "Boxel" else 0) for _, t in stream.inputs
+        )
+        return pools + tuple(counts[a.predicate] for a in stream.domain)
 
     def _new_placeholders(self, inst: _Instance) -> tuple[str, ...]:
         """Fresh optimistic values for ``inst``'s outputs, as its sampler describes them."""
