@@ -53,9 +53,11 @@ def _valid(tf: TaskFacts, actions, protect: bool) -> bool:
         return validator.validate(problem, plan).status is ValidationResultStatus.VALID
 
 
-def _first_call_facts(domain, goal: str, difficulty: int, seed: int) -> TaskFacts:
+def _first_call_facts(
+    domain, goal: str, difficulty: int, seed: int, family: str = "thesis"
+) -> TaskFacts:
     """The facts of a planner's first Fast Downward call on a generated scene (optimistic streams)."""
-    scene = generate_scene(goal, difficulty, seed)
+    scene = generate_scene(goal, difficulty, seed, family=family)
     vis = scene.visible_only()
     target = scene.goal.get("target")
     hidden = {target: scene.object(target).size} if target and scene.object(target).hidden else {}
@@ -132,6 +134,35 @@ def test_agrees_with_fast_downwards_translator(env, engines, goal, difficulty, s
     if mine.status is FDStatus.SOLVED:
         assert _valid(tf, mine.actions, protect)
         assert mine.init_facts == ref.init_facts == len(tf.init)
+
+
+@pytest.mark.parametrize(
+    ("goal", "difficulty", "seed", "family"),
+    [("holding", 4, 0, "thesis"), ("holding", 8, 2, "clutter"), ("stack", 4, 1, "tower")],
+)
+def test_fast_move_operators_are_the_general_builders_text(
+    env, monkeypatch, goal, difficulty, seed, family
+):
+    """The direct writing of moves gives byte for byte the task the general operator builder
+    gives, real motions (own trajectories) among the optimistic ones."""
+    import functools
+
+    import planning.task.sas as sas
+
+    tf = _first_call_facts(BoxelDomain.build(env, True), goal, difficulty, seed, family)
+    motions = sorted(f for f in tf.init if f[0] == "motion")
+    assert len(motions) > 20
+    for i, f in enumerate(motions[::3]):  # some real trajectories, as the search draws them
+        tf.init.discard(f)
+        tf.init.add(("motion", f[1], f[2], f"t{i + 1}"))
+    tf.init.add(("motion", motions[0][1], motions[0][1], "t0"))  # a motion to itself, too
+    for protect in (True, False):
+        fast = boxel_sas_task(tf, protect)
+        monkeypatch.setattr(sas, "_add_moves", functools.partial(sas._add_moves, fast=False))
+        general = boxel_sas_task(tf, protect)
+        monkeypatch.undo()
+        assert fast.text == general.text
+        assert fast.operators == general.operators > len(motions)
 
 
 def test_protected_views_refuse_the_only_cell(env, engines):

@@ -247,14 +247,7 @@ def boxel_sas_task(
     cells_of: dict[str, list[str]] = {}
     for _, q, cell in by_pred.get("config_for_boxel", ()):
         cells_of.setdefault(q, []).append(cell)
-    for _, q1, q2, t in by_pred.get("motion", ()):
-        for cell in cells_of.get(q2, ()):
-            b.op(
-                "move",
-                (q1, q2, cell, t),
-                [(("at_config", q1), T), (("just_moved",), F)],
-                [(("at_config", q2), T), (("at_config", q1), F), (("just_moved",), T)],
-            )
+    _add_moves(b, by_pred.get("motion", ()), cells_of)
 
     # pick ?o ?b ?g ?q, with pick's forall x: when on(o, x) effects
     stack_kin = by_pred.get("stack_kin", ())
@@ -343,6 +336,47 @@ def boxel_sas_task(
         )
     text = b.text(tf.goal)
     return SasTask(text, len(b.ops), len(b.names))
+
+
+def _add_moves(
+    b: _Builder, motions: list[Fact], cells_of: dict[str, list[str]], fast: bool = True
+) -> None:
+    """``move ?q1 ?q2 ?b ?t`` for each ``motion`` fact and each cell of ``q2``.
+
+    Most of a cluttered task's operators are moves (2-3 thousand), so the fast
+    path writes them directly: the text and the variable order are exactly what
+    :meth:`_Builder.op` makes of pre [at_config q1, not just_moved] and eff
+    [at_config q2, not at_config q1, just_moved] (``fast=False``, which
+    tests/test_sas.py compares it with); half the builder's time on clutter tasks.
+    """
+    T, F = _TRUE, _FALSE
+    move_cost = ACTION_COSTS["move"]
+    at_var: dict[str, int] = {}  # q -> the variable at_config(q)
+    vj = None
+    for _, q1, q2, t in motions:
+        cells = cells_of.get(q2)
+        if not cells:
+            continue
+        if q1 == q2 or not fast:  # (no motion to itself is ever offered)
+            for cell in cells:
+                b.op(
+                    "move",
+                    (q1, q2, cell, t),
+                    [(("at_config", q1), T), (("just_moved",), F)],
+                    [(("at_config", q2), T), (("at_config", q1), F), (("just_moved",), T)],
+                )
+            continue
+        v1 = at_var.get(q1)
+        if v1 is None:
+            v1 = at_var[q1] = b.var(("at_config", q1))
+        if vj is None:
+            vj = b.var(("just_moved",))
+        v2 = at_var.get(q2)
+        if v2 is None:
+            v2 = at_var[q2] = b.var(("at_config", q2))
+        body = f"\n0\n3\n0 {v2} -1 {T}\n0 {v1} {T} {F}\n0 {vj} {F} {T}\n{move_cost}\nend_operator"
+        head = f"begin_operator\nmove {q1} {q2} "
+        b.ops.extend(f"{head}{cell} {t}{body}" for cell in cells)
 
 
 def _cells_blocking(by_pred: dict[str, list[Fact]]) -> dict[tuple[str, str], list[str]]:
