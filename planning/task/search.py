@@ -230,6 +230,8 @@ class LazySolver:
         self.fd_results: list[FDResult] = []
         # the predicates some stream's domain tests (their counts sign a problem's content)
         self.watched = frozenset(a.predicate for st in streams for a in st.domain)
+        # stream -> first input -> (second inputs judged, those that passed): see _pair_bindings
+        self._pairs: dict[str, dict[str, tuple[set[str], list[str]]]] = {}
 
     # --- instantiation ----------------------------------------------------------------
 
@@ -326,7 +328,12 @@ class LazySolver:
                 if enumerated_at.get(stream.name) == size:
                     continue
                 enumerated_at[stream.name] = size
-                for inputs in list(self._bindings(stream, tf.objects, tf.init)):
+                bindings = (
+                    self._pair_bindings(stream, tf.objects)
+                    if self._pairwise(stream)
+                    else list(self._bindings(stream, tf.objects, tf.init))
+                )
+                for inputs in bindings:
                     key = (stream.name, inputs)
                     if key in seen:
                         continue
@@ -350,6 +357,66 @@ class LazySolver:
                             if add_fact(fact):
                                 optimistic[fact] = inst
         return tf, optimistic
+
+    @staticmethod
+    def _pairwise(stream: Stream) -> bool:
+        """Whether :meth:`_pair_bindings` may enumerate ``stream``: two inputs, no domain
+        facts, one optimistic output shared by every instance (plan-motion). Only then
+        is the order of its bindings free: no placeholder is named after an instance."""
+        return (
+            stream.shared_placeholders
+            and not stream.domain
+            and len(stream.inputs) == 2
+            and all(t != "Boxel" for _, t in stream.inputs)
+        )
+
+    def _pair_bindings(
+        self, stream: Stream, objects: dict[str, list[str]]
+    ) -> list[tuple[str, str]]:
+        """The bindings :meth:`_bindings` yields for a :meth:`_pairwise` stream, in another order.
+
+        Whether a pair passes the sampler's ``narrow``/``wanted_keys``/``relevant``
+        depends only on the two values, so each pair is judged once per search and
+        remembered (a clutter problem holds ~2400 motion pairs over ~110
+        configurations, and every Fast Downward call of the search asks again).
+        """
+        sampler = stream.sampler
+        (_, t0), (_, t1) = stream.inputs
+        pool0, pool1 = objects[t0], objects[t1]
+        in1 = set(pool1)
+        value = self._input_value
+        first = pool0
+        narrowed0, keys0 = sampler.narrow(0, ()), sampler.wanted_keys(0, ())
+        if keys0 is not None:
+            first = [n for n in pool0 if sampler.index_key(0, value(n)) in keys0]
+        elif narrowed0 is not None:
+            allowed = set(narrowed0)
+            first = [n for n in pool0 if n in allowed]
+        memo = self._pairs.setdefault(stream.name, {})
+        out: list[tuple[str, str]] = []
+        for a in first:
+            entry = memo.get(a)
+            if entry is None:
+                entry = memo[a] = (set(), [])
+            judged, passing = entry
+            fresh = [b for b in pool1 if b not in judged]
+            if fresh:
+                va = value(a)
+                narrowed = sampler.narrow(1, (va,))
+                keys = sampler.wanted_keys(1, (va,))
+                allowed = None if narrowed is None else set(narrowed)
+                for b in fresh:
+                    judged.add(b)
+                    vb = value(b)
+                    if keys is not None:
+                        if sampler.index_key(1, vb) not in keys:
+                            continue
+                    elif allowed is not None and b not in allowed:
+                        continue
+                    if sampler.relevant((va, vb)):
+                        passing.append(b)
+            out.extend((a, b) for b in passing if b in in1)
+        return out
 
     @staticmethod
     def _input_signature(stream: Stream, tf: TaskFacts, counts: dict[str, int]) -> tuple:

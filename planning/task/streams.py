@@ -24,6 +24,7 @@ implementations (``planning.motion.grasps``, ``planning.motion.ik``, ``planning.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
@@ -183,9 +184,27 @@ class Stream:
     def certified_facts(
         self, inputs: tuple[str, ...], outputs: tuple[str, ...]
     ) -> list[tuple[str, ...]]:
-        binding = {p: v for (p, _), v in zip(self.inputs, inputs, strict=True)}
-        binding.update({p: v for (p, _), v in zip(self.outputs, outputs, strict=True)})
-        return [a.ground(binding) for a in self.certified]
+        if len(inputs) != len(self.inputs) or len(outputs) != len(self.outputs):
+            raise StreamError(
+                f"stream {self.name}: {len(self.inputs)} inputs and {len(self.outputs)} "
+                f"outputs, got {inputs!r} and {outputs!r}",
+                (inputs, outputs),
+            )
+        values = inputs + outputs
+        return [
+            (pred, *(values[i] if i >= 0 else const for i, const in args))
+            for pred, args in self._certified_slots
+        ]
+
+    @functools.cached_property
+    def _certified_slots(self) -> tuple[tuple[str, tuple[tuple[int, str], ...]], ...]:
+        """Each certified atom as (predicate, per argument (index into inputs + outputs,
+        or -1 and the constant)): grounding without a binding dict (a clutter search
+        grounds ~3500 instances per planner call)."""
+        index = {p: i for i, (p, _) in enumerate((*self.inputs, *self.outputs))}
+        return tuple(
+            (a.predicate, tuple((index.get(x, -1), x) for x in a.args)) for a in self.certified
+        )
 
 
 # --- values -----------------------------------------------------------------------
