@@ -69,6 +69,32 @@ def test_declaration_errors_name_the_bad_parameter():
         )
 
 
+def test_certified_facts_ground_inputs_outputs_and_constants(setup):
+    streams = thesis_streams(setup[2], set())
+    custom = Stream(
+        "s",
+        (("?a", "Obj"), ("?b", "Boxel")),
+        (),
+        (("?g", "Grasp"),),
+        (Atom("p", ("?b", "table", "?g", "?a")), Atom("flag", ())),
+        ContextFreeSampler(),
+    )
+    for stream in (*streams, custom):
+        inputs = tuple(f"in{i}" for i in range(len(stream.inputs)))
+        outputs = tuple(f"out{i}" for i in range(len(stream.outputs)))
+        binding = {
+            p: v for (p, _), v in zip(stream.inputs + stream.outputs, inputs + outputs, strict=True)
+        }
+        want = [a.ground(binding) for a in stream.certified]
+        assert stream.certified_facts(inputs, outputs) == want
+    assert custom.certified_facts(("o", "b3"), ("g1",)) == [
+        ("p", "b3", "table", "g1", "o"),
+        ("flag",),
+    ]
+    with pytest.raises(StreamError, match="2 inputs and 1 outputs"):
+        custom.certified_facts(("o",), ("g1",))
+
+
 def test_kin_relevance_skips_cells_that_block_unknown_shadows(setup):
     _, belief, ps, streams = setup
     kin = streams["compute-kin"].sampler
