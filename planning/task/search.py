@@ -230,8 +230,9 @@ class LazySolver:
         self.fd_results: list[FDResult] = []
         # the predicates some stream's domain tests (their counts sign a problem's content)
         self.watched = frozenset(a.predicate for st in streams for a in st.domain)
-        # stream -> first input -> (second inputs judged, those that passed): see _pair_bindings
-        self._pairs: dict[str, dict[str, tuple[set[str], list[str]]]] = {}
+        # stream -> first input -> (second inputs judged, those that passed with their
+        # instances): see _pair_bindings
+        self._pairs: dict[str, dict[str, tuple[set[str], list[tuple[str, _Instance]]]]] = {}
 
     # --- instantiation ----------------------------------------------------------------
 
@@ -300,6 +301,7 @@ class LazySolver:
                 tf.add_object(t, name)
         optimistic: dict[tuple, _Instance] = {}
         seen: set[tuple] = set()
+        seen_pairs: set[_Instance] = set()  # the pairwise streams' instances offered so far
         present: dict[str, set[str]] = {}  # type -> names in tf.objects (membership in O(1))
         # A stream's bindings depend only on the objects of its input types and the
         # facts of its domain's predicates, and tf only grows, so their counts name
@@ -328,12 +330,13 @@ class LazySolver:
                 if enumerated_at.get(stream.name) == size:
                     continue
                 enumerated_at[stream.name] = size
-                bindings = (
-                    self._pair_bindings(stream, tf.objects)
-                    if self._pairwise(stream)
-                    else list(self._bindings(stream, tf.objects, tf.init))
-                )
-                for inputs in bindings:
+                if self._pairwise(stream):
+                    if self._offer_pairs(
+                        stream, tf, level, seen_pairs, present, counts, optimistic
+                    ):
+                        changed = True
+                    continue
+                for inputs in list(self._bindings(stream, tf.objects, tf.init)):
                     key = (stream.name, inputs)
                     if key in seen:
                         continue
@@ -360,20 +363,66 @@ class LazySolver:
 
     @staticmethod
     def _pairwise(stream: Stream) -> bool:
-        """Whether :meth:`_pair_bindings` may enumerate ``stream``: two inputs, no domain
-        facts, one optimistic output shared by every instance (plan-motion). Only then
-        is the order of its bindings free: no placeholder is named after an instance."""
+        """Whether :meth:`_offer_pairs` may enumerate ``stream``: two inputs, no domain
+        facts, context-dependent, one optimistic output shared by every instance
+        (plan-motion). Only then is the order of its bindings free: no placeholder is
+        named after an instance, and no instance's samples become facts."""
         return (
             stream.shared_placeholders
+            and stream.context_dependent
             and not stream.domain
             and len(stream.inputs) == 2
             and all(t != "Boxel" for _, t in stream.inputs)
         )
 
-    def _pair_bindings(
-        self, stream: Stream, objects: dict[str, list[str]]
-    ) -> list[tuple[str, str]]:
-        """The bindings :meth:`_bindings` yields for a :meth:`_pairwise` stream, in another order.
+    def _offer_pairs(
+        self,
+        stream: Stream,
+        tf: TaskFacts,
+        level: int,
+        seen: set[_Instance],
+        present: dict[str, set[str]],
+        counts: dict[str, int],
+        optimistic: dict[tuple, _Instance],
+    ) -> bool:
+        """Add a :meth:`_pairwise` stream's optimistic facts to ``tf``, in bulk.
+
+        What the general loop of :meth:`_problem` does for each binding, done for a
+        few thousand motion pairs at once: an instance is offered while it is not
+        exhausted and has failed at most ``level`` times (a context-dependent
+        instance's rule in :meth:`_Instance.offering`), always with the stream's one
+        shared placeholder. Returns whether any binding was new.
+        """
+        fresh = [i for i in self._pair_bindings(stream, tf.objects) if i not in seen]
+        if not fresh:
+            return False
+        seen.update(fresh)
+        offered = [i for i in fresh if not i.exhausted and i.failures <= level]
+        if not offered:
+            return True
+        outs = self._placeholders(offered[0])
+        for inst in offered[1:]:
+            if inst.failures not in inst.offers:
+                inst.offers[inst.failures] = outs
+        for (_, t), n in zip(stream.outputs, outs, strict=True):
+            names = present.get(t)
+            if names is None:
+                names = present[t] = set(tf.objects[t])
+            if n not in names:
+                names.add(n)
+                tf.add_object(t, n)
+        init = tf.init
+        new = {f: i for i in offered for f in i.certified(outs) if f not in init}
+        init.update(new)
+        optimistic.update(new)
+        for fact in new:
+            if fact[0] in counts:
+                counts[fact[0]] += 1
+        return True
+
+    def _pair_bindings(self, stream: Stream, objects: dict[str, list[str]]) -> list[_Instance]:
+        """The instances of the bindings :meth:`_bindings` yields for a :meth:`_pairwise`
+        stream, in another order.
 
         Whether a pair passes the sampler's ``narrow``/``wanted_keys``/``relevant``
         depends only on the two values, so each pair is judged once per search and
@@ -393,7 +442,7 @@ class LazySolver:
             allowed = set(narrowed0)
             first = [n for n in pool0 if n in allowed]
         memo = self._pairs.setdefault(stream.name, {})
-        out: list[tuple[str, str]] = []
+        out: list[_Instance] = []
         for a in first:
             entry = memo.get(a)
             if entry is None:
@@ -414,8 +463,8 @@ class LazySolver:
                     elif allowed is not None and b not in allowed:
                         continue
                     if sampler.relevant((va, vb)):
-                        passing.append(b)
-            out.extend((a, b) for b in passing if b in in1)
+                        passing.append((b, self._instance(stream, (a, b))))
+            out.extend(inst for b, inst in passing if b in in1)
         return out
 
     @staticmethod
