@@ -395,27 +395,47 @@ class _CheckedSolver(LazySolver):
 
 
 @pytest.mark.parametrize(
-    ("goal", "difficulty", "seed", "fail_first_grasp", "calls", "family"),
+    ("goal", "difficulty", "seed", "fail", "calls", "family"),
     [
-        ("holding", 2, 0, True, 3, "thesis"),
-        ("stack", 3, 1, False, 1, "thesis"),
-        ("holding", 8, 2, False, 1, "clutter"),  # wide, side-grasped objects; many pairs
+        ("holding", 2, 0, "grasp", 3, "thesis"),
+        # a failed motion pair, left out at level 0 and offered again from level 1
+        ("holding", 2, 0, "grasp+motion", 3, "thesis"),
+        ("stack", 3, 1, "", 1, "thesis"),
+        ("holding", 8, 2, "", 1, "clutter"),  # wide, side-grasped objects; many pairs
     ],
 )
 def test_problem_skipping_unchanged_streams_equals_the_full_fixpoint(
-    planner, goal, difficulty, seed, fail_first_grasp, calls, family
+    planner, goal, difficulty, seed, fail, calls, family
 ):
     scene, _, belief = _setup(goal, difficulty, seed, family)
     g = GoalSpec.from_dict(scene.goal)
     ps = PlanningScene(belief)
     streams = thesis_streams(ps, set(g.on))
-    if fail_first_grasp:  # raises the effort: problems at levels 0-2, with failed instances
+    motion = None
+    if "grasp" in fail:  # raises the effort: problems at levels 0-2, with failed instances
         streams = tuple(
             Stream(s.name, s.inputs, s.domain, s.outputs, s.certified, _FailFirstGrasp(ps))
             if s.name == "sample-grasp"
             else s
             for s in streams
         )
+    if "motion" in fail:  # plan-motion keeps its shared placeholder: the bulk path
+        swapped = []
+        for s in streams:
+            if s.name == "plan-motion":
+                motion = _FailFirstMotion(s.sampler)
+                s = Stream(
+                    s.name,
+                    s.inputs,
+                    s.domain,
+                    s.outputs,
+                    s.certified,
+                    motion,
+                    shared_placeholders=True,
+                )
+                assert LazySolver._pairwise(s)
+            swapped.append(s)
+        streams = tuple(swapped)
     solver = _CheckedSolver(
         planner.domain,
         task_facts(belief, g),
@@ -429,3 +449,13 @@ def test_problem_skipping_unchanged_streams_equals_the_full_fixpoint(
     res = solver.solve(time.monotonic() + 60)
     assert res.status is PlanStatus.SOLVED, res.message
     assert solver.checked == res.planner_calls >= calls
+    if motion is not None:  # the failed pair: left out at level 0, offered from level 1
+        (inst,) = [
+            i
+            for (name, _), i in solver.instances.items()
+            if name == "plan-motion"
+            and all(
+                solver._input_value(n) is v for n, v in zip(i.inputs, motion.failed, strict=True)
+            )
+        ]
+        assert inst.failures >= 1 and 1 in inst.offers  # offered again after failing once

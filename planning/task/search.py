@@ -301,7 +301,7 @@ class LazySolver:
                 tf.add_object(t, name)
         optimistic: dict[tuple, _Instance] = {}
         seen: set[tuple] = set()
-        seen_pairs: set[_Instance] = set()  # the pairwise streams' instances offered so far
+        seen_pairs: set[_Instance] = set()  # the pairwise streams' instances met so far
         present: dict[str, set[str]] = {}  # type -> names in tf.objects (membership in O(1))
         # A stream's bindings depend only on the objects of its input types and the
         # facts of its domain's predicates, and tf only grows, so their counts name
@@ -388,22 +388,21 @@ class LazySolver:
         """Add a :meth:`_pairwise` stream's optimistic facts to ``tf``, in bulk.
 
         What the general loop of :meth:`_problem` does for each binding, done for a
-        few thousand motion pairs at once: an instance is offered while it is not
-        exhausted and has failed at most ``level`` times (a context-dependent
-        instance's rule in :meth:`_Instance.offering`), always with the stream's one
-        shared placeholder. Returns whether any binding was new.
+        few thousand motion pairs at once: the instances :meth:`_Instance.offering`
+        offers at ``level``, each with the stream's one shared placeholder (recorded
+        for its offer round, as :meth:`_placeholders` does); a fact two instances
+        certify keeps its first producer. Returns whether any binding was new.
         """
         fresh = [i for i in self._pair_bindings(stream, tf.objects) if i not in seen]
         if not fresh:
             return False
         seen.update(fresh)
-        offered = [i for i in fresh if not i.exhausted and i.failures <= level]
+        offered = [i for i in fresh if i.offering(level)]
         if not offered:
             return True
         outs = self._placeholders(offered[0])
         for inst in offered[1:]:
-            if inst.failures not in inst.offers:
-                inst.offers[inst.failures] = outs
+            inst.offers.setdefault(inst.offer_round(), outs)
         for (_, t), n in zip(stream.outputs, outs, strict=True):
             names = present.get(t)
             if names is None:
@@ -412,7 +411,11 @@ class LazySolver:
                 names.add(n)
                 tf.add_object(t, n)
         init = tf.init
-        new = {f: i for i in offered for f in i.certified(outs) if f not in init}
+        new: dict[tuple, _Instance] = {}
+        for inst in offered:
+            for fact in inst.certified(outs):
+                if fact not in init and fact not in new:
+                    new[fact] = inst
         init.update(new)
         optimistic.update(new)
         for fact in new:
