@@ -349,17 +349,25 @@ class LazySolver:
                                 add_fact(fact)
                     if inst.offering(level):
                         outs = self._placeholders(inst)
-                        for (_, t), n in zip(stream.outputs, outs, strict=True):
-                            names = present.get(t)
-                            if names is None:
-                                names = present[t] = set(tf.objects[t])
-                            if n not in names:
-                                names.add(n)
-                                tf.add_object(t, n)
+                        self._add_outputs(stream, outs, tf, present)
                         for fact in inst.certified(outs):
                             if add_fact(fact):
                                 optimistic[fact] = inst
         return tf, optimistic
+
+    @staticmethod
+    def _add_outputs(
+        stream: Stream, outs: tuple[str, ...], tf: TaskFacts, present: dict[str, set[str]]
+    ) -> None:
+        """Add the placeholders ``outs`` to ``tf``'s objects once each (``present``: type ->
+        the names already there, kept with ``tf``)."""
+        for (_, t), n in zip(stream.outputs, outs, strict=True):
+            names = present.get(t)
+            if names is None:
+                names = present[t] = set(tf.objects[t])
+            if n not in names:
+                names.add(n)
+                tf.add_object(t, n)
 
     @staticmethod
     def _pairwise(stream: Stream) -> bool:
@@ -403,13 +411,7 @@ class LazySolver:
         outs = self._placeholders(offered[0])
         for inst in offered[1:]:
             inst.offers.setdefault(inst.offer_round(), outs)
-        for (_, t), n in zip(stream.outputs, outs, strict=True):
-            names = present.get(t)
-            if names is None:
-                names = present[t] = set(tf.objects[t])
-            if n not in names:
-                names.add(n)
-                tf.add_object(t, n)
+        self._add_outputs(stream, outs, tf, present)
         init = tf.init
         new: dict[tuple, _Instance] = {}
         for inst in offered:
