@@ -432,3 +432,7 @@ def test_ungraspable_objects_are_remembered_per_pose_and_answer_the_same():
     before = len(st._USABLE_GRASP)
     st._has_usable_grasp(ps, moved, [])
     assert len(st._USABLE_GRASP) == before + 1
+    # a settled pose's physics jitter between planner calls (1e-9-1e-7 m) is the same key
+    jittered = spec.moved((spec.pos[0] + 3e-8, spec.pos[1] - 2e-8, spec.pos[2]), spec.yaw + 1e-8)
+    assert st._has_usable_grasp(ps, jittered, []) is (name not in first)
+    assert len(st._USABLE_GRASP) == before + 1

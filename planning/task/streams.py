@@ -393,14 +393,40 @@ def ungraspable(scene: PlanningScene) -> frozenset[str]:
 # call asks again for every object, mostly unmoved ones. The obstacles are the fixed
 # objects (plus, from grasp_blocking_facts, one movable neighbour); the planning scene's
 # robot model, collision margin and workspace are the defaults, so they are not keyed.
+# Poses are keyed to _POSE_KEY_DIGITS decimals [m, rad]: a settled object's measured pose
+# drifts by 1e-9 to 1e-7 between planner calls (physics jitter), which made every call miss
+# (a third of the planning time of a 12-occluder episode); the answer is that of the first
+# pose seen within the same micrometre.
 _USABLE_GRASP: dict[tuple, bool] = {}
 _USABLE_GRASP_MAX = 20_000
+_POSE_KEY_DIGITS = 6
+
+
+def _pose_keyed(spec):
+    """``spec`` with its pose rounded to :data:`_POSE_KEY_DIGITS` decimals (a cache key)."""
+    return (
+        spec.name,
+        spec.size,
+        spec.movable,
+        spec.role,
+        spec.hidden,
+        spec.shape,
+        spec.radius,
+        spec.mesh,
+        tuple(round(v, _POSE_KEY_DIGITS) for v in spec.pos),
+        round(spec.yaw, _POSE_KEY_DIGITS),
+    )
 
 
 def _has_usable_grasp(scene: PlanningScene, spec, obstacles) -> bool:
     """Whether ``spec`` has a grasp clear of ``obstacles`` that ``sample-grasp`` would offer
     (a top grasp, or a side/antipodal one the arm can take where the object is)."""
-    key = (spec, tuple(obstacles), scene.ik.config, scene.belief.partition.table_height)
+    key = (
+        _pose_keyed(spec),
+        tuple(_pose_keyed(o) for o in obstacles),
+        scene.ik.config,
+        scene.belief.partition.table_height,
+    )
     known = _USABLE_GRASP.get(key)
     if known is not None:
         return known
