@@ -46,6 +46,7 @@ __all__ = [
     "grow_segments",
     "fit_box",
     "min_area_rectangle",
+    "concave_creases",
 ]
 
 #: Colour classes of objects [0-1 rgb]: what the engines paint each role
@@ -312,6 +313,88 @@ def _neighbours(flat: np.ndarray, h: int, w: int) -> list[tuple[np.ndarray, np.n
     right = (col < w - 1, flat + 1)
     down = (flat < (h - 1) * w, flat + w)
     return [right, down]
+
+
+def _window_all(ok: np.ndarray, n: int, axis: int) -> np.ndarray:
+    """Per position ``k`` along ``axis``: whether ``ok`` holds at ``k .. k + n - 1`` (False past the end)."""
+    ok = np.moveaxis(ok, axis, 0)
+    m = ok.shape[0]
+    run = np.concatenate([np.zeros((1, *ok.shape[1:]), np.int32), np.cumsum(ok, 0, dtype=np.int32)])
+    out = np.zeros(ok.shape, bool)
+    if m >= n:
+        out[: m - n + 1] = (run[n:] - run[: m - n + 1]) == n
+    return np.moveaxis(out, 0, axis)
+
+
+def _shifted(a: np.ndarray, by: int, axis: int) -> np.ndarray:
+    """``a`` moved ``by`` pixels along ``axis`` (what was at ``k`` is at ``k + by``), False-filled."""
+    out = np.zeros_like(a)
+    src = [slice(None)] * a.ndim
+    dst = [slice(None)] * a.ndim
+    if by >= 0:
+        src[axis], dst[axis] = slice(0, a.shape[axis] - by), slice(by, None)
+    else:
+        src[axis], dst[axis] = slice(-by, None), slice(0, a.shape[axis] + by)
+    out[tuple(dst)] = a[tuple(src)]
+    return out
+
+
+def concave_creases(
+    depth: np.ndarray,
+    candidate: np.ndarray,
+    label: np.ndarray,
+    noise: NoiseBound,
+    *,
+    baseline: int = 3,
+    min_bend: float = 0.002,
+    jump: float = 0.012,
+) -> np.ndarray:
+    """Pixels on a concave crease between candidate pixels of one colour (H, W) bool.
+
+    Where two objects of one colour stand close, the camera sees one face
+    meet the other in a valley: along an image row or column the depth's
+    slope drops across the meeting line (for instance a top face rising away
+    from the camera, then the upright face of the object behind it). A
+    single convex object has no such line: across each of its edges the
+    slope grows. So the link between neighbours ``k`` and ``k + 1`` is a
+    crease when the depth's slope over the ``baseline`` pixels after it,
+    less its slope over the ``baseline`` pixels before it, lies below
+    ``-(min_bend + 3 sigma)`` [m per pixel], sigma being that difference's
+    noise (the sensor's sigma at that depth, times 2 / baseline); every
+    pixel of the window must be a candidate of the link's colour, each
+    within ``jump`` plus twice the noise bound in depth of the next (as
+    :func:`segment` joins them: a window never reaches across an occlusion
+    edge to another object far behind). Both
+    pixels of a crease link and their neighbours along the crease line are
+    marked, so that a line one noisy link short still parts the two sides.
+    """
+    z = np.where(candidate, depth, 0.0)
+    b = int(baseline)
+    if b < 1:
+        raise DepthError(f"crease baseline must be at least 1 pixel, got {baseline!r}", baseline)
+    tau = min_bend + 6.0 * noise.sigma0 * z * z / b
+    out = np.zeros(depth.shape, bool)
+    for axis in (0, 1):
+        # same[k]: pixels k and k + 1 are candidates of one colour, as near in depth as
+        # segment() joins (so no window reaches across to another object behind a jump)
+        nxt = np.roll(z, -1, axis)
+        same = (
+            candidate
+            & _shifted(candidate, -1, axis)
+            & (label == np.roll(label, -1, axis))
+            & (np.abs(nxt - z) < jump + 2.0 * noise(np.maximum(z, nxt)))
+        )
+        # ok[k]: so is every successive pair of k - b .. k + 1 + b
+        ok = _shifted(_window_all(same, 2 * b + 1, axis), b, axis)
+        zs = np.moveaxis(z, axis, 0)
+        bend = np.zeros_like(zs)
+        k = np.arange(b, zs.shape[0] - 1 - b)
+        bend[k] = ((zs[k + 1 + b] - zs[k + 1]) - (zs[k] - zs[k - b])) / b
+        crease = ok & (np.moveaxis(bend, 0, axis) < -tau)
+        mark = crease | _shifted(crease, 1, axis)
+        other = 1 - axis
+        out |= mark | _shifted(mark, 1, other) | _shifted(mark, -1, other)
+    return out & candidate
 
 
 def segment(
