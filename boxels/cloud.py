@@ -46,7 +46,7 @@ __all__ = [
     "grow_segments",
     "fit_box",
     "min_area_rectangle",
-    "concave_creases",
+    "surface_breaks",
 ]
 
 #: Colour classes of objects [0-1 rgb]: what the engines paint each role
@@ -339,7 +339,7 @@ def _shifted(a: np.ndarray, by: int, axis: int) -> np.ndarray:
     return out
 
 
-def concave_creases(
+def surface_breaks(
     depth: np.ndarray,
     candidate: np.ndarray,
     label: np.ndarray,
@@ -347,40 +347,58 @@ def concave_creases(
     *,
     baseline: int = 3,
     min_bend: float = 0.002,
+    min_step: float = 0.005,
     jump: float = 0.012,
+    surface: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Pixels on a concave crease between candidate pixels of one colour (H, W) bool.
+    """Pixels where one object of a colour meets another of that colour (H, W) bool.
 
-    Where two objects of one colour stand close, the camera sees one face
-    meet the other in a valley: along an image row or column the depth's
-    slope drops across the meeting line (for instance a top face rising away
-    from the camera, then the upright face of the object behind it). A
-    single convex object has no such line: across each of its edges the
-    slope grows. So the link between neighbours ``k`` and ``k + 1`` is a
-    crease when the depth's slope over the ``baseline`` pixels after it,
-    less its slope over the ``baseline`` pixels before it, lies below
-    ``-(min_bend + 3 sigma)`` [m per pixel], sigma being that difference's
-    noise (the sensor's sigma at that depth, times 2 / baseline); every
-    pixel of the window must be a candidate of the link's colour, each
-    within ``jump`` plus twice the noise bound in depth of the next (as
+    Two objects of one colour standing close show no colour edge, and where
+    they nearly touch no depth jump that :func:`segment` would refuse. They
+    still meet along a line where the surface breaks, seen along an image row
+    or column as one of two things:
+
+    - a *concave crease*: the depth's slope drops across the line (a top
+      face rising away from the camera, then the upright face of the object
+      behind it). A convex object has none: across each of its edges the
+      slope grows. The link between neighbours ``k`` and ``k + 1`` is a
+      crease when the slope over the ``baseline`` pixels after it, less the
+      slope over the ``baseline`` pixels before it, lies below
+      ``-(min_bend + 3 sigma)`` [m per pixel];
+    - a *step*: the depth changes across the link by more than the slopes on
+      either side explain (the side face of the nearer object against the
+      face of the one behind): the step lies beyond both slopes by more than
+      ``min_step + 3 sigma``. Across a convex edge it lies between them.
+
+    sigma is each test's noise (from the sensor's sigma at that depth). Every
+    pixel of the window must lie on ``surface`` (default ``candidate``; the
+    pipeline passes every pixel with a depth and an object colour, since a
+    candidate must also share its colour with its 4 neighbours, which a
+    dropout next to it denies) with the link's colour, each, in
+    depth, within ``jump`` plus twice the noise bound of the next (as
     :func:`segment` joins them: a window never reaches across an occlusion
-    edge to another object far behind). Both
-    pixels of a crease link and their neighbours along the crease line are
-    marked, so that a line one noisy link short still parts the two sides.
+    edge to another object far behind). Both pixels of a break and their
+    neighbours along the line are marked, so that a line one noisy link
+    short still parts the two sides. A non-convex object (a tray's rim
+    before its floor) may break along its own lines; its pieces are joined
+    again by footprint (``boxels.perceive``).
     """
-    z = np.where(candidate, depth, 0.0)
+    surface = candidate if surface is None else (surface | candidate)
+    z = np.where(surface, depth, 0.0)
     b = int(baseline)
     if b < 1:
-        raise DepthError(f"crease baseline must be at least 1 pixel, got {baseline!r}", baseline)
-    tau = min_bend + 6.0 * noise.sigma0 * z * z / b
+        raise DepthError(f"surface-break baseline must be at least 1 pixel, got {baseline!r}", b)
+    sigma = noise.sigma0 * z * z
+    # noise of (slope after - slope before): 4 depths / b; of (step - a slope): ~1.6 depths
+    bend_tol = min_bend + 3.0 * 2.0 * sigma / b
+    step_tol = min_step + 3.0 * 1.6 * sigma
     out = np.zeros(depth.shape, bool)
     for axis in (0, 1):
-        # same[k]: pixels k and k + 1 are candidates of one colour, as near in depth as
-        # segment() joins (so no window reaches across to another object behind a jump)
         nxt = np.roll(z, -1, axis)
+        # same[k]: pixels k and k + 1 are candidates of one colour, near in depth
         same = (
-            candidate
-            & _shifted(candidate, -1, axis)
+            surface
+            & _shifted(surface, -1, axis)
             & (label == np.roll(label, -1, axis))
             & (np.abs(nxt - z) < jump + 2.0 * noise(np.maximum(z, nxt)))
         )
@@ -388,10 +406,18 @@ def concave_creases(
         ok = _shifted(_window_all(same, 2 * b + 1, axis), b, axis)
         zs = np.moveaxis(z, axis, 0)
         bend = np.zeros_like(zs)
+        excess = np.zeros_like(zs)
         k = np.arange(b, zs.shape[0] - 1 - b)
-        bend[k] = ((zs[k + 1 + b] - zs[k + 1]) - (zs[k] - zs[k - b])) / b
-        crease = ok & (np.moveaxis(bend, 0, axis) < -tau)
-        mark = crease | _shifted(crease, 1, axis)
+        before = (zs[k] - zs[k - b]) / b
+        after = (zs[k + 1 + b] - zs[k + 1]) / b
+        bend[k] = after - before
+        step = zs[k + 1] - zs[k]
+        # beyond both slopes (across a convex edge the step lies between them)
+        excess[k] = np.maximum(step - np.maximum(before, after), np.minimum(before, after) - step)
+        broken = ok & (
+            (np.moveaxis(bend, 0, axis) < -bend_tol) | (np.moveaxis(excess, 0, axis) > step_tol)
+        )
+        mark = broken | _shifted(broken, 1, axis)
         other = 1 - axis
         out |= mark | _shifted(mark, 1, other) | _shifted(mark, -1, other)
     return out & candidate

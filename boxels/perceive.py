@@ -48,13 +48,13 @@ from boxels.cloud import (
     BoxDetection,
     TablePlane,
     colour_labels,
-    concave_creases,
     fit_box,
     fit_table,
     grow_segments,
     inside_workspace,
     min_area_rectangle,
     segment,
+    surface_breaks,
 )
 from boxels.depth import (
     CameraModel,
@@ -142,8 +142,9 @@ class DepthConfig:
             object boxes are cut out of them).
         split_gain: the least volume a cut of a shadow box must save [m^3]
             (see :func:`boxels.depth.split_cover`).
-        creases: cut segments along concave creases between pixels of one
-            colour (:func:`boxels.cloud.concave_creases`): two objects of
+        surface_breaks: cut segments where the surface breaks between
+            pixels of one colour (:func:`boxels.cloud.surface_breaks`: a
+            concave crease or an unexplained depth step), so two objects of
             one colour standing close come apart.
         strategy, leaf: partition strategy and leaf (see ``build_partition``).
     """
@@ -156,7 +157,7 @@ class DepthConfig:
     refine: int = 2
     shadow_boxes: int = 48
     split_gain: float = 1e-5
-    creases: bool = True
+    surface_breaks: bool = True
     strategy: str = "semantic"
     leaf: float | str | None = None
 
@@ -235,8 +236,10 @@ def _frame_segments(
     n_object = len(PALETTE) if frame.rgb is not None else 1
     objectish = (label >= 0) & (label < n_object)
     candidate = inws & objectish & _interior(label)
-    if config.creases:
-        candidate &= ~concave_creases(np.where(valid, depth, 0.0), candidate, label, config.noise)
+    if config.surface_breaks:
+        candidate &= ~surface_breaks(
+            np.where(valid, depth, 0.0), candidate, label, config.noise, surface=inws & objectish
+        )
     groups = segment(
         points,
         candidate,

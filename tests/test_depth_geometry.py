@@ -289,11 +289,12 @@ def test_a_cube_on_the_tray_rests_on_it_and_the_tray_stays_whole():
 
 
 # Two occluders of one colour as the planner left them in find-and-tray-stack d3 s7: one set
-# down 1.5 cm in front of the other (a rotated corner of the one behind comes within 5 mm).
-_CLOSE_PAIR = (
-    ObjectSpec("behind", (0.062, 0.068, 0.088), (0.685, 0.065, 0.044), yaw=0.33),
-    ObjectSpec("front", (0.063, 0.062, 0.073), (0.762, 0.06, 0.0366)),
-)
+# down 1.5 cm in front of the other (a rotated corner of the one behind comes within 5 mm),
+# straight in front (its top meets the face behind in a crease) or, as in the episode, to
+# one side (its side face stands before the face behind: a depth step).
+_BEHIND = ObjectSpec("behind", (0.062, 0.068, 0.088), (0.685, 0.065, 0.044), yaw=0.33)
+_FRONT = ObjectSpec("front", (0.063, 0.062, 0.073), (0.762, 0.06, 0.0366))
+_FRONT_ASIDE = ObjectSpec("front", (0.063, 0.062, 0.073), (0.7618, 0.0873, 0.0366), yaw=0.011)
 _SCENE_CAMERA = CameraSpec("front", (1.35, 0.0, 0.45), (0.5, 0.0, 0.0), fovy=56.0)
 
 
@@ -305,28 +306,30 @@ def _noisy(depth: np.ndarray, sigma0: float, seed: int) -> np.ndarray:
     )
 
 
+@pytest.mark.parametrize("front", [_FRONT, _FRONT_ASIDE], ids=["crease", "step"])
 @pytest.mark.parametrize("sigma0", [0.0, 0.002])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_two_close_objects_of_one_colour_come_apart_at_their_crease(sigma0, seed):
+def test_two_close_objects_of_one_colour_come_apart_where_their_surfaces_meet(front, sigma0, seed):
+    pair = (_BEHIND, front)
     cam = CameraModel.from_spec(_SCENE_CAMERA)
-    depth = _ray_cast(cam, _CLOSE_PAIR)
+    depth = _ray_cast(cam, pair)
     frame = DepthFrame(
-        cam, _noisy(depth, sigma0, seed), _colours(cam, depth, _CLOSE_PAIR, ("orange",) * 2)
+        cam, _noisy(depth, sigma0, seed), _colours(cam, depth, pair, ("orange",) * 2)
     )
     config = DepthConfig(noise=NoiseBound(sigma0=sigma0))
     dets = sorted(perceive_frames([frame], WORKSPACE, config).detections, key=lambda d: d.pos[0])
     assert len(dets) == 2
-    for det, truth in zip(dets, _CLOSE_PAIR, strict=True):
+    for det, truth in zip(dets, pair, strict=True):
         assert math.dist(det.pos[:2], truth.pos[:2]) < 0.015
         assert max(det.size[:2]) < 0.09  # not the two as one 13 cm box
-    # without the crease cut the two are one segment
-    merged = perceive_frames([frame], WORKSPACE, replace(config, creases=False)).detections
+    # without the surface breaks the two are one segment
+    merged = perceive_frames([frame], WORKSPACE, replace(config, surface_breaks=False)).detections
     assert len(merged) == 1
 
 
 @pytest.mark.parametrize("sigma0", [0.0, 0.002])
 @pytest.mark.parametrize("yaw", [0.0, 0.3, -0.6])
-def test_a_wide_box_has_no_crease_and_stays_whole(sigma0, yaw):
+def test_a_wide_box_has_no_surface_break_and_stays_whole(sigma0, yaw):
     cam = CameraModel.from_spec(_SCENE_CAMERA)
     wide = (ObjectSpec("wide", (0.13, 0.045, 0.07), (0.55, 0.0, 0.035), yaw=yaw),)
     depth = _ray_cast(cam, wide)
