@@ -84,3 +84,25 @@ def test_cubes_of_one_colour_in_a_tower_are_told_apart_by_height():
     assert tracker.update(tower) == ["cube1", "cube0"]
     # seen again in the other order: still the top one is cube1
     assert tracker.update(tower[::-1]) == ["cube0", "cube1"]
+
+
+def test_a_box_two_objects_made_once_is_refuted_by_the_other_inside_it():
+    """find-and-tray-stack d3 s7: the first look after a place saw two oranges as one 14 cm
+    box; later looks see the placed one alone (6 cm) and the other beside it. The smaller
+    box inside the first is no partial view: the other orange stands inside the first box."""
+    tracker = Tracker()
+    near = BoxDetection((0.762, 0.089, 0.037), (0.062, 0.061, 0.074), 0.0, "orange", 0.9, 300)
+    behind = BoxDetection((0.685, 0.066, 0.044), (0.062, 0.067, 0.088), 0.33, "orange", 0.9, 300)
+    merged = BoxDetection((0.728, 0.077, 0.044), (0.142, 0.067, 0.088), 0.26, "orange", 0.9, 600)
+    a, b = tracker.update([near, behind])
+    tracker.moved(a, (0.762, 0.089))  # the robot set it down there
+    (first,) = tracker.update([merged])  # both seen as one
+    assert first == a and tracker.estimate(a).size[0] > 0.13
+    names = tracker.update([near, behind])
+    assert names == [a, b]
+    assert tracker.estimate(a).size[0] < 0.07  # the 14 cm box is dropped
+    # a partly hidden object alone keeps its full box (something in front hides the rest)
+    tracker2 = Tracker()
+    (n,) = tracker2.update([merged])
+    (n2,) = tracker2.update([near])
+    assert n2 == n and tracker2.estimate(n).size[0] > 0.13

@@ -114,14 +114,24 @@ class Track:
     still: int = 0
     z: float | None = None
 
-    def observe(self, det: BoxDetection) -> None:
-        """Take a new detection: average it in while the object stays put, else restart."""
+    def observe(self, det: BoxDetection, others: Sequence[BoxDetection] = ()) -> None:
+        """Take a new detection: average it in while the object stays put, else restart.
+
+        ``others`` are the frame's other detections: a smaller detection inside
+        the running mean's box is a partial view of the object (something hides
+        the rest) unless another detection stands inside that box, which
+        refutes the box (two objects seen as one, once).
+        """
         self.xy = np.asarray(det.pos[:2], float)
         self.z = float(det.pos[2])
         self.seen += 1
         self.last = det
         prev = self.smoothed
-        if prev is not None and _partial_view(det, prev):
+        if (
+            prev is not None
+            and _partial_view(det, prev)
+            and not any(_centre_inside(o, prev) for o in others)
+        ):
             self.xy = np.asarray(prev.pos[:2], float)  # partly hidden now, not moved
             return
         if prev is None or math.dist(prev.pos, det.pos) > _STILL:
@@ -148,6 +158,14 @@ def _partial_view(det: BoxDetection, prev: BoxDetection, margin: float = 0.01) -
     corners = det.footprint() - np.asarray(prev.pos[:2])
     local = corners @ np.array([[c, -s], [s, c]])
     return bool(np.all(np.abs(local) <= np.asarray(prev.size[:2]) / 2 + margin))
+
+
+def _centre_inside(det: BoxDetection, box: BoxDetection, margin: float = 0.01) -> bool:
+    """Whether ``det``'s centre lies inside ``box`` (an oriented box), ``margin`` [m] in from its faces."""
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    d = np.asarray(det.pos, float) - np.asarray(box.pos, float)
+    local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
+    return bool(np.all(np.abs(local) <= np.asarray(box.size) / 2 - margin))
 
 
 def _aligned(det: BoxDetection, ref_yaw: float) -> tuple[float, tuple[float, float, float]]:
@@ -255,7 +273,7 @@ class Tracker:
                     if single or cost[r, c] <= _GATE:
                         t = tracks[c]
                         i = idx[r]
-                        t.observe(detections[i])
+                        t.observe(detections[i], [d for j, d in enumerate(detections) if j != i])
                         names[i] = t.name
             # new objects: goal names in order of first sight (larger x first: nearer the camera)
             fresh = sorted(
