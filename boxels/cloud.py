@@ -329,6 +329,8 @@ def _window_all(ok: np.ndarray, n: int, axis: int) -> np.ndarray:
 def _shifted(a: np.ndarray, by: int, axis: int) -> np.ndarray:
     """``a`` moved ``by`` pixels along ``axis`` (what was at ``k`` is at ``k + by``), False-filled."""
     out = np.zeros_like(a)
+    if abs(by) >= a.shape[axis]:
+        return out
     src = [slice(None)] * a.ndim
     dst = [slice(None)] * a.ndim
     if by >= 0:
@@ -374,10 +376,11 @@ def surface_breaks(
     pixel of the window must lie on ``surface`` (default ``candidate``; the
     pipeline passes every pixel with a depth and an object colour, since a
     candidate must also share its colour with its 4 neighbours, which a
-    dropout next to it denies) with the link's colour, each, in
-    depth, within ``jump`` plus twice the noise bound of the next (as
-    :func:`segment` joins them: a window never reaches across an occlusion
-    edge to another object far behind). Both pixels of a break and their
+    dropout next to it denies) with the link's colour, and its depth
+    within ``jump`` plus twice the noise bound (of the farther of the two)
+    of the next pixel's: about :func:`segment`'s join rule, measured in
+    depth, so a window never reaches across an occlusion edge to another
+    object far behind. Both pixels of a break and their
     neighbours along the line are marked, so that a line one noisy link
     short still parts the two sides. A non-convex object (a tray's rim
     before its floor) may break along its own lines; its pieces are joined
@@ -387,11 +390,14 @@ def surface_breaks(
     z = np.where(surface, depth, 0.0)
     b = int(baseline)
     if b < 1:
-        raise DepthError(f"surface-break baseline must be at least 1 pixel, got {baseline!r}", b)
+        raise DepthError(
+            f"surface-break baseline must be at least 1 pixel, got {baseline!r}", baseline
+        )
     sigma = noise.sigma0 * z * z
-    # noise of (slope after - slope before): 4 depths / b; of (step - a slope): ~1.6 depths
-    bend_tol = min_bend + 3.0 * 2.0 * sigma / b
-    step_tol = min_step + 3.0 * 1.6 * sigma
+    # standard deviations, in units of one depth's: (slope after - slope before) 2 / b;
+    # (step - one slope) sqrt(1 + (1 + 1/b)^2 + 1/b^2), 1.70 at b = 3
+    bend_tol = min_bend + 3.0 * (2.0 / b) * sigma
+    step_tol = min_step + 3.0 * math.sqrt(1.0 + (1.0 + 1.0 / b) ** 2 + 1.0 / b**2) * sigma
     out = np.zeros(depth.shape, bool)
     for axis in (0, 1):
         nxt = np.roll(z, -1, axis)

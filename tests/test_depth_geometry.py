@@ -487,3 +487,49 @@ def test_split_cover_steps_down_a_wedge_and_covers_every_voxel_disjointly():
     assert int(need.sum()) == 220 and int(cover.sum()) == 252  # 400 for one box
     # the budget counts what a box costs, e.g. the boxels left once objects are cut out
     assert len(split_cover(need, edges, max_boxes=4, pieces=lambda b: 2)) == 2
+
+
+# --- surface breaks on hand-made depth rows ---------------------------------------------------
+
+
+def _rows(profile: list[float], rows: int = 5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(depth, candidate, label) of ``rows`` identical image rows with this depth profile [m]."""
+    depth = np.tile(np.asarray(profile, float), (rows, 1))
+    return depth, np.ones(depth.shape, bool), np.zeros(depth.shape, np.int64)
+
+
+_CLEAN = NoiseBound(sigma0=0.0)
+
+
+def test_surface_breaks_mark_a_concave_crease_and_a_step_not_a_convex_edge():
+    from boxels.cloud import surface_breaks
+
+    rise = [0.70 + 0.006 * k for k in range(6)]  # a top face rising away, 6 mm per pixel
+    crease = surface_breaks(*_rows(rise + [rise[-1]] * 6), _CLEAN)  # ... meets an upright face
+    # a band around the link 5 | 6 (windows of 3 pixels that reach the crease bend too)
+    assert np.flatnonzero(crease[2]).tolist() == [3, 4, 5, 6, 7, 8]
+    convex = surface_breaks(*_rows([0.7] * 6 + [0.7 + 0.006 * k for k in range(1, 7)]), _CLEAN)
+    assert not convex.any()  # flat, then rising: a box's front face, then its top
+    step = surface_breaks(*_rows([0.74] * 6 + [0.727] * 6), _CLEAN)  # 13 mm nearer, both flat
+    assert np.flatnonzero(step[2]).tolist() == [3, 4, 5, 6]
+    small = surface_breaks(*_rows([0.74] * 6 + [0.737] * 6), _CLEAN)  # 3 mm: within 5 mm
+    assert not small.any()
+    far = surface_breaks(*_rows([0.74] * 6 + [0.70] * 6), _CLEAN)  # 4 cm: segment() parts it
+    assert not far.any()
+    # another colour or no depth inside the window: no test there
+    depth, cand, label = _rows(rise + [rise[-1]] * 6)
+    label[:, 6] = 1  # in every window that reaches the crease
+    assert not surface_breaks(depth, cand, label, _CLEAN).any()
+    # the line is marked one pixel beyond its ends along it, so a noisy gap cannot join
+    depth, cand, label = _rows(rise + [rise[-1]] * 6, rows=7)
+    depth[3, :] = np.linspace(0.70, 0.77, 12)  # one row with no crease
+    marked = surface_breaks(depth, cand, label, _CLEAN)
+    assert marked[3, 5] and marked[3, 6]
+
+
+def test_surface_breaks_refuse_a_baseline_under_one_pixel_and_take_any_image_size():
+    from boxels.cloud import surface_breaks
+
+    with pytest.raises(DepthError, match="surface-break baseline must be at least 1 pixel, got 0"):
+        surface_breaks(*_rows([0.7] * 12), _CLEAN, baseline=0)
+    assert not surface_breaks(*_rows([0.7, 0.71], rows=1), _CLEAN, baseline=3).any()

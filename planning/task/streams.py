@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from boxels.hand_camera import HAND_CAMERA
+from boxels.scene import ObjectSpec
 from planning.belief import Belief
 from planning.errors import PlanningError
 from planning.motion.grasps import Grasp, grasp_blocked, sample_grasps, side_grasps
@@ -396,14 +397,18 @@ def ungraspable(scene: PlanningScene) -> frozenset[str]:
 # Poses are keyed to _POSE_KEY_DIGITS decimals [m, rad]: a settled object's measured pose
 # drifts by 1e-9 to 1e-7 between planner calls (physics jitter), which made every call miss
 # (a third of the planning time of a 12-occluder episode); the answer is that of the first
-# pose seen within the same micrometre.
+# pose seen in the same micrometre bin.
 _USABLE_GRASP: dict[tuple, bool] = {}
 _USABLE_GRASP_MAX = 20_000
 _POSE_KEY_DIGITS = 6
 
 
-def _pose_keyed(spec):
-    """``spec`` with its pose rounded to :data:`_POSE_KEY_DIGITS` decimals (a cache key)."""
+def _pose_keyed(spec: ObjectSpec) -> tuple:
+    """``spec``'s fields, its pose rounded to :data:`_POSE_KEY_DIGITS` decimals (a cache key).
+
+    Rounding bins poses: two poses a nanometre apart on either side of a bin's
+    edge still miss, which costs a recomputation, never a wrong answer.
+    """
     return (
         spec.name,
         spec.size,

@@ -16,7 +16,9 @@ While an object stands still (its detection within 1 cm of the track's
 mean) the track averages its detections over up to 10 frames, so noise does
 not reshape the belief, and the partition built from it, at every look; a
 clearly smaller detection inside the previous footprint is the object partly
-hidden now (a cube put on the tray), and the estimate stays.
+hidden now (a cube put on the tray), and the estimate stays, unless another
+detection of its colour has its centre inside the estimate's box: then that
+box was two objects seen as one, and the track starts afresh.
 
 Same-coloured objects that swap places between two frames cannot be told
 apart (stack goals of identical cubes: the names follow first sight).
@@ -117,10 +119,10 @@ class Track:
     def observe(self, det: BoxDetection, others: Sequence[BoxDetection] = ()) -> None:
         """Take a new detection: average it in while the object stays put, else restart.
 
-        ``others`` are the frame's other detections: a smaller detection inside
-        the running mean's box is a partial view of the object (something hides
-        the rest) unless another detection stands inside that box, which
-        refutes the box (two objects seen as one, once).
+        ``others`` are the frame's other detections of its colour: a smaller
+        detection inside the running mean's box is a partial view of the
+        object (something hides the rest) unless another one has its centre
+        inside that box, which refutes the box (two objects seen as one, once).
         """
         self.xy = np.asarray(det.pos[:2], float)
         self.z = float(det.pos[2])
@@ -161,7 +163,10 @@ def _partial_view(det: BoxDetection, prev: BoxDetection, margin: float = 0.01) -
 
 
 def _centre_inside(det: BoxDetection, box: BoxDetection, margin: float = 0.01) -> bool:
-    """Whether ``det``'s centre lies inside ``box`` (an oriented box), ``margin`` [m] in from its faces."""
+    """Whether ``det``'s centre lies inside ``box`` (an oriented box), ``margin`` [m] in from its faces.
+
+    A box under ``2 * margin`` on a side (a tray's 1.5 cm height) holds no centre.
+    """
     c, s = math.cos(box.yaw), math.sin(box.yaw)
     d = np.asarray(det.pos, float) - np.asarray(box.pos, float)
     local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]])
@@ -273,7 +278,8 @@ class Tracker:
                     if single or cost[r, c] <= _GATE:
                         t = tracks[c]
                         i = idx[r]
-                        t.observe(detections[i], [d for j, d in enumerate(detections) if j != i])
+                        same = [detections[j] for j in idx if j != i]  # only these merge
+                        t.observe(detections[i], same)
                         names[i] = t.name
             # new objects: goal names in order of first sight (larger x first: nearer the camera)
             fresh = sorted(
