@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from boxels.cloud import BoxDetection
@@ -106,3 +108,30 @@ def test_a_box_two_objects_made_once_is_refuted_by_the_other_inside_it():
     (n,) = tracker2.update([merged])
     (n2,) = tracker2.update([near])
     assert n2 == n and tracker2.estimate(n).size[0] > 0.13
+
+
+def test_goal_objects_of_one_colour_but_different_sizes_are_named_by_size():
+    """The mixed family's stack: four green blocks of different sizes; naming them by first
+    sight built the tower of the wrong blocks (3 false successes in 4)."""
+    sizes = {"cube0": (0.128, 0.053, 0.049), "cube1": (0.115, 0.048, 0.038)}
+    tracker = Tracker({"cube0": "green", "cube1": "green"}, sizes)
+    small = BoxDetection((0.70, 0.0, 0.019), (0.047, 0.114, 0.038), 1.5, "green", 0.9, 300)
+    big = BoxDetection((0.40, 0.0, 0.024), (0.127, 0.054, 0.049), 0.1, "green", 0.9, 300)
+    assert tracker.update([small, big]) == ["cube1", "cube0"]  # by first sight: cube0, cube1
+    # identical goal objects keep the order of first sight (nearer the camera first)
+    same = Tracker(
+        {"cube0": "green", "cube1": "green"}, {"cube0": sizes["cube0"], "cube1": sizes["cube0"]}
+    )
+    assert same.update([big, small]) == ["cube1", "cube0"]
+
+
+def test_goal_sizes_come_from_the_goal_or_the_scene():
+    from sim.perception.tracker import goal_sizes
+
+    scene = generate_scene("stack", 3, 0)
+    sizes = goal_sizes(scene)
+    names = goal_names(scene.goal)
+    assert set(sizes) == set(names)
+    assert sizes[names[0]] == tuple(scene.object(names[0]).size)
+    given = replace(scene, goal={**scene.goal, "sizes": {names[0]: [0.1, 0.05, 0.04]}})
+    assert goal_sizes(given)[names[0]] == (0.1, 0.05, 0.04)

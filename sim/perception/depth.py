@@ -44,7 +44,7 @@ from sim.engines.base import PhysicsBackend
 from sim.perception.oracle import BLOCKED, PerceptionError, sense_status
 from sim.perception.self_filter import RobotSelfFilter
 from sim.perception.sensor import SensorModel
-from sim.perception.tracker import Tracker, goal_colours
+from sim.perception.tracker import Tracker, goal_colours, goal_sizes
 from sim.world import RegionReport
 
 __all__ = ["DepthObservation", "DepthPerception", "role_colours_of"]
@@ -140,7 +140,7 @@ class DepthPerception:
         self.config = replace(config, noise=bound)
         self.rng = np.random.default_rng(seed)
         colours = goal_colours if goal_colours is not None else _goal_colours(self.scene, backend)
-        self.tracker = Tracker(colours)
+        self.tracker = Tracker(colours, goal_sizes(self.scene))
         self.self_filter = RobotSelfFilter(base_z=self.scene.table_height)
         self.last: DepthObservation | None = None
         self._robot_s = 0.0  # [s] the self-filter of the last frames()

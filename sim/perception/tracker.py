@@ -36,7 +36,7 @@ from scipy.optimize import linear_sum_assignment
 from boxels.cloud import PALETTE, BoxDetection
 from boxels.scene import SceneSpec
 
-__all__ = ["goal_names", "goal_colours", "Track", "Tracker"]
+__all__ = ["goal_names", "goal_colours", "goal_sizes", "Track", "Tracker"]
 
 _GATE = 0.15  # [m] farthest match when a colour has several tracks or detections
 _STILL = 0.01  # [m] a detection this close to the running mean is the object standing still
@@ -88,6 +88,37 @@ def goal_colours(scene: SceneSpec, role_colours: Mapping[str, Sequence[float]]) 
         if colour is not None:
             out[name] = colour
     return out
+
+
+def goal_sizes(scene: SceneSpec) -> dict[str, tuple[float, float, float]]:
+    """The size [m] of each goal-named object, to tell apart goal objects of one colour.
+
+    ``scene.goal["sizes"]`` (name -> [x, y, z]) wins; otherwise the size the
+    scene gives that object (a task names "the 12 cm green block", not where
+    it is). Only goal objects are looked up, and only their size.
+    """
+    given = dict(scene.goal.get("sizes", {}) or {})
+    out = {}
+    for name in goal_names(scene.goal):
+        if name in given:
+            out[name] = tuple(float(v) for v in given[name])
+            continue
+        try:
+            out[name] = tuple(float(v) for v in scene.object(name).size)
+        except KeyError:
+            continue
+    return out
+
+
+def _size_gap(det: BoxDetection, size: Sequence[float]) -> float:
+    """How far a detection's box is from ``size`` [m]: footprint sides either way round, height."""
+    a = sorted(det.size[:2])
+    b = sorted(size[:2])
+    return math.hypot(a[0] - b[0], a[1] - b[1], det.size[2] - size[2])
+
+
+# goal objects of one colour whose sizes differ by more than this [m] are told apart by size
+_SIZE_APART = 0.005
 
 
 @dataclass
@@ -185,12 +216,38 @@ class Tracker:
 
     Args:
         colours: goal name -> colour class (from :func:`goal_colours`).
+        sizes: goal name -> size [m] (from :func:`goal_sizes`): free goal
+            names of one colour whose sizes differ go to the new detections
+            their sizes fit best, instead of in order of first sight.
     """
 
-    def __init__(self, colours: Mapping[str, str] | None = None):
+    def __init__(
+        self,
+        colours: Mapping[str, str] | None = None,
+        sizes: Mapping[str, Sequence[float]] | None = None,
+    ):
         self.colours = dict(colours or {})
+        self.sizes = {k: tuple(v) for k, v in (sizes or {}).items()}
         self.tracks: list[Track] = []
         self._counts: dict[str, int] = {}
+
+    def _names_by_size(self, colour: str, fresh: Sequence[BoxDetection]) -> dict[int, str]:
+        """Free goal names of ``colour`` for new detections (by index), matched by size.
+
+        Only when those names' sizes differ (by more than 5 mm): identical
+        objects keep the order of first sight.
+        """
+        used = {t.name for t in self.tracks}
+        free = [n for n, c in self.colours.items() if c == colour and n not in used]
+        free = [n for n in free if n in self.sizes]
+        if len(free) < 2 or not fresh:
+            return {}
+        spread = max(math.dist(self.sizes[a], self.sizes[b]) for a in free for b in free if a < b)
+        if spread <= _SIZE_APART:
+            return {}
+        cost = np.array([[_size_gap(d, self.sizes[n]) for n in free] for d in fresh])
+        rows, cols = linear_sum_assignment(cost)
+        return {int(r): free[c] for r, c in zip(rows, cols, strict=True)}
 
     def _new_name(self, colour: str) -> str:
         used = {t.name for t in self.tracks}
@@ -285,9 +342,13 @@ class Tracker:
             fresh = sorted(
                 (i for i in idx if names[i] is None), key=lambda i: -detections[i].pos[0]
             )
-            for i in fresh:
+            chosen = self._names_by_size(colour, [detections[i] for i in fresh])
+            for k, i in enumerate(fresh):
                 t = Track(
-                    self._new_name(colour), colour, np.asarray(detections[i].pos[:2], float), 0
+                    chosen.get(k) or self._new_name(colour),
+                    colour,
+                    np.asarray(detections[i].pos[:2], float),
+                    0,
                 )
                 t.observe(detections[i])
                 self.tracks.append(t)
