@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from boxels.cloud import BoxDetection
 from sim.engines.mujoco import ROLE_COLOURS
@@ -135,3 +136,27 @@ def test_goal_sizes_come_from_the_goal_or_the_scene():
     assert sizes[names[0]] == tuple(scene.object(names[0]).size)
     given = replace(scene, goal={**scene.goal, "sizes": {names[0]: [0.1, 0.05, 0.04]}})
     assert goal_sizes(given)[names[0]] == (0.1, 0.05, 0.04)
+
+
+def test_a_detection_no_size_fits_never_takes_a_name_reserved_by_size():
+    sizes = {"cube0": (0.128, 0.053, 0.049), "cube1": (0.115, 0.048, 0.038)}
+    tracker = Tracker({"cube0": "green", "cube1": "green"}, sizes)
+    small = BoxDetection((0.50, 0.0, 0.019), (0.047, 0.114, 0.038), 1.5, "green", 0.9, 300)
+    big = BoxDetection((0.40, 0.0, 0.024), (0.127, 0.054, 0.049), 0.1, "green", 0.9, 300)
+    odd = BoxDetection((0.70, 0.1, 0.01), (0.02, 0.02, 0.02), 0.0, "green", 0.9, 30)  # nearest
+    names = tracker.update([odd, small, big])
+    assert names[1:] == ["cube1", "cube0"]
+    assert names[0] not in ("cube0", "cube1") and len(set(names)) == 3
+
+
+@pytest.mark.parametrize("bad", [[0.1, 0.05], ["a", 1, 2], None, 0.1, [0.1, -0.05, 0.04]])
+def test_malformed_goal_sizes_are_refused_with_the_entry_named(bad):
+    from sim.perception.tracker import goal_sizes
+
+    scene = generate_scene("stack", 3, 0)
+    name = goal_names(scene.goal)[0]
+    broken = replace(scene, goal={**scene.goal, "sizes": {name: bad}})
+    with pytest.raises(ValueError, match=rf"goal\['sizes'\]\['{name}'\] must be \[x, y, z\]"):
+        goal_sizes(broken)
+    with pytest.raises(ValueError, match="must map goal names"):
+        goal_sizes(replace(scene, goal={**scene.goal, "sizes": [0.1, 0.1, 0.1]}))

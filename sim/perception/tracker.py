@@ -10,7 +10,8 @@ colour the engines paint that object's scene role). The tracker then:
   detection matches at any distance, since a picked object moves far);
 - gives a new track a goal name of its colour when one is still free
   (several goal names of one colour go in order of first sight, nearest the
-  camera-side x first), else ``<colour><k>``.
+  camera-side x first, unless their sizes differ: then by the best size fit,
+  see :func:`goal_sizes`), else ``<colour><k>``.
 
 While an object stands still (its detection within 1 cm of the track's
 mean) the track averages its detections over up to 10 frames, so noise does
@@ -97,11 +98,13 @@ def goal_sizes(scene: SceneSpec) -> dict[str, tuple[float, float, float]]:
     scene gives that object (a task names "the 12 cm green block", not where
     it is). Only goal objects are looked up, and only their size.
     """
-    given = dict(scene.goal.get("sizes", {}) or {})
+    given = scene.goal.get("sizes", {}) or {}
+    if not isinstance(given, Mapping):
+        raise ValueError(f"goal['sizes'] must map goal names to [x, y, z] in m, got {given!r}")
     out = {}
     for name in goal_names(scene.goal):
         if name in given:
-            out[name] = tuple(float(v) for v in given[name])
+            out[name] = _size_of(name, given[name])
             continue
         try:
             out[name] = tuple(float(v) for v in scene.object(name).size)
@@ -110,11 +113,28 @@ def goal_sizes(scene: SceneSpec) -> dict[str, tuple[float, float, float]]:
     return out
 
 
+def _size_of(name: str, value: object) -> tuple[float, float, float]:
+    """``value`` as a size [m]: three finite numbers > 0, else a ValueError naming the entry."""
+    try:
+        size = tuple(float(v) for v in value)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        size = ()
+    if len(size) != 3 or not all(math.isfinite(v) and v > 0 for v in size):
+        raise ValueError(
+            f"goal['sizes'][{name!r}] must be [x, y, z]: three positive numbers in m, got {value!r}"
+        )
+    return size  # type: ignore[return-value]
+
+
+def _size_key(size: Sequence[float]) -> tuple[float, float, float]:
+    """A size with its footprint sides sorted (a box turned a quarter is the same box)."""
+    a, b = sorted(size[:2])
+    return (a, b, float(size[2]))
+
+
 def _size_gap(det: BoxDetection, size: Sequence[float]) -> float:
     """How far a detection's box is from ``size`` [m]: footprint sides either way round, height."""
-    a = sorted(det.size[:2])
-    b = sorted(size[:2])
-    return math.hypot(a[0] - b[0], a[1] - b[1], det.size[2] - size[2])
+    return math.dist(_size_key(det.size), _size_key(size))
 
 
 # goal objects of one colour whose sizes differ by more than this [m] are told apart by size
@@ -227,7 +247,7 @@ class Tracker:
         sizes: Mapping[str, Sequence[float]] | None = None,
     ):
         self.colours = dict(colours or {})
-        self.sizes = {k: tuple(v) for k, v in (sizes or {}).items()}
+        self.sizes = {k: _size_of(k, v) for k, v in (sizes or {}).items()}
         self.tracks: list[Track] = []
         self._counts: dict[str, int] = {}
 
@@ -242,15 +262,20 @@ class Tracker:
         free = [n for n in free if n in self.sizes]
         if len(free) < 2 or not fresh:
             return {}
-        spread = max(math.dist(self.sizes[a], self.sizes[b]) for a in free for b in free if a < b)
+        spread = max(
+            math.dist(_size_key(self.sizes[a]), _size_key(self.sizes[b]))
+            for a in free
+            for b in free
+            if a < b
+        )
         if spread <= _SIZE_APART:
             return {}
         cost = np.array([[_size_gap(d, self.sizes[n]) for n in free] for d in fresh])
         rows, cols = linear_sum_assignment(cost)
         return {int(r): free[c] for r, c in zip(rows, cols, strict=True)}
 
-    def _new_name(self, colour: str) -> str:
-        used = {t.name for t in self.tracks}
+    def _new_name(self, colour: str, taken: set[str] | frozenset[str] = frozenset()) -> str:
+        used = {t.name for t in self.tracks} | set(taken)
         for name, c in self.colours.items():
             if c == colour and name not in used:
                 return name
@@ -343,9 +368,10 @@ class Tracker:
                 (i for i in idx if names[i] is None), key=lambda i: -detections[i].pos[0]
             )
             chosen = self._names_by_size(colour, [detections[i] for i in fresh])
+            taken = set(chosen.values())  # not for the detections that fit no size
             for k, i in enumerate(fresh):
                 t = Track(
-                    chosen.get(k) or self._new_name(colour),
+                    chosen.get(k) or self._new_name(colour, taken),
                     colour,
                     np.asarray(detections[i].pos[:2], float),
                     0,
