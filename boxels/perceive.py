@@ -238,20 +238,11 @@ def _frame_segments(
     candidate = inws & objectish & _interior(label)
     if config.surface_breaks:
         candidate &= ~surface_breaks(
-            np.where(valid, depth, 0.0), candidate, label, config.noise, surface=inws & objectish
+            finite, candidate, label, config.noise, surface=inws & objectish
         )
-    groups = segment(
-        points,
-        candidate,
-        label,
-        np.where(valid, depth, 0.0),
-        config.noise,
-        min_pixels=config.min_pixels,
-    )
+    groups = segment(points, candidate, label, finite, config.noise, min_pixels=config.min_pixels)
     h, w = depth.shape
-    groups = grow_segments(
-        groups, points, inws, 0.012 + 2.0 * config.noise(np.where(valid, depth, 0.0))
-    )
+    groups = grow_segments(groups, points, inws, 0.012 + 2.0 * config.noise(finite))
     out = []
     for g in groups:
         rows, cols = np.divmod(g, w)
