@@ -63,10 +63,13 @@ CAMERA_KEYS = ("name", "pos", "target", "fovy", "width", "height", "near", "far"
 OBJECT_KEYS = ("name", "size", "pos", "yaw", "movable", "role", "hidden", "shape", "radius", "mesh")
 #: Object shapes a scene may hold; ``size`` is always the shape's bounding box.
 SHAPES = ("box", "cylinder", "mesh")
+#: Optional identity cues any goal may carry for perception from images (name -> palette
+#: colour, name -> [x, y, z] size in m; see docs/depth_perception.md, "Identity").
+GOAL_CUES = ("colours", "sizes")
 GOAL_KEYS = {
-    "holding": ("kind", "target"),
-    "stack": ("kind", "on"),
-    "find-and-tray-stack": ("kind", "tray", "base", "target", "on"),
+    "holding": ("kind", "target", *GOAL_CUES),
+    "stack": ("kind", "on", *GOAL_CUES),
+    "find-and-tray-stack": ("kind", "tray", "base", "target", "on", *GOAL_CUES),
 }
 MAX_ID = 2**63  # seeds and difficulties are integers of magnitude below this
 
@@ -86,6 +89,38 @@ def _known_keys(d: dict, allowed: tuple[str, ...], where: str, strict: bool) -> 
         if strict:
             raise SceneError(path, message, key)
         warnings.warn(f"{path}: {message} (ignored)", SceneWarning, stacklevel=4)
+
+
+def _check_goal_cues(goal: dict) -> None:
+    """``goal["colours"]``: name -> colour name; ``goal["sizes"]``: name -> 3 sizes > 0 [m]."""
+    for key, ok, wanted in (
+        ("colours", lambda v: isinstance(v, str) and bool(v), "a colour name"),
+        (
+            "sizes",
+            lambda v: (
+                isinstance(v, (list, tuple))
+                and len(v) == 3
+                and all(
+                    isinstance(x, (int, float))
+                    and not isinstance(x, bool)
+                    and math.isfinite(x)
+                    and x > 0
+                    for x in v
+                )
+            ),
+            "[x, y, z]: three positive numbers in m",
+        ),
+    ):
+        if key not in goal:
+            continue
+        cues = goal[key]
+        if not isinstance(cues, dict):
+            raise SceneError(
+                f"goal.{key}", f"must map goal names to {wanted}, got {_show(cues)}", cues
+            )
+        for name, v in cues.items():
+            if not ok(v):
+                raise SceneError(f"goal.{key}.{name}", f"must be {wanted}, got {_show(v)}", v)
 
 
 _REPR = reprlib.Repr()
@@ -652,6 +687,7 @@ class SceneSpec:
             allowed = GOAL_KEYS[goal["kind"]]
             _known_keys(goal, allowed, "goal", strict)
             goal = {k: v for k, v in goal.items() if k in allowed}
+            _check_goal_cues(goal)
         scene = cls(
             workspace=workspace,
             table_height=_num(_require(d, "table_height", ""), "table_height"),

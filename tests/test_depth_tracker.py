@@ -160,3 +160,24 @@ def test_malformed_goal_sizes_are_refused_with_the_entry_named(bad):
         goal_sizes(broken)
     with pytest.raises(ValueError, match="must map goal names"):
         goal_sizes(replace(scene, goal={**scene.goal, "sizes": [0.1, 0.1, 0.1]}))
+
+
+def test_scene_files_carry_goal_colours_and_sizes_and_refuse_bad_ones():
+    from boxels.errors import SceneError
+    from boxels.scene import SceneSpec
+    from sim.perception.tracker import goal_sizes
+
+    doc = generate_scene("stack", 3, 0).to_dict()
+    name = goal_names(doc["goal"])[0]
+    doc["goal"] = {**doc["goal"], "colours": {name: "green"}, "sizes": {name: [0.1, 0.05, 0.04]}}
+    scene = SceneSpec.from_dict(doc, strict=True)  # known keys now: no warning, no error
+    assert scene.goal["colours"] == {name: "green"}
+    assert goal_sizes(scene)[name] == (0.1, 0.05, 0.04)
+    for key, bad, where in (
+        ("sizes", {name: [0.1, 0.05]}, f"goal.sizes.{name}"),
+        ("sizes", [0.1, 0.1, 0.1], "goal.sizes"),
+        ("colours", {name: 3}, f"goal.colours.{name}"),
+    ):
+        broken = {**doc, "goal": {**doc["goal"], key: bad}}
+        with pytest.raises(SceneError, match=rf"{where}: must"):
+            SceneSpec.from_dict(broken)
