@@ -142,7 +142,12 @@ def test_a_far_cell_is_placed_at_its_spot_in_reach(ik):
 
 
 def test_top_down_reach_table_matches_the_solver(ik):
-    from planning.motion.kinematics import REACH_MARGIN_M, TOP_DOWN_REACH, measure_top_down_reach
+    from planning.motion.kinematics import (
+        REACH_MARGIN_M,
+        REACH_NEAR_MARGIN_M,
+        TOP_DOWN_REACH,
+        measure_top_down_reach,
+    )
 
     for row, again in zip(
         [TOP_DOWN_REACH[4], TOP_DOWN_REACH[18]],
@@ -154,7 +159,7 @@ def test_top_down_reach_table_matches_the_solver(ik):
     for k in range(2, 14, 3):
         z, _, r_max = TOP_DOWN_REACH[k]
         near = TOP_DOWN_REACH[k - 1 : k + 2]  # a row's height is judged with its neighbours
-        lo = min(row[1] for row in near) - REACH_MARGIN_M - 0.002
+        lo = min(row[1] for row in near) - REACH_NEAR_MARGIN_M - 0.002
         hi = max(row[2] for row in near) + REACH_MARGIN_M + 0.002
         for phi in (-2.0, -0.6, 0.4, 1.7):
             for r in (hi, lo):

@@ -61,6 +61,7 @@ __all__ = [
     "top_down_in_reach",
     "measure_top_down_reach",
     "REACH_MARGIN_M",
+    "REACH_NEAR_MARGIN_M",
     "TOP_DOWN_REACH",
     "placement_on_support",
     "placement_yaw",
@@ -180,20 +181,30 @@ TOP_DOWN_REACH: tuple[tuple[float, float, float], ...] = (
     (0.475, 0.020, 0.715),
     (0.500, 0.020, 0.699),
 )
-#: [m] slack beyond :data:`TOP_DOWN_REACH` before a target counts as out of reach.
-REACH_MARGIN_M = 0.015
+#: [m] slack beyond :data:`TOP_DOWN_REACH`'s ``r_max`` before a target counts as out of
+#: reach. Of 900 random targets from 4 mm inside to 16 mm beyond the envelope (heights
+#: 0-0.5 m, azimuths +-150 deg, any closing yaw) the solver reached none farther out than
+#: 1.2 mm; a target it cannot reach that this lets through costs the lazy search a refuted
+#: plan (17 of the 61 refuted plans of a 12-occluder clutter episode at the former 15 mm).
+REACH_MARGIN_M = 0.005
+#: [m] slack inside :data:`TOP_DOWN_REACH`'s ``r_min`` (the near limit, not re-measured).
+REACH_NEAR_MARGIN_M = 0.015
 _REACH = np.array(TOP_DOWN_REACH)
 
 
-def top_down_in_reach(position: Sequence[float], margin: float = REACH_MARGIN_M) -> bool:
+def top_down_in_reach(
+    position: Sequence[float],
+    margin: float = REACH_MARGIN_M,
+    near_margin: float = REACH_NEAR_MARGIN_M,
+) -> bool:
     """Whether a top-down grasp point (base frame [m]) may be in the arm's reach.
 
     False only when it lies outside the envelope of the two rows of
     :data:`TOP_DOWN_REACH` around its height (the smaller ``r_min``, the
-    larger ``r_max``), widened by ``margin``: between rows the reach is not
-    linear (``r_min`` jumps from 0.10 to 0.22 m between 2.5 and 5 cm).
-    Heights outside the table's range count as in reach (nothing is known
-    there, so nothing is refused).
+    larger ``r_max``), widened by ``margin`` outwards and ``near_margin``
+    inwards: between rows the reach is not linear (``r_min`` jumps from 0.10
+    to 0.22 m between 2.5 and 5 cm). Heights outside the table's range count
+    as in reach (nothing is known there, so nothing is refused).
     """
     p = np.asarray(position, dtype=float)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
@@ -204,7 +215,7 @@ def top_down_in_reach(position: Sequence[float], margin: float = REACH_MARGIN_M)
     r = math.hypot(x, y)
     j = min(int(np.searchsorted(_REACH[:, 0], z, side="right")), len(_REACH) - 1)
     rows = _REACH[max(j - 1, 0) : j + 1]
-    return float(rows[:, 1].min()) - margin <= r <= float(rows[:, 2].max()) + margin
+    return float(rows[:, 1].min()) - near_margin <= r <= float(rows[:, 2].max()) + margin
 
 
 def measure_top_down_reach(

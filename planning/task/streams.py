@@ -485,8 +485,8 @@ class KinSampler(ContextFreeSampler):
         at a place's approach height); every such offer cost the lazy search a
         Fast Downward call before compute-kin refused it, object by object.
         Decided from :data:`planning.motion.kinematics.TOP_DOWN_REACH` (the
-        envelope of its rows, 1.5 cm of slack; measured with the default
-        ``IKConfig``, the planner's). Side grasps and placeholder grasps (not
+        envelope of its rows with ``top_down_in_reach``'s slack; measured
+        with the default ``IKConfig``, the planner's). Side grasps and placeholder grasps (not
         yet sampled) are not judged.
         """
         if not isinstance(grasp, Grasp) or not grasp.is_top:
