@@ -274,23 +274,27 @@ def _shelf_scene_planning(scene, roles=("occluder", "hidden", "target")):
 
 def test_compute_kin_keeps_link7_off_a_shelf_wall():
     """A top pick of a cube 3 cm from the back wall: the fingers meet the wall on the way down
-    (the approach pose above is clear), so compute-kin yields nothing; at the generator's
-    7.5-8.5 cm it yields configurations."""
+    (the approach pose above is clear), so compute-kin yields nothing, and sample-grasp
+    (which knows walls never move) offers a side grasp first; at the generator's 7.5-8.5 cm
+    the top grasp comes first and compute-kin yields configurations."""
+    from planning.motion.grasps import sample_grasps
+
     scene = generate_scene("holding", 4, 0, family="shelf")
     cube = scene.object("hid3")  # on the upper level, open above
     assert cube.pos[2] > 0.28
-    yields = {}
+    yields, first = [], []
     for gap in (0.03, 0.70 - cube.pos[0]):
         moved = cube.moved((0.70 - gap, cube.pos[1], cube.pos[2]))
         ps, streams = _shelf_scene_planning(
             scene.with_objects([moved if o.name == "hid3" else o for o in scene.objects])
         )
-        grasp = next(g for (g,) in streams["sample-grasp"].sampler.samples(("hid3",)))
-        assert grasp.kind == "top"
+        first.append(next(g for (g,) in streams["sample-grasp"].sampler.samples(("hid3",))).kind)
+        top = next(g for g in sample_grasps(ps.specs["hid3"]) if g.kind == "top")
         kin = streams["compute-kin"].sampler
-        out = list(kin.samples(("hid3", ps.belief.location("hid3"), grasp)))
-        yields[gap] = sum(v is not None for v in out)
-    assert list(yields.values())[0] == 0 and list(yields.values())[1] > 0
+        out = list(kin.samples(("hid3", ps.belief.location("hid3"), top)))
+        yields.append(sum(v is not None for v in out))
+    assert yields[0] == 0 and yields[1] > 0
+    assert first == ["side", "top"]
 
 
 def test_a_hidden_object_gets_a_side_grasp_second():

@@ -249,6 +249,7 @@ class GraspSampler(ContextFreeSampler):
 
         The blocked ones may become usable once the plan moves that neighbour;
         ``plan-motion`` checks the fingers' clearance where the plan uses them.
+        Grasps a fixed object blocks are never offered for a known object.
         """
         (obj,) = inputs
         belief = self.scene.belief
@@ -272,7 +273,11 @@ class GraspSampler(ContextFreeSampler):
         for grasp in clear:
             if self._reachable(spec, grasp, known):
                 yield (grasp,)
-        for grasp in sample_grasps(spec):
+        # the fixed objects (a shelf's walls and boards) never move: a grasp one of them
+        # blocks is never usable, and with it left out, an object under a board gets the
+        # side grasps its movable neighbours block now
+        walls = [self.scene.specs[n] for n in _fixed_objects(self.scene)] if known else []
+        for grasp in sample_grasps(spec, walls):
             if not any(_same_grasp(grasp, c) for c in clear):
                 if self._reachable(spec, grasp, known):
                     yield (grasp,)
