@@ -313,6 +313,8 @@ class EpisodeResult:
         replan_reasons: the planner calls after the first, counted by reason
             (``planning.agent.report.ReplanReason`` values; they sum to ``replans``).
         fd_calls: Fast Downward calls inside all planner calls.
+        refuted_plans: stream name -> plans Fast Downward found that a stream of
+            that name refuted when they were bound (each one more call).
         events: the agent's log of observations and replans, in order.
     """
 
@@ -351,6 +353,7 @@ class EpisodeResult:
     repartitions: int = 0
     replan_reasons: dict[str, int] = field(default_factory=dict)
     fd_calls: int = 0
+    refuted_plans: dict[str, int] = field(default_factory=dict)
     events: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
@@ -534,6 +537,7 @@ def run_episode(config: EpisodeConfig, scene: Any = None, *, on_step: Any = None
         result.repartitions = report.repartitions
         result.replan_reasons = dict(report.replan_reasons)
         result.fd_calls = report.fd_calls
+        result.refuted_plans = dict(report.refuted)
         result.events = list(report.events)
         result.final_state = report.final_state
     except Exception as exc:  # an episode always ends in a record

@@ -42,6 +42,8 @@ RECORD_KEYS = {
     "wall_time_s",
     "replans",
     "planner_calls",
+    "fd_calls",
+    "refuted_plans",
     "counts",
     "init_facts",
     "plan",
@@ -65,6 +67,8 @@ def check_common(record: dict, config: EpisodeConfig) -> None:
     assert 0.0 < record["planning_time_s"] < record["wall_time_s"]
     assert set(record["counts"]) == {"object", "shadow", "free_space"}
     assert record["init_facts"] > 0
+    # each refuted plan was one of the Fast Downward calls
+    assert sum(record["refuted_plans"].values()) <= record["fd_calls"]
     json.dumps(record)  # JSON-ready
 
 

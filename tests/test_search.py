@@ -14,6 +14,7 @@ import pytest
 from boxels.partition import build_partition
 from planning.belief import Belief
 from planning.errors import PlanningError
+from planning.task.fd import FDStatus
 from planning.task.plan import PlanStatus
 from planning.task.planner import PlannerConfig, TaskPlanner
 from planning.task.problem import GoalSpec, task_facts
@@ -257,10 +258,16 @@ def test_failed_motions_are_retried_with_new_attempts(planner):
             s.name, s.inputs, s.domain, s.outputs, s.certified, _FailFirstMotion(s.sampler)
         )
 
-    res = _solver(planner, scene, belief, swap).solve(time.monotonic() + 60)
+    solver = _solver(planner, scene, belief, swap)
+    res = solver.solve(time.monotonic() + 60)
     assert res.status is PlanStatus.SOLVED, res.message
     moves = [a for a in res.plan if a.name == "move"]
     assert res.planner_calls >= 2 and res.stream_calls["plan-motion"] > len(moves)
+    # every solved Fast Downward call but the last found a plan some stream refuted
+    solved = sum(r.status is FDStatus.SOLVED for r in solver.fd_results)
+    assert res.refuted.get("plan-motion", 0) >= 1
+    assert sum(res.refuted.values()) == solved - 1
+    assert res.to_dict()["refuted"] == res.refuted
     assert all(a.trajectory is not None and a.trajectory.shape[1] == 7 for a in moves)
     assert validate_plan(planner.domain, res)
 
@@ -294,6 +301,7 @@ def test_an_ik_that_finds_nothing_asks_the_grasp_stream_for_another_grasp(planne
     assert res.status is PlanStatus.SOLVED, res.message
     pick = next(a for a in res.plan if a.name == "pick" and a.object == target)
     assert pick.grasp.rank >= 1 and res.effort >= 1
+    assert res.refuted.get("compute-kin", 0) >= 1  # the plans with the first grasp
     assert validate_plan(planner.domain, res)
 
 

@@ -499,11 +499,15 @@ class SensePlanActAgent:
             report.planner_calls += 1
             report.fd_calls += int(getattr(result, "planner_calls", 0) or 0)
             if result is not None:
+                for name, n in result.refuted.items():
+                    report.refuted[name] = report.refuted.get(name, 0) + n
                 streams = ", ".join(f"{k} {v}" for k, v in sorted(result.stream_calls.items()))
+                refuted = ", ".join(f"{k} {v}" for k, v in sorted(result.refuted.items()))
                 self._log(
                     f"planner call {report.planner_calls}: {result.status.value} in {spent:.2f} s "
                     f"(Fast Downward {result.fd_time_s:.2f} s over {result.planner_calls} "
-                    f"call(s), effort {result.effort}; streams: {streams or 'none'})"
+                    f"call(s), effort {result.effort}; streams: {streams or 'none'}; "
+                    f"plans refuted: {refuted or 'none'})"
                 )
 
     def escape_contact(self) -> bool:

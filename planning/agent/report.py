@@ -62,6 +62,8 @@ class AgentReport:
             :class:`ReplanReason` value (they sum to ``planner_calls - 1``).
         fd_calls: Fast Downward calls inside all planner calls (a failed stream
             makes the lazy search call it again).
+        refuted: stream name -> plans of those calls that a stream of that name
+            refuted when they were bound (``PlanResult.refuted``, summed).
         counts: boxel counts of the first partition.
         init_facts: grounded initial facts of the first planner call.
         plan: executed actions, in order.
@@ -80,6 +82,7 @@ class AgentReport:
     planner_calls: int = 0
     replan_reasons: dict[str, int] = field(default_factory=dict)
     fd_calls: int = 0
+    refuted: dict[str, int] = field(default_factory=dict)
     counts: dict[str, int] = field(
         default_factory=lambda: {"object": 0, "shadow": 0, "free_space": 0}
     )

@@ -85,6 +85,9 @@ class PlanResult:
         init_facts: true initial facts of each Fast Downward call.
         effort: the highest effort level reached.
         stream_calls: stream name -> evaluations.
+        refuted: stream name -> plans Fast Downward found that failed when
+            bound, by the stream whose sample failed first (each cost
+            another Fast Downward call).
         message: why it failed ('' when solved).
         facts: the final problem with the real facts the plan relies on (for validation).
         views_protected: False when no plan kept every unknown shadow visible
@@ -100,6 +103,7 @@ class PlanResult:
     init_facts: list[int] = field(default_factory=list)
     effort: int = 0
     stream_calls: dict[str, int] = field(default_factory=dict)
+    refuted: dict[str, int] = field(default_factory=dict)
     message: str = ""
     facts: TaskFacts | None = None
     views_protected: bool = True
@@ -114,6 +118,7 @@ class PlanResult:
             "init_facts": list(self.init_facts),
             "effort": self.effort,
             "stream_calls": dict(self.stream_calls),
+            "refuted": dict(self.refuted),
             "message": self.message,
             "views_protected": self.views_protected,
         }

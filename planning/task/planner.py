@@ -216,6 +216,8 @@ class TaskPlanner:
             relaxed.planner_calls += result.planner_calls
             relaxed.init_facts = result.init_facts + relaxed.init_facts
             relaxed.fd_time_s += result.fd_time_s
+            for name, n in result.refuted.items():
+                relaxed.refuted[name] = relaxed.refuted.get(name, 0) + n
             relaxed.views_protected = False
             if relaxed.status is PlanStatus.NO_PLAN:
                 relaxed.message = f"{result.message}; also with unknown shadows left unprotected"

@@ -227,6 +227,8 @@ class LazySolver:
         self.instances: dict[tuple, _Instance] = {}
         self.shared: dict[str, tuple[str, ...]] = {}  # stream -> its shared placeholders
         self.stream_calls = {s.name: 0 for s in streams}
+        self.refuted: dict[str, int] = {}  # stream -> plans it refuted (see PlanResult)
+        self._refuter: str | None = None  # the stream that failed first in the current bind
         self.fd_results: list[FDResult] = []
         # the predicates some stream's domain tests (their counts sign a problem's content)
         self.watched = frozenset(a.predicate for st in streams for a in st.domain)
@@ -605,6 +607,7 @@ class LazySolver:
             real = self._instance(inst.stream, inputs)
             outs = self._draw(real)
             if outs is None:
+                self._refuter = self._refuter or inst.stream.name
                 # its inputs' samplers are worth asking again (another grasp for an IK
                 # that found nothing), as after a context-dependent failure
                 self._implicate(inputs)
@@ -619,8 +622,10 @@ class LazySolver:
 
     def _bind(self, plan, optimistic, level: int = 0) -> list[tuple[str, tuple[str, ...]]] | None:
         """Bind every placeholder of ``plan`` or record why not (then None)."""
+        self._refuter = None
         subst = self._bind_context_free(plan, optimistic)
         if subst is None:
+            self._count_refuted()
             return None
         state = self.initial_state
         bound = []
@@ -633,6 +638,8 @@ class LazySolver:
                 real = self._instance(inst.stream, inputs)
                 outs = self._evaluate_in(real, state, level)
                 if outs is None:
+                    self._refuter = inst.stream.name
+                    self._count_refuted()
                     self._implicate(inputs)
                     if real is not inst:
                         inst.failures = max(inst.failures, real.failures)
@@ -644,6 +651,10 @@ class LazySolver:
             bound.append((name, real_args))
             state = self._advance(state, name, real_args)
         return bound
+
+    def _count_refuted(self) -> None:
+        name = self._refuter or "unbound"
+        self.refuted[name] = self.refuted.get(name, 0) + 1
 
     def _implicate(self, names: tuple[str, ...]) -> None:
         """Mark the samplers of these values (and of their inputs) as worth asking again."""
@@ -766,6 +777,7 @@ class LazySolver:
         result.init_facts = [r.init_facts for r in self.fd_results]
         result.effort = level
         result.stream_calls = dict(self.stream_calls)
+        result.refuted = dict(self.refuted)
         return result
 
     def _final_facts(self, tf: TaskFacts, bound) -> TaskFacts:
