@@ -491,8 +491,8 @@ class KinSampler(ContextFreeSampler):
         Fast Downward call before compute-kin refused it, object by object.
         Decided from :data:`planning.motion.kinematics.TOP_DOWN_REACH` (the
         envelope of its rows with ``top_down_in_reach``'s slack; measured
-        with the default ``IKConfig``, the planner's). Side grasps and placeholder grasps (not
-        yet sampled) are not judged.
+        with the default ``IKConfig``, the planner's). Side grasps and
+        placeholder grasps (not yet sampled) are not judged.
         """
         if not isinstance(grasp, Grasp) or not grasp.is_top:
             return False
