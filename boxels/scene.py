@@ -426,6 +426,27 @@ class ObjectSpec:
             self, pos=tuple(float(v) for v in pos), yaw=self.yaw if yaw is None else float(yaw)
         )
 
+    def widened(self, margin: float) -> ObjectSpec:
+        """This object with its footprint grown by ``margin`` [m] on every side (its own axes).
+
+        Height and bottom stay (it still stands where it stood). A cylinder's
+        radius grows with it; a mesh becomes its grown bounding box. For what
+        a perception's boxes may leave out of the true object (see
+        ``planning.agent.model.WorldModel``'s ``object_margin``).
+
+        Raises:
+            SceneError: ``margin`` negative or not a finite number.
+        """
+        m = _num(margin, f"object {self.name!r} margin")
+        if m < 0:
+            raise SceneError(f"object {self.name!r} margin", f"must be >= 0 m, got {m}", margin)
+        if m == 0:
+            return self
+        size = (self.size[0] + 2 * m, self.size[1] + 2 * m, self.size[2])
+        if self.shape == "cylinder":
+            return replace(self, size=size, radius=self.radius + m)
+        return replace(self, size=size, shape="box", radius=None, mesh=None)
+
     def to_dict(self) -> dict:
         return {
             "name": self.name,

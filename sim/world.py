@@ -137,6 +137,11 @@ class SimWorld:
         """True when the perception sees all of the world (the clairvoyant baseline)."""
         return getattr(self.perception, "sees_everything", False) is True
 
+    @property
+    def pose_margin(self) -> float:
+        """How far [m] an object may reach beyond its detected box (the perception's; 0 if none)."""
+        return getattr(self.perception, "pose_margin", 0.0)
+
     # -- perception --------------------------------------------------------------
     def hand_camera_now(self) -> CameraSpec:
         """The wrist camera where the hand is now (from the gripper site's pose)."""

@@ -233,3 +233,73 @@ def test_only_objects_of_one_role_shape_and_size_count_as_interchangeable():
     assert not _same_kind(
         cube, ObjectSpec("t", (0.05, 0.05, 0.05), (0.6, 0.2, 0.025), role="target")
     )
+
+
+def _hidden_in_free_cells(scene, part, n=20000, seed=10):
+    """Uniform workspace samples the true objects hide (or fill) that lie in no SHADOW/OBJECT boxel."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.asarray(scene.workspace.lo), np.asarray(scene.workspace.hi)
+    pts = lo + rng.random((n, 3)) * (hi - lo)
+    hidden = np.ones(len(pts), bool)
+    for cam in scene.cameras:
+        hidden &= points_hidden(pts, cam.pos, scene.objects)
+    for o in scene.objects:
+        c, s = math.cos(o.yaw), math.sin(o.yaw)
+        local = (pts - np.asarray(o.pos)) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        hidden |= np.all(np.abs(local) <= o.half_extents, axis=1)
+    covered = np.zeros(len(pts), bool)
+    for b in part.boxels:
+        if b.kind in (BoxelKind.SHADOW, BoxelKind.OBJECT):
+            covered |= np.all((pts >= b.lo) & (pts <= b.hi), axis=1)
+    return int((hidden & ~covered).sum())
+
+
+def test_the_agents_partition_from_depth_detections_leaves_nothing_hidden_free():
+    # holding d4 s0 of the benchmark: with clean images the boxes fitted to the points fall
+    # a little short of two true objects, and free cells took a few hidden samples; the
+    # perception's pose margin, by which the agent grows each detected footprint, covers them
+    from planning.agent.model import WorldModel
+    from planning.agent.world import pose_margin
+    from sim.world import SimWorld
+
+    scene = generate_scene("holding", 4, 0)
+    with MujocoBackend(scene) as backend:
+        perc = DepthPerception(backend, sensor=SensorModel.with_noise(0.0), seed=10)
+        world = SimWorld(backend, scene.cameras, perc)
+        assert pose_margin(world) == perc.pose_margin > 0
+        dets = world.detect()
+        bare = WorldModel(scene)
+        grown = WorldModel(scene, object_margin=pose_margin(world))
+        for model in (bare, grown):
+            model.update(dets)
+            model.refresh()
+        assert _hidden_in_free_cells(scene, grown.partition) == 0
+        assert _hidden_in_free_cells(scene, bare.partition) > 0  # what the margin is for
+        # the belief keeps the detected boxes; only the partition grows them
+        for d in dets:
+            assert grown.belief.objects[d.name].size == tuple(d.size)
+            box = next(b for b in grown.partition.boxels if b.object == d.name)
+            plain = next(b for b in bare.partition.boxels if b.object == d.name)
+            assert box.lo[0] <= plain.lo[0] - 0.004 and box.hi[1] >= plain.hi[1] + 0.004
+            assert box.lo[2] == plain.lo[2] and box.hi[2] == plain.hi[2]
+
+
+def test_oracle_worlds_declare_no_pose_margin(holding):
+    from planning.agent.world import pose_margin
+    from sim.world import SimWorld
+
+    scene, backend = holding
+    assert pose_margin(SimWorld(backend, scene.cameras)) == 0.0
+
+
+def test_a_bad_pose_margin_is_refused_with_its_range():
+    from planning.agent.model import WorldModel
+    from planning.agent.world import pose_margin
+
+    class Odd:
+        pose_margin = 0.2
+
+    with pytest.raises(ValueError, match=r"Odd.pose_margin must be a length in \[0, 0.05\] m"):
+        pose_margin(Odd())
+    with pytest.raises(ValueError, match="object_margin must be a length"):
+        WorldModel(generate_scene("holding", 2, 0), object_margin=-0.001)

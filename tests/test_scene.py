@@ -310,3 +310,24 @@ def test_bad_shapes_name_the_field_and_what_is_allowed(kwargs, message):
     with pytest.raises(SceneError) as err:
         ObjectSpec("o", (0.06, 0.06, 0.1), (0.5, 0.0, 0.05), **kwargs)
     assert str(err.value).startswith(message)
+
+
+def test_widened_grows_the_footprint_only_and_keeps_the_bottom():
+    box = ObjectSpec("b", (0.05, 0.03, 0.04), (0.5, 0.1, 0.02), yaw=0.4)
+    wide = box.widened(0.005)
+    assert wide.size == pytest.approx((0.06, 0.04, 0.04))
+    assert (wide.pos, wide.yaw, wide.name) == (box.pos, box.yaw, box.name)
+    assert box.widened(0.0) is box
+    cyl = ObjectSpec("c", (0.06, 0.06, 0.1), (0.5, 0.0, 0.05), shape="cylinder")
+    assert cyl.widened(0.01).radius == pytest.approx(0.04)
+    assert cyl.widened(0.01).shape == "cylinder"
+    mesh = ObjectSpec("m", (0.05, 0.04, 0.03), (0.5, 0.1, 0.015), shape="mesh", mesh="hex_prism")
+    grown = mesh.widened(0.002)
+    assert (grown.shape, grown.mesh, grown.size) == (
+        "box",
+        None,
+        pytest.approx((0.054, 0.044, 0.03)),
+    )
+    for bad in (-0.001, float("nan"), "1"):
+        with pytest.raises(SceneError, match="margin"):
+            box.widened(bad)

@@ -61,7 +61,14 @@ from boxels.settings import PartitionSettings
 from planning.agent.focus import FOCUS_MIN_UNKNOWN, FOCUS_SIZE, Focus, focus, shadow_key
 from planning.agent.model import WorldModel
 from planning.agent.report import AgentReport, ExitReason, ReplanReason
-from planning.agent.world import ActionOutcome, HandLook, SenseStatus, World, sees_everything
+from planning.agent.world import (
+    ActionOutcome,
+    HandLook,
+    SenseStatus,
+    World,
+    pose_margin,
+    sees_everything,
+)
 from planning.errors import PlanningError
 from planning.motion.ik import ArmIK, IKConfig
 from planning.motion.kinematics import descent, lift_path, way_out
@@ -225,7 +232,10 @@ class SensePlanActAgent:
         if not self.config.fixed_camera:  # the hand camera alone: no space starts seen
             scene = replace(scene, cameras=(unseeing_camera(scene),))
         self.model = WorldModel(
-            scene, self.config.partition, sees_everything=sees_everything(world)
+            scene,
+            self.config.partition,
+            sees_everything=sees_everything(world),
+            object_margin=pose_margin(world),
         )
         self.on_step = on_step
         self.report = AgentReport()

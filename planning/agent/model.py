@@ -26,6 +26,7 @@ from boxels.geometry import AABB, subtract_all
 from boxels.partition import Partition, build_partition
 from boxels.scene import ObjectSpec, SceneSpec
 from boxels.settings import PartitionSettings
+from planning.agent.world import MAX_POSE_MARGIN
 from planning.belief import Belief
 
 __all__ = [
@@ -74,6 +75,14 @@ class WorldModel:
         sees_everything: the world's perception sees all space (a clairvoyant
             baseline, ``planning.agent.world.sees_everything``): partitions
             then have no shadows.
+        object_margin: how far [m] an object may reach beyond the box its
+            detection reports (``planning.agent.world.pose_margin``): each
+            detected object's footprint is grown by it in the partition (its
+            boxel and the shadow it casts), so that a box fitted a little
+            short of the true object leaves no part of it, or of the space
+            behind it, in a free cell. The belief keeps the detected boxes
+            (grasps, placements and motions use them). 0 (the default) for
+            a perception that reports true boxes.
     """
 
     def __init__(
@@ -82,9 +91,17 @@ class WorldModel:
         settings: PartitionSettings | None = None,
         *,
         sees_everything: bool = False,
+        object_margin: float = 0.0,
     ):
         self.frame = frame.with_objects([])
         self.sees_everything = sees_everything
+        if isinstance(object_margin, bool) or not (
+            isinstance(object_margin, (int, float)) and 0.0 <= object_margin <= MAX_POSE_MARGIN
+        ):
+            raise ValueError(
+                f"object_margin must be a length in [0, {MAX_POSE_MARGIN}] m, got {object_margin!r}"
+            )
+        self.object_margin = float(object_margin)
         settings = settings or PartitionSettings()
         self.settings = settings
         # what objects occupy or hide is always measured on the semantic partition
@@ -126,6 +143,9 @@ class WorldModel:
     def detections_scene(self, include_held: bool = False) -> SceneSpec:
         """The partition's input: the known objects at their current poses.
 
+        Each detected object's footprint is grown by ``object_margin``
+        (fixtures, the map's, are not).
+
         Resting objects that poke out of the workspace by settling noise
         (a fraction of a millimetre into the table) are nudged inside; the
         held object is left out unless asked for, and only when inside.
@@ -136,6 +156,9 @@ class WorldModel:
                 continue
             inside = self._nudged_inside(o)
             if inside is not None:
+                if self.object_margin and inside.role != "fixture":
+                    # grown past the workspace's side, it is nudged in (its boxel ends there)
+                    inside = self._nudged_inside(inside.widened(self.object_margin)) or inside
                 objs.append(inside)
         return self.frame.with_objects(objs)
 

@@ -38,7 +38,12 @@ __all__ = [
     "GoalCheck",
     "World",
     "sees_everything",
+    "pose_margin",
+    "MAX_POSE_MARGIN",
 ]
+
+#: Largest margin [m] a world may declare (:func:`pose_margin`): beyond it its boxes are not boxes.
+MAX_POSE_MARGIN = 0.05
 
 
 class SenseStatus(StrEnum):
@@ -222,3 +227,29 @@ def sees_everything(world: object) -> bool:
     does not declare it is treated as seeing only what its cameras see.
     """
     return getattr(world, "sees_everything", False) is True
+
+
+def pose_margin(world: object) -> float:
+    """How far [m] an object may reach beyond the box ``world.detect()`` reports for it.
+
+    A world whose perception fits boxes to images (depth perception)
+    declares ``pose_margin``: the agent grows every detected footprint by it
+    in the partition (:class:`planning.agent.model.WorldModel`'s
+    ``object_margin``), so no part of an object, nor the space it hides, is
+    taken for free space. A world that does not declare it reports true
+    boxes (0).
+
+    Raises:
+        ValueError: a declared margin that is not a length in [0, 0.05] m.
+    """
+    value = getattr(world, "pose_margin", 0.0)
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not 0 <= value <= MAX_POSE_MARGIN
+    ):
+        raise ValueError(
+            f"{type(world).__name__}.pose_margin must be a length in [0, {MAX_POSE_MARGIN}] m, "
+            f"got {value!r}"
+        )
+    return float(value)

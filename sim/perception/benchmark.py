@@ -16,6 +16,11 @@ with the default sensor noise:
 - shadow tightness: share of SHADOW volume hidden by or inside the true
   objects (the oracle partition's shadows measured the same way beside it);
   ``tightness_unseen`` also counts what lies out of view as really hidden;
+- the agent's partition: the one an episode's agent builds from the
+  detections (``DepthPerception.detect()``: shadows cast by the detected
+  boxes, each footprint grown by the perception's ``pose_margin``), scored
+  like the first (``uncovered_agent``), and with no margin beside it
+  (``uncovered_agent_no_margin``);
 - time per frame, render excluded: cloud, segmentation, fitting, hidden set,
   partition [ms].
 
@@ -181,6 +186,8 @@ class ScoreCard:
     shadows: int
     oracle_shadows: int
     timings_ms: dict[str, float]
+    uncovered_agent: int = 0
+    uncovered_agent_no_margin: int = 0
 
 
 def _truth_colour(obj: ObjectSpec, role_colours) -> str | None:
@@ -232,6 +239,14 @@ def score_scene(
         tight_unseen = float(_unseen(sh, scene, be).mean()) if len(sh) else 1.0
         osh = _shadow_samples(oracle, samples, rng)
         otight = float(_truly_hidden(osh, scene).mean()) if len(osh) else 1.0
+        agent = {}
+        seen_objects = perc.detect()
+        fixtures = [o for o in scene.objects if o.role == "fixture" and not o.movable]
+        for margin in (0.0, perc.pose_margin):
+            grown = [o.widened(margin) for o in seen_objects]
+            agent_part = build_partition(scene.with_objects(fixtures + grown), "semantic")
+            hit = _in_kind(pts, agent_part, (BoxelKind.SHADOW, BoxelKind.OBJECT))
+            agent[margin] = int((need & ~hit).sum())
     dets = obs.perception.detections
     used = set()
     errors, missed60, missed20 = [], 0, 0
@@ -283,6 +298,8 @@ def score_scene(
         shadows=len(part.shadows),
         oracle_shadows=len(oracle.shadows),
         timings_ms={k: v * 1000 / n_frames for k, v in timings.items()},
+        uncovered_agent=agent[perc.pose_margin],
+        uncovered_agent_no_margin=agent[0.0],
     )
 
 
@@ -299,6 +316,8 @@ def summarise(cards: list[ScoreCard]) -> dict:
             "uncovered_hidden_samples": sum(c.uncovered for c in cs),
             "hidden_samples": sum(c.needed for c in cs),
             "uncovered_unseen_samples": sum(c.uncovered_unseen for c in cs),
+            "uncovered_agent_samples": sum(c.uncovered_agent for c in cs),
+            "uncovered_agent_no_margin_samples": sum(c.uncovered_agent_no_margin for c in cs),
             "unseen_samples": sum(c.needed_unseen for c in cs),
             "objects_60pct_seen": len(errs) + sum(c.missed_60 for c in cs),
             "missed_60pct": sum(c.missed_60 for c in cs),
@@ -345,7 +364,8 @@ def main(argv: list[str] | None = None) -> int:
             cards.append(card)
             print(
                 f"[{len(cards)}/{len(scenes) * len(args.noise)}] {card.scene} noise {noise}: "
-                f"uncovered {card.uncovered}/{card.needed}, tight {card.tightness:.2f} "
+                f"uncovered {card.uncovered}/{card.needed} (agent {card.uncovered_agent}, "
+                f"{card.uncovered_agent_no_margin} with no margin), tight {card.tightness:.2f} "
                 f"(oracle {card.oracle_tightness:.2f}), {card.shadows} shadows, "
                 f"{sum(card.timings_ms.values()):.1f} ms/frame ({time.perf_counter() - t0:.0f} s)",
                 file=sys.stderr,

@@ -105,6 +105,16 @@ def _region_samples(
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
 
 
+#: How far [m] an object may reach beyond the box fitted to its points, on each side of its
+#: footprint (``DepthPerception.pose_margin``; the agent grows the partition's object
+#: boxels by it). Measured by ``python -m sim.perception.benchmark`` (36 scenes, 20,000
+#: uniform samples each): with no margin the agent's partitions left 5 (clean images) and
+#: 16 (2 mm noise) samples that the true objects hide in free cells, with 5 mm none; a
+#: probe found none from 3 mm on. Not a proof: a fit can err by more (the worst footprint
+#: centre error there is 10 mm, on a barely seen object, most of it in shadow).
+POSE_MARGIN = 0.005
+
+
 class DepthPerception:
     """Detection and region sensing from rendered depth + colour (see the module doc).
 
@@ -146,6 +156,8 @@ class DepthPerception:
         self._robot_s = 0.0  # [s] the self-filter of the last frames()
         #: proprioception hook: (held object's name, grasp point [m]) or None
         self.holding: Callable[[], tuple[str, np.ndarray] | None] | None = None
+        #: how far [m] an object may reach beyond its detected box (see ``POSE_MARGIN``)
+        self.pose_margin = POSE_MARGIN
 
     # -- looking ---------------------------------------------------------------------
     def frames(self) -> list[DepthFrame]:
