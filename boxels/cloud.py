@@ -58,6 +58,7 @@ PALETTE: dict[str, tuple[float, float, float]] = {
     "red": (0.9, 0.25, 0.3),
     "grey": (0.35, 0.35, 0.4),
     "green": (0.3, 0.7, 0.35),
+    "magenta": (0.8, 0.25, 0.7),
 }
 #: Surfaces that are never objects: the table's wood and the robot's white.
 NON_OBJECT_COLOURS: dict[str, tuple[float, float, float]] = {
@@ -72,9 +73,11 @@ COLOUR_ROLES = {
     "red": "visible",
     "grey": "tray",
     "green": "cube",
+    "magenta": "distractor",
 }
 #: Largest footprint side [m] of each colour class, 5 mm over what the scenes make
-#: (``sim.scenes``: occluders 6-7 cm, cubes 4-5.6 cm, stack cubes 5 cm, the tray 12 cm):
+#: (``sim.scenes``: occluders 6-7 cm, cubes 4-5.6 cm, stack cubes 5 cm, the tray 12 cm,
+#: clutter's distractors up to 19.5 cm):
 #: pieces of one colour that fit together within it are one object split by an occluder.
 MAX_FOOTPRINT = {
     "orange": 0.075,
@@ -83,6 +86,7 @@ MAX_FOOTPRINT = {
     "red": 0.061,
     "grey": 0.125,
     "green": 0.061,
+    "magenta": 0.2,
 }
 #: Tallest object of each colour class [m], 5 mm over what the scenes make (cubes
 #: 4-5.6 cm): a segment of one of these classes taller than this is a tower of

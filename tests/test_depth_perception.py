@@ -303,3 +303,24 @@ def test_a_bad_pose_margin_is_refused_with_its_range():
         pose_margin(Odd())
     with pytest.raises(ValueError, match="object_margin must be a length"):
         WorldModel(generate_scene("holding", 2, 0), object_margin=-0.001)
+
+
+def test_clutter_distractors_have_a_colour_and_are_detected():
+    # before they were painted magenta, clutter's distractors were grey 0.6, near no class:
+    # depth perception saw no object there, and the agent took them and what they hide for
+    # free space
+    from sim.scenes.families import generate_scene as family_scene
+
+    scene = family_scene("holding", 8, 1, family="clutter")
+    distractors = [o for o in scene.objects if o.role == "distractor"]
+    assert distractors
+    with MujocoBackend(scene) as backend:
+        perc = DepthPerception(backend, sensor=SensorModel.with_noise(0.0), seed=0)
+        dets = [d for d in perc.observe().perception.detections if d.colour == "magenta"]
+        visible = {d.name for d in oracle.detect(backend)}
+    for obj in distractors:
+        if obj.name not in visible:
+            continue
+        assert any(
+            math.dist(d.pos[:2], obj.pos[:2]) < max(d.size[:2]) / 2 + 0.01 for d in dets
+        ), obj.name

@@ -45,6 +45,7 @@ ROLE_COLOURS = {
     "visible": (0.9, 0.25, 0.3, 1.0),
     "tray": (0.35, 0.35, 0.4, 1.0),
     "cube": (0.3, 0.7, 0.35, 1.0),
+    "distractor": (0.8, 0.25, 0.7, 1.0),
 }
 _WORLD_GROUPS = np.array([1, 0, 0, 0, 0, 0], np.uint8)  # ray casts: group 0 only
 SMOOTHING_WINDOW = 0.1  # [s] moving-average window of the joint reference

@@ -70,6 +70,7 @@ ROLE_COLOURS = {
     "visible": (0.9, 0.25, 0.3, 1.0),
     "tray": (0.35, 0.35, 0.4, 1.0),
     "cube": (0.3, 0.7, 0.35, 1.0),
+    "distractor": (0.8, 0.25, 0.7, 1.0),
 }
 _LIMIT_SLACK = 2e-3  # [rad] a waypoint this far past a joint limit is clipped to it, not refused
 _REST_SPEED = 2e-3  # [m/s] and [rad/s]: an object below this is at rest
