@@ -321,6 +321,6 @@ def test_clutter_distractors_have_a_colour_and_are_detected():
     for obj in distractors:
         if obj.name not in visible:
             continue
-        assert any(
-            math.dist(d.pos[:2], obj.pos[:2]) < max(d.size[:2]) / 2 + 0.01 for d in dets
-        ), obj.name
+        assert any(math.dist(d.pos[:2], obj.pos[:2]) < max(d.size[:2]) / 2 + 0.01 for d in dets), (
+            obj.name
+        )
