@@ -20,7 +20,12 @@ with the default sensor noise:
   detections (``DepthPerception.detect()``: shadows cast by the detected
   boxes, each footprint grown by the perception's ``pose_margin``), scored
   like the first (``uncovered_agent``), and with no margin beside it
-  (``uncovered_agent_no_margin``);
+  (``uncovered_agent_no_margin``), and both against "unseen" as well
+  (``uncovered_agent_unseen``, ``..._unseen_no_margin``). For mesh and
+  cylinder objects the "hidden" test (``boxels.shadows.points_hidden``)
+  takes each object for its bounding box, so it counts as hidden points the
+  camera sees past a cup's or a prism's corners; "unseen" casts rays at the
+  true shapes (but still takes the whole bounding box for the inside);
 - time per frame, render excluded: cloud, segmentation, fitting, hidden set,
   partition [ms].
 
@@ -49,7 +54,8 @@ from sim.perception.depth import DepthPerception, role_colours_of
 from sim.perception.oracle import detect, detections_scene
 from sim.perception.sensor import SensorModel
 from sim.perception.tracker import _palette_name
-from sim.scenes import DEFAULT_CAMERA, generate_scene
+from sim.scenes import DEFAULT_CAMERA
+from sim.scenes.families import generate_scene
 
 __all__ = [
     "SIDE_CAMERA",
@@ -67,14 +73,24 @@ SIDE_CAMERA = CameraSpec("side", (1.3, 0.3, 0.5), (0.5, 0.0, 0.0), fovy=50.0, wi
 TWO_CAMERA_SEEDS = {"holding": (102, 103, 105), "find-and-tray-stack": (100, 101, 103)}
 
 
-def benchmark_scenes(seeds: int = 5, two_camera: int = 3) -> list[SceneSpec]:
-    """Holding and find-and-tray-stack at difficulties 2-4 (``seeds`` each), plus
-    ``two_camera`` (up to 3) scenes per goal seen by the front and the side camera."""
+def benchmark_scenes(
+    seeds: int = 5,
+    two_camera: int = 3,
+    *,
+    family: str = "thesis",
+    difficulties: tuple[int, ...] = (2, 3, 4),
+    goals: tuple[str, ...] = ("holding", "find-and-tray-stack"),
+) -> list[SceneSpec]:
+    """``goals`` at ``difficulties`` (``seeds`` each) of ``family``, plus, for the
+    thesis family, ``two_camera`` (up to 3) scenes per goal seen by the front and
+    the side camera."""
     out = []
-    for goal in ("holding", "find-and-tray-stack"):
-        for diff in (2, 3, 4):
+    for goal in goals:
+        for diff in difficulties:
             for seed in range(seeds):
-                out.append(generate_scene(goal, diff, seed))
+                out.append(generate_scene(goal, diff, seed, family=family))
+    if family != "thesis":
+        return out
     for goal in ("holding", "find-and-tray-stack"):
         for seed in TWO_CAMERA_SEEDS[goal][:two_camera]:
             out.append(generate_scene(goal, 2, seed, cameras=(DEFAULT_CAMERA, SIDE_CAMERA)))
@@ -188,6 +204,8 @@ class ScoreCard:
     timings_ms: dict[str, float]
     uncovered_agent: int = 0
     uncovered_agent_no_margin: int = 0
+    uncovered_agent_unseen: int = 0
+    uncovered_agent_unseen_no_margin: int = 0
 
 
 def _truth_colour(obj: ObjectSpec, role_colours) -> str | None:
@@ -247,6 +265,7 @@ def score_scene(
             agent_part = build_partition(scene.with_objects(fixtures + grown), "semantic")
             hit = _in_kind(pts, agent_part, (BoxelKind.SHADOW, BoxelKind.OBJECT))
             agent[margin] = int((need & ~hit).sum())
+            agent["unseen", margin] = int((need_unseen & ~hit).sum())
     dets = obs.perception.detections
     used = set()
     errors, missed60, missed20 = [], 0, 0
@@ -300,6 +319,8 @@ def score_scene(
         timings_ms={k: v * 1000 / n_frames for k, v in timings.items()},
         uncovered_agent=agent[perc.pose_margin],
         uncovered_agent_no_margin=agent[0.0],
+        uncovered_agent_unseen=agent["unseen", perc.pose_margin],
+        uncovered_agent_unseen_no_margin=agent["unseen", 0.0],
     )
 
 
@@ -318,6 +339,10 @@ def summarise(cards: list[ScoreCard]) -> dict:
             "uncovered_unseen_samples": sum(c.uncovered_unseen for c in cs),
             "uncovered_agent_samples": sum(c.uncovered_agent for c in cs),
             "uncovered_agent_no_margin_samples": sum(c.uncovered_agent_no_margin for c in cs),
+            "uncovered_agent_unseen_samples": sum(c.uncovered_agent_unseen for c in cs),
+            "uncovered_agent_unseen_no_margin_samples": sum(
+                c.uncovered_agent_unseen_no_margin for c in cs
+            ),
             "unseen_samples": sum(c.needed_unseen for c in cs),
             "objects_60pct_seen": len(errs) + sum(c.missed_60 for c in cs),
             "missed_60pct": sum(c.missed_60 for c in cs),
@@ -344,6 +369,19 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m sim.perception.benchmark", description=__doc__.split("\n")[0]
     )
     p.add_argument("--seeds", type=int, default=5, help="seeds per goal and difficulty (default 5)")
+    p.add_argument(
+        "--family",
+        default="thesis",
+        help="scene family (default thesis; others: no second-camera scenes)",
+    )
+    p.add_argument(
+        "--difficulties", default="2,3,4", help="comma-separated difficulties (default 2,3,4)"
+    )
+    p.add_argument(
+        "--goals",
+        default="holding,find-and-tray-stack",
+        help="comma-separated goals (default holding,find-and-tray-stack)",
+    )
     p.add_argument("--noise", type=float, nargs="+", default=[0.0, 0.002], help="sigma0 values [m]")
     p.add_argument("--backend", choices=("mujoco", "pybullet"), default="mujoco")
     p.add_argument(
@@ -355,7 +393,15 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
-    scenes = benchmark_scenes(args.seeds)
+    try:
+        difficulties = tuple(int(v) for v in args.difficulties.split(","))
+        goals = tuple(g.strip() for g in args.goals.split(",") if g.strip())
+        scenes = benchmark_scenes(
+            args.seeds, family=args.family, difficulties=difficulties, goals=goals
+        )
+    except ValueError as exc:  # a bad number, family, goal or difficulty: one line, no trace
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     cards = []
     t0 = time.perf_counter()
     for k, scene in enumerate(scenes):
