@@ -40,6 +40,7 @@ __all__ = [
     "aim_points",
     "local_aim_points",
     "entry_fractions",
+    "contains",
     "yaw_matrix",
 ]
 
@@ -186,6 +187,26 @@ def entry_fractions(obj: ObjectSpec, origins, ends, pos=None, rot=None) -> np.nd
         near, far = _slab_range(o, d, half)
     hit = (near <= far) & (far >= 0.0) & (near <= 1.0)
     return np.where(hit, np.maximum(near, 0.0), np.inf)
+
+
+def contains(obj: ObjectSpec, points, pos=None, rot=None) -> np.ndarray:
+    """Which points (N, 3) [m] lie inside the object's true shape (its surface included).
+
+    ``pos``, ``rot``: the object's pose, as for :func:`entry_fractions`
+    (default its scene pose).
+    """
+    p = np.asarray(obj.pos if pos is None else pos, float)
+    r = yaw_matrix(obj.yaw) if rot is None else np.asarray(rot, float)
+    local = (np.atleast_2d(np.asarray(points, float)) - p) @ r  # world -> object frame
+    half = np.asarray(obj.size) / 2.0
+    if obj.shape == "cylinder":
+        return (np.abs(local[:, 2]) <= half[2]) & (
+            local[:, 0] ** 2 + local[:, 1] ** 2 <= obj.radius**2
+        )
+    if obj.shape == "mesh":
+        planes = _planes(obj)
+        return np.all(local @ planes[:, :3].T + planes[:, 3] <= 1e-12, axis=1)
+    return np.all(np.abs(local) <= half, axis=1)
 
 
 def _slab_range(o: np.ndarray, d: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -275,6 +275,8 @@ def test_the_agents_partition_from_depth_detections_leaves_nothing_hidden_free()
             model.refresh()
         assert _hidden_in_free_cells(scene, grown.partition) == 0
         assert _hidden_in_free_cells(scene, bare.partition) > 0  # what the margin is for
+        # the automatic leaf comes from the detected boxes: the margin does not coarsen cells
+        assert grown.partition.leaf == bare.partition.leaf
         # the belief keeps the detected boxes; only the partition grows them
         for d in dets:
             assert grown.belief.objects[d.name].size == tuple(d.size)

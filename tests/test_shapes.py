@@ -300,3 +300,18 @@ def test_a_toppled_object_is_believed_as_a_box_that_holds_it():
     assert spec.size == pytest.approx((0.05, 0.05 * math.sqrt(2), 0.05 * math.sqrt(2)))
     upright = Detection("u", (0.05, 0.04, 0.03), (0.5, 0.0, 0.015), (1.0, 0, 0, 0), 0.0, 8, shape="mesh", mesh="cup")  # fmt: skip
     assert upright.to_object_spec() == ObjectSpec("u", (0.05, 0.04, 0.03), (0.5, 0.0, 0.015), shape="mesh", mesh="cup")  # fmt: skip
+
+
+def test_contains_follows_the_true_shape_not_the_bounding_box():
+    from boxels.shapes import contains
+
+    centre, corner, beyond = (0.5, 0.0, 0.05), (0.546, 0.046, 0.05), (0.56, 0.0, 0.05)
+    pts = np.array([centre, corner, beyond, (0.5, 0.0, 0.1)])  # the last on the top face
+    box = ObjectSpec("b", (0.1, 0.1, 0.1), (0.5, 0.0, 0.05))
+    cyl = ObjectSpec("c", (0.1, 0.1, 0.1), (0.5, 0.0, 0.05), shape="cylinder")
+    hexa = ObjectSpec("m", (0.1, 0.1, 0.1), (0.5, 0.0, 0.05), shape="mesh", mesh="hex_prism")
+    assert contains(box, pts).tolist() == [True, True, False, True]
+    assert contains(cyl, pts).tolist() == [True, False, False, True]  # the box's corner is air
+    assert contains(hexa, pts).tolist() == [True, False, False, True]
+    turned = ObjectSpec("t", (0.1, 0.1, 0.1), (0.5, 0.0, 0.05), yaw=math.pi / 4)
+    assert contains(turned, pts).tolist() == [True, False, True, True]  # its corner is on +x

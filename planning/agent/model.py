@@ -17,6 +17,7 @@ and goal, not the hidden objects.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -25,7 +26,7 @@ import numpy as np
 from boxels.geometry import AABB, subtract_all
 from boxels.partition import Partition, build_partition
 from boxels.scene import ObjectSpec, SceneSpec
-from boxels.settings import PartitionSettings
+from boxels.settings import PartitionSettings, auto_leaf
 from planning.agent.world import MAX_POSE_MARGIN
 from planning.belief import Belief
 
@@ -140,11 +141,11 @@ class WorldModel:
         out, self.revealed = self.revealed, set()
         return out
 
-    def detections_scene(self, include_held: bool = False) -> SceneSpec:
+    def detections_scene(self, include_held: bool = False, *, widen: bool = True) -> SceneSpec:
         """The partition's input: the known objects at their current poses.
 
         Each detected object's footprint is grown by ``object_margin``
-        (fixtures, the map's, are not).
+        (fixtures, the map's, are not; nor anything with ``widen=False``).
 
         Resting objects that poke out of the workspace by settling noise
         (a fraction of a millimetre into the table) are nudged inside; the
@@ -156,20 +157,25 @@ class WorldModel:
                 continue
             inside = self._nudged_inside(o)
             if inside is not None:
-                if self.object_margin and inside.role != "fixture":
-                    # grown past the workspace's side, it is nudged in (its boxel ends there)
-                    inside = self._nudged_inside(inside.widened(self.object_margin)) or inside
+                if widen and self.object_margin and inside.role != "fixture":
+                    # grown past the workspace's side, it is nudged in (by up to the margin's
+                    # reach beyond a turned box's corner more than the settling nudge)
+                    reach = WORKSPACE_NUDGE + math.sqrt(2.0) * self.object_margin
+                    inside = (
+                        self._nudged_inside(inside.widened(self.object_margin), reach) or inside
+                    )
                 objs.append(inside)
         return self.frame.with_objects(objs)
 
-    def _nudged_inside(self, obj: ObjectSpec) -> ObjectSpec | None:
-        """``obj`` moved inside the workspace when it pokes out by <= 1 cm, else None if outside."""
+    def _nudged_inside(self, obj: ObjectSpec, limit: float = WORKSPACE_NUDGE) -> ObjectSpec | None:
+        """``obj`` moved inside the workspace when it pokes out by <= ``limit`` [m] (default
+        1 cm), else None if outside."""
         lo, hi = obj.aabb()
         ws_lo, ws_hi = np.asarray(self.frame.workspace.lo), np.asarray(self.frame.workspace.hi)
         shift = np.maximum(0.0, ws_lo - lo) - np.maximum(0.0, hi - ws_hi)
         if np.all(shift == 0.0):
             return obj
-        if np.max(np.abs(shift)) > WORKSPACE_NUDGE:
+        if np.max(np.abs(shift)) > limit:
             return None
         return obj.moved(tuple(np.asarray(obj.pos) + shift + np.sign(shift) * 1e-7))
 
@@ -185,6 +191,14 @@ class WorldModel:
     def invalidate(self) -> None:
         """Forget the partition's freshness: the next :meth:`refresh` re-partitions."""
         self._partition_key = None
+
+    def _settings_for(self, settings: PartitionSettings, include_held: bool) -> PartitionSettings:
+        """``settings`` with the automatic leaf taken from the detected boxes, not the grown
+        ones: the margin covers what the boxes may leave out, it does not coarsen the cells
+        (the leaf is the largest footprint + 1 cm, :func:`boxels.settings.auto_leaf`)."""
+        if not self.object_margin or settings.leaf is not None:
+            return settings
+        return replace(settings, leaf=auto_leaf(self.detections_scene(include_held, widen=False)))
 
     def _partition(self, scene: SceneSpec, settings: PartitionSettings) -> Partition:
         # nothing is hidden from a perception that sees everything: no shadows
@@ -219,7 +233,8 @@ class WorldModel:
         why = None
         if self._pose_key() != self._partition_key:
             why = "initial" if self.partition is None else "stale"
-            partition = self._looked_partition(self.detections_scene(), self.settings)
+            settings = self._settings_for(self.settings, include_held=False)
+            partition = self._looked_partition(self.detections_scene(), settings)
             self.partition = partition
             self._partition_key = self._pose_key()
             # Free space is seen by the camera and holds no detection: known empty.
@@ -284,7 +299,7 @@ class WorldModel:
     def hidden_now(self) -> list[AABB]:
         """Boxes that detected objects occupy or hide now, the held one included."""
         scene = self.detections_scene(include_held=True)
-        fresh = self._partition(scene, self._semantic)
+        fresh = self._partition(scene, self._settings_for(self._semantic, include_held=True))
         return [b.box for b in fresh.boxels if b.kind.value != "free_space"]
 
     def visible_part(self, region: AABB, hidden: list[AABB] | None = None) -> list[AABB]:
@@ -294,7 +309,7 @@ class WorldModel:
     def visible_from(self, region: AABB, camera: Any) -> list[AABB]:
         """Boxes of ``region`` that ``camera`` sees now: in its frustum, hidden by no detected object."""
         scene = replace(self.detections_scene(include_held=True), cameras=(camera,))
-        fresh = self._partition(scene, self._semantic)
+        fresh = self._partition(scene, self._settings_for(self._semantic, include_held=True))
         return subtract_all(region, [b.box for b in fresh.boxels if b.kind.value != "free_space"])
 
     def observe(self, boxes: list[AABB]) -> None:

@@ -25,7 +25,7 @@ with the default sensor noise:
   cylinder objects the "hidden" test (``boxels.shadows.points_hidden``)
   takes each object for its bounding box, so it counts as hidden points the
   camera sees past a cup's or a prism's corners; "unseen" casts rays at the
-  true shapes (but still takes the whole bounding box for the inside);
+  true shapes (both count the points inside an object's true shape);
 - time per frame, render excluded: cloud, segmentation, fitting, hidden set,
   partition [ms].
 
@@ -48,7 +48,9 @@ from boxels.depth import CameraModel
 from boxels.partition import BoxelKind, Partition, build_partition
 from boxels.perceive import partition_from_frames, perceive_frames
 from boxels.scene import CameraSpec, ObjectSpec, SceneSpec
+from boxels.settings import auto_leaf
 from boxels.shadows import points_hidden
+from boxels.shapes import contains
 from sim.engines.registry import make_backend
 from sim.perception.depth import DepthPerception, role_colours_of
 from sim.perception.oracle import detect, detections_scene
@@ -98,12 +100,22 @@ def benchmark_scenes(
 
 
 def _inside(points: np.ndarray, objects) -> np.ndarray:
+    """Points inside some object's true shape (box, cylinder or convex mesh)."""
     out = np.zeros(len(points), bool)
     for o in objects:
-        c, s = np.cos(o.yaw), np.sin(o.yaw)
-        local = (points - np.asarray(o.pos)) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-        out |= np.all(np.abs(local) <= o.half_extents, axis=1)
+        out |= contains(o, points)
     return out
+
+
+def _grown_inside(obj: ObjectSpec, margin: float, workspace) -> ObjectSpec:
+    """``obj`` widened by ``margin``, or as it is where the grown box leaves the workspace
+    (the agent nudges such a box back in; the benchmark's scenes have none that far out)."""
+    grown = obj.widened(margin)
+    lo, hi = grown.aabb()
+    inside = np.all(lo >= np.asarray(workspace.lo) - 1e-9) and np.all(
+        hi <= np.asarray(workspace.hi) + 1e-9
+    )
+    return grown if inside else obj
 
 
 def _in_kind(points: np.ndarray, part: Partition, kinds) -> np.ndarray:
@@ -258,11 +270,16 @@ def score_scene(
         osh = _shadow_samples(oracle, samples, rng)
         otight = float(_truly_hidden(osh, scene).mean()) if len(osh) else 1.0
         agent = {}
-        seen_objects = perc.detect()
+        # the agent's first look: what detect() reports of this observation
+        seen_objects = perc.objects_in(obs)
         fixtures = [o for o in scene.objects if o.role == "fixture" and not o.movable]
+        # as planning.agent.model.WorldModel: the leaf from the detected boxes, not the grown
+        leaf = auto_leaf(scene.with_objects(fixtures + seen_objects))
         for margin in (0.0, perc.pose_margin):
-            grown = [o.widened(margin) for o in seen_objects]
-            agent_part = build_partition(scene.with_objects(fixtures + grown), "semantic")
+            grown = [_grown_inside(o, margin, scene.workspace) for o in seen_objects]
+            agent_part = build_partition(
+                scene.with_objects(fixtures + grown), "semantic", leaf=leaf
+            )
             hit = _in_kind(pts, agent_part, (BoxelKind.SHADOW, BoxelKind.OBJECT))
             agent[margin] = int((need & ~hit).sum())
             agent["unseen", margin] = int((need_unseen & ~hit).sum())

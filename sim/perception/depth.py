@@ -218,9 +218,15 @@ class DepthPerception:
     # -- the Perception protocol --------------------------------------------------------
     def detect(self) -> list[ObjectSpec]:
         """Objects some camera sees now, with tracker names, at their poses averaged while still."""
-        obs = self.observe()
+        return self.objects_in(self.observe())
+
+    def objects_in(self, observation: DepthObservation) -> list[ObjectSpec]:
+        """What :meth:`detect` reports of ``observation``: tracker names, poses averaged while still."""
         ws = self.scene.workspace
-        specs = [(self.tracker.estimate(n) or d).to_object_spec(n) for n, d in obs.named().items()]
+        specs = [
+            (self.tracker.estimate(n) or d).to_object_spec(n)
+            for n, d in observation.named().items()
+        ]
         return [o for o in (fit_into_workspace(s, ws) for s in specs) if o is not None]
 
     def sense_region(
