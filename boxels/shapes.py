@@ -210,14 +210,17 @@ def contains(obj: ObjectSpec, points, pos=None, rot=None) -> np.ndarray:
 
 
 def _slab_range(o: np.ndarray, d: np.ndarray, half: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Parameter range inside the slabs ``|p| <= half`` of the lines ``o + t d``."""
     with np.errstate(divide="ignore", invalid="ignore"):
         t1 = (-half - o) / d
         t2 = (half - o) / d
+    near, far = np.minimum(t1, t2), np.maximum(t1, t2)
+    # a line parallel to a slab is inside it everywhere or nowhere (an empty range)
     zero = d == 0.0
     inside = np.abs(o) <= half
-    t1 = np.where(zero, np.where(inside, -np.inf, np.inf), t1)
-    t2 = np.where(zero, np.where(inside, np.inf, -np.inf), t2)
-    return np.max(np.minimum(t1, t2), axis=1), np.min(np.maximum(t1, t2), axis=1)
+    near = np.where(zero, np.where(inside, -np.inf, np.inf), near)
+    far = np.where(zero, np.where(inside, np.inf, -np.inf), far)
+    return np.max(near, axis=1), np.min(far, axis=1)
 
 
 def _cylinder_range(o, d, radius: float, half_z: float) -> tuple[np.ndarray, np.ndarray]:

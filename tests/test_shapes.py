@@ -315,3 +315,15 @@ def test_contains_follows_the_true_shape_not_the_bounding_box():
     assert contains(hexa, pts).tolist() == [True, False, False, True]
     turned = ObjectSpec("t", (0.1, 0.1, 0.1), (0.5, 0.0, 0.05), yaw=math.pi / 4)
     assert contains(turned, pts).tolist() == [True, False, True, True]  # its corner is on +x
+
+
+def test_a_segment_parallel_to_a_face_and_beside_the_box_misses_it():
+    # the direction is exactly 0 along y and the segment runs 2 cm beside the box: it used
+    # to "enter" at the box's x slab (the empty y range was taken for the whole line)
+    box = ObjectSpec("b", (0.1, 0.1, 0.1), (0.5, 0.0, 0.05))
+    cyl = ObjectSpec("c", (0.1, 0.1, 0.1), (0.5, 0.0, 0.05), shape="cylinder")
+    beside = shapes.entry_fractions(box, [(0.3, 0.07, 0.05)], [(0.7, 0.07, 0.05)])
+    through = shapes.entry_fractions(box, [(0.3, 0.0, 0.05)], [(0.7, 0.0, 0.05)])
+    above = shapes.entry_fractions(cyl, [(0.3, 0.0, 0.12)], [(0.7, 0.0, 0.12)])  # d_z = 0
+    assert np.isinf(beside[0]) and np.isinf(above[0])
+    assert through[0] == pytest.approx(0.375)
