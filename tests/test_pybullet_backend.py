@@ -451,3 +451,17 @@ def test_joint_limits_hold_and_a_hair_past_them_is_clipped(world):
     past[6] += 0.01
     with pytest.raises(BackendStateError, match="joint7 = 2.9083 rad outside its limits"):
         world.follow_trajectory(np.array([past]))
+
+
+def test_exact_entry_of_a_segment_parallel_to_a_face_beside_the_box_is_a_miss(world):
+    # t0 is at yaw 0: a segment with direction exactly 0 along y, 2 cm beside its y faces,
+    # used to "enter" it wherever x and z overlapped (the empty y range read as all of y)
+    body = world._object_body("t0")
+    beside = world._box_entry_fractions(
+        body, np.array([(0.30, 0.195, 0.025)]), np.array([(0.60, 0.195, 0.025)])
+    )
+    through = world._box_entry_fractions(
+        body, np.array([(0.30, 0.15, 0.025)]), np.array([(0.60, 0.15, 0.025)])
+    )
+    assert np.isinf(beside[0])
+    assert through[0] == pytest.approx((0.425 - 0.30) / 0.30, abs=1e-6)

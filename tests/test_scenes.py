@@ -215,3 +215,16 @@ def test_families_check_family_goal_and_difficulty_before_building():
         SceneGenerationError, match=r"in family thesis must be an integer in \[1, 6\], got 7"
     ):
         generate_scene("holding", 7, 5)
+
+
+def test_segment_box_fractions_a_segment_parallel_to_a_face_beside_the_box_misses():
+    from sim.scenes.generator import segment_box_fractions
+
+    box = ObjectSpec("b", (0.1, 0.1, 0.1), (0.5, 0.0, 0.05))
+    out = segment_box_fractions(
+        np.array([(0.3, 0.07, 0.05), (0.3, 0.0, 0.05)]),
+        np.array([(0.7, 0.07, 0.05), (0.7, 0.0, 0.05)]),
+        [box],
+    )
+    assert np.isinf(out[0, 0])  # 2 cm beside it, direction exactly 0 along y
+    assert out[1, 0] == pytest.approx(0.375)

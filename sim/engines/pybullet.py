@@ -849,12 +849,12 @@ class PyBulletBackend(PhysicsBackend):
         with np.errstate(divide="ignore", invalid="ignore"):
             t1 = (-half - local_o) / local_d
             t2 = (half - local_o) / local_d
+        near, far = np.minimum(t1, t2), np.maximum(t1, t2)
+        # a segment parallel to a slab is inside it everywhere or nowhere (an empty range)
         parallel = local_d == 0.0
         inside = np.abs(local_o) <= half
-        t1 = np.where(parallel, np.where(inside, -np.inf, np.inf), t1)
-        t2 = np.where(parallel, np.where(inside, np.inf, -np.inf), t2)
-        near = np.max(np.minimum(t1, t2), axis=1)
-        far = np.min(np.maximum(t1, t2), axis=1)
+        near = np.max(np.where(parallel, np.where(inside, -np.inf, np.inf), near), axis=1)
+        far = np.min(np.where(parallel, np.where(inside, np.inf, -np.inf), far), axis=1)
         hit = (near <= far) & (far >= 0.0) & (near <= 1.0)
         return np.where(hit, np.maximum(near, 0.0), np.inf)
 

@@ -125,10 +125,10 @@ def segment_box_fractions(
         # a zero direction component: inside the slab -> (-inf, inf), outside -> empty
         zero = d == 0.0
         inside = np.abs(o) <= h
-        t1 = np.where(zero, np.where(inside, -np.inf, np.inf), t1)
-        t2 = np.where(zero, np.where(inside, np.inf, -np.inf), t2)
-        t_near = np.max(np.minimum(t1, t2), axis=1)
-        t_far = np.min(np.maximum(t1, t2), axis=1)
+        lo_t = np.where(zero, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+        hi_t = np.where(zero, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
+        t_near = np.max(lo_t, axis=1)
+        t_far = np.min(hi_t, axis=1)
         hit = (t_near <= t_far) & (t_far >= 0.0) & (t_near <= 1.0)
         out[hit, j] = np.maximum(t_near[hit], 0.0)
     return out
