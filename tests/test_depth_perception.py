@@ -326,3 +326,17 @@ def test_clutter_distractors_have_a_colour_and_are_detected():
         assert any(math.dist(d.pos[:2], obj.pos[:2]) < max(d.size[:2]) / 2 + 0.01 for d in dets), (
             obj.name
         )
+
+
+def test_benchmark_refuses_bad_scene_options_in_one_line(capsys):
+    from sim.perception.benchmark import benchmark_scenes, main
+
+    assert main(["--difficulties", "x"]) == 2
+    assert "--difficulties must be comma-separated integers, got 'x'" in capsys.readouterr().err
+    assert main(["--family", "nope"]) == 2
+    assert "unknown scene family 'nope'" in capsys.readouterr().err
+    assert main(["--family", "clutter", "--difficulties", "13"]) == 2
+    assert "[1, 12]" in capsys.readouterr().err
+    # the second camera's scenes follow the goals asked for
+    stacks = benchmark_scenes(1, goals=("stack",), difficulties=(2,))
+    assert [len(s.cameras) for s in stacks] == [1]

@@ -84,8 +84,8 @@ def benchmark_scenes(
     goals: tuple[str, ...] = ("holding", "find-and-tray-stack"),
 ) -> list[SceneSpec]:
     """``goals`` at ``difficulties`` (``seeds`` each) of ``family``, plus, for the
-    thesis family, ``two_camera`` (up to 3) scenes per goal seen by the front and
-    the side camera."""
+    thesis family, ``two_camera`` (up to 3) scenes per goal (holding and
+    find-and-tray-stack, those in ``goals``) seen by the front and the side camera."""
     out = []
     for goal in goals:
         for diff in difficulties:
@@ -93,7 +93,7 @@ def benchmark_scenes(
                 out.append(generate_scene(goal, diff, seed, family=family))
     if family != "thesis":
         return out
-    for goal in ("holding", "find-and-tray-stack"):
+    for goal in (g for g in ("holding", "find-and-tray-stack") if g in goals):
         for seed in TWO_CAMERA_SEEDS[goal][:two_camera]:
             out.append(generate_scene(goal, 2, seed, cameras=(DEFAULT_CAMERA, SIDE_CAMERA)))
     return out
@@ -412,6 +412,13 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         difficulties = tuple(int(v) for v in args.difficulties.split(","))
+    except ValueError:
+        print(
+            f"error: --difficulties must be comma-separated integers, got {args.difficulties!r}",
+            file=sys.stderr,
+        )
+        return 2
+    try:
         goals = tuple(g.strip() for g in args.goals.split(",") if g.strip())
         scenes = benchmark_scenes(
             args.seeds, family=args.family, difficulties=difficulties, goals=goals
