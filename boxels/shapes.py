@@ -40,6 +40,7 @@ __all__ = [
     "aim_points",
     "local_aim_points",
     "entry_fractions",
+    "slab_entry_fractions",
     "contains",
     "yaw_matrix",
 ]
@@ -185,6 +186,17 @@ def entry_fractions(obj: ObjectSpec, origins, ends, pos=None, rot=None) -> np.nd
         near, far = _planes_range(o, d, _planes(obj))
     else:
         near, far = _slab_range(o, d, half)
+    return _entry(near, far)
+
+
+def slab_entry_fractions(o: np.ndarray, d: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """Where each segment ``o + t d``, ``t`` in [0, 1] (box frame), first enters the box
+    ``|p| <= half`` (0 when it starts inside, ``inf`` where it misses): the slab test of
+    :func:`entry_fractions`, for callers that hold a box's frame themselves."""
+    return _entry(*_slab_range(o, d, half))
+
+
+def _entry(near: np.ndarray, far: np.ndarray) -> np.ndarray:
     hit = (near <= far) & (far >= 0.0) & (near <= 1.0)
     return np.where(hit, np.maximum(near, 0.0), np.inf)
 

@@ -27,7 +27,7 @@ from boxels.geometry import AABB, subtract_all
 from boxels.partition import Partition, build_partition
 from boxels.scene import ObjectSpec, SceneSpec
 from boxels.settings import PartitionSettings, auto_leaf
-from planning.agent.world import MAX_POSE_MARGIN
+from planning.agent.world import checked_margin
 from planning.belief import Belief
 
 __all__ = [
@@ -96,13 +96,7 @@ class WorldModel:
     ):
         self.frame = frame.with_objects([])
         self.sees_everything = sees_everything
-        if isinstance(object_margin, bool) or not (
-            isinstance(object_margin, (int, float)) and 0.0 <= object_margin <= MAX_POSE_MARGIN
-        ):
-            raise ValueError(
-                f"object_margin must be a length in [0, {MAX_POSE_MARGIN}] m, got {object_margin!r}"
-            )
-        self.object_margin = float(object_margin)
+        self.object_margin = checked_margin(object_margin, "object_margin")
         settings = settings or PartitionSettings()
         self.settings = settings
         # what objects occupy or hide is always measured on the semantic partition

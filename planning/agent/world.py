@@ -39,6 +39,7 @@ __all__ = [
     "World",
     "sees_everything",
     "pose_margin",
+    "checked_margin",
     "MAX_POSE_MARGIN",
 ]
 
@@ -242,14 +243,15 @@ def pose_margin(world: object) -> float:
     Raises:
         ValueError: a declared margin that is not a length in [0, 0.05] m.
     """
-    value = getattr(world, "pose_margin", 0.0)
+    return checked_margin(getattr(world, "pose_margin", 0.0), f"{type(world).__name__}.pose_margin")
+
+
+def checked_margin(value: object, what: str) -> float:
+    """``value`` as a margin [m] in [0, :data:`MAX_POSE_MARGIN`], else ValueError naming ``what``."""
     if (
         isinstance(value, bool)
         or not isinstance(value, (int, float))
         or not 0 <= value <= MAX_POSE_MARGIN
     ):
-        raise ValueError(
-            f"{type(world).__name__}.pose_margin must be a length in [0, {MAX_POSE_MARGIN}] m, "
-            f"got {value!r}"
-        )
+        raise ValueError(f"{what} must be a length in [0, {MAX_POSE_MARGIN}] m, got {value!r}")
     return float(value)

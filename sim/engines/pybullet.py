@@ -846,17 +846,7 @@ class PyBulletBackend(PhysicsBackend):
             return shapes.entry_fractions(self._true_shapes[body], origins, ends, pos, rot)
         local_o = (origins - np.asarray(pos)) @ rot  # (N, 3) in the box frame
         local_d = (ends - origins) @ rot
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t1 = (-half - local_o) / local_d
-            t2 = (half - local_o) / local_d
-        near, far = np.minimum(t1, t2), np.maximum(t1, t2)
-        # a segment parallel to a slab is inside it everywhere or nowhere (an empty range)
-        parallel = local_d == 0.0
-        inside = np.abs(local_o) <= half
-        near = np.max(np.where(parallel, np.where(inside, -np.inf, np.inf), near), axis=1)
-        far = np.min(np.where(parallel, np.where(inside, np.inf, -np.inf), far), axis=1)
-        hit = (near <= far) & (far >= 0.0) & (near <= 1.0)
-        return np.where(hit, np.maximum(near, 0.0), np.inf)
+        return shapes.slab_entry_fractions(local_o, local_d, half)
 
     def _camera(self, name: str) -> CameraSpec:
         for cam in self.scene.cameras:

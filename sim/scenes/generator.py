@@ -117,20 +117,7 @@ def segment_box_fractions(
         rot_t = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # world -> box
         o = (origins - np.asarray(box.pos)) @ rot_t.T
         d = d_world @ rot_t.T
-        h = box.half_extents
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / d
-            t1 = (-h - o) * inv
-            t2 = (h - o) * inv
-        # a zero direction component: inside the slab -> (-inf, inf), outside -> empty
-        zero = d == 0.0
-        inside = np.abs(o) <= h
-        lo_t = np.where(zero, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
-        hi_t = np.where(zero, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2))
-        t_near = np.max(lo_t, axis=1)
-        t_far = np.min(hi_t, axis=1)
-        hit = (t_near <= t_far) & (t_far >= 0.0) & (t_near <= 1.0)
-        out[hit, j] = np.maximum(t_near[hit], 0.0)
+        out[:, j] = shapes.slab_entry_fractions(o, d, box.half_extents)
     return out
 
 
